@@ -1,0 +1,101 @@
+//! The shape type every reader returns and every writer takes.
+use crate::error::GeomError;
+
+/// One 3D point, `[x, y, z]`.
+pub type Point = [f32; 3];
+
+/// A point cloud with optional triangles and per-vertex attributes.
+///
+/// `faces` may be empty (a plain cloud). Attribute vectors, when present, have one entry per
+/// point. Polygons are triangulated on reading (fan triangulation).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Mesh {
+    /// Vertex positions, `[n_points, 3]`.
+    pub points: Vec<Point>,
+    /// Triangles as vertex indices, `[n_faces, 3]`.
+    pub faces: Vec<[u32; 3]>,
+    /// Per-vertex normals.
+    pub normals: Option<Vec<Point>>,
+    /// Per-vertex RGB colours.
+    pub colors: Option<Vec<[u8; 3]>>,
+    /// Per-vertex texture coordinates.
+    pub uvs: Option<Vec<[f32; 2]>>,
+}
+
+impl Mesh {
+    /// A cloud with no faces and no attributes.
+    pub fn from_points(points: Vec<Point>) -> Self {
+        Mesh { points, ..Default::default() }
+    }
+
+    /// Number of vertices.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// True when there are no vertices.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// Checks the invariants readers guarantee: at least one point, all coordinates finite,
+    /// face indices in range, attribute lengths equal to the point count.
+    ///
+    /// # Errors
+    /// The first violated invariant.
+    pub fn validate(&self) -> Result<(), GeomError> {
+        if self.points.is_empty() {
+            return Err(GeomError::TooFewPoints { needed: 1, got: 0 });
+        }
+        check_finite(&self.points)?;
+        let n = self.points.len();
+        for (f, face) in self.faces.iter().enumerate() {
+            for &v in face {
+                if v as usize >= n {
+                    return Err(GeomError::FaceOutOfRange { face: f, vertex: v as usize, n_vertices: n });
+                }
+            }
+        }
+        let lens = [
+            self.normals.as_ref().map(Vec::len),
+            self.colors.as_ref().map(Vec::len),
+            self.uvs.as_ref().map(Vec::len),
+        ];
+        if lens.iter().flatten().any(|&l| l != n) {
+            return Err(GeomError::InvalidArgument(format!(
+                "attribute count differs from the {n} vertices"
+            )));
+        }
+        Ok(())
+    }
+
+    /// Keeps the points at `indices`, in that order, with their attributes; faces are dropped
+    /// (a subset of vertices has no consistent triangulation).
+    pub fn select(&self, indices: &[usize]) -> Mesh {
+        Mesh {
+            points: indices.iter().map(|&i| self.points[i]).collect(),
+            faces: Vec::new(),
+            normals: self.normals.as_ref().map(|v| indices.iter().map(|&i| v[i]).collect()),
+            colors: self.colors.as_ref().map(|v| indices.iter().map(|&i| v[i]).collect()),
+            uvs: self.uvs.as_ref().map(|v| indices.iter().map(|&i| v[i]).collect()),
+        }
+    }
+}
+
+/// Fails on the first point with a NaN or infinite coordinate.
+///
+/// # Errors
+/// [`GeomError::NonFinite`] with the point's index.
+pub fn check_finite(points: &[Point]) -> Result<(), GeomError> {
+    match points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        Some(index) => Err(GeomError::NonFinite { index }),
+        None => Ok(()),
+    }
+}
+
+/// Squared Euclidean distance.
+#[inline]
+pub fn dist_sq(a: &Point, b: &Point) -> f32 {
+    let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+}

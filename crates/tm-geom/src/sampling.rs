@@ -1,0 +1,85 @@
+//! Subsampling: farthest point sampling and uniform random subsets.
+use rand::seq::index::sample;
+use rand::Rng;
+use rayon::prelude::*;
+
+use crate::mesh::{dist_sq, Point};
+
+/// Farthest point sampling: `k` indices, starting at `start`, each next point the one farthest
+/// from those already chosen. `O(n·k)`, parallel over points for large clouds.
+///
+/// Returns all indices (in FPS order) when `k ≥ n`.
+pub fn farthest_point_sampling(points: &[Point], k: usize, start: usize) -> Vec<usize> {
+    let n = points.len();
+    if n == 0 || k == 0 {
+        return Vec::new();
+    }
+    let k = k.min(n);
+    let mut chosen = Vec::with_capacity(k);
+    let mut nearest = vec![f32::INFINITY; n];
+    let mut current = start.min(n - 1);
+    for _ in 0..k {
+        chosen.push(current);
+        let c = points[current];
+        let update = |(d, p): (&mut f32, &Point)| {
+            let nd = dist_sq(p, &c);
+            if nd < *d {
+                *d = nd;
+            }
+        };
+        if n > 20_000 {
+            nearest.par_iter_mut().zip(points.par_iter()).for_each(update);
+        } else {
+            nearest.iter_mut().zip(points.iter()).for_each(update);
+        }
+        current = nearest
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(i, _)| i)
+            .expect("non-empty");
+    }
+    chosen
+}
+
+/// Coverage radius of a subset: the largest distance from any point to its nearest chosen one.
+pub fn coverage_radius(points: &[Point], chosen: &[usize]) -> f32 {
+    let subset: Vec<Point> = chosen.iter().map(|&i| points[i]).collect();
+    let index = crate::spatial::PointIndex::new(&subset);
+    index.nearest_dist_sq(points).into_iter().fold(0.0f32, f32::max).sqrt()
+}
+
+/// `k` distinct indices of `0..n`, uniformly at random (all of them, shuffled, if `k ≥ n`).
+pub fn random_subset(n: usize, k: usize, rng: &mut impl Rng) -> Vec<usize> {
+    sample(rng, n, k.min(n)).into_vec()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn fps_coverage_shrinks_with_k() {
+        let cloud = crate::fixtures::sphere(3000, 4);
+        let radii: Vec<f32> = [10, 50, 200, 800].iter().map(|&k| coverage_radius(&cloud, &farthest_point_sampling(&cloud, k, 0))).collect();
+        assert!(radii.windows(2).all(|w| w[1] < w[0]), "{radii:?}");
+        // k well-spread points on the unit sphere cover it at about sqrt(4/k)·c.
+        assert!(radii[3] < 0.15, "{radii:?}");
+    }
+
+    #[test]
+    fn fps_indices_are_distinct_and_random_subset_too() {
+        let cloud = crate::fixtures::random_cube(500, 1);
+        let mut f = farthest_point_sampling(&cloud, 100, 3);
+        f.sort();
+        f.dedup();
+        assert_eq!(f.len(), 100);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+        let mut s = random_subset(500, 100, &mut rng);
+        s.sort();
+        s.dedup();
+        assert_eq!(s.len(), 100);
+        assert_eq!(random_subset(5, 10, &mut rng).len(), 5);
+    }
+}
