@@ -1,1 +1,23 @@
-pub fn x(){}
+//! The TransMatching registration network (Trappolini et al., NeurIPS 2021) in Burn 0.22:
+//! a Perceiver-style encoder that reads the target cloud into `L` latent vectors, and a decoder
+//! that moves every source point onto the target, with *surface attention* (keys weighted by
+//! the surface area each point stands for) wherever keys are points.
+//!
+//! The specification is `shared/docs/method.md`; parameter names follow the authors' PyTorch
+//! release so their checkpoints import ([`checkpoint`]). Backend-generic: the backend travels
+//! inside the `Device`.
+#![warn(missing_docs)]
+
+pub mod attention;
+mod blocks;
+pub mod bridge;
+pub mod checkpoint;
+pub mod config;
+mod decoder;
+mod encoder;
+pub mod transmatch;
+
+pub use attention::surface_attention;
+pub use checkpoint::{load_checkpoint, save_checkpoint, CheckpointError};
+pub use config::TransMatchConfig;
+pub use transmatch::{DecoderTrace, TransMatch};

@@ -1,0 +1,128 @@
+//! Building blocks of method.md: feed-forward, add & norm, the final norm with unbiased std,
+//! MLPs (point embedder, output head) and the learnt positional table.
+use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::module::Param;
+use burn::prelude::*;
+use burn::tensor::activation::relu;
+
+/// method.md, "Norm": epsilon added to the (unbiased) standard deviation.
+pub const NORM_EPS: f64 = 1e-6;
+/// method.md, "AddNorm": standard LayerNorm epsilon (on the biased variance).
+pub const LAYER_NORM_EPS: f64 = 1e-5;
+
+/// `linear(d→d_ff) → ReLU → linear(d_ff→d)`.
+#[derive(Module, Debug)]
+pub struct FeedForward {
+    linear_1: Linear,
+    linear_2: Linear,
+    dropout: Dropout,
+}
+
+impl FeedForward {
+    pub fn new(d_model: usize, d_ff: usize, dropout: f64, device: &Device) -> Self {
+        FeedForward {
+            linear_1: LinearConfig::new(d_model, d_ff).init(device),
+            linear_2: LinearConfig::new(d_ff, d_model).init(device),
+            dropout: DropoutConfig::new(dropout).init(),
+        }
+    }
+
+    /// `[batch, n, d_model]` → `[batch, n, d_model]`.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        self.linear_2.forward(self.dropout.forward(relu(self.linear_1.forward(x))))
+    }
+}
+
+/// `AddNorm(x, y) = LayerNorm(x + y)`.
+#[derive(Module, Debug)]
+pub struct AddNorm {
+    ln: LayerNorm,
+}
+
+impl AddNorm {
+    pub fn new(d_model: usize, device: &Device) -> Self {
+        AddNorm { ln: LayerNormConfig::new(d_model).with_epsilon(LAYER_NORM_EPS).init(device) }
+    }
+
+    /// `[batch, n, d_model]` twice → `[batch, n, d_model]`.
+    pub fn forward(&self, x: Tensor<3>, y: Tensor<3>) -> Tensor<3> {
+        self.ln.forward(x + y)
+    }
+}
+
+/// `alpha · (x − mean) / (std + 1e-6) + bias` over the last axis, `std` unbiased (÷ (d − 1)).
+/// Differs from LayerNorm on purpose: the authors' checkpoints need it exactly.
+#[derive(Module, Debug)]
+pub struct UnbiasedNorm {
+    alpha: Param<Tensor<1>>,
+    bias: Param<Tensor<1>>,
+}
+
+impl UnbiasedNorm {
+    pub fn new(d_model: usize, device: &Device) -> Self {
+        UnbiasedNorm {
+            alpha: Param::from_tensor(Tensor::ones([d_model], device)),
+            bias: Param::from_tensor(Tensor::zeros([d_model], device)),
+        }
+    }
+
+    /// `[batch, n, d_model]` → `[batch, n, d_model]`.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let d = x.dims()[2];
+        let mean = x.clone().mean_dim(2);
+        let std = x.clone().var(2).sqrt();
+        let alpha = self.alpha.val().reshape([1, 1, d]);
+        let bias = self.bias.val().reshape([1, 1, d]);
+        (x - mean) / (std + NORM_EPS) * alpha + bias
+    }
+}
+
+/// A stack of linears with ReLU between them (none after the last).
+#[derive(Module, Debug)]
+pub struct Mlp {
+    layers: Vec<Linear>,
+}
+
+impl Mlp {
+    /// `d_in → widths[0] → … → widths[last]`.
+    pub fn new(d_in: usize, widths: &[usize], device: &Device) -> Self {
+        let mut layers = Vec::with_capacity(widths.len());
+        let mut d = d_in;
+        for &w in widths {
+            layers.push(LinearConfig::new(d, w).init(device));
+            d = w;
+        }
+        Mlp { layers }
+    }
+
+    /// `[batch, n, d_in]` → `[batch, n, widths[last]]`.
+    pub fn forward(&self, mut x: Tensor<3>) -> Tensor<3> {
+        let last = self.layers.len() - 1;
+        for (i, layer) in self.layers.iter().enumerate() {
+            x = layer.forward(x);
+            if i < last {
+                x = relu(x);
+            }
+        }
+        x
+    }
+}
+
+/// A learnt `[max_seq_len, d_model]` table, initialised to zeros; the first rows are added to
+/// the latent vectors.
+#[derive(Module, Debug)]
+pub struct PositionalEncoding {
+    pos: Param<Tensor<2>>,
+}
+
+impl PositionalEncoding {
+    pub fn new(max_seq_len: usize, d_model: usize, device: &Device) -> Self {
+        PositionalEncoding { pos: Param::from_tensor(Tensor::zeros([max_seq_len, d_model], device)) }
+    }
+
+    /// `x + pos[:n]`, `[batch, n, d_model]` → `[batch, n, d_model]`.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [_, n, d] = x.dims();
+        x + self.pos.val().slice(s![0..n, ..]).reshape([1, n, d])
+    }
+}

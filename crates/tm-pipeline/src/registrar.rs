@@ -1,0 +1,256 @@
+//! [`Registrar`]: the library entry point for registering and matching shapes.
+//!
+//! ```no_run
+//! use tm_pipeline::{Registrar, RegistrarOptions};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let device = burn::prelude::Device::default();
+//! let (model, _config) = tm_model::load_checkpoint("models/default.safetensors".as_ref(), None, &device)?;
+//! let registrar = Registrar::new(model, device, RegistrarOptions::default());
+//! let source = tm_geom::io::read_shape("source.ply".as_ref())?;
+//! let target = tm_geom::io::read_shape("target.ply".as_ref())?;
+//! let reg = registrar.register(&source.points, &target.points)?;
+//! println!("chamfer {:.4}", reg.chamfer);
+//! # Ok(()) }
+//! ```
+use burn::prelude::*;
+use rand::SeedableRng;
+use tm_geom::area::{estimate_areas, AREA_RADIUS};
+use tm_geom::frame::{extent, Frame, ScaleMode, MODEL_HEIGHT};
+use tm_geom::rigid::Axis;
+use tm_geom::spatial::PointIndex;
+use tm_geom::{chamfer::chamfer_distance, GeomError, Point};
+use tm_model::bridge::{log_areas_to_tensor, points_to_tensor, tensor_to_points};
+use tm_model::TransMatch;
+
+use crate::refine::{refine_latents, RefineOptions};
+
+/// Fewest points a shape may have: below this the area estimate and attention are meaningless.
+pub const MIN_POINTS: usize = 16;
+/// Source points decoded together at most; larger sources are split into random chunks that
+/// share the latents (method.md, "Large clouds").
+pub const DEFAULT_CHUNK: usize = 10_000;
+/// When two shapes' up-axis extents differ by more than this factor they are taken to be in
+/// different units, and each is scaled to the model height on its own.
+pub const UNIT_MISMATCH_RATIO: f32 = 4.0;
+
+/// Errors of the pipeline, naming which input is at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    /// An input shape is unusable.
+    #[error("{which}: {source}")]
+    Input {
+        /// "source", "target", "A" or "B".
+        which: &'static str,
+        /// What is wrong.
+        source: GeomError,
+    },
+}
+
+/// How the [`Registrar`] treats inputs.
+#[derive(Debug, Clone)]
+pub struct RegistrarOptions {
+    /// Map inputs into the model frame and outputs back (cli.md); `false` feeds coordinates as given.
+    pub normalize: bool,
+    /// The inputs' up axis.
+    pub up: Axis,
+    /// Latent refinement after the forward pass; `None` for a single forward pass.
+    pub refine: Option<RefineOptions>,
+    /// Largest number of source points decoded together.
+    pub chunk: usize,
+    /// Surface attention on (`true`) or plain attention.
+    pub surface_attention: bool,
+    /// Seed of every random choice (chunks, refinement subsets).
+    pub seed: u64,
+}
+
+impl Default for RegistrarOptions {
+    fn default() -> Self {
+        RegistrarOptions { normalize: true, up: Axis::Y, refine: None, chunk: DEFAULT_CHUNK, surface_attention: true, seed: 0 }
+    }
+}
+
+/// The result of registering a source onto a target.
+#[derive(Debug, Clone)]
+pub struct Registration {
+    /// Source points moved onto the target, in the caller's frame, source order.
+    pub registered: Vec<Point>,
+    /// Chamfer distance (method.md, halved sum) between `registered` and the target, caller's units.
+    pub chamfer: f32,
+    /// Refinement losses (empty without refinement).
+    pub refine_losses: Vec<f32>,
+}
+
+/// A dense correspondence A → B.
+#[derive(Debug, Clone)]
+pub struct MatchResult {
+    /// Row i: index in B of the point matching point i of A.
+    pub a_to_b: Vec<usize>,
+    /// Chamfer distance of the registration the map was read from.
+    pub chamfer: f32,
+    /// Which registration was used: `true` when B was registered onto A.
+    pub used_b_onto_a: bool,
+}
+
+/// One shape prepared for the network: model-frame points and areas.
+struct Prepared {
+    points: Vec<Point>,
+    areas: Vec<f32>,
+    frame: Frame,
+}
+
+/// Registers and matches shapes with one network on one device.
+pub struct Registrar {
+    model: TransMatch,
+    device: Device,
+    options: RegistrarOptions,
+}
+
+fn validate(points: &[Point], which: &'static str) -> Result<(), PipelineError> {
+    let err = |source| PipelineError::Input { which, source };
+    if points.len() < MIN_POINTS {
+        return Err(err(GeomError::TooFewPoints { needed: MIN_POINTS, got: points.len() }));
+    }
+    tm_geom::mesh::check_finite(points).map_err(err)?;
+    if (0..3).all(|k| extent(points, k) == 0.0) {
+        return Err(err(GeomError::Degenerate));
+    }
+    Ok(())
+}
+
+impl Registrar {
+    /// A registrar using `model` on `device`.
+    pub fn new(model: TransMatch, device: Device, options: RegistrarOptions) -> Self {
+        Registrar { model, device, options }
+    }
+
+    /// The options in use.
+    pub fn options(&self) -> &RegistrarOptions {
+        &self.options
+    }
+
+    /// The network.
+    pub fn model(&self) -> &TransMatch {
+        &self.model
+    }
+
+    /// The device the network runs on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Frames for a pair: both share the target's scale unless their sizes differ by more than
+    /// [`UNIT_MISMATCH_RATIO`]; each keeps its own area-weighted centre.
+    fn prepare_pair(&self, source: &[Point], target: &[Point]) -> Result<(Prepared, Prepared), PipelineError> {
+        let up = self.options.up;
+        let fit = |pts: &[Point], which, mode| Frame::fit(pts, up, mode).map_err(|source| PipelineError::Input { which, source });
+        let (fs, ft) = if self.options.normalize {
+            let ft = fit(target, "target", ScaleMode::Height(MODEL_HEIGHT))?;
+            let (es, et) = (extent(source, up.index()), extent(target, up.index()));
+            let ratio = if es > 0.0 && et > 0.0 { (es / et).max(et / es) } else { f32::INFINITY };
+            let mode = if ratio > UNIT_MISMATCH_RATIO { ScaleMode::Height(MODEL_HEIGHT) } else { ScaleMode::Fixed(ft.scale) };
+            (fit(source, "source", mode)?, ft)
+        } else {
+            let identity = Frame { center: [0.0; 3], scale: 1.0, rotation: tm_geom::frame::up_rotation(Axis::Y) };
+            (identity, identity)
+        };
+        let prep = |pts: &[Point], frame: Frame| {
+            let points = frame.to_model(pts);
+            let areas = estimate_areas(&points, AREA_RADIUS);
+            Prepared { points, areas, frame }
+        };
+        Ok((prep(source, fs), prep(target, ft)))
+    }
+
+    fn log_areas(&self, areas: &[f32]) -> Option<Tensor<2>> {
+        self.options.surface_attention.then(|| log_areas_to_tensor(areas, &self.device))
+    }
+
+    /// The latents `[1, n_latents, d]` of a target given in the model frame.
+    pub fn encode_model_frame(&self, target: &[Point], areas: &[f32]) -> Tensor<3> {
+        self.model.encode(points_to_tensor(target, &self.device), self.log_areas(areas))
+    }
+
+    /// Decodes a model-frame source with `latents`, in random chunks of at most `chunk` points.
+    pub fn decode_model_frame(&self, source: &[Point], areas: &[f32], latents: &Tensor<3>) -> Vec<Point> {
+        let n = source.len();
+        if n <= self.options.chunk {
+            let out = self.model.decode(points_to_tensor(source, &self.device), self.log_areas(areas), latents.clone());
+            return tensor_to_points(out, 0);
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(self.options.seed ^ 0x9e37_79b9);
+        let order = tm_geom::sampling::random_subset(n, n, &mut rng);
+        let n_chunks = n.div_ceil(self.options.chunk);
+        let size = n.div_ceil(n_chunks);
+        let mut result = vec![[0f32; 3]; n];
+        for chunk in order.chunks(size) {
+            let pts: Vec<Point> = chunk.iter().map(|&i| source[i]).collect();
+            let ars: Vec<f32> = chunk.iter().map(|&i| areas[i]).collect();
+            let out = self.model.decode(points_to_tensor(&pts, &self.device), self.log_areas(&ars), latents.clone());
+            for (&i, p) in chunk.iter().zip(tensor_to_points(out, 0)) {
+                result[i] = p;
+            }
+        }
+        result
+    }
+
+    fn register_prepared(&self, source: &Prepared, target: &Prepared, progress: &mut dyn FnMut(usize, f32)) -> (Vec<Point>, Vec<f32>) {
+        let mut latents = self.encode_model_frame(&target.points, &target.areas);
+        let mut losses = Vec::new();
+        if let Some(opts) = &self.options.refine {
+            let areas = self.options.surface_attention.then_some(source.areas.as_slice());
+            let out = refine_latents(&self.model, &source.points, areas, &target.points, latents, opts, progress);
+            latents = out.latents;
+            losses = out.losses;
+        }
+        (self.decode_model_frame(&source.points, &source.areas, &latents), losses)
+    }
+
+    /// Deforms `source` onto `target` (method.md, `register(S, T)`), with refinement if set.
+    ///
+    /// # Errors
+    /// An input with fewer than [`MIN_POINTS`] points, non-finite coordinates or zero extent.
+    pub fn register(&self, source: &[Point], target: &[Point]) -> Result<Registration, PipelineError> {
+        self.register_with_progress(source, target, &mut |_, _| {})
+    }
+
+    /// [`Registrar::register`] reporting refinement steps as `(step, loss)`.
+    ///
+    /// # Errors
+    /// As [`Registrar::register`].
+    pub fn register_with_progress(&self, source: &[Point], target: &[Point], progress: &mut dyn FnMut(usize, f32)) -> Result<Registration, PipelineError> {
+        validate(source, "source")?;
+        validate(target, "target")?;
+        let (s, t) = self.prepare_pair(source, target)?;
+        let (registered_model, refine_losses) = self.register_prepared(&s, &t, progress);
+        let registered = t.frame.from_model(&registered_model);
+        let chamfer = chamfer_distance(&registered, target);
+        Ok(Registration { registered, chamfer, refine_losses })
+    }
+
+    /// Correspondence A → B (method.md, "Bidirectional matching"): register B onto A and A onto
+    /// B, keep the direction with the lower Chamfer distance. `one_way` registers B onto A only.
+    ///
+    /// # Errors
+    /// As [`Registrar::register`], naming "A" or "B".
+    pub fn match_pair(&self, a: &[Point], b: &[Point], one_way: bool) -> Result<MatchResult, PipelineError> {
+        validate(a, "A")?;
+        validate(b, "B")?;
+        // B onto A: every point of A takes the index of the nearest registered B point (T→S).
+        let (sb, ta) = self.prepare_pair(b, a)?;
+        let (b_on_a, _) = self.register_prepared(&sb, &ta, &mut |_, _| {});
+        let chamfer_ba = chamfer_distance(&b_on_a, &ta.points);
+        let from_b_onto_a = || PointIndex::new(&b_on_a).nearest_map(&ta.points);
+        if one_way {
+            return Ok(MatchResult { a_to_b: from_b_onto_a(), chamfer: chamfer_ba / ta.frame.scale, used_b_onto_a: true });
+        }
+        let (sa, tb) = self.prepare_pair(a, b)?;
+        let (a_on_b, _) = self.register_prepared(&sa, &tb, &mut |_, _| {});
+        let chamfer_ab = chamfer_distance(&a_on_b, &tb.points);
+        Ok(if chamfer_ba <= chamfer_ab {
+            MatchResult { a_to_b: from_b_onto_a(), chamfer: chamfer_ba / ta.frame.scale, used_b_onto_a: true }
+        } else {
+            // Registered A lies on B: each A point takes its nearest B point (S→T).
+            MatchResult { a_to_b: PointIndex::new(&tb.points).nearest_map(&a_on_b), chamfer: chamfer_ab / tb.frame.scale, used_b_onto_a: false }
+        })
+    }
+}
