@@ -5,12 +5,12 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
     /// The file could not be opened, read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// File concerned.
         path: PathBuf,
         /// Underlying error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The content is malformed at a known line (1-based) of a text file or header.
     #[error("{path}: line {line}: {reason}")]
@@ -46,7 +46,7 @@ impl IoError {
         IoError::Invalid { path: path.to_path_buf(), reason: reason.into() }
     }
     pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
-        IoError::Io { path: path.to_path_buf(), source }
+        IoError::Io { path: path.to_path_buf(), cause: source }
     }
 }
 

@@ -25,12 +25,12 @@ pub const CONFIG_METADATA_KEY: &str = "transmatch_config";
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
     /// Reading or writing failed.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// File concerned.
         path: PathBuf,
         /// Underlying error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// Not a valid safetensors file.
     #[error("{path}: not a safetensors checkpoint: {reason}")]
@@ -160,7 +160,7 @@ pub fn sidecar_path(path: &Path) -> PathBuf {
 /// # Errors
 /// Unreadable file, not safetensors, missing/unused tensors, or the first shape mismatch.
 pub fn load_checkpoint(path: &Path, config: Option<TransMatchConfig>, device: &Device) -> Result<(TransMatch, TransMatchConfig), CheckpointError> {
-    let raw = std::fs::read(path).map_err(|e| CheckpointError::Io { path: path.into(), source: e })?;
+    let raw = std::fs::read(path).map_err(|e| CheckpointError::Io { path: path.into(), cause: e })?;
     load_checkpoint_bytes(raw, path, config, device)
 }
 
@@ -186,7 +186,7 @@ pub fn load_checkpoint_bytes(raw: Vec<u8>, path: &Path, config: Option<TransMatc
                 Some(Ok(c)) => c,
                 Some(Err(e)) => return Err(format_err(path, format!("bad config metadata: {e}"))),
                 None if sidecar.is_file() => {
-                    let text = std::fs::read_to_string(&sidecar).map_err(|e| CheckpointError::Io { path: sidecar.clone(), source: e })?;
+                    let text = std::fs::read_to_string(&sidecar).map_err(|e| CheckpointError::Io { path: sidecar.clone(), cause: e })?;
                     serde_json::from_str(&text).map_err(|e| format_err(&sidecar, format!("bad config: {e}")))?
                 }
                 None => infer_config(&shapes).ok_or_else(|| CheckpointError::Mismatch { path: path.into(), reason: "no config and no `tokens` tensor to infer one from".into() })?,
@@ -232,6 +232,6 @@ pub fn save_checkpoint(model: &TransMatch, config: &TransMatchConfig, path: &Pat
     model.save_into(&mut store).map_err(|e| format_err(path, e))?;
     let sidecar = sidecar_path(path);
     let tmp = sidecar.with_extension("json.tmp");
-    std::fs::write(&tmp, json).and_then(|_| std::fs::rename(&tmp, &sidecar)).map_err(|e| CheckpointError::Io { path: sidecar, source: e })?;
+    std::fs::write(&tmp, json).and_then(|_| std::fs::rename(&tmp, &sidecar)).map_err(|e| CheckpointError::Io { path: sidecar, cause: e })?;
     Ok(())
 }

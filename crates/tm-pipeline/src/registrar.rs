@@ -37,12 +37,12 @@ pub const UNIT_MISMATCH_RATIO: f32 = 4.0;
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
     /// An input shape is unusable.
-    #[error("{which}: {source}")]
+    #[error("{which}: {error}")]
     Input {
         /// "source", "target", "A" or "B".
         which: &'static str,
         /// What is wrong.
-        source: GeomError,
+        error: GeomError,
     },
 }
 
@@ -106,7 +106,7 @@ pub struct Registrar {
 }
 
 fn validate(points: &[Point], which: &'static str) -> Result<(), PipelineError> {
-    let err = |source| PipelineError::Input { which, source };
+    let err = |source| PipelineError::Input { which, error: source };
     if points.len() < MIN_POINTS {
         return Err(err(GeomError::TooFewPoints { needed: MIN_POINTS, got: points.len() }));
     }
@@ -142,7 +142,7 @@ impl Registrar {
     /// [`UNIT_MISMATCH_RATIO`]; each keeps its own area-weighted centre.
     fn prepare_pair(&self, source: &[Point], target: &[Point]) -> Result<(Prepared, Prepared), PipelineError> {
         let up = self.options.up;
-        let fit = |pts: &[Point], which, mode| Frame::fit(pts, up, mode).map_err(|source| PipelineError::Input { which, source });
+        let fit = |pts: &[Point], which, mode| Frame::fit(pts, up, mode).map_err(|source| PipelineError::Input { which, error: source });
         let (fs, ft) = if self.options.normalize {
             let ft = fit(target, "target", ScaleMode::Height(MODEL_HEIGHT))?;
             let (es, et) = (extent(source, up.index()), extent(target, up.index()));

@@ -1,0 +1,214 @@
+//! Command-line definitions (clap derive); the contract is cli.md.
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+use tm_geom::rigid::Axis;
+
+use crate::device::DeviceKind;
+
+fn parse_axis(s: &str) -> Result<Axis, String> {
+    s.parse()
+}
+
+/// Shape registration in the time of transformers: deform one 3D shape onto another, match
+/// scans, fit a template, with a Perceiver-style network and surface attention.
+#[derive(Parser, Debug)]
+#[command(name = "transmatch", version, about, propagate_version = true)]
+pub struct Cli {
+    /// Cap on CPU threads (default: all cores).
+    #[arg(long, global = true, value_parser = clap::value_parser!(u16).range(1..))]
+    pub threads: Option<u16>,
+    /// Seed for every random choice.
+    #[arg(long, global = true, default_value_t = 0)]
+    pub seed: u64,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Options shared by the commands that run the network.
+#[derive(Args, Debug, Clone)]
+pub struct ModelArgs {
+    /// Checkpoint (our safetensors, or the authors' PyTorch names); default: the shipped model.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Feed coordinates to the network exactly as given (no centring, scaling or up-axis turn).
+    #[arg(long)]
+    pub no_normalize: bool,
+    /// Up axis of the inputs.
+    #[arg(long, default_value = "y", value_parser = parse_axis)]
+    pub up: Axis,
+    /// Latent refinement steps after the forward pass (method.md uses 100).
+    #[arg(long, default_value_t = 0)]
+    pub refine: usize,
+    /// Backend to run on.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceKind,
+    /// Plain attention instead of surface attention (for comparison).
+    #[arg(long)]
+    pub plain_attention: bool,
+    /// Largest number of source points decoded together; larger sources are split in random chunks.
+    #[arg(long, default_value_t = tm_pipeline::registrar::DEFAULT_CHUNK as u32, value_parser = clap::value_parser!(u32).range(16..))]
+    pub chunk: u32,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The subcommands of cli.md.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Read any supported shape and write it in OUT's format (.ply .obj .off .xyz .txt .csv .npy).
+    Convert {
+        /// Input shape.
+        input: PathBuf,
+        /// Output shape; its extension picks the format.
+        output: PathBuf,
+        /// Resample to this many points by farthest point sampling (drops faces).
+        #[arg(long)]
+        points: Option<usize>,
+        /// The input's up axis; when not y, the output is turned so that it becomes y.
+        #[arg(long, value_parser = parse_axis)]
+        up: Option<Axis>,
+        /// Write PLY as ascii instead of binary little endian.
+        #[arg(long)]
+        ascii: bool,
+    },
+    /// Deform SOURCE onto TARGET; OUT has SOURCE's points in SOURCE's order and SOURCE's faces.
+    Register {
+        /// Shape to move.
+        source: PathBuf,
+        /// Shape to reach.
+        target: PathBuf,
+        /// Output shape.
+        #[arg(short, long)]
+        output: PathBuf,
+        #[command(flatten)]
+        model: ModelArgs,
+    },
+    /// Correspondence A→B: row i of MAP.txt is the index in B matching point i of A.
+    Match {
+        /// First shape (every point gets an index).
+        a: PathBuf,
+        /// Second shape.
+        b: PathBuf,
+        /// Output map, one integer a line.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Register B onto A only (default: both ways, keep the better).
+        #[arg(long)]
+        one_way: bool,
+        #[command(flatten)]
+        model: ModelArgs,
+    },
+    /// Template registration: deform the template onto SCAN, keeping its faces, UVs and colours.
+    Fit {
+        /// The scan.
+        scan: PathBuf,
+        /// Output mesh.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Template mesh (default: the shipped body template).
+        #[arg(long)]
+        template: Option<PathBuf>,
+        #[command(flatten)]
+        model: ModelArgs,
+    },
+    /// Transfer per-vertex colours or UVs of SOURCE onto TARGET through the matching.
+    Transfer {
+        /// Shape carrying the attribute.
+        source: PathBuf,
+        /// Shape receiving it.
+        target: PathBuf,
+        /// Output (TARGET with the attribute).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Which attribute: colors or uv.
+        #[arg(long, default_value = "colors")]
+        attribute: String,
+        #[command(flatten)]
+        model: ModelArgs,
+    },
+    /// Decode SOURCE with latents interpolated between T1's and T2's; writes K shapes and a PNG strip.
+    Interpolate {
+        /// Shape to decode.
+        source: PathBuf,
+        /// First target.
+        t1: PathBuf,
+        /// Second target.
+        t2: PathBuf,
+        /// Number of shapes.
+        #[arg(long, default_value_t = 5)]
+        steps: usize,
+        /// Output directory.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Latent indices kept at T1's values (comma separated).
+        #[arg(long, value_delimiter = ',')]
+        keep: Vec<usize>,
+    },
+    /// Per-latent decoder cross-attention over SOURCE points, as coloured PLYs and a PNG sheet.
+    Attention {
+        /// Source shape.
+        source: PathBuf,
+        /// Target shape.
+        target: PathBuf,
+        /// Output directory.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Decoder layer: first, last or an index.
+        #[arg(long, default_value = "last")]
+        layer: String,
+    },
+    /// Pictures of point clouds and meshes, side by side.
+    Render {
+        /// Shapes to draw.
+        shapes: Vec<PathBuf>,
+        /// Output PNG.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// Run a method over a pair set in the authors' layout and write a report.
+    Eval {
+        /// Pair set directory.
+        #[arg(long)]
+        set: PathBuf,
+        /// Report directory.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// transmatch, cpd or nn.
+        #[arg(long, default_value = "transmatch")]
+        method: String,
+    },
+    /// Body-model assets and data generation.
+    Data {
+        /// fetch-assets or generate.
+        action: String,
+    },
+    /// Train the network from a TOML config.
+    Train {
+        /// Run configuration.
+        #[arg(long)]
+        config: PathBuf,
+    },
+    /// Register two shipped sample bodies with the shipped model and write pictures and metrics.
+    Demo {
+        /// Output directory.
+        #[arg(short, long, default_value = "demo-out")]
+        output: PathBuf,
+    },
+    /// Timings of the hot paths on this machine (median of several runs, seconds).
+    Bench {
+        /// Skip forward_200k and shorten repetitions.
+        #[arg(long)]
+        quick: bool,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Only these figures (names as printed).
+        #[arg(long, num_args = 1..)]
+        only: Vec<String>,
+        /// Backend for the network figures.
+        #[arg(long, value_enum, default_value = "cpu")]
+        device: DeviceKind,
+    },
+}

@@ -1,0 +1,181 @@
+//! `transmatch bench`: timings of the hot paths (cli.md names), median of several runs.
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::time::Instant;
+
+use tm_geom::area::{estimate_areas, AREA_RADIUS};
+use tm_geom::geodesic::Graph;
+use tm_geom::{fixtures, Mesh, Point};
+use tm_model::bridge::{log_areas_to_tensor, points_to_tensor};
+use tm_model::TransMatchConfig;
+
+use crate::device::{backend_name, select_device, DeviceKind};
+use crate::failure::CmdResult;
+
+/// Resets the kernel's peak-RSS counter of this process (Linux), so each figure gets its own.
+fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+/// Peak resident set size since the last reset, in bytes (Linux `VmHWM`).
+fn peak_rss() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse::<u64>().ok().map(|kb| kb * 1024)
+}
+
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// Median wall time of `reps` runs of `f` (after `prepare`, untimed).
+fn median<T>(reps: usize, mut prepare: impl FnMut() -> T, mut f: impl FnMut(T)) -> f64 {
+    let mut times: Vec<f64> = (0..reps.max(1))
+        .map(|_| {
+            let input = prepare();
+            let t = Instant::now();
+            f(input);
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
+
+/// A closed ~7 000-vertex torus mesh (100 × 70), a body-sized stand-in until bodies ship.
+fn torus_mesh(nu: usize, nv: usize) -> Mesh {
+    let (big, small) = (0.6f32, 0.2f32);
+    let mut points = Vec::with_capacity(nu * nv);
+    for i in 0..nu {
+        for j in 0..nv {
+            let (u, v) = (i as f32 / nu as f32 * std::f32::consts::TAU, j as f32 / nv as f32 * std::f32::consts::TAU);
+            points.push([(big + small * v.cos()) * u.cos(), small * v.sin(), (big + small * v.cos()) * u.sin()]);
+        }
+    }
+    let id = |i: usize, j: usize| ((i % nu) * nv + (j % nv)) as u32;
+    let mut faces = Vec::with_capacity(2 * nu * nv);
+    for i in 0..nu {
+        for j in 0..nv {
+            faces.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+            faces.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+        }
+    }
+    Mesh { points, faces, ..Default::default() }
+}
+
+/// A body-sized cloud: points on a 0.5 × 1.7 × 0.3 ellipsoid, in model units.
+fn body_like(n: usize, seed: u64) -> Vec<Point> {
+    fixtures::sphere(n, seed).into_iter().map(|p| [p[0] * 0.25, p[1] * 0.85, p[2] * 0.15]).collect()
+}
+
+pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, seed: u64) -> CmdResult {
+    let device = select_device(device_kind)?;
+    let wanted = |name: &str| only.is_empty() || only.iter().any(|o| o == name);
+    let reps = if quick { 3 } else { 5 };
+    let mut timings: BTreeMap<String, f64> = BTreeMap::new();
+    let mut rss: BTreeMap<String, u64> = BTreeMap::new();
+    let mut notes: BTreeMap<String, String> = BTreeMap::new();
+    let mut record = |name: &str, secs: f64, timings: &mut BTreeMap<String, f64>| {
+        timings.insert(name.to_string(), secs);
+        if let Some(r) = peak_rss() {
+            rss.insert(name.to_string(), r);
+        }
+        if !json {
+            eprintln!("{name:<16} {secs:>10.4} s");
+        }
+    };
+    let big = || fixtures::random_cube(200_000, seed);
+    if wanted("area_200k") {
+        let cloud = big();
+        reset_peak_rss();
+        let t = median(reps, || (), |_| drop(estimate_areas(&cloud, AREA_RADIUS)));
+        record("area_200k", t, &mut timings);
+        notes.insert("area_200k".into(), "uniform unit cube, r = 0.05 (≈ 26 neighbours each)".into());
+    }
+    if wanted("nn_200k") {
+        let (a, b) = (big(), fixtures::random_cube(200_000, seed + 1));
+        reset_peak_rss();
+        let t = median(reps, || (), |_| drop(tm_geom::spatial::nearest_map(&a, &b)));
+        record("nn_200k", t, &mut timings);
+        notes.insert("nn_200k".into(), "kd-tree build on B included".into());
+    }
+    if wanted("ply_read_1m") {
+        let dir = std::env::temp_dir().join(format!("transmatch-bench-{}", std::process::id()));
+        std::fs::create_dir_all(&dir)?;
+        let path = dir.join("cloud.ply");
+        let mesh = Mesh::from_points(fixtures::random_cube(1_000_000, seed));
+        tm_geom::io::write_shape(&path, &mesh)?;
+        reset_peak_rss();
+        let t = median(reps, || (), |_| drop(tm_geom::io::read_shape(&path).expect("bench file reads")));
+        record("ply_read_1m", t, &mut timings);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    if wanted("dijkstra_7k_1k") {
+        let mesh = torus_mesh(100, 70);
+        let graph = Graph::from_mesh(&mesh)?;
+        let sources: Vec<usize> = (0..1000).map(|i| i * 7).collect();
+        reset_peak_rss();
+        let t = median(reps, || (), |_| drop(graph.distances_from(&sources)));
+        record("dijkstra_7k_1k", t, &mut timings);
+        notes.insert("dijkstra_7k_1k".into(), "7 000-vertex torus mesh (stand-in for a body mesh), 1 000 sources".into());
+    }
+    let config = TransMatchConfig::paper();
+    device.seed(seed);
+    let model = config.init(&device);
+    let forward = |n: usize| {
+        let source = body_like(n, seed);
+        let target = body_like(n, seed + 1);
+        let (model, device) = (&model, &device);
+        move || {
+            let (sa, ta) = (estimate_areas(&source, AREA_RADIUS), estimate_areas(&target, AREA_RADIUS));
+            let out = model.register(points_to_tensor(&source, device), Some(log_areas_to_tensor(&sa, device)), points_to_tensor(&target, device), Some(log_areas_to_tensor(&ta, device)));
+            let _ = out.into_data();
+        }
+    };
+    for (name, n) in [("forward_1k", 1000usize), ("forward_7k", 6890)] {
+        if wanted(name) {
+            let f = forward(n);
+            f(); // warm-up
+            reset_peak_rss();
+            let t = median(if n > 5000 { 3 } else { reps }, || (), |_| f());
+            record(name, t, &mut timings);
+        }
+    }
+    notes.insert("forward".into(), "paper configuration, random weights, batch 1, areas included, exact surface attention (no chunking)".into());
+    if wanted("refine_1k") {
+        let source = body_like(1000, seed);
+        let target = body_like(1000, seed + 1);
+        let areas = estimate_areas(&source, AREA_RADIUS);
+        let ta = estimate_areas(&target, AREA_RADIUS);
+        let latents = model.encode(points_to_tensor(&target, &device), Some(log_areas_to_tensor(&ta, &device)));
+        let steps = if quick { 10 } else { 100 };
+        let options = tm_pipeline::RefineOptions { steps, seed, ..Default::default() };
+        reset_peak_rss();
+        let t = median(if quick { 1 } else { 3 }, || latents.clone(), |l| drop(tm_pipeline::refine_latents(&model, &source, Some(&areas), &target, l, &options, &mut |_, _| {})));
+        let t = t * 100.0 / steps as f64;
+        record("refine_1k", t, &mut timings);
+        notes.insert("refine_1k".into(), if quick { "10 steps timed, scaled to 100".into() } else { "100 steps".into() });
+    }
+    if !quick && wanted("forward_200k") {
+        let n = 200_000;
+        let source = body_like(n, seed);
+        let target = body_like(n, seed + 1);
+        let registrar = tm_pipeline::Registrar::new(model.clone(), device.clone(), tm_pipeline::RegistrarOptions { normalize: false, seed, ..Default::default() });
+        reset_peak_rss();
+        let t = median(1, || (), |_| drop(registrar.register(&source, &target).expect("bench clouds are valid")));
+        record("forward_200k", t, &mut timings);
+        notes.insert("forward_200k".into(), format!("chunked: random source chunks of at most {} points share the latents (method.md); areas, encoder and Chamfer included", tm_pipeline::registrar::DEFAULT_CHUNK));
+    }
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let threads = rayon::current_num_threads();
+    if json {
+        let j = serde_json::json!({"cores": cores, "threads": threads, "backend": backend_name(device_kind), "machine": cpu_model(), "timings": timings, "peak_rss_bytes": rss, "notes": notes});
+        writeln!(std::io::stdout(), "{j}")?;
+    } else {
+        eprintln!("{} cores, {threads} threads, backend {}, {}", cores, backend_name(device_kind), cpu_model());
+    }
+    Ok(())
+}

@@ -1,0 +1,51 @@
+//! Finding and loading the network for the commands that run it.
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use burn::prelude::Device;
+use tm_pipeline::{RefineOptions, Registrar, RegistrarOptions};
+
+use crate::cli::ModelArgs;
+use crate::device::select_device;
+
+/// Environment variable naming the default checkpoint.
+pub const MODEL_ENV: &str = "TRANSMATCH_MODEL";
+
+/// Where the shipped model lives: `$TRANSMATCH_MODEL`, `models/default.safetensors` in the
+/// working directory, or in the repository the binary was built from.
+pub fn default_model_path() -> PathBuf {
+    if let Ok(p) = std::env::var(MODEL_ENV) {
+        return p.into();
+    }
+    let local = PathBuf::from("models/default.safetensors");
+    if local.is_file() {
+        return local;
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/default.safetensors")
+}
+
+/// Loads the checkpoint named by `--model` (or the default) onto the chosen device.
+pub fn load(args: &ModelArgs) -> anyhow::Result<(tm_model::TransMatch, Device)> {
+    let device = select_device(args.device)?;
+    let path = args.model.clone().unwrap_or_else(default_model_path);
+    if args.model.is_none() && !path.is_file() {
+        anyhow::bail!("no shipped model found at {} (set {MODEL_ENV} or pass --model PATH)", path.display());
+    }
+    let (model, _config) = tm_model::load_checkpoint(Path::new(&path), None, &device).with_context(|| format!("loading model {}", path.display()))?;
+    Ok((model, device))
+}
+
+/// A registrar configured from the command line.
+pub fn registrar(args: &ModelArgs, seed: u64) -> anyhow::Result<Registrar> {
+    let (model, device) = load(args)?;
+    let refine = (args.refine > 0).then(|| RefineOptions { steps: args.refine, seed, ..RefineOptions::default() });
+    let options = RegistrarOptions {
+        normalize: !args.no_normalize,
+        up: args.up,
+        refine,
+        chunk: args.chunk as usize,
+        surface_attention: !args.plain_attention,
+        seed,
+    };
+    Ok(Registrar::new(model, device, options))
+}

@@ -1,0 +1,24 @@
+//! Exit-code classes of cli.md: 1 for usage or input errors, 2 for internal errors.
+
+/// A failed command: whose fault it was decides the exit code.
+#[derive(Debug)]
+pub enum Failure {
+    /// Bad usage or bad input (exit 1).
+    Input(anyhow::Error),
+    /// Our fault or not built yet (exit 2).
+    Internal(anyhow::Error),
+}
+
+impl<E: Into<anyhow::Error>> From<E> for Failure {
+    fn from(e: E) -> Self {
+        Failure::Input(e.into())
+    }
+}
+
+/// Result of a subcommand.
+pub type CmdResult = Result<(), Failure>;
+
+/// A subcommand whose work belongs to a later issue.
+pub fn not_available(name: &str, issue: u32) -> CmdResult {
+    Err(Failure::Internal(anyhow::anyhow!("`transmatch {name}` is not available yet (issue #{issue})")))
+}

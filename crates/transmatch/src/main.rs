@@ -1,0 +1,43 @@
+//! `transmatch`: shape registration in the time of transformers, from the command line.
+//! The contract of every subcommand is `shared/docs/cli.md`.
+use std::process::ExitCode;
+
+use clap::Parser;
+
+mod cli;
+mod commands;
+mod device;
+mod failure;
+
+use failure::Failure;
+
+fn main() -> ExitCode {
+    let cli = match cli::Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let code = if e.use_stderr() { 1 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    if let Some(n) = cli.threads {
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n as usize).build_global() {
+            eprintln!("error: cannot set {n} threads: {e}");
+            return ExitCode::from(2);
+        }
+    }
+    match commands::run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(e)) => report(&e, 1),
+        Err(Failure::Internal(e)) => report(&e, 2),
+    }
+}
+
+fn report(e: &anyhow::Error, code: u8) -> ExitCode {
+    // A closed stdout (`| head`) is not a failure.
+    if e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)) {
+        return ExitCode::SUCCESS;
+    }
+    eprintln!("error: {e:#}");
+    ExitCode::from(code)
+}
