@@ -107,3 +107,61 @@ fn golden_refinement() {
     let d = max_abs_diff(&flat(&tensor_to_points(registered, 0)), r.get("refined_registered"));
     assert!(d <= 1e-3, "refined_registered: max abs diff {d}");
 }
+
+/// Replaces every parameter by its gradient, so burn-store names the gradients for us.
+struct GradsAsParams<'a>(&'a burn::optim::GradientsParams);
+
+impl burn::module::ModuleMapper for GradsAsParams<'_> {
+    fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
+        let grad = self.0.get::<D>(param.id).unwrap_or_else(|| panic!("parameter {:?} got no gradient", param.id));
+        burn::module::Param::initialized(param.id, grad)
+    }
+}
+
+#[test]
+fn golden_training_gradients() {
+    use burn::module::Module;
+    use burn_store::{ModuleSnapshot, SafetensorsStore};
+    let r = Golden::load("reference.safetensors");
+    let g = Golden::load("gradients.safetensors");
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(golden_dir().join("meta.json")).unwrap()).unwrap();
+    let device = Device::flex().autodiff();
+    let (model, _) = tm_model::load_checkpoint(&golden_dir().join("weights_authors_naming.safetensors"), None, &device).unwrap();
+    let (targets, sources) = (r.get("train_targets").to_vec(), r.get("train_sources").to_vec());
+    let shape = [2usize, 1000, 3];
+    let clouds = |flat: &[f32]| -> Vec<Vec<[f32; 3]>> { flat.chunks_exact(3000).map(|c| c.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect()).collect() };
+    let (t_clouds, s_clouds) = (clouds(&targets), clouds(&sources));
+    let areas = |cs: &[Vec<[f32; 3]>]| -> Vec<Vec<f32>> { cs.iter().map(|c| estimate_areas(c, AREA_RADIUS)).collect() };
+    let (ta, sa) = (areas(&t_clouds), areas(&s_clouds));
+    let ta_refs: Vec<&[f32]> = ta.iter().map(Vec::as_slice).collect();
+    let sa_refs: Vec<&[f32]> = sa.iter().map(Vec::as_slice).collect();
+    let target = Tensor::<3>::from_data(TensorData::new(targets, shape), &device);
+    let source = Tensor::<3>::from_data(TensorData::new(sources, shape), &device);
+    let out = model.register(source, Some(tm_model::bridge::batch_log_areas(&sa_refs, &device)), target.clone(), Some(tm_model::bridge::batch_log_areas(&ta_refs, &device)));
+    let loss = (out - target).powi_scalar(2).sum();
+    let loss_value = loss.clone().into_scalar::<f32>();
+    let expected_loss = meta["train_loss"].as_f64().unwrap() as f32;
+    assert!((loss_value - expected_loss).abs() <= 1e-4 * expected_loss, "loss {loss_value} vs {expected_loss}");
+    let grads = burn::optim::GradientsParams::from_grads(loss.backward(), &model);
+    let grad_model = model.clone().map(&mut GradsAsParams(&grads));
+    let mut store = SafetensorsStore::from_bytes(None);
+    grad_model.save_into(&mut store).unwrap();
+    let bytes = store.get_bytes().unwrap();
+    let ours = SafeTensors::deserialize(&bytes).unwrap();
+    let mut checked = 0;
+    for (name, (shape, reference)) in &g.tensors {
+        let authors = name.strip_prefix("grad.").expect("grad. prefix");
+        let (our_name, transpose) = tm_model::checkpoint::authors_to_ours(authors);
+        let view = ours.tensor(&our_name).unwrap_or_else(|_| panic!("no gradient for {our_name}"));
+        let mut value: Vec<f32> = view.data().chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
+        if transpose && shape.len() == 2 {
+            let (rows, cols) = (shape[0], shape[1]);
+            value = (0..rows * cols).map(|k| value[(k % cols) * rows + k / cols]).collect();
+        }
+        let diff = value.iter().zip(reference).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>().sqrt();
+        let norm = reference.iter().map(|b| (*b as f64).powi(2)).sum::<f64>().sqrt();
+        assert!(diff <= 1e-3 * norm + 1e-5, "{authors}: |ours - ref| = {diff:.3e}, |ref| = {norm:.3e}");
+        checked += 1;
+    }
+    assert_eq!(checked, ours.names().len(), "every parameter's gradient compared");
+}
