@@ -5,6 +5,9 @@ use tm_geom::fixtures;
 use tm_model::bridge::{log_areas_to_tensor, points_to_tensor, tensor_to_points};
 use tm_model::{load_checkpoint, save_checkpoint, TransMatchConfig};
 
+/// Burn's autodiff graph is shared per device: tests that run the network take turns.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn toy() -> TransMatchConfig {
     TransMatchConfig::new().with_n_latents(4).with_d_model(16).with_n_encoder_layers(1).with_n_decoder_layers(1).with_n_heads(2).with_d_ff(32).with_max_seq_len(8)
 }
@@ -37,6 +40,7 @@ fn flat(t: Tensor<3>) -> Vec<f32> {
 
 #[test]
 fn shapes_and_permutation_equivariance() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let device = Device::flex();
     device.seed(1);
     let model = sensitive(&toy(), &device);
@@ -62,6 +66,7 @@ fn shapes_and_permutation_equivariance() {
 
 #[test]
 fn uniform_areas_equal_plain_attention_and_areas_matter() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let device = Device::flex();
     device.seed(2);
     let model = sensitive(&toy(), &device);
@@ -78,6 +83,7 @@ fn uniform_areas_equal_plain_attention_and_areas_matter() {
 
 #[test]
 fn same_seed_same_model() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let device = Device::flex();
     let (s, t) = (cloud(16, 5), cloud(16, 6));
     let run = || {
@@ -90,6 +96,7 @@ fn same_seed_same_model() {
 
 #[test]
 fn backward_reaches_every_parameter() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let device = Device::flex().autodiff();
     device.seed(8);
     let model = toy().init(&device);
@@ -112,6 +119,7 @@ fn backward_reaches_every_parameter() {
 
 #[test]
 fn checkpoint_round_trip_is_bit_identical_and_mismatch_is_named() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let device = Device::flex();
     device.seed(4);
     let config = toy();
@@ -134,6 +142,7 @@ fn checkpoint_round_trip_is_bit_identical_and_mismatch_is_named() {
 
 #[test]
 fn authors_names_map_to_ours() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     use tm_model::checkpoint::authors_to_ours;
     assert_eq!(authors_to_ours("encoder.encoder_layer.3.embedder.4.weight"), ("encoder.encoder_layer.3.embedder.layers.2.weight".into(), true));
     assert_eq!(authors_to_ours("out.8.bias"), ("out.layers.4.bias".into(), false));

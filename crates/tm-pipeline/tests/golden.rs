@@ -3,6 +3,9 @@
 use std::collections::HashMap;
 use std::path::PathBuf;
 
+/// Burn's autodiff graph is shared per device: tests that run the network take turns.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 use burn::prelude::*;
 use safetensors::SafeTensors;
 use tm_geom::area::{estimate_areas, AREA_RADIUS};
@@ -61,6 +64,7 @@ fn model() -> (tm_model::TransMatch, Device) {
 
 #[test]
 fn golden_areas_latents_and_registration() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = Golden::load("reference.safetensors");
     let (model, device) = model();
     for (suffix, with_plain) in [("", true), ("_b", false)] {
@@ -88,6 +92,7 @@ fn golden_areas_latents_and_registration() {
 
 #[test]
 fn golden_refinement() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = Golden::load("reference.safetensors");
     let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(golden_dir().join("meta.json")).unwrap()).unwrap();
     let expected_losses: Vec<f32> = meta["refine"]["chamfer_losses_before_each_step"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
@@ -120,6 +125,7 @@ impl burn::module::ModuleMapper for GradsAsParams<'_> {
 
 #[test]
 fn golden_training_gradients() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     use burn::module::Module;
     use burn_store::{ModuleSnapshot, SafetensorsStore};
     let r = Golden::load("reference.safetensors");
