@@ -58,6 +58,16 @@ impl Frame {
     /// # Errors
     /// Empty or non-finite input, or zero extent along the up axis with `ScaleMode::Height`.
     pub fn fit(points: &[Point], up: Axis, mode: ScaleMode) -> Result<Frame, GeomError> {
+        Frame::fit_with_areas(points, up, mode).map(|(frame, _)| frame)
+    }
+
+    /// [`Frame::fit`], also returning the area estimate it used, `[n_points]`: the areas of the
+    /// points in the model frame (a rigid motion does not change them), so callers need not
+    /// estimate them again.
+    ///
+    /// # Errors
+    /// As [`Frame::fit`].
+    pub fn fit_with_areas(points: &[Point], up: Axis, mode: ScaleMode) -> Result<(Frame, Vec<f32>), GeomError> {
         if points.is_empty() {
             return Err(GeomError::TooFewPoints { needed: 1, got: 0 });
         }
@@ -79,12 +89,7 @@ impl Frame {
         let scaled: Vec<Point> = points.iter().map(|p| p.map(|c| c * scale)).collect();
         let areas = estimate_areas(&scaled, AREA_RADIUS);
         let center = weighted_centroid(points, &areas);
-        Ok(Frame { center, scale, rotation })
-    }
-
-    /// The same frame with another centre (pairs share a scale but each shape keeps its centre).
-    pub fn with_center(self, center: Point) -> Frame {
-        Frame { center, ..self }
+        Ok((Frame { center, scale, rotation }, areas))
     }
 
     /// `s · R (p − c)` for every point.

@@ -172,11 +172,14 @@ pub fn load_checkpoint(path: &Path, config: Option<TransMatchConfig>, device: &D
 pub fn load_checkpoint_bytes(raw: Vec<u8>, path: &Path, config: Option<TransMatchConfig>, device: &Device) -> Result<(TransMatch, TransMatchConfig), CheckpointError> {
     let (raw_shapes, metadata) = shapes_of(&raw, path)?;
     let names: Vec<&str> = raw_shapes.keys().map(String::as_str).collect();
-    let bytes = match detect_naming(&names) {
-        Naming::Authors => convert_authors(&raw, path)?,
-        Naming::Ours => raw,
+    let (bytes, shapes) = match detect_naming(&names) {
+        Naming::Authors => {
+            let converted = convert_authors(&raw, path)?;
+            let (shapes, _) = shapes_of(&converted, path)?;
+            (converted, shapes)
+        }
+        Naming::Ours => (raw, raw_shapes),
     };
-    let (shapes, _) = shapes_of(&bytes, path)?;
     let config = match config {
         Some(c) => c,
         None => {

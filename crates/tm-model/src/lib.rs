@@ -15,6 +15,7 @@ pub mod checkpoint;
 pub mod config;
 mod decoder;
 mod encoder;
+mod layer;
 pub mod transmatch;
 
 pub use attention::surface_attention;

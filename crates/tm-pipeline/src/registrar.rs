@@ -142,23 +142,19 @@ impl Registrar {
     /// [`UNIT_MISMATCH_RATIO`]; each keeps its own area-weighted centre.
     fn prepare_pair(&self, source: &[Point], target: &[Point]) -> Result<(Prepared, Prepared), PipelineError> {
         let up = self.options.up;
-        let fit = |pts: &[Point], which, mode| Frame::fit(pts, up, mode).map_err(|source| PipelineError::Input { which, error: source });
-        let (fs, ft) = if self.options.normalize {
-            let ft = fit(target, "target", ScaleMode::Height(MODEL_HEIGHT))?;
-            let (es, et) = (extent(source, up.index()), extent(target, up.index()));
-            let ratio = if es > 0.0 && et > 0.0 { (es / et).max(et / es) } else { f32::INFINITY };
-            let mode = if ratio > UNIT_MISMATCH_RATIO { ScaleMode::Height(MODEL_HEIGHT) } else { ScaleMode::Fixed(ft.scale) };
-            (fit(source, "source", mode)?, ft)
-        } else {
+        let fit = |pts: &[Point], which, mode| Frame::fit_with_areas(pts, up, mode).map_err(|source| PipelineError::Input { which, error: source });
+        let prep = |pts: &[Point], (frame, areas): (Frame, Vec<f32>)| Prepared { points: frame.to_model(pts), areas, frame };
+        if !self.options.normalize {
             let identity = Frame { center: [0.0; 3], scale: 1.0, rotation: tm_geom::frame::up_rotation(Axis::Y) };
-            (identity, identity)
-        };
-        let prep = |pts: &[Point], frame: Frame| {
-            let points = frame.to_model(pts);
-            let areas = estimate_areas(&points, AREA_RADIUS);
-            Prepared { points, areas, frame }
-        };
-        Ok((prep(source, fs), prep(target, ft)))
+            let raw = |pts: &[Point]| Prepared { points: pts.to_vec(), areas: estimate_areas(pts, AREA_RADIUS), frame: identity };
+            return Ok((raw(source), raw(target)));
+        }
+        let target_fit = fit(target, "target", ScaleMode::Height(MODEL_HEIGHT))?;
+        let (es, et) = (extent(source, up.index()), extent(target, up.index()));
+        let ratio = if es > 0.0 && et > 0.0 { (es / et).max(et / es) } else { f32::INFINITY };
+        let mode = if ratio > UNIT_MISMATCH_RATIO { ScaleMode::Height(MODEL_HEIGHT) } else { ScaleMode::Fixed(target_fit.0.scale) };
+        let source_fit = fit(source, "source", mode)?;
+        Ok((prep(source, source_fit), prep(target, target_fit)))
     }
 
     fn log_areas(&self, areas: &[f32]) -> Option<Tensor<2>> {
