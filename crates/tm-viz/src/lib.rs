@@ -1,4 +1,15 @@
-//! PNG pictures of point clouds and meshes, correspondence colours, error heat maps.
+//! PNG pictures of point clouds and meshes without a GPU or a window: z-buffered triangles or
+//! splats with simple shading, front/side/back cameras, titled panels laid out in sheets,
+//! correspondence colours and error heat maps, and cumulative error curves.
 //!
-//! Not built yet: issue #7. Plain arrays in, pixels out; never sees a tensor.
+//! Plain arrays in, pixels out; never sees a tensor.
 #![warn(missing_docs)]
+
+pub mod colors;
+pub mod curve;
+pub mod render;
+pub mod sheet;
+
+pub use colors::{correspondence_colors, error_colors};
+pub use render::{render, Camera, View};
+pub use sheet::{Panel, Sheet};

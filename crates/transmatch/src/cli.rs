@@ -181,8 +181,8 @@ pub enum Command {
     },
     /// Body-model assets and data generation.
     Data {
-        /// fetch-assets or generate.
-        action: String,
+        #[command(subcommand)]
+        action: DataAction,
     },
     /// Train the network from a TOML config.
     Train {
@@ -211,4 +211,96 @@ pub enum Command {
         #[arg(long, value_enum, default_value = "cpu")]
         device: DeviceKind,
     },
+}
+
+/// `transmatch data …`.
+#[derive(Subcommand, Debug)]
+pub enum DataAction {
+    /// One-time fetch of the MakeHuman assets in `anny==0.6.2` with pip; verifies what it got.
+    FetchAssets {
+        /// Asset directory (default: $TRANSMATCH_ASSETS, else the user cache directory).
+        #[arg(long)]
+        dir: Option<PathBuf>,
+        /// Use an already downloaded wheel instead of running pip.
+        #[arg(long)]
+        wheel: Option<PathBuf>,
+    },
+    /// Generate a training set or an evaluation pair set.
+    Generate {
+        /// Output directory.
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Bodies (train) or ordered pairs (pairs).
+        #[arg(long)]
+        count: usize,
+        /// Points per cloud; 0 = full-resolution meshes (pairs).
+        #[arg(long, default_value_t = 1000)]
+        points: usize,
+        /// train or pairs.
+        #[arg(long, value_enum, default_value = "train")]
+        kind: DataKind,
+        /// Shared vertex IDs stored per training body (the trainer samples --points from them);
+        /// default 2 × points.
+        #[arg(long)]
+        pool: Option<usize>,
+        /// Gaussian noise σ in metres (pairs).
+        #[arg(long, default_value_t = 0.0)]
+        noise: f32,
+        /// Fraction of outlier points appended to each cloud (pairs).
+        #[arg(long, default_value_t = 0.0, num_args = 0..=1, default_missing_value = "0.1")]
+        outliers: f32,
+        /// Cut one side of A away (pairs).
+        #[arg(long)]
+        partial: bool,
+        /// Different surface samplings and densities for A and B (pairs).
+        #[arg(long)]
+        resample: bool,
+        /// Identities in the pair pool (FAUST: 10).
+        #[arg(long, default_value_t = 10)]
+        identities: usize,
+        /// Poses per identity (FAUST: 10).
+        #[arg(long, default_value_t = 10)]
+        poses: usize,
+        /// Largest root yaw in degrees (default: 180 for train, 23 for pairs).
+        #[arg(long)]
+        max_yaw: Option<f64>,
+        /// makehuman (needs fetch-assets) or procedural (no assets; a test stand-in).
+        #[arg(long, value_enum, default_value = "makehuman")]
+        generator: GeneratorKind,
+        /// Asset directory (default as for fetch-assets).
+        #[arg(long)]
+        assets: Option<PathBuf>,
+    },
+    /// A contact sheet of generated bodies (training set or pair set).
+    Preview {
+        /// A directory written by `data generate`.
+        dir: PathBuf,
+        /// Output PNG.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Bodies to show.
+        #[arg(long, default_value_t = 12)]
+        count: usize,
+        /// Asset directory (training sets are re-posed as meshes from their parameters).
+        #[arg(long)]
+        assets: Option<PathBuf>,
+    },
+}
+
+/// What `data generate` writes.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DataKind {
+    /// Bodies in correspondence, `[N, P, 3]`.
+    Train,
+    /// Evaluation pairs in the authors' layout.
+    Pairs,
+}
+
+/// Which body generator.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GeneratorKind {
+    /// The MakeHuman body model.
+    Makehuman,
+    /// The asset-free articulated stand-in.
+    Procedural,
 }

@@ -4,6 +4,7 @@ use crate::failure::{not_available, CmdResult};
 
 mod bench;
 mod convert;
+mod data;
 mod model;
 mod register;
 
@@ -21,7 +22,7 @@ pub fn run(cli: Cli) -> CmdResult {
         Command::Attention { .. } => not_available("attention", 6),
         Command::Render { .. } => not_available("render", 7),
         Command::Eval { .. } => not_available("eval", 7),
-        Command::Data { .. } => not_available("data", 4),
+        Command::Data { action } => data::run(action, seed),
         Command::Train { .. } => not_available("train", 5),
         Command::Demo { .. } => not_available("demo", 9),
     }
