@@ -1,6 +1,10 @@
-//! Metrics of method.md's evaluation protocol. The `eval` command, baselines and reports are
-//! issue #7; the per-pair metrics are here already so that `match` and `eval` share them.
+//! Metrics of method.md's evaluation protocol, pair sets in the authors' layout with cached
+//! geodesics, and the classical baselines (nearest neighbour, non-rigid CPD).
 #![warn(missing_docs)]
+
+pub mod baselines;
+pub mod cpd;
+pub mod pairs;
 
 use tm_geom::geodesic::Graph;
 use tm_geom::{GeomError, Mesh, Point};

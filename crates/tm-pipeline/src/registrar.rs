@@ -89,6 +89,8 @@ pub struct MatchResult {
     pub chamfer: f32,
     /// Which registration was used: `true` when B was registered onto A.
     pub used_b_onto_a: bool,
+    /// A registered onto B, in B's coordinates (bidirectional matching only).
+    pub a_on_b: Option<Vec<Point>>,
 }
 
 /// One shape prepared for the network: model-frame points and areas.
@@ -237,16 +239,17 @@ impl Registrar {
         let chamfer_ba = chamfer_distance(&b_on_a, &ta.points);
         let from_b_onto_a = || PointIndex::new(&b_on_a).nearest_map(&ta.points);
         if one_way {
-            return Ok(MatchResult { a_to_b: from_b_onto_a(), chamfer: chamfer_ba / ta.frame.scale, used_b_onto_a: true });
+            return Ok(MatchResult { a_to_b: from_b_onto_a(), chamfer: chamfer_ba / ta.frame.scale, used_b_onto_a: true, a_on_b: None });
         }
         let (sa, tb) = self.prepare_pair(a, b)?;
         let (a_on_b, _) = self.register_prepared(&sa, &tb, &mut |_, _| {});
         let chamfer_ab = chamfer_distance(&a_on_b, &tb.points);
+        let a_on_b_user = Some(tb.frame.from_model(&a_on_b));
         Ok(if chamfer_ba <= chamfer_ab {
-            MatchResult { a_to_b: from_b_onto_a(), chamfer: chamfer_ba / ta.frame.scale, used_b_onto_a: true }
+            MatchResult { a_to_b: from_b_onto_a(), chamfer: chamfer_ba / ta.frame.scale, used_b_onto_a: true, a_on_b: a_on_b_user }
         } else {
             // Registered A lies on B: each A point takes its nearest B point (S→T).
-            MatchResult { a_to_b: PointIndex::new(&tb.points).nearest_map(&a_on_b), chamfer: chamfer_ab / tb.frame.scale, used_b_onto_a: false }
+            MatchResult { a_to_b: PointIndex::new(&tb.points).nearest_map(&a_on_b), chamfer: chamfer_ab / tb.frame.scale, used_b_onto_a: false, a_on_b: a_on_b_user }
         })
     }
 }

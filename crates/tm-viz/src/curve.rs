@@ -89,3 +89,58 @@ mod tests {
         assert!(img.pixels().any(|p| p.0 == [31, 119, 180]));
     }
 }
+
+/// Line plot of `(x, y)` series: `left` series on a log-scaled left axis (losses), `right`
+/// series on a linear right axis (validation errors), 640×440 pixels.
+pub fn plot_lines(left: &[(String, Vec<(f32, f32)>)], right: &[(String, Vec<(f32, f32)>)], title: &str) -> RgbImage {
+    let (w, h) = (640u32, 440u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    let (ml, mb, mt, mr) = (56u32, 40u32, 30u32, 56u32);
+    let all = left.iter().chain(right).flat_map(|s| s.1.iter().map(|p| p.0));
+    let x_max = all.fold(1.0f32, f32::max);
+    let ly: Vec<f32> = left.iter().flat_map(|s| s.1.iter().map(|p| p.1)).filter(|v| v.is_finite() && *v > 0.0).collect();
+    let (l_lo, l_hi) = (ly.iter().copied().fold(f32::INFINITY, f32::min).log10().floor(), ly.iter().copied().fold(f32::NEG_INFINITY, f32::max).log10().ceil());
+    let (l_lo, l_hi) = if l_lo.is_finite() && l_hi > l_lo { (l_lo, l_hi) } else { (0.0, 1.0) };
+    let ry: Vec<f32> = right.iter().flat_map(|s| s.1.iter().map(|p| p.1)).filter(|v| v.is_finite()).collect();
+    let r_hi = ry.iter().copied().fold(0.0f32, f32::max).max(1e-6) * 1.1;
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let area = root.margin(mt, mb, ml, mr);
+        let (pw, ph) = area.dim_in_pixel();
+        let px = |x: f32| (x / x_max * pw as f32) as i32;
+        let _ = area.draw(&Rectangle::new([(0, 0), (pw as i32 - 1, ph as i32 - 1)], BLACK));
+        for (k, (_, s)) in left.iter().enumerate() {
+            let pts: Vec<(i32, i32)> = s.iter().filter(|p| p.1 > 0.0 && p.1.is_finite()).map(|&(x, y)| (px(x), ((1.0 - (y.log10() - l_lo) / (l_hi - l_lo)) * ph as f32) as i32)).collect();
+            let _ = area.draw(&PathElement::new(pts, PALETTE[k % PALETTE.len()].stroke_width(1)));
+        }
+        for (k, (_, s)) in right.iter().enumerate() {
+            let c = PALETTE[(k + left.len()) % PALETTE.len()];
+            let pts: Vec<(i32, i32)> = s.iter().map(|&(x, y)| (px(x), ((1.0 - y / r_hi) * ph as f32) as i32)).collect();
+            let _ = area.draw(&PathElement::new(pts.clone(), c.stroke_width(2)));
+            for p in pts {
+                let _ = area.draw(&Circle::new(p, 3, c.filled()));
+            }
+        }
+        let _ = root.present();
+    }
+    let mut img = RgbImage::from_raw(w, h, buf).expect("buffer size");
+    draw_text(&mut img, title, ml, 8, 1, [0, 0, 0]);
+    draw_text(&mut img, &format!("1e{l_lo}"), 4, h - mb - 4, 1, [0, 0, 0]);
+    draw_text(&mut img, &format!("1e{l_hi}"), 4, mt, 1, [0, 0, 0]);
+    if !right.is_empty() {
+        draw_text(&mut img, &format!("{r_hi:.3}"), w - mr + 4, mt, 1, [0, 0, 0]);
+        draw_text(&mut img, "0", w - mr + 4, h - mb - 4, 1, [0, 0, 0]);
+    }
+    draw_text(&mut img, &format!("step (max {x_max:.0})"), w / 2 - 60, h - 16, 1, [0, 0, 0]);
+    for (k, (label, _)) in left.iter().chain(right).enumerate() {
+        let c = PALETTE[k % PALETTE.len()];
+        let y = mt + 8 + 14 * k as u32;
+        for dx in 0..18 {
+            for dy in 0..3 {
+                img.put_pixel(w - 250 + dx, y + 3 + dy, image::Rgb([c.0, c.1, c.2]));
+            }
+        }
+        draw_text(&mut img, label, w - 226, y, 1, [0, 0, 0]);
+    }
+    img
+}

@@ -178,18 +178,33 @@ pub enum Command {
         /// transmatch, cpd or nn.
         #[arg(long, default_value = "transmatch")]
         method: String,
+        /// Evaluate only the first N pairs.
+        #[arg(long)]
+        limit: Option<usize>,
+        /// Pairs rendered as pictures.
+        #[arg(long, default_value_t = 5)]
+        renders: usize,
+        #[command(flatten)]
+        model: ModelArgs,
+    },
+    /// Several eval reports in one table, their cumulative curves on one plot.
+    Compare {
+        /// Report directories written by `eval`.
+        reports: Vec<PathBuf>,
+        /// Output directory (compare.md, curves.png).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Print the aggregates as JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Body-model assets and data generation.
     Data {
         #[command(subcommand)]
         action: DataAction,
     },
-    /// Train the network from a TOML config.
-    Train {
-        /// Run configuration.
-        #[arg(long)]
-        config: PathBuf,
-    },
+    /// Train the network from a TOML config (flags override its keys).
+    Train(TrainArgs),
     /// Register two shipped sample bodies with the shipped model and write pictures and metrics.
     Demo {
         /// Output directory.
@@ -303,4 +318,78 @@ pub enum GeneratorKind {
     Makehuman,
     /// The asset-free articulated stand-in.
     Procedural,
+}
+
+/// `transmatch train`: every config key can be given as a flag.
+#[derive(Args, Debug, Clone)]
+pub struct TrainArgs {
+    /// Run configuration (TOML); without it, the defaults plus the flags.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Continue the run in run_dir from its latest checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop (with a checkpoint) after this step; for interrupted-run tests.
+    #[arg(long, hide = true)]
+    pub stop_after: Option<usize>,
+    /// Backend.
+    #[arg(long, value_enum)]
+    pub device: Option<DeviceKind>,
+    /// Training data directory.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Run directory.
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Optimiser steps.
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Shapes per batch (half targets, half sources).
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// Points per training cloud.
+    #[arg(long)]
+    pub points: Option<usize>,
+    /// Learning rate.
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// supervised, chamfer or mixed.
+    #[arg(long)]
+    pub loss: Option<String>,
+    /// Latent probes.
+    #[arg(long)]
+    pub latents: Option<usize>,
+    /// Width.
+    #[arg(long)]
+    pub width: Option<usize>,
+    /// Encoder and decoder layers.
+    #[arg(long)]
+    pub layers: Option<usize>,
+    /// Heads.
+    #[arg(long)]
+    pub heads: Option<usize>,
+    /// Feed-forward width.
+    #[arg(long)]
+    pub ff: Option<usize>,
+    /// Validate every N steps.
+    #[arg(long)]
+    pub validate_every: Option<usize>,
+    /// Validation pair set.
+    #[arg(long)]
+    pub validation_set: Option<PathBuf>,
+    /// Warm-up steps.
+    #[arg(long)]
+    pub warmup: Option<usize>,
+    /// constant or cosine.
+    #[arg(long)]
+    pub schedule: Option<String>,
+    /// Gradient-norm clip.
+    #[arg(long)]
+    pub clip: Option<f32>,
+    /// Minutes between checkpoints.
+    #[arg(long)]
+    pub checkpoint_minutes: Option<f64>,
+    /// Initial weights.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
 }

@@ -38,3 +38,12 @@ pub fn backend_name(kind: DeviceKind) -> &'static str {
         DeviceKind::Wgpu => "wgpu",
     }
 }
+
+/// The `--device` spelling of a backend.
+pub fn backend_label(kind: DeviceKind) -> &'static str {
+    match kind {
+        DeviceKind::Cpu => "cpu",
+        DeviceKind::Cuda => "cuda",
+        DeviceKind::Wgpu => "wgpu",
+    }
+}

@@ -5,8 +5,11 @@ use crate::failure::{not_available, CmdResult};
 mod bench;
 mod convert;
 mod data;
+mod eval;
+mod pictures;
 mod model;
 mod register;
+mod train;
 
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> CmdResult {
@@ -21,9 +24,10 @@ pub fn run(cli: Cli) -> CmdResult {
         Command::Interpolate { .. } => not_available("interpolate", 6),
         Command::Attention { .. } => not_available("attention", 6),
         Command::Render { .. } => not_available("render", 7),
-        Command::Eval { .. } => not_available("eval", 7),
+        Command::Eval { set, output, method, limit, renders, model } => eval::run(eval::EvalArgs { set: &set, output: &output, method: &method, model: &model, limit, renders, seed }),
+        Command::Compare { reports, output, json } => eval::compare(&reports, &output, json),
         Command::Data { action } => data::run(action, seed),
-        Command::Train { .. } => not_available("train", 5),
+        Command::Train(args) => train::run(args, seed),
         Command::Demo { .. } => not_available("demo", 9),
     }
 }

@@ -1,0 +1,77 @@
+//! Pair sets from the procedural stand-in (no assets): layout, ground truth, variants.
+use tm_data::dataset::{generate_pairs, generate_train, PairOptions, TrainOptions};
+use tm_data::procedural::ProceduralBody;
+
+fn read_gt(path: &std::path::Path) -> Vec<i64> {
+    std::fs::read_to_string(path).unwrap().lines().map(|l| l.parse().unwrap()).collect()
+}
+
+#[test]
+fn full_resolution_pairs_have_a_permutation_as_ground_truth() {
+    let gen = ProceduralBody::new();
+    let dir = tempfile::tempdir().unwrap();
+    let opts = PairOptions { count: 3, identities: 2, poses: 2, seed: 1, ..Default::default() };
+    assert_eq!(generate_pairs(&gen, dir.path(), &opts, &|_| {}).unwrap(), 3);
+    let p = dir.path().join("000");
+    let a = tm_geom::io::read_shape(&p.join("A.off")).unwrap();
+    let b = tm_geom::io::read_shape(&p.join("B.off")).unwrap();
+    let gt = read_gt(&p.join("gt_matching_A_to_B.txt"));
+    assert_eq!(gt.len(), a.len());
+    let mut sorted = gt.clone();
+    sorted.sort();
+    assert_eq!(sorted, (0..b.len() as i64).collect::<Vec<_>>(), "a permutation");
+    assert_ne!(gt, (0..b.len() as i64).collect::<Vec<_>>(), "not the identity");
+    assert!(!b.faces.is_empty());
+    assert!(dir.path().join("README.md").exists());
+}
+
+#[test]
+fn subsampled_noisy_partial_and_outlier_variants() {
+    let gen = ProceduralBody::new();
+    for (noise, outliers, partial, resample) in [(0.0, 0.0, false, false), (0.01, 0.0, false, false), (0.0, 0.1, false, false), (0.0, 0.0, true, false), (0.0, 0.0, false, true)] {
+        let dir = tempfile::tempdir().unwrap();
+        let opts = PairOptions { count: 2, identities: 2, poses: 2, points: Some(300), noise, outliers, partial, resample, seed: 3, ..Default::default() };
+        generate_pairs(&gen, dir.path(), &opts, &|_| {}).unwrap();
+        let p = dir.path().join("001");
+        let a = tm_geom::io::read_shape(&p.join("A.off")).unwrap();
+        let b = tm_geom::io::read_shape(&p.join("B.off")).unwrap();
+        let gt = read_gt(&p.join("gt_matching_A_to_B.txt"));
+        assert_eq!(gt.len(), a.len());
+        assert!(gt.iter().all(|&g| g >= -1 && g < b.len() as i64));
+        let b_vertex = read_gt(&p.join("B_vertex.txt"));
+        assert_eq!(b_vertex.len(), b.len());
+        let n_none = gt.iter().filter(|&&g| g < 0).count();
+        if outliers > 0.0 {
+            assert_eq!(n_none, 30, "10 % outliers appended to A");
+        } else {
+            assert_eq!(n_none, 0);
+        }
+        if partial {
+            assert!(a.len() < 300 && a.len() > 100, "{}", a.len());
+        }
+        if resample {
+            assert!(a.len() != 300 || b.len() != 300);
+        }
+        if !resample && !partial && outliers == 0.0 {
+            assert_eq!(a.len(), 300);
+        }
+    }
+}
+
+#[test]
+fn training_sets_are_repeatable_and_correspond_by_index() {
+    let gen = ProceduralBody::new();
+    let d1 = tempfile::tempdir().unwrap();
+    let d2 = tempfile::tempdir().unwrap();
+    let opts = TrainOptions { count: 5, pool: 200, max_yaw: 0.5, seed: 9 };
+    generate_train(&gen, d1.path(), &opts, &|_| {}).unwrap();
+    generate_train(&gen, d2.path(), &opts, &|_| {}).unwrap();
+    let a = std::fs::read(d1.path().join("points.npy")).unwrap();
+    assert_eq!(a, std::fs::read(d2.path().join("points.npy")).unwrap());
+    let other = TrainOptions { seed: 10, ..opts };
+    generate_train(&gen, d2.path(), &other, &|_| {}).unwrap();
+    assert_ne!(a, std::fs::read(d2.path().join("points.npy")).unwrap());
+    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(d1.path().join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["ids"].as_array().unwrap().len(), 200);
+    assert_eq!(meta["pool"], 200);
+}

@@ -1,0 +1,243 @@
+//! The run configuration: a TOML file whose every key can be overridden by a CLI flag.
+//! Missing keys take the paper's defaults (method.md); unknown keys are an error.
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use tm_model::TransMatchConfig;
+
+use crate::TrainError;
+
+/// method.md: Adam learning rate.
+pub const PAPER_LR: f64 = 1e-4;
+/// method.md: Adam epsilon.
+pub const PAPER_EPS: f32 = 1e-9;
+/// method.md: batch of 16 shapes = 8 (target, source) pairs.
+pub const PAPER_BATCH: usize = 16;
+/// method.md: 1000-point samplings.
+pub const PAPER_POINTS: usize = 1000;
+
+/// Training loss.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LossKind {
+    /// Squared L2 against the target in correspondence, summed (method.md).
+    Supervised,
+    /// Symmetric Chamfer (no correspondence needed).
+    Chamfer,
+    /// `supervised + chamfer_weight · chamfer`.
+    Mixed,
+}
+
+/// Learning-rate schedule after the warm-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    /// Constant.
+    Constant,
+    /// Cosine decay to 1 % of the base rate at the last step.
+    Cosine,
+}
+
+/// Every setting of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Training data: a `data generate --kind train` directory, or a folder of shapes.
+    pub data: PathBuf,
+    /// Run directory (config copy, log, checkpoints, loss curve).
+    pub run_dir: PathBuf,
+    /// Optimiser steps.
+    pub steps: usize,
+    /// Shapes per batch; half are targets, half sources (16 = 8 pairs).
+    pub batch_size: usize,
+    /// Points per training cloud.
+    pub points: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Adam β1.
+    pub beta1: f32,
+    /// Adam β2.
+    pub beta2: f32,
+    /// Adam ε.
+    pub eps: f32,
+    /// Seed of initialisation and data order.
+    pub seed: u64,
+    /// Loss.
+    pub loss: LossKind,
+    /// Weight of the Chamfer term in `mixed`.
+    pub chamfer_weight: f32,
+    /// Latent probes.
+    pub latents: usize,
+    /// Model width.
+    pub width: usize,
+    /// Encoder and decoder layers (each).
+    pub layers: usize,
+    /// Attention heads.
+    pub heads: usize,
+    /// Feed-forward width.
+    pub ff: usize,
+    /// Validate every this many steps (0 = never).
+    pub validate_every: usize,
+    /// Pair set (authors' layout) for the validation geodesic error.
+    pub validation_set: Option<PathBuf>,
+    /// Pairs of the validation set used.
+    pub validation_pairs: usize,
+    /// Fraction of the training shapes held out for the validation loss.
+    pub holdout: f64,
+    /// `cpu`, `cuda` or `wgpu`.
+    pub device: String,
+    /// Linear warm-up steps.
+    pub warmup: usize,
+    /// Schedule after warm-up.
+    pub schedule: Schedule,
+    /// Clip the gradient norm to this value (none if absent).
+    pub clip: Option<f32>,
+    /// Random rotation about the up axis (uniform ±180°).
+    pub rotate: bool,
+    /// Minutes between checkpoints.
+    pub checkpoint_minutes: f64,
+    /// Also checkpoint every this many steps (0 = by time only).
+    pub checkpoint_every: usize,
+    /// Log every this many steps.
+    pub log_every: usize,
+    /// Start from these weights (our safetensors) instead of a random init.
+    pub init: Option<PathBuf>,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        let paper = TransMatchConfig::paper();
+        TrainConfig {
+            data: PathBuf::from("data/train"),
+            run_dir: PathBuf::from("runs/default"),
+            steps: 100_000,
+            batch_size: PAPER_BATCH,
+            points: PAPER_POINTS,
+            lr: PAPER_LR,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: PAPER_EPS,
+            seed: 0,
+            loss: LossKind::Supervised,
+            chamfer_weight: 1.0,
+            latents: paper.n_latents,
+            width: paper.d_model,
+            layers: paper.n_encoder_layers,
+            heads: paper.n_heads,
+            ff: paper.d_ff,
+            validate_every: 500,
+            validation_set: None,
+            validation_pairs: 16,
+            holdout: 0.05,
+            device: "cpu".into(),
+            warmup: 0,
+            schedule: Schedule::Constant,
+            clip: None,
+            rotate: true,
+            checkpoint_minutes: 5.0,
+            checkpoint_every: 0,
+            log_every: 10,
+            init: None,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Reads a TOML file (relative paths inside it are taken relative to the file).
+    ///
+    /// # Errors
+    /// Unreadable file, bad TOML, unknown keys.
+    pub fn from_file(path: &Path) -> Result<TrainConfig, TrainError> {
+        let text = std::fs::read_to_string(path).map_err(|e| TrainError::io(path, e))?;
+        let mut cfg: TrainConfig = toml::from_str(&text).map_err(|e| TrainError::Config(format!("{}: {}", path.display(), e.to_string().trim())))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        for p in [&mut cfg.data, &mut cfg.run_dir] {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        for p in [&mut cfg.validation_set, &mut cfg.init].into_iter().flatten() {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        Ok(cfg)
+    }
+
+    /// The network configuration.
+    pub fn model_config(&self) -> TransMatchConfig {
+        TransMatchConfig::new()
+            .with_n_latents(self.latents)
+            .with_d_model(self.width)
+            .with_n_encoder_layers(self.layers)
+            .with_n_decoder_layers(self.layers)
+            .with_n_heads(self.heads)
+            .with_d_ff(self.ff)
+    }
+
+    /// Rejects settings that cannot run.
+    ///
+    /// # Errors
+    /// The first problem found.
+    pub fn check(&self) -> Result<(), TrainError> {
+        let bad = |m: String| Err(TrainError::Config(m));
+        if self.batch_size < 2 || self.batch_size % 2 != 0 {
+            return bad(format!("batch_size {} must be even and ≥ 2 (half targets, half sources)", self.batch_size));
+        }
+        if self.points < 16 {
+            return bad(format!("points {} must be at least 16", self.points));
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            return bad(format!("lr {} must be positive", self.lr));
+        }
+        if !(0.0..0.9).contains(&self.holdout) {
+            return bad(format!("holdout {} must be in [0, 0.9)", self.holdout));
+        }
+        if self.steps == 0 {
+            return bad("steps must be at least 1".into());
+        }
+        self.model_config().check().map_err(TrainError::Config)
+    }
+
+    /// Learning rate at `step` (0-based): linear warm-up, then the schedule.
+    pub fn lr_at(&self, step: usize) -> f64 {
+        let warm = if self.warmup > 0 && step < self.warmup { (step + 1) as f64 / self.warmup as f64 } else { 1.0 };
+        let after = match self.schedule {
+            Schedule::Constant => 1.0,
+            Schedule::Cosine => {
+                let span = self.steps.saturating_sub(self.warmup).max(1) as f64;
+                let t = (step.saturating_sub(self.warmup) as f64 / span).min(1.0);
+                0.01 + 0.99 * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+            }
+        };
+        self.lr * warm * after
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_keys_are_refused_and_missing_ones_default() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.toml");
+        std::fs::write(&p, "steps = 5\nlr = 0.001\n").unwrap();
+        let c = TrainConfig::from_file(&p).unwrap();
+        assert_eq!(c.steps, 5);
+        assert_eq!(c.batch_size, 16);
+        assert_eq!(c.eps, 1e-9);
+        std::fs::write(&p, "stepz = 5\n").unwrap();
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("stepz"), "{e}");
+    }
+
+    #[test]
+    fn schedule_warms_up_and_decays() {
+        let c = TrainConfig { steps: 100, warmup: 10, schedule: Schedule::Cosine, lr: 1.0, ..Default::default() };
+        assert!((c.lr_at(0) - 0.1).abs() < 1e-12);
+        assert!((c.lr_at(10) - 1.0).abs() < 1e-9);
+        assert!((c.lr_at(99) - 0.01).abs() < 1e-3);
+        assert!(c.lr_at(50) < c.lr_at(20));
+    }
+}

@@ -1,0 +1,206 @@
+//! Training shapes and batch preparation. Batches are a pure function of (seed, step), so a
+//! resumed run sees exactly the batches an uninterrupted one would; a background thread
+//! prepares the next batch while the current step runs.
+use std::path::{Path, PathBuf};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use tm_geom::frame::{Frame, ScaleMode, MODEL_HEIGHT};
+use tm_geom::rigid::{rotate_all, rotation, Axis};
+use tm_geom::Point;
+
+use crate::TrainError;
+
+/// The shapes a run trains on.
+pub enum Shapes {
+    /// A generated set: `points.npy` `[N, P, 3]` f32, memory-mapped; all shapes correspond by index.
+    Generated {
+        /// The mapping.
+        map: memmap2::Mmap,
+        /// Byte offset of the data.
+        offset: usize,
+        /// N.
+        count: usize,
+        /// P.
+        pool: usize,
+    },
+    /// A folder of user shapes (any supported format); `corresponding` when all have the same
+    /// number of points (then index i is taken to be the same surface point in every shape).
+    Folder {
+        /// The clouds.
+        clouds: Vec<Vec<Point>>,
+        /// Whether index correspondence can be assumed.
+        corresponding: bool,
+    },
+}
+
+/// Reads the header of a little-endian f32 C-order NPY file: `(shape, data offset)`.
+fn npy_header(bytes: &[u8], path: &Path) -> Result<(Vec<usize>, usize), TrainError> {
+    let bad = |r: &str| TrainError::Data(format!("{}: {r}", path.display()));
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err(bad("not an NPY file"));
+    }
+    let (len, start) = if bytes[6] == 1 { (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10) } else if bytes.len() >= 12 { (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12) } else { return Err(bad("truncated header")) };
+    let header = std::str::from_utf8(bytes.get(start..start + len).ok_or_else(|| bad("truncated header"))?).map_err(|_| bad("header is not text"))?;
+    if !header.contains("'<f4'") {
+        return Err(bad("dtype must be little-endian float32 ('<f4')"));
+    }
+    if header.contains("'fortran_order': True") {
+        return Err(bad("Fortran order is not supported for training sets"));
+    }
+    let shape_txt = header.split("'shape':").nth(1).and_then(|s| s.split('(').nth(1)).and_then(|s| s.split(')').next()).ok_or_else(|| bad("no shape in header"))?;
+    let shape: Vec<usize> = shape_txt.split(',').map(str::trim).filter(|s| !s.is_empty()).map(|s| s.parse().map_err(|_| bad("bad shape"))).collect::<Result<_, _>>()?;
+    Ok((shape, start + len))
+}
+
+impl Shapes {
+    /// Opens a generated set (a directory with `points.npy`) or loads a folder of shapes.
+    ///
+    /// # Errors
+    /// Missing or malformed data, fewer than 2 shapes, non-finite coordinates.
+    pub fn open(path: &Path) -> Result<Shapes, TrainError> {
+        let npy = path.join("points.npy");
+        if npy.is_file() {
+            let file = std::fs::File::open(&npy).map_err(|e| TrainError::io(&npy, e))?;
+            // SAFETY: the file is opened read-only and not modified while training reads it.
+            let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| TrainError::io(&npy, e))?;
+            let (shape, offset) = npy_header(&map, &npy)?;
+            let [count, pool, three] = shape[..] else { return Err(TrainError::Data(format!("{}: shape {shape:?} is not [N, P, 3]", npy.display()))) };
+            if three != 3 || count < 2 || pool < 16 {
+                return Err(TrainError::Data(format!("{}: shape {shape:?}: need [N ≥ 2, P ≥ 16, 3]", npy.display())));
+            }
+            if map.len() < offset + count * pool * 12 {
+                return Err(TrainError::Data(format!("{}: truncated: header says {count}×{pool}×3 floats", npy.display())));
+            }
+            if offset % 4 != 0 {
+                return Err(TrainError::Data(format!("{}: data not 4-byte aligned", npy.display())));
+            }
+            return Ok(Shapes::Generated { map, offset, count, pool });
+        }
+        if !path.is_dir() {
+            return Err(TrainError::Data(format!("{}: not a training set (points.npy) nor a folder of shapes", path.display())));
+        }
+        let mut files: Vec<PathBuf> = std::fs::read_dir(path).map_err(|e| TrainError::io(path, e))?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| tm_geom::io::Format::from_path(p).is_ok()).collect();
+        files.sort();
+        let clouds: Vec<Vec<Point>> = files
+            .par_iter()
+            .map(|f| {
+                let m = tm_geom::io::read_shape(f)?;
+                tm_geom::mesh::check_finite(&m.points).map_err(|e| TrainError::Data(format!("{}: {e}", f.display())))?;
+                Ok(m.points)
+            })
+            .collect::<Result<_, TrainError>>()?;
+        if clouds.len() < 2 {
+            return Err(TrainError::Data(format!("{}: needs at least 2 shapes, found {}", path.display(), clouds.len())));
+        }
+        let corresponding = clouds.iter().all(|c| c.len() == clouds[0].len());
+        Ok(Shapes::Folder { clouds, corresponding })
+    }
+
+    /// Number of shapes.
+    pub fn len(&self) -> usize {
+        match self {
+            Shapes::Generated { count, .. } => *count,
+            Shapes::Folder { clouds, .. } => clouds.len(),
+        }
+    }
+
+    /// True when there are no shapes.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Whether point i of every shape is the same surface point.
+    pub fn corresponding(&self) -> bool {
+        match self {
+            Shapes::Generated { .. } => true,
+            Shapes::Folder { corresponding, .. } => *corresponding,
+        }
+    }
+
+    /// Points of shape `i` (`[n_i, 3]`).
+    pub fn points(&self, i: usize) -> Vec<Point> {
+        match self {
+            Shapes::Generated { map, offset, pool, .. } => {
+                let start = offset + i * pool * 12;
+                map[start..start + pool * 12].chunks_exact(12).map(|c| [0, 1, 2].map(|k| f32::from_le_bytes([c[4 * k], c[4 * k + 1], c[4 * k + 2], c[4 * k + 3]]))).collect()
+            }
+            Shapes::Folder { clouds, .. } => clouds[i].clone(),
+        }
+    }
+}
+
+/// One prepared (target, source) pair in the model frame of the target.
+#[derive(Debug, Clone)]
+pub struct PreparedPair {
+    /// Target points `[n, 3]`.
+    pub target: Vec<Point>,
+    /// Target areas `[n]`.
+    pub target_areas: Vec<f32>,
+    /// Source points `[n, 3]`.
+    pub source: Vec<Point>,
+    /// Source areas `[n]`.
+    pub source_areas: Vec<f32>,
+    /// Where each source point belongs on the target (supervised loss), `[n, 3]`; `None` without correspondence.
+    pub truth: Option<Vec<Point>>,
+}
+
+/// Per-item seed from the run seed and a counter (SplitMix64).
+pub fn mix_seed(seed: u64, index: u64) -> u64 {
+    let mut z = seed.wrapping_add(index.wrapping_add(1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Normalises a pair the way the pipeline does at inference: the target's area-weighted centre
+/// and body-height scale; the source with the target's scale and its own centre.
+pub fn normalise_pair(target: &[Point], source: &[Point], truth: Option<&[Point]>) -> Result<PreparedPair, tm_geom::GeomError> {
+    let (tf, target_areas) = Frame::fit_with_areas(target, Axis::Y, ScaleMode::Height(MODEL_HEIGHT))?;
+    let (sf, source_areas) = Frame::fit_with_areas(source, Axis::Y, ScaleMode::Fixed(tf.scale))?;
+    Ok(PreparedPair {
+        target: tf.to_model(target),
+        target_areas,
+        source: sf.to_model(source),
+        source_areas,
+        truth: truth.map(|t| tf.to_model(t)),
+    })
+}
+
+/// Draws and prepares the pairs of one batch: pairs `k` of step `step` use their own RNG, so
+/// the batch does not depend on anything but `(seed, step)`.
+pub fn make_batch(shapes: &Shapes, train_ids: &[usize], n_pairs: usize, points: usize, rotate: bool, seed: u64, step: usize) -> Vec<PreparedPair> {
+    (0..n_pairs)
+        .into_par_iter()
+        .map(|k| {
+            let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(seed, (step as u64) << 8 | k as u64));
+            loop {
+                let t = train_ids[rng.random_range(0..train_ids.len())];
+                let mut s = train_ids[rng.random_range(0..train_ids.len())];
+                if s == t && train_ids.len() > 1 {
+                    s = train_ids[(train_ids.iter().position(|&x| x == t).unwrap_or(0) + 1) % train_ids.len()];
+                }
+                let (tp, sp) = (shapes.points(t), shapes.points(s));
+                let ids_t = tm_geom::sampling::random_subset(tp.len(), points, &mut rng);
+                let ids_s = tm_geom::sampling::random_subset(sp.len(), points, &mut rng);
+                let mut target: Vec<Point> = ids_t.iter().map(|&i| tp[i]).collect();
+                let mut source: Vec<Point> = ids_s.iter().map(|&i| sp[i]).collect();
+                let mut truth: Option<Vec<Point>> = shapes.corresponding().then(|| ids_s.iter().map(|&i| tp[i]).collect());
+                if rotate {
+                    let rt = rotation(Axis::Y, rng.random_range(-std::f32::consts::PI..std::f32::consts::PI));
+                    let rs = rotation(Axis::Y, rng.random_range(-std::f32::consts::PI..std::f32::consts::PI));
+                    rotate_all(&mut target, &rt);
+                    rotate_all(&mut source, &rs);
+                    if let Some(t) = truth.as_mut() {
+                        rotate_all(t, &rt);
+                    }
+                }
+                // A degenerate shape (zero height) is skipped: draw again.
+                if let Ok(p) = normalise_pair(&target, &source, truth.as_deref()) {
+                    return p;
+                }
+            }
+        })
+        .collect()
+}
