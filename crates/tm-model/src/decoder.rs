@@ -11,7 +11,7 @@ use crate::layer::TransformerLayer;
 pub struct Decoder {
     embedder: Mlp,
     pe: PositionalEncoding,
-    decoder_layer: Vec<TransformerLayer>,
+    pub(crate) decoder_layer: Vec<TransformerLayer>,
     norm: UnbiasedNorm,
 }
 

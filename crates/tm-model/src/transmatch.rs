@@ -86,7 +86,12 @@ impl TransMatch {
         self.tokens.dims()[0]
     }
 
-    /// Latent width d.
+    /// Number of decoder layers.
+    pub fn decoder_layers(&self) -> usize {
+        self.decoder.decoder_layer.len()
+    }
+
+    /// Width of the latents and features.
     pub fn d_model(&self) -> usize {
         self.tokens.dims()[1]
     }

@@ -7,4 +7,4 @@ pub mod refine;
 pub mod registrar;
 
 pub use refine::{refine_latents, RefineOptions, RefineOutcome};
-pub use registrar::{MatchResult, Registrar, RegistrarOptions, Registration, PipelineError};
+pub use registrar::{MatchResult, PipelineError, Prepared, Registrar, RegistrarOptions, Registration};

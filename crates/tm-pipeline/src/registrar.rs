@@ -94,10 +94,15 @@ pub struct MatchResult {
 }
 
 /// One shape prepared for the network: model-frame points and areas.
-struct Prepared {
-    points: Vec<Point>,
-    areas: Vec<f32>,
-    frame: Frame,
+/// A shape in the model frame: points, their area estimate and the frame that maps back.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// Points in the model frame, `[n, 3]`.
+    pub points: Vec<Point>,
+    /// Area estimate of each point, `[n]`.
+    pub areas: Vec<f32>,
+    /// The similarity transform from user coordinates.
+    pub frame: Frame,
 }
 
 /// Registers and matches shapes with one network on one device.
@@ -142,7 +147,12 @@ impl Registrar {
 
     /// Frames for a pair: both share the target's scale unless their sizes differ by more than
     /// [`UNIT_MISMATCH_RATIO`]; each keeps its own area-weighted centre.
-    fn prepare_pair(&self, source: &[Point], target: &[Point]) -> Result<(Prepared, Prepared), PipelineError> {
+    ///
+    /// # Errors
+    /// As [`Registrar::register`].
+    pub fn prepare_pair(&self, source: &[Point], target: &[Point]) -> Result<(Prepared, Prepared), PipelineError> {
+        validate(source, "source")?;
+        validate(target, "target")?;
         let up = self.options.up;
         let fit = |pts: &[Point], which, mode| Frame::fit_with_areas(pts, up, mode).map_err(|source| PipelineError::Input { which, error: source });
         let prep = |pts: &[Point], (frame, areas): (Frame, Vec<f32>)| Prepared { points: frame.to_model(pts), areas, frame };
@@ -223,6 +233,36 @@ impl Registrar {
         let registered = t.frame.from_model(&registered_model);
         let chamfer = chamfer_distance(&registered, target);
         Ok(Registration { registered, chamfer, refine_losses })
+    }
+
+    /// The decoder's cross-attention of each latent over the source points at decoder `layer`
+    /// (0-based), averaged over heads: `[n_latents][n_source]`, each source point's weights over
+    /// the latents summing to 1. Large sources are processed in chunks like [`Registrar::decode_model_frame`].
+    pub fn decoder_attention(&self, source: &Prepared, latents: &Tensor<3>, layer: usize) -> Vec<Vec<f32>> {
+        let n = source.points.len();
+        let l = self.model.n_latents();
+        let mut out = vec![vec![0f32; n]; l];
+        let step = self.options.chunk.max(1);
+        for start in (0..n).step_by(step) {
+            let end = (start + step).min(n);
+            let pts = &source.points[start..end];
+            let ars = &source.areas[start..end];
+            let (_, trace) = self.model.decode_with_trace(points_to_tensor(pts, &self.device), self.log_areas(ars), latents.clone());
+            let maps = &trace.cross_attention;
+            let m = maps[layer.min(maps.len() - 1)].clone().mean_dim(1); // [1, 1, n_chunk, L]
+            let values = m.into_data().try_to_vec::<f32>().unwrap_or_default();
+            for (i, row) in values.chunks_exact(l).enumerate() {
+                for (j, &v) in row.iter().enumerate() {
+                    out[j][start + i] = v;
+                }
+            }
+        }
+        out
+    }
+
+    /// Number of decoder layers of the network.
+    pub fn decoder_layers(&self) -> usize {
+        self.model.decoder_layers()
     }
 
     /// Correspondence A → B (method.md, "Bidirectional matching"): register B onto A and A onto

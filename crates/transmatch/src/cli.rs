@@ -145,6 +145,8 @@ pub enum Command {
         /// Latent indices kept at T1's values (comma separated).
         #[arg(long, value_delimiter = ',')]
         keep: Vec<usize>,
+        #[command(flatten)]
+        model: ModelArgs,
     },
     /// Per-latent decoder cross-attention over SOURCE points, as coloured PLYs and a PNG sheet.
     Attention {
@@ -155,17 +157,32 @@ pub enum Command {
         /// Output directory.
         #[arg(short, long)]
         output: PathBuf,
-        /// Decoder layer: first, last or an index.
+        /// Decoder layer: first, last or an index (0-based).
         #[arg(long, default_value = "last")]
         layer: String,
+        #[command(flatten)]
+        model: ModelArgs,
     },
-    /// Pictures of point clouds and meshes, side by side.
+    /// Pictures of point clouds and meshes, side by side (front, side and back views).
     Render {
         /// Shapes to draw.
+        #[arg(required = true)]
         shapes: Vec<PathBuf>,
         /// Output PNG.
         #[arg(short, long)]
         output: PathBuf,
+        /// Colour the shapes through this correspondence (row i = index in --reference).
+        #[arg(long, requires = "reference")]
+        colors_from: Option<PathBuf>,
+        /// Reference shape whose coordinates give the colours.
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        /// Per-point errors (one number a line) shown as a heat map on the first shape.
+        #[arg(long)]
+        errors: Option<PathBuf>,
+        /// Views: any of front, side, back (comma separated).
+        #[arg(long, value_delimiter = ',', default_value = "front,side")]
+        views: Vec<String>,
     },
     /// Run a method over a pair set in the authors' layout and write a report.
     Eval {
@@ -283,6 +300,15 @@ pub enum DataAction {
         #[arg(long, value_enum, default_value = "makehuman")]
         generator: GeneratorKind,
         /// Asset directory (default as for fetch-assets).
+        #[arg(long)]
+        assets: Option<PathBuf>,
+    },
+    /// Write the default body template (faces, per-vertex colours, cylindrical UVs) used by `fit`.
+    Template {
+        /// Output mesh (.ply or .obj).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Asset directory.
         #[arg(long)]
         assets: Option<PathBuf>,
     },

@@ -77,6 +77,18 @@ pub fn run(action: DataAction, seed: u64) -> CmdResult {
             Ok(())
         }
         DataAction::Preview { dir, output, count, assets } => preview(&dir, &output, count, assets.as_deref()),
+        DataAction::Template { output, assets } => {
+            let gen = load_generator(GeneratorKind::Makehuman, assets.as_deref())?;
+            let body = gen.body(0, 0, 0.0)?;
+            let colors = tm_viz::colors::reference_colors(&body.vertices);
+            // Cylindrical UVs about the vertical axis: u = angle, v = height.
+            let (lo, hi) = body.vertices.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p[1]), b.max(p[1])));
+            let uvs = body.vertices.iter().map(|p| [0.5 + p[0].atan2(p[2]) / std::f32::consts::TAU, (p[1] - lo) / (hi - lo).max(1e-6)]).collect();
+            let mesh = tm_geom::Mesh { points: body.vertices, faces: gen.faces().to_vec(), normals: None, colors: Some(colors), uvs: Some(uvs) };
+            tm_geom::io::write_shape(&output, &mesh)?;
+            println!("template with {} vertices, {} triangles -> {}", mesh.len(), mesh.faces.len(), output.display());
+            Ok(())
+        }
     }
 }
 

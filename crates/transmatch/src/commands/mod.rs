@@ -2,6 +2,7 @@
 use crate::cli::{Cli, Command};
 use crate::failure::{not_available, CmdResult};
 
+mod apps;
 mod bench;
 mod convert;
 mod data;
@@ -9,6 +10,7 @@ mod eval;
 mod pictures;
 mod model;
 mod register;
+mod render;
 mod train;
 
 /// Runs the parsed command line.
@@ -19,11 +21,11 @@ pub fn run(cli: Cli) -> CmdResult {
         Command::Register { source, target, output, model } => register::register(&source, &target, &output, &model, seed),
         Command::Match { a, b, output, one_way, model } => register::match_cmd(&a, &b, &output, one_way, &model, seed),
         Command::Bench { quick, json, only, device } => bench::run(quick, json, &only, device, seed),
-        Command::Fit { .. } => not_available("fit", 6),
-        Command::Transfer { .. } => not_available("transfer", 6),
-        Command::Interpolate { .. } => not_available("interpolate", 6),
-        Command::Attention { .. } => not_available("attention", 6),
-        Command::Render { .. } => not_available("render", 7),
+        Command::Fit { scan, output, template, model } => Ok(apps::fit(&scan, &output, template.as_deref(), &model, seed)?),
+        Command::Transfer { source, target, output, attribute, model } => Ok(apps::transfer(&source, &target, &output, &attribute, &model, seed)?),
+        Command::Interpolate { source, t1, t2, steps, output, keep, model } => Ok(apps::interpolate(&source, &t1, &t2, steps, &output, &keep, &model, seed)?),
+        Command::Attention { source, target, output, layer, model } => Ok(apps::attention(&source, &target, &output, &layer, &model, seed)?),
+        Command::Render { shapes, output, colors_from, reference, errors, views } => Ok(render::run(&shapes, &output, colors_from.as_deref(), reference.as_deref(), errors.as_deref(), &views)?),
         Command::Eval { set, output, method, limit, renders, model } => eval::run(eval::EvalArgs { set: &set, output: &output, method: &method, model: &model, limit, renders, seed }),
         Command::Compare { reports, output, json } => eval::compare(&reports, &output, json),
         Command::Data { action } => data::run(action, seed),

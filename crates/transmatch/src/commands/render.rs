@@ -1,0 +1,69 @@
+//! `transmatch render`: shapes side by side, optionally coloured through a map or by errors.
+use std::path::Path;
+
+use anyhow::{bail, Context};
+use tm_geom::io::read_shape;
+use tm_viz::render::Camera;
+use tm_viz::Sheet;
+
+use crate::commands::pictures::panels;
+
+
+/// Reads one integer or number per line.
+fn read_column<T: std::str::FromStr>(path: &Path, what: &str) -> anyhow::Result<Vec<T>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| l.trim().split_whitespace().next().unwrap_or("").parse::<T>().map_err(|_| anyhow::anyhow!("{}: line {}: `{}` is not {what}", path.display(), i + 1, l.trim())))
+        .collect()
+}
+
+pub fn run(shapes: &[std::path::PathBuf], output: &Path, colors_from: Option<&Path>, reference: Option<&Path>, errors: Option<&Path>, views: &[String]) -> anyhow::Result<()> {
+    let meshes: Vec<tm_geom::Mesh> = shapes.iter().map(|p| read_shape(p)).collect::<Result<_, _>>()?;
+    let cameras: Vec<Camera> = views
+        .iter()
+        .map(|v| match v.as_str() {
+            "front" => Ok(Camera::Front),
+            "side" => Ok(Camera::Side),
+            "back" => Ok(Camera::Back),
+            other => Err(anyhow::anyhow!("--views: unknown view `{other}` (front, side, back)")),
+        })
+        .collect::<Result<_, _>>()?;
+    let mut colored: Vec<(tm_geom::Mesh, Option<Vec<[u8; 3]>>, String)> = Vec::new();
+    let name = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let mut colors: Vec<Option<Vec<[u8; 3]>>> = meshes.iter().map(|m| m.colors.clone()).collect();
+    if let (Some(map_path), Some(ref_path)) = (colors_from, reference) {
+        let reference = read_shape(ref_path)?;
+        let map: Vec<usize> = read_column(map_path, "an index")?;
+        for (k, m) in meshes.iter().enumerate() {
+            if map.len() != m.len() {
+                bail!("{}: {} rows, but {} has {} points", map_path.display(), map.len(), shapes[k].display(), m.len());
+            }
+            if let Some(&bad) = map.iter().find(|&&j| j >= reference.len()) {
+                bail!("{}: index {bad} is outside {} ({} points)", map_path.display(), ref_path.display(), reference.len());
+            }
+            colors[k] = Some(tm_viz::correspondence_colors(&reference.points, &map.iter().map(|&j| Some(j)).collect::<Vec<_>>()));
+        }
+        let ref_colors = tm_viz::colors::reference_colors(&reference.points);
+        colored.push((reference, Some(ref_colors), format!("{} (reference)", name(ref_path))));
+    }
+    if let Some(err_path) = errors {
+        let e: Vec<f32> = read_column(err_path, "a number")?;
+        if e.len() != meshes[0].len() {
+            bail!("{}: {} values, but {} has {} points", err_path.display(), e.len(), shapes[0].display(), meshes[0].len());
+        }
+        colored.push((meshes[0].clone(), Some(tm_viz::error_colors(&e)), format!("{} error", name(&shapes[0]))));
+    }
+    for ((m, c), p) in meshes.into_iter().zip(colors).zip(shapes) {
+        colored.push((m, c, name(p)));
+    }
+    let refs: Vec<(&tm_geom::Mesh, Option<&[[u8; 3]]>, String)> = colored.iter().map(|(m, c, t)| (m, c.as_deref(), t.clone())).collect();
+    let mut all = Vec::new();
+    for &cam in &cameras {
+        all.extend(panels(&refs, cam));
+    }
+    Sheet { panels: all, columns: refs.len() }.save(output)?;
+    eprintln!("{} shape(s), {} view(s) -> {}", refs.len(), cameras.len(), output.display());
+    Ok(())
+}
