@@ -1,0 +1,104 @@
+//! Kill-and-resume gives the same loss curve as an uninterrupted run; bad checkpoints are refused.
+use std::path::Path;
+use std::sync::Mutex;
+
+use burn::prelude::Device;
+use tm_data::dataset::{generate_pairs, generate_train, PairOptions, TrainOptions};
+use tm_data::procedural::ProceduralBody;
+use tm_train::{train, Progress, TrainConfig};
+
+/// Autodiff graphs of concurrent tests interfere; run them one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+struct Quiet;
+impl Progress for Quiet {
+    fn step(&mut self, _: usize, _: usize, _: f32, _: f32) {}
+    fn message(&mut self, _: &str) {}
+}
+
+fn tiny(data: &Path, run: &Path) -> TrainConfig {
+    TrainConfig {
+        data: data.to_path_buf(),
+        run_dir: run.to_path_buf(),
+        steps: 6,
+        batch_size: 4,
+        points: 64,
+        lr: 1e-3,
+        latents: 4,
+        width: 16,
+        layers: 1,
+        heads: 2,
+        ff: 32,
+        validate_every: 0,
+        holdout: 0.0,
+        seed: 3,
+        ..Default::default()
+    }
+}
+
+fn losses(run: &Path) -> Vec<f32> {
+    std::fs::read_to_string(run.join("log.jsonl")).unwrap().lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"].as_f64().unwrap() as f32).collect()
+}
+
+fn dataset(dir: &Path) {
+    generate_train(&ProceduralBody::new(), dir, &TrainOptions { count: 10, pool: 128, max_yaw: 0.3, seed: 1 }, &|_| {}).unwrap();
+}
+
+#[test]
+fn interrupted_run_resumes_exactly() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    dataset(&data);
+    let device = Device::flex();
+    let whole = tiny(&data, &tmp.path().join("whole"));
+    train(&whole, &device, false, &mut Quiet, &|_| false).unwrap();
+    let split = tiny(&data, &tmp.path().join("split"));
+    let s = train(&split, &device, false, &mut Quiet, &|step| step >= 3).unwrap();
+    assert_eq!(s.step, 3);
+    // Starting again without --resume is refused; with it, the run continues.
+    assert!(train(&split, &device, false, &mut Quiet, &|_| false).unwrap_err().to_string().contains("--resume"));
+    let s = train(&split, &device, true, &mut Quiet, &|_| false).unwrap();
+    assert_eq!(s.step, 6);
+    let (a, b) = (losses(&whole.run_dir), losses(&split.run_dir));
+    assert_eq!(a.len(), 6);
+    assert_eq!(b.len(), 6);
+    for (x, y) in a.iter().zip(&b) {
+        assert!((x - y).abs() <= 1e-5 * x.abs().max(1.0), "{a:?} vs {b:?}");
+    }
+    assert!(split.run_dir.join("loss.png").is_file() && split.run_dir.join("last.safetensors").is_file());
+}
+
+#[test]
+fn corrupt_or_mismatched_checkpoints_are_refused() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    dataset(&data);
+    let device = Device::flex();
+    let cfg = tiny(&data, &tmp.path().join("run"));
+    train(&cfg, &device, false, &mut Quiet, &|step| step >= 2).unwrap();
+    let wider = TrainConfig { width: 32, ..cfg.clone() };
+    let e = train(&wider, &device, true, &mut Quiet, &|_| false).unwrap_err().to_string();
+    assert!(e.contains("differs"), "{e}");
+    let latest = std::fs::read_to_string(cfg.run_dir.join("checkpoints/latest")).unwrap();
+    std::fs::write(cfg.run_dir.join("checkpoints").join(latest.trim()).join("model.bpk"), b"garbage").unwrap();
+    let e = train(&cfg, &device, true, &mut Quiet, &|_| false).unwrap_err().to_string();
+    assert!(e.contains("model.bpk") && e.contains("refusing"), "{e}");
+}
+
+#[test]
+fn short_training_lowers_the_validation_error() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    generate_train(&ProceduralBody::new(), &data, &TrainOptions { count: 24, pool: 256, max_yaw: 0.3, seed: 1 }, &|_| {}).unwrap();
+    let val = tmp.path().join("val");
+    generate_pairs(&ProceduralBody::new(), &val, &PairOptions { count: 3, identities: 3, poses: 2, points: Some(200), seed: 5, ..Default::default() }, &|_| {}).unwrap();
+    let cfg = TrainConfig { steps: 200, validate_every: 200, validation_set: Some(val), validation_pairs: 3, points: 128, width: 32, ff: 64, latents: 8, layers: 2, batch_size: 8, lr: 2e-3, ..tiny(&data, &tmp.path().join("run")) };
+    let device = Device::flex();
+    let untrained = TrainConfig { steps: 1, lr: 1e-12, validate_every: 1, run_dir: tmp.path().join("run0"), ..cfg.clone() };
+    let before = train(&untrained, &device, false, &mut Quiet, &|_| false).unwrap().last_val.unwrap();
+    let after = train(&cfg, &device, false, &mut Quiet, &|_| false).unwrap().last_val.unwrap();
+    assert!(after < 0.8 * before, "validation error {before} → {after}");
+}
