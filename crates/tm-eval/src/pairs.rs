@@ -93,14 +93,22 @@ impl Pair {
     /// Missing files, unreadable shapes, ground truth of the wrong length or out of range.
     pub fn load(dir: &Path) -> Result<Pair, EvalError> {
         let pick = |stem: &str| ["off", "ply", "obj"].iter().map(|e| dir.join(format!("{stem}.{e}"))).find(|p| p.is_file()).unwrap_or_else(|| dir.join(format!("{stem}.off")));
-        let a = read_shape(&pick("A"))?;
-        let b = read_shape(&pick("B"))?;
-        let gt_path = dir.join("gt_matching_A_to_B.txt");
-        let gt = read_indices(&gt_path, b.len(), true)?;
+        Pair::from_files(&pick("A"), &pick("B"), &dir.join("gt_matching_A_to_B.txt"))
+    }
+
+    /// A pair from explicit files; `B_full.off` and `B_vertex.txt` beside B are used when present.
+    ///
+    /// # Errors
+    /// As [`Pair::load`].
+    pub fn from_files(a_path: &Path, b_path: &Path, gt_path: &Path) -> Result<Pair, EvalError> {
+        let dir = b_path.parent().unwrap_or(Path::new("."));
+        let a = read_shape(a_path)?;
+        let b = read_shape(b_path)?;
+        let gt = read_indices(gt_path, b.len(), true)?;
         if gt.len() != a.len() {
-            return Err(EvalError::Invalid { path: gt_path, reason: format!("{} rows, but A has {} points", gt.len(), a.len()) });
+            return Err(EvalError::Invalid { path: gt_path.to_path_buf(), reason: format!("{} rows, but A has {} points", gt.len(), a.len()) });
         }
-        let full = dir.join("B_full.off");
+        let full = ["B_full.off", "B_full.ply"].iter().map(|f| dir.join(f)).find(|p| p.is_file()).unwrap_or_else(|| dir.join("B_full.off"));
         let b_surface = if full.is_file() {
             let mesh = read_shape(&full)?;
             let vpath = dir.join("B_vertex.txt");

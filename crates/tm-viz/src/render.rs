@@ -136,7 +136,7 @@ pub fn render(view: &View) -> RgbImage {
     } else {
         // Splats: radius from the point density, darker with depth.
         let n = view.points.len().max(1) as f32;
-        let radius = (1.6 * (w.min(h) as f32) / n.sqrt() * 0.35).clamp(1.0, 6.0);
+        let radius = (1.6 * (w.min(h) as f32) / n.sqrt() * 0.28).clamp(1.0, 6.0);
         let r = radius.ceil() as i64;
         let (zmin, zmax) = screen.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), s| (a.min(s.2), b.max(s.2)));
         for (i, s) in screen.iter().enumerate() {

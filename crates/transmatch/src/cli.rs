@@ -97,6 +97,10 @@ pub enum Command {
         /// Register B onto A only (default: both ways, keep the better).
         #[arg(long)]
         one_way: bool,
+        /// Ground truth (row i = index in B): report the mean geodesic error as `eval` does
+        /// (geodesics on B, or on `B_full.off` beside B when present).
+        #[arg(long)]
+        gt: Option<PathBuf>,
         #[command(flatten)]
         model: ModelArgs,
     },
@@ -227,6 +231,8 @@ pub enum Command {
         /// Output directory.
         #[arg(short, long, default_value = "demo-out")]
         output: PathBuf,
+        #[command(flatten)]
+        model: ModelArgs,
     },
     /// Timings of the hot paths on this machine (median of several runs, seconds).
     Bench {

@@ -17,8 +17,3 @@ impl<E: Into<anyhow::Error>> From<E> for Failure {
 
 /// Result of a subcommand.
 pub type CmdResult = Result<(), Failure>;
-
-/// A subcommand whose work belongs to a later issue.
-pub fn not_available(name: &str, issue: u32) -> CmdResult {
-    Err(Failure::Internal(anyhow::anyhow!("`transmatch {name}` is not available yet (issue #{issue})")))
-}

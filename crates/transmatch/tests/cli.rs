@@ -91,7 +91,80 @@ fn convert_between_formats_and_resample() {
     assert_eq!(tm_geom::io::read_shape(&obj).unwrap().points, tm_geom::io::read_shape(&npy).unwrap().points);
 }
 
+fn run_ok(args: &[&str]) -> String {
+    let out = tm().args(args).output().unwrap();
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn fails_with(args: &[&str], code: i32, needle: &str) {
+    let out = tm().args(args).env("TRANSMATCH_ASSETS", "/nonexistent/assets").output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(code), "{args:?}: {err}");
+    assert!(err.contains(needle), "{args:?}: `{needle}` not in {err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+/// Every subcommand end to end on procedural bodies, with a network trained for a few steps.
 #[test]
-fn unbuilt_subcommands_exit_two() {
-    tm().arg("demo").assert().code(2);
+fn whole_workflow_on_procedural_bodies() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = |s: &str| tmp.path().join(s).to_string_lossy().into_owned();
+    let (train, pairs, run) = (p("train"), p("pairs"), p("run"));
+    run_ok(&["data", "generate", "--generator", "procedural", "--kind", "train", "--count", "12", "--points", "100", "--out", &train]);
+    run_ok(&["data", "generate", "--generator", "procedural", "--kind", "pairs", "--count", "3", "--points", "150", "--out", &pairs, "--identities", "2", "--poses", "2"]);
+    run_ok(&["data", "preview", &pairs, "-o", &p("sheet.png")]);
+    run_ok(&["data", "preview", &train, "-o", &p("sheet_train.png"), "--count", "2"]);
+    let tiny = ["--steps", "3", "--points", "64", "--batch-size", "4", "--latents", "4", "--width", "16", "--layers", "1", "--heads", "2", "--ff", "32", "--validate-every", "3"];
+    let mut args = vec!["train", "--data", &train, "--run-dir", &run, "--validation-set", &pairs];
+    args.extend(tiny);
+    run_ok(&args);
+    let model = p("run/last.safetensors");
+    assert!(std::path::Path::new(&p("run/loss.png")).is_file());
+
+    let nn: serde_json::Value = serde_json::from_str(&run_ok(&["eval", "--set", &pairs, "--method", "nn", "-o", &p("rep_nn"), "--json"])).unwrap();
+    for key in ["method", "pairs", "mean_geodesic_error", "chamfer", "max_eu", "mean_eu", "seconds_per_pair", "refine_steps"] {
+        assert!(nn.get(key).is_some(), "{key} missing from {nn}");
+    }
+    assert_eq!(nn["pairs"], 3);
+    run_ok(&["eval", "--set", &pairs, "--method", "transmatch", "--model", &model, "-o", &p("rep_tm"), "--renders", "1"]);
+    for f in ["metrics.json", "summary.md", "curve.png", "pair_000.png", "pairs.json"] {
+        assert!(tmp.path().join("rep_tm").join(f).is_file(), "{f}");
+    }
+    run_ok(&["compare", &p("rep_nn"), &p("rep_tm"), "-o", &p("cmp")]);
+
+    // `match --gt` gives eval's per-pair geodesic error exactly.
+    let per_pair: serde_json::Value = serde_json::from_slice(&std::fs::read(p("rep_tm/pairs.json")).unwrap()).unwrap();
+    let m: serde_json::Value = serde_json::from_str(&run_ok(&["match", &p("pairs/001/A.off"), &p("pairs/001/B.off"), "-o", &p("map.txt"), "--gt", &p("pairs/001/gt_matching_A_to_B.txt"), "--model", &model, "--json"])).unwrap();
+    assert_eq!(m["mean_geodesic_error"].as_f64().unwrap() as f32, per_pair[1]["mean_geodesic_error"].as_f64().unwrap() as f32);
+
+    // Template fitting keeps the template's faces and colours.
+    let mut template = tm_geom::io::read_shape(&tmp.path().join("pairs/000/B_full.off")).unwrap();
+    template.colors = Some(template.points.iter().map(|q| [(q[1] * 100.0) as u8, 50, 200]).collect());
+    tm_geom::io::write_shape(&tmp.path().join("template.ply"), &template).unwrap();
+    run_ok(&["fit", &p("pairs/001/B.off"), "-o", &p("fit.ply"), "--template", &p("template.ply"), "--model", &model]);
+    let fitted = tm_geom::io::read_shape(&tmp.path().join("fit.ply")).unwrap();
+    assert_eq!(fitted.faces, template.faces);
+    assert_eq!(fitted.colors, template.colors);
+    run_ok(&["transfer", &p("template.ply"), &p("pairs/002/A.off"), "-o", &p("transfer.ply"), "--model", &model]);
+    assert_eq!(tm_geom::io::read_shape(&tmp.path().join("transfer.ply")).unwrap().colors.unwrap().len(), 150);
+    run_ok(&["interpolate", &p("pairs/000/A.off"), &p("pairs/001/A.off"), &p("pairs/002/A.off"), "--steps", "3", "-o", &p("interp"), "--keep", "0", "--model", &model]);
+    assert!(tmp.path().join("interp/strip.png").is_file() && tmp.path().join("interp/step_02.off").is_file());
+    run_ok(&["attention", &p("pairs/000/A.off"), &p("pairs/000/B.off"), "-o", &p("att"), "--layer", "first", "--model", &model]);
+    assert!(tmp.path().join("att/latent_03.ply").is_file() && tmp.path().join("att/attention.png").is_file());
+    run_ok(&["render", &p("pairs/000/A.off"), "-o", &p("r.png"), "--colors-from", &p("rep_tm/maps/000.txt"), "--reference", &p("pairs/000/B.off")]);
+    run_ok(&["demo", "-o", &p("demo"), "--model", &model]);
+    assert!(tmp.path().join("demo/demo.png").is_file() && tmp.path().join("demo/metrics.json").is_file());
+
+    // Bad inputs: one sentence, exit 1, no panic.
+    fails_with(&["transfer", &p("pairs/000/A.off"), &p("pairs/001/A.off"), "-o", &p("x.ply"), "--model", &model], 1, "no per-vertex colours");
+    fails_with(&["eval", "--set", &p("nothing"), "--method", "nn", "-o", &p("rep_x")], 1, "nothing");
+    fails_with(&["data", "generate", "--out", &p("mh"), "--count", "2"], 1, "fetch-assets");
+    fails_with(&["attention", &p("pairs/000/A.off"), &p("pairs/000/B.off"), "-o", &p("att2"), "--layer", "7", "--model", &model], 1, "decoder layers");
+    fails_with(&["interpolate", &p("pairs/000/A.off"), &p("pairs/001/A.off"), &p("pairs/002/A.off"), "-o", &p("i2"), "--keep", "99", "--model", &model], 1, "latents");
+    std::fs::write(tmp.path().join("bad.toml"), "stepz = 3\n").unwrap();
+    fails_with(&["train", "--config", &p("bad.toml")], 1, "stepz");
+    let mut again = vec!["train", "--data", &train, "--run-dir", &run];
+    again.extend(tiny);
+    fails_with(&again, 1, "--resume");
 }

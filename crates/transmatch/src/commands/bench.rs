@@ -159,6 +159,31 @@ pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, se
         record("refine_1k", t, &mut timings);
         notes.insert("refine_1k".into(), if quick { "10 steps timed, scaled to 100".into() } else { "100 steps".into() });
     }
+    if wanted("train_step") {
+        // Paper configuration, batch 16 = 8 pairs × 1000 points: forward + backward + Adam.
+        use burn::module::Module;
+        use burn::optim::{AdamConfig, GradientsParams};
+        let ad = device.clone().autodiff();
+        let mut train_model = model.clone().to_device(&ad).train();
+        let mut optim = AdamConfig::new().with_epsilon(tm_train::config::PAPER_EPS).init();
+        let batch: Vec<tm_train::data::PreparedPair> = (0..tm_train::config::PAPER_BATCH / 2)
+            .map(|k| {
+                let t = body_like(1000, seed + 10 + k as u64);
+                let s = body_like(1000, seed + 100 + k as u64);
+                tm_train::data::normalise_pair(&t, &s, Some(&t)).expect("bench clouds are valid")
+            })
+            .collect();
+        let mut step = || {
+            let loss = tm_train::trainer::batch_loss(&train_model, &batch, tm_train::config::LossKind::Supervised, 1.0, &ad);
+            let grads = GradientsParams::from_grads(loss.backward(), &train_model);
+            train_model = optim.step(1e-4, train_model.clone(), grads);
+        };
+        step(); // warm-up
+        reset_peak_rss();
+        let t = median(if quick { 1 } else { 3 }, || (), |_| step());
+        record("train_step", t, &mut timings);
+        notes.insert("train_step".into(), format!("paper configuration, batch 16 (8 pairs) × 1000 points, supervised loss, Adam: {:.2} pairs/s", 8.0 / t));
+    }
     if !quick && wanted("forward_200k") {
         let n = 200_000;
         let source = body_like(n, seed);

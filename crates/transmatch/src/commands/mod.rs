@@ -1,11 +1,12 @@
 //! One module per group of subcommands; `run` dispatches.
 use crate::cli::{Cli, Command};
-use crate::failure::{not_available, CmdResult};
+use crate::failure::CmdResult;
 
 mod apps;
 mod bench;
 mod convert;
 mod data;
+mod demo;
 mod eval;
 mod pictures;
 mod model;
@@ -19,7 +20,7 @@ pub fn run(cli: Cli) -> CmdResult {
     match cli.command {
         Command::Convert { input, output, points, up, ascii } => convert::run(&input, &output, points, up, ascii),
         Command::Register { source, target, output, model } => register::register(&source, &target, &output, &model, seed),
-        Command::Match { a, b, output, one_way, model } => register::match_cmd(&a, &b, &output, one_way, &model, seed),
+        Command::Match { a, b, output, one_way, gt, model } => register::match_cmd(&a, &b, &output, one_way, gt.as_deref(), &model, seed),
         Command::Bench { quick, json, only, device } => bench::run(quick, json, &only, device, seed),
         Command::Fit { scan, output, template, model } => Ok(apps::fit(&scan, &output, template.as_deref(), &model, seed)?),
         Command::Transfer { source, target, output, attribute, model } => Ok(apps::transfer(&source, &target, &output, &attribute, &model, seed)?),
@@ -30,6 +31,6 @@ pub fn run(cli: Cli) -> CmdResult {
         Command::Compare { reports, output, json } => eval::compare(&reports, &output, json),
         Command::Data { action } => data::run(action, seed),
         Command::Train(args) => train::run(args, seed),
-        Command::Demo { .. } => not_available("demo", 9),
+        Command::Demo { output, model } => Ok(demo::run(&output, &model, seed)?),
     }
 }

@@ -53,9 +53,18 @@ fn describe(e: &tm_pipeline::PipelineError, first: &Path, second: &Path) -> Stri
     format!("{}: {error}", path.display())
 }
 
-pub fn match_cmd(a: &Path, b: &Path, output: &Path, one_way: bool, args: &ModelArgs, seed: u64) -> CmdResult {
+pub fn match_cmd(a: &Path, b: &Path, output: &Path, one_way: bool, gt: Option<&Path>, args: &ModelArgs, seed: u64) -> CmdResult {
     let a_mesh = io::read_shape(a)?;
     let b_mesh = io::read_shape(b)?;
+    // Load the ground truth first, so a bad file fails before the network runs.
+    let truth = match gt {
+        Some(g) => {
+            let pair = tm_eval::pairs::Pair::from_files(a, b, g)?;
+            let geo = tm_eval::pairs::PairGeodesics::for_pair(&pair, true)?;
+            Some((pair, geo))
+        }
+        None => None,
+    };
     let registrar = crate::commands::model::registrar(args, seed)?;
     if args.refine > 0 {
         eprintln!("refining {} steps per direction", args.refine);
@@ -69,11 +78,18 @@ pub fn match_cmd(a: &Path, b: &Path, output: &Path, one_way: bool, args: &ModelA
         text.push('\n');
     }
     io::write_atomic(output, text.as_bytes()).with_context(|| format!("writing {}", output.display()))?;
+    let geodesic = match &truth {
+        Some((pair, geo)) => Some(tm_eval::mean(&geo.errors(pair, &result.a_to_b)?)),
+        None => None,
+    };
     if args.json {
-        let j = serde_json::json!({"chamfer": result.chamfer, "seconds": seconds, "points_a": a_mesh.len(), "points_b": b_mesh.len(), "direction": if result.used_b_onto_a { "B onto A" } else { "A onto B" }});
+        let j = serde_json::json!({"chamfer": result.chamfer, "seconds": seconds, "points_a": a_mesh.len(), "points_b": b_mesh.len(), "direction": if result.used_b_onto_a { "B onto A" } else { "A onto B" }, "mean_geodesic_error": geodesic});
         writeln!(std::io::stdout(), "{j}")?;
     } else {
         eprintln!("matched {} -> {} in {seconds:.2} s (registration {}, chamfer {:.5}) -> {}", a.display(), b.display(), if result.used_b_onto_a { "B onto A" } else { "A onto B" }, result.chamfer, output.display());
+        if let Some(g) = geodesic {
+            eprintln!("mean geodesic error {g:.6}");
+        }
     }
     Ok(())
 }

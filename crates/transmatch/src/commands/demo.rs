@@ -1,0 +1,75 @@
+//! `transmatch demo`: the shipped sample pair, matched with the shipped model, with pictures
+//! and metrics.
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use tm_eval::pairs::{Pair, PairGeodesics};
+use tm_viz::render::Camera;
+use tm_viz::Sheet;
+
+use crate::cli::ModelArgs;
+use crate::commands::eval::{pair_metrics, render_pair, Method};
+use crate::commands::pictures::{colors_through, panels};
+
+/// The shipped sample pair: `models/demo` here or in the repository the binary was built from.
+pub fn demo_dir() -> PathBuf {
+    let local = PathBuf::from("models/demo");
+    if local.join("A.ply").is_file() {
+        return local;
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/demo")
+}
+
+pub fn run(output: &Path, args: &ModelArgs, seed: u64) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let dir = demo_dir();
+    if !dir.join("A.ply").is_file() {
+        bail!("the sample bodies are missing from {} (run the demo from a checkout of the repository)", dir.display());
+    }
+    let pair = Pair::from_files(&dir.join("A.ply"), &dir.join("B.ply"), &dir.join("gt_matching_A_to_B.txt"))?;
+    let geo = PairGeodesics::for_pair(&pair, false)?;
+    let method = Method::from_name("transmatch", args, seed)?;
+    let t0 = Instant::now();
+    let (map, registered) = method.run(&pair.a.points, &pair.b.points, args.up)?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let (metrics, errors) = pair_metrics(&pair, &geo, &map, &registered, seconds)?;
+    let nn = Method::Nn.run(&pair.a.points, &pair.b.points, args.up)?;
+    let (nn_metrics, _) = pair_metrics(&pair, &geo, &nn.0, &nn.1, 0.0)?;
+
+    std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
+    let mut reg_mesh = pair.a.clone();
+    reg_mesh.points = registered;
+    tm_geom::io::write_shape(&output.join("registration.ply"), &reg_mesh)?;
+    let map_text: String = map.iter().map(|i| format!("{i}\n")).collect();
+    tm_geom::io::write_atomic(&output.join("matching.txt"), map_text.as_bytes())?;
+    // Source / registration / target with correspondence colours from the target's coordinates.
+    let b_colors = tm_viz::colors::reference_colors(&pair.b.points);
+    let through: Vec<Option<usize>> = map.iter().map(|&j| Some(j)).collect();
+    let a_colors = colors_through(&pair.b.points, &through);
+    let shapes = [
+        (&pair.a, Some(a_colors.as_slice()), "source A (matched colours)".to_string()),
+        (&reg_mesh, Some(a_colors.as_slice()), "A registered onto B".to_string()),
+        (&pair.b, Some(b_colors.as_slice()), "target B".to_string()),
+    ];
+    let mut ps = panels(&shapes, Camera::Front);
+    ps.extend(panels(&shapes, Camera::Side));
+    Sheet { panels: ps, columns: 3 }.save(&output.join("demo.png"))?;
+    render_pair(&pair, &map, &errors, &output.join("errors.png"), "transmatch")?;
+    let json = serde_json::json!({
+        "transmatch": metrics,
+        "nearest_neighbour": nn_metrics,
+        "points_a": pair.a.len(),
+        "points_b": pair.b.len(),
+        "total_seconds": started.elapsed().as_secs_f64(),
+    });
+    tm_geom::io::write_atomic(&output.join("metrics.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
+    if args.json {
+        println!("{json}");
+    } else {
+        println!("transmatch demo: matched {} points of body A to {} points of body B (different person and pose) in {:.2} s", pair.a.len(), pair.b.len(), seconds);
+        println!("mean geodesic error {:.4} (nearest neighbour: {:.4}), chamfer {:.4}", metrics.mean_geodesic_error, nn_metrics.mean_geodesic_error, metrics.chamfer);
+        println!("wrote registration.ply, matching.txt, demo.png, errors.png, metrics.json to {}", output.display());
+    }
+    Ok(())
+}
