@@ -83,13 +83,24 @@ pub struct Mlp {
     layers: Vec<Linear>,
 }
 
+/// Initial bias of the hidden layers of every [`Mlp`] (keeps their ReLUs alive at the start).
+pub const HIDDEN_BIAS_INIT: f32 = 0.1;
+
 impl Mlp {
     /// `d_in → widths[0] → … → widths[last]`.
+    ///
+    /// Hidden layers start with a small positive bias ([`HIDDEN_BIAS_INIT`]): the output head
+    /// narrows to 6 units, and a ReLU that starts (or is pushed) below zero for every input never
+    /// recovers — with a few dead units the whole registration collapses onto a line.
     pub fn new(d_in: usize, widths: &[usize], device: &Device) -> Self {
         let mut layers = Vec::with_capacity(widths.len());
         let mut d = d_in;
-        for &w in widths {
-            layers.push(LinearConfig::new(d, w).init(device));
+        for (i, &w) in widths.iter().enumerate() {
+            let mut layer = LinearConfig::new(d, w).init(device);
+            if i + 1 < widths.len() {
+                layer.bias = Some(burn::module::Param::from_tensor(Tensor::full([w], HIDDEN_BIAS_INIT, device)));
+            }
+            layers.push(layer);
             d = w;
         }
         Mlp { layers }

@@ -9,7 +9,7 @@ use tm_model::{load_checkpoint, save_checkpoint, TransMatchConfig};
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn toy() -> TransMatchConfig {
-    TransMatchConfig::new().with_n_latents(4).with_d_model(16).with_n_encoder_layers(1).with_n_decoder_layers(1).with_n_heads(2).with_d_ff(32).with_max_seq_len(8)
+    TransMatchConfig::new().with_n_latents(4).with_d_model(32).with_n_encoder_layers(1).with_n_decoder_layers(1).with_n_heads(2).with_d_ff(32).with_max_seq_len(8)
 }
 
 /// Scales every weight up so the toy network's output depends clearly on its input (a random
@@ -18,6 +18,9 @@ struct Gain(f32);
 impl burn::module::ModuleMapper for Gain {
     fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
         let gain = self.0;
+        if D == 1 {
+            return param;
+        }
         param.map(|t| (t * gain).detach())
     }
 }
@@ -47,7 +50,7 @@ fn shapes_and_permutation_equivariance() {
     let (s, t) = (cloud(24, 1), cloud(40, 2));
     let (sa, ta) = (estimate_areas(&s, AREA_RADIUS), estimate_areas(&t, AREA_RADIUS));
     let latents = model.encode(points_to_tensor(&t, &device), Some(log_areas_to_tensor(&ta, &device)));
-    assert_eq!(latents.dims(), [1, 4, 16]);
+    assert_eq!(latents.dims(), [1, 4, 32]);
     let out = tensor_to_points(model.decode(points_to_tensor(&s, &device), Some(log_areas_to_tensor(&sa, &device)), latents.clone()), 0);
     assert_eq!(out.len(), 24);
     // Permuting the source permutes the output the same way.
@@ -78,7 +81,8 @@ fn uniform_areas_equal_plain_attention_and_areas_matter() {
     let uniform = vec![0.37f32; 30];
     assert!(max_diff(&plain, &run(Some(&uniform), Some(&uniform))) < 1e-5);
     let varied: Vec<f32> = (0..30).map(|i| 1.0 / (1 + i % 5) as f32).collect();
-    assert!(max_diff(&plain, &run(Some(&varied), Some(&varied))) > 1e-4, "area weights have no effect");
+    let d = max_diff(&plain, &run(Some(&varied), Some(&varied)));
+    assert!(d > 1e-4, "area weights have no effect ({d})");
 }
 
 #[test]

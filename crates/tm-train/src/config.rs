@@ -92,8 +92,10 @@ pub struct TrainConfig {
     pub schedule: Schedule,
     /// Clip the gradient norm to this value (none if absent).
     pub clip: Option<f32>,
-    /// Random rotation about the up axis (uniform ±180°).
+    /// Random rotation about the up axis.
     pub rotate: bool,
+    /// Range of that rotation: uniform in ±this many degrees (method.md: 180).
+    pub rotation_degrees: f32,
     /// Minutes between checkpoints.
     pub checkpoint_minutes: f64,
     /// Also checkpoint every this many steps (0 = by time only).
@@ -102,6 +104,10 @@ pub struct TrainConfig {
     pub log_every: usize,
     /// Start from these weights (our safetensors) instead of a random init.
     pub init: Option<PathBuf>,
+    /// Multiplies every weight matrix of the random init (1 = Burn's/PyTorch's default). A
+    /// default-initialised network is almost constant over points; a larger gain gets training
+    /// off that plateau sooner.
+    pub init_gain: f32,
 }
 
 impl Default for TrainConfig {
@@ -134,10 +140,12 @@ impl Default for TrainConfig {
             schedule: Schedule::Constant,
             clip: None,
             rotate: true,
+            rotation_degrees: 180.0,
             checkpoint_minutes: 5.0,
             checkpoint_every: 0,
             log_every: 10,
             init: None,
+            init_gain: 1.0,
         }
     }
 }
@@ -162,6 +170,11 @@ impl TrainConfig {
             }
         }
         Ok(cfg)
+    }
+
+    /// Rotation augmentation range in degrees (0 when `rotate` is off).
+    pub fn rotation(&self) -> f32 {
+        if self.rotate { self.rotation_degrees } else { 0.0 }
     }
 
     /// The network configuration.

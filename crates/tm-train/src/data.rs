@@ -170,7 +170,8 @@ pub fn normalise_pair(target: &[Point], source: &[Point], truth: Option<&[Point]
 
 /// Draws and prepares the pairs of one batch: pairs `k` of step `step` use their own RNG, so
 /// the batch does not depend on anything but `(seed, step)`.
-pub fn make_batch(shapes: &Shapes, train_ids: &[usize], n_pairs: usize, points: usize, rotate: bool, seed: u64, step: usize) -> Vec<PreparedPair> {
+pub fn make_batch(shapes: &Shapes, train_ids: &[usize], n_pairs: usize, points: usize, rotation_deg: f32, seed: u64, step: usize) -> Vec<PreparedPair> {
+    let max_angle = rotation_deg.clamp(0.0, 180.0).to_radians();
     (0..n_pairs)
         .into_par_iter()
         .map(|k| {
@@ -187,9 +188,9 @@ pub fn make_batch(shapes: &Shapes, train_ids: &[usize], n_pairs: usize, points: 
                 let mut target: Vec<Point> = ids_t.iter().map(|&i| tp[i]).collect();
                 let mut source: Vec<Point> = ids_s.iter().map(|&i| sp[i]).collect();
                 let mut truth: Option<Vec<Point>> = shapes.corresponding().then(|| ids_s.iter().map(|&i| tp[i]).collect());
-                if rotate {
-                    let rt = rotation(Axis::Y, rng.random_range(-std::f32::consts::PI..std::f32::consts::PI));
-                    let rs = rotation(Axis::Y, rng.random_range(-std::f32::consts::PI..std::f32::consts::PI));
+                if max_angle > 0.0 {
+                    let rt = rotation(Axis::Y, rng.random_range(-max_angle..max_angle));
+                    let rs = rotation(Axis::Y, rng.random_range(-max_angle..max_angle));
                     rotate_all(&mut target, &rt);
                     rotate_all(&mut source, &rs);
                     if let Some(t) = truth.as_mut() {

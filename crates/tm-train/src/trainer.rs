@@ -19,6 +19,20 @@ use crate::config::{LossKind, TrainConfig};
 use crate::data::{make_batch, PreparedPair, Shapes};
 use crate::TrainError;
 
+/// Scales the weight matrices (rank-2 parameters) of a fresh model.
+struct MatrixGain(f32);
+
+impl burn::module::ModuleMapper for MatrixGain {
+    fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
+        let gain = self.0;
+        if D == 2 {
+            param.map(|t| (t * gain).detach().require_grad())
+        } else {
+            param
+        }
+    }
+}
+
 /// Checkpoints kept on disk (older ones are removed).
 const KEEP_CHECKPOINTS: usize = 2;
 
@@ -248,6 +262,9 @@ pub fn train(cfg: &TrainConfig, device: &Device, resume: bool, progress: &mut dy
     } else {
         ad.seed(cfg.seed);
         let mut m = cfg.model_config().init(&ad);
+        if cfg.init_gain != 1.0 {
+            m = burn::module::Module::map(m, &mut MatrixGain(cfg.init_gain));
+        }
         if let Some(init) = &cfg.init {
             let (loaded, conf) = tm_model::load_checkpoint(init, None, &ad)?;
             if conf != cfg.model_config() {
@@ -264,7 +281,7 @@ pub fn train(cfg: &TrainConfig, device: &Device, resume: bool, progress: &mut dy
         if hold_ids.len() < 2 {
             return None;
         }
-        let batch = make_batch(&shapes, &hold_ids, n_pairs.min(8), points, cfg.rotate, cfg.seed ^ 0x7a1, 0);
+        let batch = make_batch(&shapes, &hold_ids, n_pairs.min(8), points, cfg.rotation(), cfg.seed ^ 0x7a1, 0);
         let m = model.valid();
         Some(batch_loss(&m, &batch, cfg.loss, cfg.chamfer_weight, device).into_scalar::<f32>())
     };
@@ -279,7 +296,7 @@ pub fn train(cfg: &TrainConfig, device: &Device, resume: bool, progress: &mut dy
         let train_ids = &train_ids;
         scope.spawn(move || {
             for step in start..cfg.steps {
-                let batch = make_batch(shapes, train_ids, n_pairs, points, cfg.rotate, cfg.seed, step);
+                let batch = make_batch(shapes, train_ids, n_pairs, points, cfg.rotation(), cfg.seed, step);
                 if tx.send((step, batch)).is_err() {
                     break;
                 }
