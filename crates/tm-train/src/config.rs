@@ -108,6 +108,11 @@ pub struct TrainConfig {
     /// default-initialised network is almost constant over points; a larger gain gets training
     /// off that plateau sooner.
     pub init_gain: f32,
+    /// Multiplies, at a random init, the weights that end each residual branch (the linear after
+    /// every cross-attention and the feed-forward's second linear). Below 1, every layer starts
+    /// close to the identity, so per-point information is not washed out by the near-constant
+    /// attention outputs of an untrained network (a Fixup/ReZero-style init; 1 = default init).
+    pub residual_gain: f32,
 }
 
 impl Default for TrainConfig {
@@ -146,6 +151,7 @@ impl Default for TrainConfig {
             log_every: 10,
             init: None,
             init_gain: 1.0,
+            residual_gain: 1.0,
         }
     }
 }

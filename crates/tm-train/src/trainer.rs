@@ -33,6 +33,31 @@ impl burn::module::ModuleMapper for MatrixGain {
     }
 }
 
+/// Scales the last weight of each residual branch (`linear1`, `ff.linear_2`) of a fresh model.
+struct ResidualGain {
+    gain: f32,
+    path: Vec<String>,
+}
+
+impl burn::module::ModuleMapper for ResidualGain {
+    fn enter_module(&mut self, name: &str, _container_type: &str) {
+        self.path.push(name.to_string());
+    }
+    fn exit_module(&mut self, _name: &str, _container_type: &str) {
+        self.path.pop();
+    }
+    fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
+        let path = self.path.join(".");
+        let branch_end = path.ends_with(".linear1.weight") || path.ends_with(".ff.linear_2.weight");
+        if D == 2 && branch_end {
+            let gain = self.gain;
+            param.map(|t| (t * gain).detach().require_grad())
+        } else {
+            param
+        }
+    }
+}
+
 /// Checkpoints kept on disk (older ones are removed).
 const KEEP_CHECKPOINTS: usize = 2;
 
@@ -265,6 +290,9 @@ pub fn train(cfg: &TrainConfig, device: &Device, resume: bool, progress: &mut dy
         if cfg.init_gain != 1.0 {
             m = burn::module::Module::map(m, &mut MatrixGain(cfg.init_gain));
         }
+        if cfg.residual_gain != 1.0 {
+            m = burn::module::Module::map(m, &mut ResidualGain { gain: cfg.residual_gain, path: Vec::new() });
+        }
         if let Some(init) = &cfg.init {
             let (loaded, conf) = tm_model::load_checkpoint(init, None, &ad)?;
             if conf != cfg.model_config() {
@@ -364,4 +392,50 @@ pub fn train(cfg: &TrainConfig, device: &Device, resume: bool, progress: &mut dy
     let _ = std::io::stderr().flush();
     let _ = elapsed_before;
     Ok(RunSummary { step: start, last_val, best_val, pairs_per_s: (trained_pairs as f64 / train_time.max(1e-9)) as f32 })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Paths(Vec<String>, Vec<String>);
+    impl burn::module::ModuleMapper for Paths {
+        fn enter_module(&mut self, name: &str, _c: &str) {
+            self.0.push(name.to_string());
+        }
+        fn exit_module(&mut self, _name: &str, _c: &str) {
+            self.0.pop();
+        }
+        fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
+            self.1.push(self.0.join("."));
+            param
+        }
+    }
+
+    #[test]
+    fn residual_gain_finds_the_branch_ends() {
+        let device = Device::flex().autodiff();
+        let cfg = TransMatchConfig::new().with_n_encoder_layers(1).with_n_decoder_layers(1).with_d_model(16).with_n_heads(2).with_d_ff(32).with_n_latents(4);
+        let m = cfg.init(&device);
+        let mut p = Paths(Vec::new(), Vec::new());
+        let m = burn::module::Module::map(m, &mut p);
+        assert!(p.1.iter().any(|x| x == "decoder.decoder_layer.0.ff.linear_2.weight"), "{:?}", p.1);
+        let before = expected_weights(&m);
+        let m = burn::module::Module::map(m, &mut ResidualGain { gain: 0.5, path: Vec::new() });
+        let after = expected_weights(&m);
+        let changed = before.iter().zip(&after).filter(|(a, b)| (*a - *b).abs() > 1e-9).count();
+        assert_eq!(changed, 4, "linear1 and ff.linear_2 weights of one encoder and one decoder layer");
+    }
+
+    fn expected_weights(m: &TransMatch) -> Vec<f32> {
+        struct Sum(Vec<f32>);
+        impl burn::module::ModuleVisitor for Sum {
+            fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+                self.0.push(param.val().abs().sum().into_scalar::<f32>());
+            }
+        }
+        let mut s = Sum(Vec::new());
+        burn::module::Module::visit(m, &mut s);
+        s.0
+    }
 }
