@@ -94,10 +94,7 @@ impl BodyGenerator for ProceduralBody {
 
 /// Mixes a run seed and an index into a per-item seed (SplitMix64), never 0.
 pub fn item_seed(seed: u64, index: u64) -> u64 {
-    let mut z = seed.wrapping_add(index.wrapping_add(1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    (z ^ (z >> 31)).max(1)
+    tm_geom::sampling::mix_seed(seed, index).max(1)
 }
 
 /// Options of a training set.
@@ -292,7 +289,6 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
     for &i in &sample_ids {
         allowed[i as usize] = true;
     }
-    let ref_index = tm_geom::spatial::PointIndex::new(&reference);
     let done = std::sync::atomic::AtomicUsize::new(0);
     pairs.par_iter().enumerate().try_for_each(|(k, &(ia, ib, pair_seed))| -> Result<(), DataError> {
         let mut rng = ChaCha8Rng::seed_from_u64(pair_seed);
@@ -346,7 +342,6 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
                 let b_on_ref: Vec<Point> = db.vertex.iter().map(|&v| reference[v as usize]).collect();
                 let b_index = tm_geom::spatial::PointIndex::new(&b_on_ref);
                 gt = da.vertex.iter().map(|&v| b_index.nearest(&reference[v as usize]).0 as i64).collect();
-                let _ = &ref_index;
                 a_pts = da.points;
                 b_pts = db.points;
                 let b_vertex = db.vertex;
@@ -355,9 +350,10 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
                 files.push(("B.off", off_bytes(&b_pts, &[], &dir.join("B.off"))?));
                 files.push(("B_full.off", off_bytes(&sb.vertices, faces, &dir.join("B_full.off"))?));
                 let mut bv = String::with_capacity(b_pts.len() * 6);
+                // Outliers appended to B have no surface vertex: map them to their nearest.
+                let full_index = (b_pts.len() > b_vertex.len()).then(|| tm_geom::spatial::PointIndex::new(&sb.vertices));
                 for i in 0..b_pts.len() {
-                    // Outliers appended to B have no surface vertex: map them to their nearest.
-                    let v = b_vertex.get(i).copied().unwrap_or_else(|| tm_geom::spatial::PointIndex::new(&sb.vertices).nearest(&b_pts[i]).0 as u32);
+                    let v = b_vertex.get(i).copied().unwrap_or_else(|| full_index.as_ref().expect("built for outliers").nearest(&b_pts[i]).0 as u32);
                     let _ = writeln!(bv, "{v}");
                 }
                 files.push(("B_vertex.txt", bv.into_bytes()));

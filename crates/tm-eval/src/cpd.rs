@@ -102,7 +102,6 @@ pub fn cpd_nonrigid(fixed: &[Point], moving: &[Point], opts: &CpdOptions) -> Cpd
         _ => None,
     };
     let mut t = y.clone();
-    let mut w_mat = DMatrix::<f64>::zeros(m, 3);
     let mut sigma2 = {
         let mut s = 0.0;
         for i in 0..n {
@@ -143,7 +142,7 @@ pub fn cpd_nonrigid(fixed: &[Point], moving: &[Point], opts: &CpdOptions) -> Cpd
         // M-step: (G + λσ² dP⁻¹) W = dP⁻¹ PX − Y, i.e. (dP G + λσ² I) W = PX − dP Y = F.
         let f = &px - DMatrix::from_fn(m, 3, |j, k| p1[j] * y[(j, k)]);
         let ls = opts.lambda * sigma2;
-        w_mat = match &basis {
+        let w_mat = match &basis {
             None => {
                 let a = DMatrix::from_fn(m, m, |i, j| p1[i] * g[(i, j)] + if i == j { ls } else { 0.0 });
                 a.lu().solve(&f).unwrap_or_else(|| DMatrix::zeros(m, 3))
@@ -175,7 +174,6 @@ pub fn cpd_nonrigid(fixed: &[Point], moving: &[Point], opts: &CpdOptions) -> Cpd
             break;
         }
     }
-    let _ = w_mat;
     let moved = (0..m).map(|j| [0, 1, 2].map(|k| (t[(j, k)] * scale + mean[k]) as f32)).collect();
     CpdResult { moved, sigma2: sigma2 * scale * scale, iterations }
 }

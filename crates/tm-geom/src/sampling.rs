@@ -49,6 +49,15 @@ pub fn coverage_radius(points: &[Point], chosen: &[usize]) -> f32 {
     index.nearest_dist_sq(points).into_iter().fold(0.0f32, f32::max).sqrt()
 }
 
+/// A per-item seed from a run seed and a counter (SplitMix64), so item `i` of a run can be
+/// drawn on its own, in any order, on any thread.
+pub fn mix_seed(seed: u64, index: u64) -> u64 {
+    let mut z = seed.wrapping_add(index.wrapping_add(1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
 /// `k` distinct indices of `0..n`, uniformly at random (all of them, shuffled, if `k ≥ n`).
 pub fn random_subset(n: usize, k: usize, rng: &mut impl Rng) -> Vec<usize> {
     sample(rng, n, k.min(n)).into_vec()

@@ -8,6 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use tm_geom::frame::{Frame, ScaleMode, MODEL_HEIGHT};
 use tm_geom::rigid::{rotate_all, rotation, Axis};
+use tm_geom::sampling::mix_seed;
 use tm_geom::Point;
 
 use crate::TrainError;
@@ -144,14 +145,6 @@ pub struct PreparedPair {
     pub source_areas: Vec<f32>,
     /// Where each source point belongs on the target (supervised loss), `[n, 3]`; `None` without correspondence.
     pub truth: Option<Vec<Point>>,
-}
-
-/// Per-item seed from the run seed and a counter (SplitMix64).
-pub fn mix_seed(seed: u64, index: u64) -> u64 {
-    let mut z = seed.wrapping_add(index.wrapping_add(1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
 }
 
 /// Normalises a pair the way the pipeline does at inference: the target's area-weighted centre

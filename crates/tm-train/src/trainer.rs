@@ -280,7 +280,7 @@ pub fn train(cfg: &TrainConfig, device: &Device, resume: bool, progress: &mut dy
         adam = adam.with_grad_clipping(Some(burn::optim::grad_clipping::GradientClippingConfig::Norm(c)));
     }
     let fresh_optim: ModuleOptimizer = adam.init();
-    let (mut model, mut optim, mut start, mut best_val, mut elapsed_before) = if has_checkpoint {
+    let (mut model, mut optim, mut start, mut best_val, elapsed_before) = if has_checkpoint {
         let (m, o, s) = read_checkpoint(run, cfg, &ad, fresh_optim)?;
         progress.message(&format!("resuming from step {}", s.step));
         (m, o, s.step, s.best_val, s.elapsed_s)
@@ -385,12 +385,10 @@ pub fn train(cfg: &TrainConfig, device: &Device, resume: bool, progress: &mut dy
                 }
             }
         }
-        elapsed_before += run_started.elapsed().as_secs_f64();
         drop(rx);
         Ok(())
     })?;
     let _ = std::io::stderr().flush();
-    let _ = elapsed_before;
     Ok(RunSummary { step: start, last_val, best_val, pairs_per_s: (trained_pairs as f64 / train_time.max(1e-9)) as f32 })
 }
 

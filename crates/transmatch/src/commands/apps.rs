@@ -17,14 +17,7 @@ pub const TEMPLATE_ENV: &str = "TRANSMATCH_TEMPLATE";
 
 /// The shipped template: `$TRANSMATCH_TEMPLATE`, `models/template.ply` here, or in the repository.
 pub fn default_template() -> PathBuf {
-    if let Ok(p) = std::env::var(TEMPLATE_ENV) {
-        return p.into();
-    }
-    let local = PathBuf::from("models/template.ply");
-    if local.is_file() {
-        return local;
-    }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/template.ply")
+    crate::commands::model::shipped_file(TEMPLATE_ENV, "models/template.ply")
 }
 
 fn describe(e: tm_pipeline::PipelineError, first: &Path, second: &Path) -> anyhow::Error {

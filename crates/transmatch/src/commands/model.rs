@@ -14,14 +14,20 @@ pub const MODEL_ENV: &str = "TRANSMATCH_MODEL";
 /// Where the shipped model lives: `$TRANSMATCH_MODEL`, `models/default.safetensors` in the
 /// working directory, or in the repository the binary was built from.
 pub fn default_model_path() -> PathBuf {
-    if let Ok(p) = std::env::var(MODEL_ENV) {
+    shipped_file(MODEL_ENV, "models/default.safetensors")
+}
+
+/// A file the repository ships: `$env` if set, else `rel` in the working directory, else `rel` in
+/// the repository the binary was built from.
+pub fn shipped_file(env: &str, rel: &str) -> PathBuf {
+    if let Ok(p) = std::env::var(env) {
         return p.into();
     }
-    let local = PathBuf::from("models/default.safetensors");
-    if local.is_file() {
+    let local = PathBuf::from(rel);
+    if local.exists() {
         return local;
     }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/default.safetensors")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
 }
 
 /// Loads the checkpoint named by `--model` (or the default) onto the chosen device.
