@@ -18,7 +18,7 @@ mod encoder;
 mod layer;
 pub mod transmatch;
 
-pub use attention::surface_attention;
+pub use attention::{composite_surface_attention, surface_attention};
 pub use checkpoint::{load_checkpoint, save_checkpoint, CheckpointError};
 pub use config::TransMatchConfig;
 pub use transmatch::{DecoderTrace, TransMatch};

@@ -155,7 +155,7 @@ fn golden_training_gradients() {
     grad_model.save_into(&mut store).unwrap();
     let bytes = store.get_bytes().unwrap();
     let ours = SafeTensors::deserialize(&bytes).unwrap();
-    let mut checked = 0;
+    let mut compared = Vec::new();
     for (name, (shape, reference)) in &g.tensors {
         let authors = name.strip_prefix("grad.").expect("grad. prefix");
         let (our_name, transpose) = tm_model::checkpoint::authors_to_ours(authors);
@@ -167,8 +167,15 @@ fn golden_training_gradients() {
         }
         let diff = value.iter().zip(reference).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>().sqrt();
         let norm = reference.iter().map(|b| (*b as f64).powi(2)).sum::<f64>().sqrt();
-        assert!(diff <= 1e-3 * norm + 1e-5, "{authors}: |ours - ref| = {diff:.3e}, |ref| = {norm:.3e}");
-        checked += 1;
+        compared.push((authors.to_string(), diff, norm));
     }
-    assert_eq!(checked, ours.names().len(), "every parameter's gradient compared");
+    assert_eq!(compared.len(), ours.names().len(), "every parameter's gradient compared");
+    // Relative 1e-3 per parameter, plus an absolute floor at 1e-8 of the largest gradient: the
+    // k_linear biases have exactly zero gradient (adding q·b_k to a whole softmax row changes
+    // nothing), so theirs and ours are pure float32 round-off (~1e-6 .. 2e-5 here, with either
+    // attention path) next to gradients of norm ~1e3 .. 1e4.
+    let floor = 1e-8 * compared.iter().map(|c| c.2).fold(0.0, f64::max);
+    for (authors, diff, norm) in compared {
+        assert!(diff <= 1e-3 * norm + floor, "{authors}: |ours - ref| = {diff:.3e}, |ref| = {norm:.3e}");
+    }
 }

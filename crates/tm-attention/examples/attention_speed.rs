@@ -1,0 +1,26 @@
+//! Times the fused kernel: `cargo run --release -p tm-attention --example attention_speed [n]`.
+use std::time::Instant;
+use tm_attention::kernel::{self, AttentionShape};
+
+fn main() {
+    let n: usize = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(6890);
+    let s = AttentionShape { batch: 1, heads: 4, n_query: n, n_key: n, d_head: 16 };
+    let w = s.width();
+    let q: Vec<f32> = (0..n * w).map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0).collect();
+    let k: Vec<f32> = (0..n * w).map(|i| ((i * 104729) % 1000) as f32 / 500.0 - 1.0).collect();
+    let v = q.clone();
+    let la: Vec<f32> = (0..n).map(|i| -7.0 + (i % 13) as f32 / 13.0).collect();
+    let mut out = vec![0.0; n * w];
+    let mut lse = vec![0.0; 4 * n];
+    println!("path {:?}", kernel::kernel_path(16));
+    for _ in 0..3 {
+        let t = Instant::now();
+        kernel::forward(s, &q, &k, &v, Some(&la), 0.25, &mut out, Some(&mut lse));
+        let f = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let g = kernel::backward(s, &q, &k, &v, Some(&la), 0.25, &out, &lse, &v);
+        let bw = t.elapsed().as_secs_f64();
+        std::hint::black_box(g);
+        println!("n {n}: forward {:.4} s ({:.1} GFLOP/s), backward {:.4} s ({:.1} GFLOP/s)", f, s.forward_flops() / f / 1e9, bw, s.backward_flops() / bw / 1e9);
+    }
+}

@@ -1,0 +1,224 @@
+//! Surface attention on `f32` slices: per head, `softmax(scale · Q Kᵀ + log a_j) V`, streamed over
+//! key tiles with an online (running max / running sum) softmax, so no `[n_query, n_key]` buffer
+//! is ever allocated: memory is O(n · d).
+//!
+//! # Layout
+//! - `query` `[batch, n_query, heads · d_head]`, `key` and `value` `[batch, n_key, heads · d_head]`:
+//!   the rows the linear projections produce, heads side by side (no transposes, no copies);
+//! - `log_areas` `[batch, n_key]`: the key-only bias, shared by every head and query;
+//! - output like `query`; per softmax row, its statistics `[batch, heads, n_query, 2]` (the row's
+//!   maximum score and the reciprocal of its sum of exponentials, in the kernel's own score units),
+//!   kept by the forward pass for the backward pass, which recomputes the probabilities tile by
+//!   tile (FlashAttention-2 style) bit for bit as the forward pass had them.
+//!
+//! Two implementations with one contract: an AVX-512 kernel for `d_head = 16` (the paper's
+//! 64 / 4: one head row is one 16-lane register) chosen at run time, and a portable one for every
+//! other machine and head width. Both are parallel (rayon) over batch × heads (× query blocks in
+//! the forward pass).
+use rayon::prelude::*;
+
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+mod portable;
+
+/// Sizes of one surface-attention call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AttentionShape {
+    /// Independent problems (clouds).
+    pub batch: usize,
+    /// Heads per problem.
+    pub heads: usize,
+    /// Query rows per problem.
+    pub n_query: usize,
+    /// Key (and value) rows per problem.
+    pub n_key: usize,
+    /// Width of one head.
+    pub d_head: usize,
+}
+
+impl AttentionShape {
+    /// Width of a row, `heads · d_head`.
+    pub fn width(&self) -> usize {
+        self.heads * self.d_head
+    }
+
+    /// Multiply-adds of the two products, counted as 2 FLOP each: `4 · b · h · n_q · n_k · d`.
+    pub fn forward_flops(&self) -> f64 {
+        4.0 * (self.batch * self.heads) as f64 * self.n_query as f64 * self.n_key as f64 * self.d_head as f64
+    }
+
+    /// The five products of the backward pass (scores recomputed, dP, dV, dQ, dK).
+    pub fn backward_flops(&self) -> f64 {
+        2.5 * self.forward_flops()
+    }
+
+    fn check(&self, q: &[f32], k: &[f32], v: &[f32], log_areas: Option<&[f32]>) {
+        let w = self.width();
+        assert_eq!(q.len(), self.batch * self.n_query * w, "surface attention: query length");
+        assert_eq!(k.len(), self.batch * self.n_key * w, "surface attention: key length");
+        assert_eq!(v.len(), self.batch * self.n_key * w, "surface attention: value length");
+        if let Some(la) = log_areas {
+            assert_eq!(la.len(), self.batch * self.n_key, "surface attention: log-area length");
+        }
+    }
+
+    /// Offset of row `i` of problem `b`, head `h`, in a `[batch, n, width]` buffer.
+    #[inline]
+    fn row(&self, n: usize, b: usize, i: usize, h: usize) -> usize {
+        (b * n + i) * self.width() + h * self.d_head
+    }
+}
+
+/// Gradients of a surface-attention call, each in the layout of its input.
+#[derive(Debug, Clone)]
+pub struct AttentionGradients {
+    /// `[batch, n_query, width]`
+    pub query: Vec<f32>,
+    /// `[batch, n_key, width]`
+    pub key: Vec<f32>,
+    /// `[batch, n_key, width]`
+    pub value: Vec<f32>,
+}
+
+/// Which implementation [`forward`] and [`backward`] use for heads of width `d_head` here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KernelPath {
+    /// AVX-512, one head row per register (`d_head = 16`).
+    Avx512,
+    /// Plain Rust, any machine, any width.
+    Portable,
+}
+
+/// The implementation this machine uses for `d_head`.
+pub fn kernel_path(d_head: usize) -> KernelPath {
+    #[cfg(target_arch = "x86_64")]
+    if d_head == avx512::D && std::arch::is_x86_feature_detected!("avx512f") {
+        return KernelPath::Avx512;
+    }
+    let _ = d_head;
+    KernelPath::Portable
+}
+
+/// Floats of softmax statistics per query row (see [`forward`]).
+pub const STATS_PER_ROW: usize = 2;
+
+/// `out = softmax(scale · Q Kᵀ + log a) V` per head; `stats` (when given) receives each row's
+/// softmax statistics `[batch, heads, n_query, 2]` for [`backward`] (read them with
+/// [`log_sum_exp`]).
+///
+/// # Panics
+/// When a slice length does not match `shape` (a caller bug, not an input error).
+#[allow(clippy::too_many_arguments)]
+pub fn forward(shape: AttentionShape, q: &[f32], k: &[f32], v: &[f32], log_areas: Option<&[f32]>, scale: f32, out: &mut [f32], stats: Option<&mut [f32]>) {
+    shape.check(q, k, v, log_areas);
+    assert_eq!(out.len(), q.len(), "surface attention: output length");
+    if let Some(st) = &stats {
+        assert_eq!(st.len(), STATS_PER_ROW * shape.batch * shape.heads * shape.n_query, "surface attention: stats length");
+    }
+    if shape.n_query == 0 || shape.batch == 0 {
+        return;
+    }
+    if shape.n_key == 0 {
+        out.fill(0.0);
+        if let Some(st) = stats {
+            st.fill(0.0);
+        }
+        return;
+    }
+    let out = SharedMut::new(out);
+    let stats = stats.map(SharedMut::new);
+    match kernel_path(shape.d_head) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX-512F was detected by `kernel_path`.
+        KernelPath::Avx512 => unsafe { avx512::forward(shape, q, k, v, log_areas, scale, &out, stats.as_ref()) },
+        _ => portable::forward(shape, q, k, v, log_areas, scale, &out, stats.as_ref()),
+    }
+}
+
+/// Gradients of [`forward`] with respect to `q`, `k` and `v`, given the forward output `out`, its
+/// `stats` and the output gradient `d_out`. The log areas are constants (no gradient).
+///
+/// # Panics
+/// When a slice length does not match `shape`.
+#[allow(clippy::too_many_arguments)]
+pub fn backward(shape: AttentionShape, q: &[f32], k: &[f32], v: &[f32], log_areas: Option<&[f32]>, scale: f32, out: &[f32], stats: &[f32], d_out: &[f32]) -> AttentionGradients {
+    shape.check(q, k, v, log_areas);
+    assert_eq!(out.len(), q.len(), "surface attention: output length");
+    assert_eq!(d_out.len(), q.len(), "surface attention: output-gradient length");
+    assert_eq!(stats.len(), STATS_PER_ROW * shape.batch * shape.heads * shape.n_query, "surface attention: stats length");
+    let mut grads = AttentionGradients { query: vec![0.0; q.len()], key: vec![0.0; k.len()], value: vec![0.0; v.len()] };
+    if shape.n_query == 0 || shape.n_key == 0 || shape.batch == 0 {
+        return grads;
+    }
+    {
+        let dq = SharedMut::new(&mut grads.query);
+        let dk = SharedMut::new(&mut grads.key);
+        let dv = SharedMut::new(&mut grads.value);
+        let inputs = BackwardInputs { shape, q, k, v, log_areas, scale, out, stats, d_out };
+        match kernel_path(shape.d_head) {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX-512F was detected by `kernel_path`.
+            KernelPath::Avx512 => unsafe { avx512::backward(&inputs, &dq, &dk, &dv) },
+            _ => portable::backward(&inputs, &dq, &dk, &dv),
+        }
+    }
+    grads
+}
+
+/// The natural log-sum-exp of each softmax row, `[batch, heads, n_query]`, from the `stats` that
+/// [`forward`] left for heads of width `d_head` on this machine.
+pub fn log_sum_exp(d_head: usize, stats: &[f32]) -> Vec<f32> {
+    let base2 = kernel_path(d_head) == KernelPath::Avx512;
+    stats
+        .chunks_exact(STATS_PER_ROW)
+        .map(|st| if base2 { (st[0] - st[1].log2()) * std::f32::consts::LN_2 } else { st[0] - st[1].ln() })
+        .collect()
+}
+
+/// Everything the backward pass reads.
+struct BackwardInputs<'a> {
+    shape: AttentionShape,
+    q: &'a [f32],
+    k: &'a [f32],
+    v: &'a [f32],
+    log_areas: Option<&'a [f32]>,
+    scale: f32,
+    out: &'a [f32],
+    stats: &'a [f32],
+    d_out: &'a [f32],
+}
+
+/// A buffer that parallel jobs write in disjoint places (one head's columns of some rows each).
+struct SharedMut {
+    ptr: *mut f32,
+    len: usize,
+}
+
+// SAFETY: jobs only write disjoint index ranges (see each caller), so sharing the pointer is sound.
+unsafe impl Send for SharedMut {}
+unsafe impl Sync for SharedMut {}
+
+impl SharedMut {
+    fn new(slice: &mut [f32]) -> Self {
+        SharedMut { ptr: slice.as_mut_ptr(), len: slice.len() }
+    }
+
+    /// Writes `values` at `offset`.
+    ///
+    /// # Safety
+    /// No other job may touch `offset .. offset + values.len()` during the parallel section.
+    #[inline]
+    unsafe fn write(&self, offset: usize, values: &[f32]) {
+        assert!(offset + values.len() <= self.len, "surface attention: write out of bounds");
+        // SAFETY: bounds checked above; exclusivity promised by the caller.
+        unsafe { std::ptr::copy_nonoverlapping(values.as_ptr(), self.ptr.add(offset), values.len()) }
+    }
+}
+
+/// Runs `job(b, h)` for every problem and head in parallel.
+fn for_each_head(shape: AttentionShape, job: impl Fn(usize, usize) + Sync + Send) {
+    (0..shape.batch * shape.heads).into_par_iter().for_each(|bh| job(bh / shape.heads, bh % shape.heads));
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,140 @@
+//! Both implementations against a materialised float64 reference.
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::*;
+
+struct Case {
+    shape: AttentionShape,
+    q: Vec<f32>,
+    k: Vec<f32>,
+    v: Vec<f32>,
+    la: Option<Vec<f32>>,
+    d_out: Vec<f32>,
+    scale: f32,
+}
+
+fn case(batch: usize, heads: usize, n_query: usize, n_key: usize, d_head: usize, areas: bool, seed: u64) -> Case {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let shape = AttentionShape { batch, heads, n_query, n_key, d_head };
+    let w = shape.width();
+    let mut fill = |n: usize, a: f32| (0..n).map(|_| rng.random_range(-a..a)).collect::<Vec<f32>>();
+    // Scores spread over several units so the softmax is far from uniform.
+    let q = fill(batch * n_query * w, 2.0);
+    let k = fill(batch * n_key * w, 2.0);
+    let v = fill(batch * n_key * w, 1.0);
+    let d_out = fill(batch * n_query * w, 1.0);
+    let la = areas.then(|| fill(batch * n_key, 3.0).into_iter().map(|x| x - 6.0).collect());
+    Case { shape, q, k, v, la, d_out, scale: 1.0 / (d_head as f32).sqrt() }
+}
+
+/// Output, lse and the three gradients by the textbook formulas, in f64.
+fn reference(c: &Case) -> (Vec<f64>, Vec<f64>, [Vec<f64>; 3]) {
+    let s = c.shape;
+    let d = s.d_head;
+    let mut out = vec![0.0; c.q.len()];
+    let mut lse = vec![0.0; s.batch * s.heads * s.n_query];
+    let mut g = [vec![0.0; c.q.len()], vec![0.0; c.k.len()], vec![0.0; c.v.len()]];
+    for b in 0..s.batch {
+        for h in 0..s.heads {
+            for i in 0..s.n_query {
+                let qi = s.row(s.n_query, b, i, h);
+                let scores: Vec<f64> = (0..s.n_key)
+                    .map(|j| {
+                        let kj = s.row(s.n_key, b, j, h);
+                        let dot: f64 = (0..d).map(|e| c.q[qi + e] as f64 * c.k[kj + e] as f64).sum();
+                        c.scale as f64 * dot + c.la.as_ref().map_or(0.0, |la| la[b * s.n_key + j] as f64)
+                    })
+                    .collect();
+                let m = scores.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                let z: f64 = scores.iter().map(|x| (x - m).exp()).sum();
+                let p: Vec<f64> = scores.iter().map(|x| (x - m).exp() / z).collect();
+                lse[(b * s.heads + h) * s.n_query + i] = m + z.ln();
+                for (j, pj) in p.iter().enumerate() {
+                    let vj = s.row(s.n_key, b, j, h);
+                    for e in 0..d {
+                        out[qi + e] += pj * c.v[vj + e] as f64;
+                    }
+                }
+                let delta: f64 = (0..d).map(|e| c.d_out[qi + e] as f64 * out[qi + e]).sum();
+                for (j, pj) in p.iter().enumerate() {
+                    let r = s.row(s.n_key, b, j, h);
+                    let dp: f64 = (0..d).map(|e| c.d_out[qi + e] as f64 * c.v[r + e] as f64).sum();
+                    let ds = pj * (dp - delta) * c.scale as f64;
+                    for e in 0..d {
+                        g[2][r + e] += pj * c.d_out[qi + e] as f64;
+                        g[1][r + e] += ds * c.q[qi + e] as f64;
+                        g[0][qi + e] += ds * c.k[r + e] as f64;
+                    }
+                }
+            }
+        }
+    }
+    (out, lse, g)
+}
+
+fn max_err(a: &[f32], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(&x, &y)| (x as f64 - y).abs()).fold(0.0, f64::max)
+}
+
+fn check(c: &Case, tol: f64) {
+    let (want_out, want_lse, want_g) = reference(c);
+    let mut out = vec![f32::NAN; c.q.len()];
+    let mut stats = vec![f32::NAN; STATS_PER_ROW * want_lse.len()];
+    forward(c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &mut out, Some(&mut stats));
+    let lse = log_sum_exp(c.shape.d_head, &stats);
+    assert!(max_err(&out, &want_out) < tol, "output off by {} ({:?})", max_err(&out, &want_out), c.shape);
+    assert!(max_err(&lse, &want_lse) < tol * 10.0, "lse off by {}", max_err(&lse, &want_lse));
+    let g = backward(c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &out, &stats, &c.d_out);
+    for (name, got, want) in [("query", &g.query, &want_g[0]), ("key", &g.key, &want_g[1]), ("value", &g.value, &want_g[2])] {
+        let scale = want.iter().fold(1.0f64, |a, &x| a.max(x.abs()));
+        assert!(max_err(got, want) < tol * scale, "d{name} off by {} (max |g| {scale}, {:?})", max_err(got, want), c.shape);
+    }
+}
+
+#[test]
+fn matches_reference_paper_head_width() {
+    // d_head 16: the AVX-512 kernel where the CPU has it. Sizes off the tile grid on purpose.
+    check(&case(2, 4, 70, 131, 16, true, 1), 2e-5);
+    check(&case(1, 2, 5, 3, 16, false, 2), 2e-5);
+    check(&case(1, 1, 300, 4200, 16, true, 3), 2e-5);
+}
+
+#[test]
+fn matches_reference_other_head_widths() {
+    check(&case(2, 3, 33, 65, 8, true, 4), 2e-5);
+    check(&case(1, 2, 17, 9, 5, false, 5), 2e-5);
+}
+
+#[test]
+fn portable_and_fast_paths_agree() {
+    let c = case(1, 4, 200, 333, 16, true, 6);
+    let mut fast = vec![0.0; c.q.len()];
+    forward(c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &mut fast, None);
+    let mut slow = vec![0.0; c.q.len()];
+    portable::forward(c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &SharedMut::new(&mut slow), None);
+    let err = fast.iter().zip(&slow).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(err < 1e-5, "paths differ by {err}");
+}
+
+#[test]
+fn areas_shift_weight_towards_large_keys() {
+    // Two identical keys with different values: the weights split as the areas do.
+    let shape = AttentionShape { batch: 1, heads: 1, n_query: 1, n_key: 2, d_head: 16 };
+    let q = vec![0.3; 16];
+    let k = vec![0.1; 32];
+    let v: Vec<f32> = [vec![1.0; 16], vec![0.0; 16]].concat();
+    let la = [(0.75f32).ln(), (0.25f32).ln()];
+    let mut out = vec![0.0; 16];
+    forward(shape, &q, &k, &v, Some(&la), 0.25, &mut out, None);
+    assert!(out.iter().all(|&x| (x - 0.75).abs() < 1e-6), "{out:?}");
+}
+
+#[test]
+fn no_keys_gives_zeros() {
+    let shape = AttentionShape { batch: 1, heads: 1, n_query: 3, n_key: 0, d_head: 16 };
+    let mut out = vec![f32::NAN; 48];
+    forward(shape, &[0.0; 48], &[], &[], None, 0.25, &mut out, None);
+    assert!(out.iter().all(|&x| x == 0.0));
+}
