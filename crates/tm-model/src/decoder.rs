@@ -4,6 +4,7 @@ use burn::prelude::*;
 use crate::blocks::{Mlp, PositionalEncoding, UnbiasedNorm};
 use crate::config::TransMatchConfig;
 use crate::layer::TransformerLayer;
+use crate::transmatch::SelfKeys;
 
 /// Decoder: one point embedder, positional table on the latents, `N` layers, final norm.
 /// The output MLP lives on the model (the authors' `out`).
@@ -26,13 +27,13 @@ impl Decoder {
     }
 
     /// Decoded features before the output head: per layer, the source points cross-attend to
-    /// the latents (plain), then self-attend with keys weighted by the source areas. With
-    /// `trace`, also each layer's cross-attention weights `[batch, n_heads, n_source, n_latents]`.
+    /// the latents (plain), then self-attend with keys weighted by their areas (`self_keys`:
+    /// every source point, or the anchors). With `trace`, also each layer's cross-attention
+    /// weights `[batch, n_heads, n_source, n_latents]`.
     ///
     /// # Shapes
-    /// `source` `[batch, n_source, 3]`, `log_areas` `[batch, n_source]`,
-    /// `latents` `[batch, n_latents, d]` → `[batch, n_source, d]`
-    pub(crate) fn forward(&self, source: Tensor<3>, log_areas: Option<Tensor<2>>, latents: Tensor<3>, trace: bool) -> (Tensor<3>, Vec<Tensor<4>>) {
+    /// `source` `[batch, n_source, 3]`, `latents` `[batch, n_latents, d]` → `[batch, n_source, d]`
+    pub(crate) fn forward(&self, source: Tensor<3>, self_keys: &SelfKeys, latents: Tensor<3>, trace: bool) -> (Tensor<3>, Vec<Tensor<4>>) {
         let memory = self.pe.forward(latents);
         let mut x = self.embedder.forward(source);
         let mut maps = Vec::new();
@@ -40,7 +41,7 @@ impl Decoder {
             if trace {
                 maps.push(layer.cross_weights(x.clone(), memory.clone(), None));
             }
-            x = layer.forward(x, memory.clone(), None, log_areas.clone());
+            x = layer.forward(x, memory.clone(), None, self_keys);
         }
         (self.norm.forward(x), maps)
     }

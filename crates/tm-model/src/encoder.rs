@@ -4,6 +4,7 @@ use burn::prelude::*;
 use crate::blocks::{PositionalEncoding, UnbiasedNorm};
 use crate::config::TransMatchConfig;
 use crate::layer::TransformerLayer;
+use crate::transmatch::SelfKeys;
 
 /// Encoder: positional table, `N` layers (each with its own embedder), final [`UnbiasedNorm`].
 #[derive(Module, Debug)]
@@ -31,7 +32,7 @@ impl Encoder {
     pub(crate) fn forward(&self, probes: Tensor<3>, target: Tensor<3>, log_areas: Option<Tensor<2>>) -> Tensor<3> {
         let mut z = self.pe.forward(probes);
         for layer in &self.encoder_layer {
-            z = layer.forward(z, target.clone(), log_areas.clone(), None);
+            z = layer.forward(z, target.clone(), log_areas.clone(), &SelfKeys::all(None));
         }
         self.norm.forward(z)
     }

@@ -11,6 +11,7 @@ use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 
 use crate::attention::MultiHeadAttention;
+use crate::transmatch::SelfKeys;
 use crate::blocks::{AddNorm, FeedForward, Mlp};
 use crate::config::TransMatchConfig;
 
@@ -54,14 +55,20 @@ impl TransformerLayer {
         }
     }
 
+    /// The self-attention's keys are all of `x`, or only its anchor rows (see [`SelfKeys`]).
+    ///
     /// # Shapes
     /// `x` `[batch, n_x, d]`; `context` `[batch, n_context, 3]` with an embedder, else
-    /// `[batch, n_context, d]`; `context_log_areas` `[batch, n_context]`;
-    /// `self_log_areas` `[batch, n_x]` → `[batch, n_x, d]`
-    pub(crate) fn forward(&self, x: Tensor<3>, context: Tensor<3>, context_log_areas: Option<Tensor<2>>, self_log_areas: Option<Tensor<2>>) -> Tensor<3> {
+    /// `[batch, n_context, d]`; `context_log_areas` `[batch, n_context]`; `self_keys` log areas
+    /// `[batch, n_x]` (all) or `[batch, n_anchors]` → `[batch, n_x, d]`
+    pub(crate) fn forward(&self, x: Tensor<3>, context: Tensor<3>, context_log_areas: Option<Tensor<2>>, self_keys: &SelfKeys) -> Tensor<3> {
         let cross = self.linear1.forward(self.attn1.forward(x.clone(), self.embed(context), context_log_areas));
         let x = self.ln1.forward(x, cross);
-        let own = self.ff.forward(self.attn2.forward(x.clone(), x.clone(), self_log_areas));
+        let keys = match &self_keys.anchors {
+            Some(index) => x.clone().select(1, index.clone()),
+            None => x.clone(),
+        };
+        let own = self.ff.forward(self.attn2.forward(x.clone(), keys, self_keys.log_areas.clone()));
         self.ln2.forward(x, own)
     }
 }

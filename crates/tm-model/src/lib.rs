@@ -21,4 +21,4 @@ pub mod transmatch;
 pub use attention::{composite_surface_attention, surface_attention};
 pub use checkpoint::{load_checkpoint, save_checkpoint, CheckpointError};
 pub use config::TransMatchConfig;
-pub use transmatch::{DecoderTrace, TransMatch};
+pub use transmatch::{DecoderTrace, SelfKeys, TransMatch};

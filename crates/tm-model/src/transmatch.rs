@@ -18,6 +18,29 @@ pub struct TransMatch {
     out: Mlp,
 }
 
+/// The keys of the decoder's self-attention.
+#[derive(Debug, Clone)]
+pub struct SelfKeys {
+    /// `None`: every source point is a key (exact). `Some(index)` `[n_anchors]`: only these
+    /// source rows are (anchored decoding, O(n · m) instead of O(n²)).
+    pub anchors: Option<Tensor<1, Int>>,
+    /// Log areas of the keys, `[batch, n_keys]`; `None` for plain attention.
+    pub log_areas: Option<Tensor<2>>,
+}
+
+impl SelfKeys {
+    /// Every source point is a key, weighted by `log_areas` `[batch, n_source]`.
+    pub fn all(log_areas: Option<Tensor<2>>) -> Self {
+        SelfKeys { anchors: None, log_areas }
+    }
+
+    /// Only the source rows `index` `[n_anchors]` are keys, weighted by `log_areas`
+    /// `[batch, n_anchors]` (areas estimated on the anchors alone).
+    pub fn anchors(index: Tensor<1, Int>, log_areas: Option<Tensor<2>>) -> Self {
+        SelfKeys { anchors: Some(index), log_areas }
+    }
+}
+
 /// What the decoder attended to: per layer, the cross-attention of each source point over the
 /// latents, `[batch, n_heads, n_source, n_latents]`.
 #[derive(Debug, Clone)]
@@ -54,13 +77,21 @@ impl TransMatch {
     /// `source` `[batch, n_source, 3]`, `log_areas` `[batch, n_source]`,
     /// `latents` `[batch, n_latents, d_model]` → `[batch, n_source, 3]`
     pub fn decode(&self, source: Tensor<3>, log_areas: Option<Tensor<2>>, latents: Tensor<3>) -> Tensor<3> {
-        let (features, _) = self.decoder.forward(source, log_areas, latents, false);
+        self.decode_with_keys(source, &SelfKeys::all(log_areas), latents)
+    }
+
+    /// [`TransMatch::decode`] with the self-attention keys given: all source points, or anchors.
+    ///
+    /// # Shapes
+    /// `source` `[batch, n_source, 3]`, `latents` `[batch, n_latents, d_model]` → `[batch, n_source, 3]`
+    pub fn decode_with_keys(&self, source: Tensor<3>, keys: &SelfKeys, latents: Tensor<3>) -> Tensor<3> {
+        let (features, _) = self.decoder.forward(source, keys, latents, false);
         self.out.forward(features)
     }
 
     /// [`TransMatch::decode`] plus the decoder's cross-attention maps.
     pub fn decode_with_trace(&self, source: Tensor<3>, log_areas: Option<Tensor<2>>, latents: Tensor<3>) -> (Tensor<3>, DecoderTrace) {
-        let (features, maps) = self.decoder.forward(source, log_areas, latents, true);
+        let (features, maps) = self.decoder.forward(source, &SelfKeys::all(log_areas), latents, true);
         (self.out.forward(features), DecoderTrace { cross_attention: maps })
     }
 

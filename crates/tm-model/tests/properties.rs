@@ -154,3 +154,31 @@ fn authors_names_map_to_ours() {
     assert_eq!(authors_to_ours("encoder.norm.alpha"), ("encoder.norm.alpha".into(), false));
     assert_eq!(authors_to_ours("tokens"), ("tokens".into(), false));
 }
+
+#[test]
+fn anchored_decoding_with_every_point_as_anchor_is_exact() {
+    // Paper head width (d_model 64, 4 heads) so the fused kernel is the one exercised on CPUs
+    // that have it.
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let device = Device::flex();
+    device.seed(3);
+    let config = TransMatchConfig::new().with_n_latents(4).with_n_encoder_layers(1).with_n_decoder_layers(2).with_d_ff(32).with_max_seq_len(8);
+    let model = sensitive(&config, &device);
+    let (s, t) = (cloud(60, 4), cloud(50, 5));
+    let (sa, ta) = (estimate_areas(&s, AREA_RADIUS), estimate_areas(&t, AREA_RADIUS));
+    let latents = model.encode(points_to_tensor(&t, &device), Some(log_areas_to_tensor(&ta, &device)));
+    let exact = tensor_to_points(model.decode(points_to_tensor(&s, &device), Some(log_areas_to_tensor(&sa, &device)), latents.clone()), 0);
+    // Every point, in another order, is an anchor: the same keys, so the same output.
+    let order: Vec<i64> = (0..60).rev().collect();
+    let anchor_areas: Vec<f32> = order.iter().map(|&i| sa[i as usize]).collect();
+    let keys = tm_model::SelfKeys::anchors(Tensor::from_data(TensorData::new(order, [60]), &device), Some(log_areas_to_tensor(&anchor_areas, &device)));
+    let all = tensor_to_points(model.decode_with_keys(points_to_tensor(&s, &device), &keys, latents.clone()), 0);
+    assert!(max_diff(&exact, &all) < 1e-4, "{}", max_diff(&exact, &all));
+    // A proper subset of anchors changes the output, but every point is still decoded.
+    let few: Vec<i64> = (0..60).step_by(3).collect();
+    let few_areas = estimate_areas(&few.iter().map(|&i| s[i as usize]).collect::<Vec<_>>(), AREA_RADIUS);
+    let keys = tm_model::SelfKeys::anchors(Tensor::from_data(TensorData::new(few, [20]), &device), Some(log_areas_to_tensor(&few_areas, &device)));
+    let anchored = tensor_to_points(model.decode_with_keys(points_to_tensor(&s, &device), &keys, latents), 0);
+    assert_eq!(anchored.len(), 60);
+    assert!(max_diff(&exact, &anchored) > 1e-4);
+}

@@ -41,4 +41,4 @@ pub mod refine;
 pub mod registrar;
 
 pub use refine::{refine_latents, RefineOptions, RefineOutcome};
-pub use registrar::{MatchResult, PipelineError, Prepared, Registrar, RegistrarOptions, Registration};
+pub use registrar::{Decoding, MatchResult, PipelineError, Prepared, Registrar, RegistrarOptions, Registration};

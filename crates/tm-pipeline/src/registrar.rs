@@ -20,15 +20,40 @@ use tm_geom::rigid::Axis;
 use tm_geom::spatial::PointIndex;
 use tm_geom::{chamfer::chamfer_distance, GeomError, Point};
 use tm_model::bridge::{log_areas_to_tensor, points_to_tensor, tensor_to_points};
-use tm_model::TransMatch;
+use tm_model::{SelfKeys, TransMatch};
 
 use crate::refine::{refine_latents, RefineOptions};
 
 /// Fewest points a shape may have: below this the area estimate and attention are meaningless.
 pub const MIN_POINTS: usize = 16;
-/// Source points decoded together at most; larger sources are split into random chunks that
-/// share the latents (method.md, "Large clouds").
+/// Sources up to this many points are always decoded exactly; larger ones as
+/// [`RegistrarOptions::decoding`] says (method.md, "Large clouds").
 pub const DEFAULT_CHUNK: usize = 10_000;
+/// Anchor points of [`Decoding::Anchored`] by default.
+pub const DEFAULT_ANCHORS: usize = 4096;
+
+/// How a source of more than [`RegistrarOptions::chunk`] points is decoded (smaller sources
+/// are always decoded exactly).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Decoding {
+    /// Self-attention over every source point: the fused kernel keeps memory O(n), time is O(n²).
+    Exact,
+    /// The authors' method: random chunks of at most `chunk` points decoded independently,
+    /// sharing the latents.
+    Chunked,
+    /// Every source point attends to the same `anchors` random source points, whose areas are
+    /// estimated on the anchors alone: O(n · m) time.
+    Anchored {
+        /// Number of anchor points m.
+        anchors: usize,
+    },
+}
+
+impl Default for Decoding {
+    fn default() -> Self {
+        Decoding::Anchored { anchors: DEFAULT_ANCHORS }
+    }
+}
 /// When two shapes' up-axis extents differ by more than this factor they are taken to be in
 /// different units, and each is scaled to the model height on its own.
 pub const UNIT_MISMATCH_RATIO: f32 = 4.0;
@@ -55,8 +80,10 @@ pub struct RegistrarOptions {
     pub up: Axis,
     /// Latent refinement after the forward pass; `None` for a single forward pass.
     pub refine: Option<RefineOptions>,
-    /// Largest number of source points decoded together.
+    /// Sources up to this many points are decoded exactly; also the chunk size of [`Decoding::Chunked`].
     pub chunk: usize,
+    /// How larger sources are decoded.
+    pub decoding: Decoding,
     /// Surface attention on (`true`) or plain attention.
     pub surface_attention: bool,
     /// Seed of every random choice (chunks, refinement subsets).
@@ -65,7 +92,7 @@ pub struct RegistrarOptions {
 
 impl Default for RegistrarOptions {
     fn default() -> Self {
-        RegistrarOptions { normalize: true, up: Axis::Y, refine: None, chunk: DEFAULT_CHUNK, surface_attention: true, seed: 0 }
+        RegistrarOptions { normalize: true, up: Axis::Y, refine: None, chunk: DEFAULT_CHUNK, decoding: Decoding::default(), surface_attention: true, seed: 0 }
     }
 }
 
@@ -105,11 +132,67 @@ pub struct Prepared {
     pub frame: Frame,
 }
 
+/// Targets whose frame, areas and latents a [`Registrar`] keeps, most recent first.
+pub const TARGET_CACHE_SIZE: usize = 4;
+
+/// What a target costs to prepare, kept for the next source that meets it: its frame and area
+/// estimate (keyed by its raw points, in order) and its latents (keyed by its model-frame points
+/// and areas, in any order: the encoder does not see the order, so a shuffled copy hits too).
+#[derive(Default)]
+struct TargetCache {
+    fits: std::collections::VecDeque<(u64, (Frame, Vec<f32>))>,
+    latents: std::collections::VecDeque<(u64, Tensor<3>)>,
+    hits: usize,
+}
+
+/// A hash of a point sequence.
+fn sequence_key(points: &[Point]) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    for p in points {
+        p.map(f32::to_bits).hash(&mut h);
+    }
+    h.finish()
+}
+
+/// An order-independent hash of points (and optional per-point values): the wrapping sum of
+/// each point's own hash, with the count.
+fn cloud_key(points: &[Point], values: Option<&[f32]>) -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let state = std::hash::BuildHasherDefault::<std::collections::hash_map::DefaultHasher>::default();
+    let sum = points.iter().enumerate().fold(0u64, |acc, (i, p)| {
+        let mut h = state.build_hasher();
+        for c in p {
+            h.write_u32(c.to_bits());
+        }
+        if let Some(v) = values {
+            h.write_u32(v[i].to_bits());
+        }
+        acc.wrapping_add(h.finish())
+    });
+    sum ^ (points.len() as u64).rotate_left(32)
+}
+
+/// The entry under `key`, moved to the front, or `make()`'s value stored there.
+fn cached<T: Clone, E>(list: &mut std::collections::VecDeque<(u64, T)>, key: u64, hits: &mut usize, make: impl FnOnce() -> Result<T, E>) -> Result<T, E> {
+    if let Some(pos) = list.iter().position(|(k, _)| *k == key) {
+        *hits += 1;
+        let entry = list.remove(pos).expect("position is in range");
+        list.push_front(entry.clone());
+        return Ok(entry.1);
+    }
+    let value = make()?;
+    list.push_front((key, value.clone()));
+    list.truncate(TARGET_CACHE_SIZE);
+    Ok(value)
+}
+
 /// Registers and matches shapes with one network on one device.
 pub struct Registrar {
     model: TransMatch,
     device: Device,
     options: RegistrarOptions,
+    cache: std::sync::Mutex<TargetCache>,
 }
 
 fn validate(points: &[Point], which: &'static str) -> Result<(), PipelineError> {
@@ -127,7 +210,13 @@ fn validate(points: &[Point], which: &'static str) -> Result<(), PipelineError> 
 impl Registrar {
     /// A registrar using `model` on `device`.
     pub fn new(model: TransMatch, device: Device, options: RegistrarOptions) -> Self {
-        Registrar { model, device, options }
+        Registrar { model, device, options, cache: Default::default() }
+    }
+
+    /// How often a target's frame, areas or latents came from the cache instead of being
+    /// recomputed (one target meeting several sources).
+    pub fn cache_hits(&self) -> usize {
+        self.cache.lock().map(|c| c.hits).unwrap_or(0)
     }
 
     /// The options in use.
@@ -161,7 +250,13 @@ impl Registrar {
             let raw = |pts: &[Point]| Prepared { points: pts.to_vec(), areas: estimate_areas(pts, AREA_RADIUS), frame: identity };
             return Ok((raw(source), raw(target)));
         }
-        let target_fit = fit(target, "target", ScaleMode::Height(MODEL_HEIGHT))?;
+        // The target's frame depends on the target alone: computed once per target.
+        let target_fit = {
+            let key = sequence_key(target) ^ (up.index() as u64);
+            let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+            let TargetCache { fits, hits, .. } = &mut *cache;
+            cached(fits, key, hits, || fit(target, "target", ScaleMode::Height(MODEL_HEIGHT)))?
+        };
         let (es, et) = (extent(source, up.index()), extent(target, up.index()));
         let ratio = if es > 0.0 && et > 0.0 { (es / et).max(et / es) } else { f32::INFINITY };
         let mode = if ratio > UNIT_MISMATCH_RATIO { ScaleMode::Height(MODEL_HEIGHT) } else { ScaleMode::Fixed(target_fit.0.scale) };
@@ -173,20 +268,46 @@ impl Registrar {
         self.options.surface_attention.then(|| log_areas_to_tensor(areas, &self.device))
     }
 
-    /// The latents `[1, n_latents, d]` of a target given in the model frame.
+    /// The latents `[1, n_latents, d]` of a target given in the model frame, from the cache when
+    /// this target was encoded recently.
     pub fn encode_model_frame(&self, target: &[Point], areas: &[f32]) -> Tensor<3> {
-        self.model.encode(points_to_tensor(target, &self.device), self.log_areas(areas))
+        let key = cloud_key(target, self.options.surface_attention.then_some(areas));
+        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        let TargetCache { latents, hits, .. } = &mut *cache;
+        let encoded = cached(latents, key, hits, || Ok::<_, std::convert::Infallible>(self.model.encode(points_to_tensor(target, &self.device), self.log_areas(areas))));
+        encoded.unwrap_or_else(|never| match never {})
     }
 
-    /// Decodes a model-frame source with `latents`, in random chunks of at most `chunk` points.
+    /// Decodes a model-frame source with `latents`: exactly up to `chunk` points, larger sources
+    /// as [`RegistrarOptions::decoding`] says.
     pub fn decode_model_frame(&self, source: &[Point], areas: &[f32], latents: &Tensor<3>) -> Vec<Point> {
         let n = source.len();
-        if n <= self.options.chunk {
-            let out = self.model.decode(points_to_tensor(source, &self.device), self.log_areas(areas), latents.clone());
-            return tensor_to_points(out, 0);
-        }
+        let decoding = if n <= self.options.chunk { Decoding::Exact } else { self.options.decoding };
         let mut rng = rand::rngs::StdRng::seed_from_u64(self.options.seed ^ 0x9e37_79b9);
-        let order = tm_geom::sampling::random_subset(n, n, &mut rng);
+        match decoding {
+            Decoding::Exact => self.decode_model_frame_exact(source, areas, latents),
+            Decoding::Anchored { anchors } if anchors >= n => self.decode_model_frame_exact(source, areas, latents),
+            Decoding::Anchored { anchors } => {
+                let mut index = tm_geom::sampling::random_subset(n, anchors.max(1), &mut rng);
+                index.sort_unstable();
+                let anchor_points: Vec<Point> = index.iter().map(|&i| source[i]).collect();
+                let anchor_areas = estimate_areas(&anchor_points, AREA_RADIUS);
+                let index: Vec<i64> = index.iter().map(|&i| i as i64).collect();
+                let m = index.len();
+                let keys = SelfKeys::anchors(Tensor::from_data(TensorData::new(index, [m]), &self.device), self.log_areas(&anchor_areas));
+                tensor_to_points(self.model.decode_with_keys(points_to_tensor(source, &self.device), &keys, latents.clone()), 0)
+            }
+            Decoding::Chunked => self.decode_chunked(source, areas, latents, &mut rng),
+        }
+    }
+
+    fn decode_model_frame_exact(&self, source: &[Point], areas: &[f32], latents: &Tensor<3>) -> Vec<Point> {
+        tensor_to_points(self.model.decode(points_to_tensor(source, &self.device), self.log_areas(areas), latents.clone()), 0)
+    }
+
+    fn decode_chunked(&self, source: &[Point], areas: &[f32], latents: &Tensor<3>, rng: &mut rand::rngs::StdRng) -> Vec<Point> {
+        let n = source.len();
+        let order = tm_geom::sampling::random_subset(n, n, rng);
         let n_chunks = n.div_ceil(self.options.chunk);
         let size = n.div_ceil(n_chunks);
         let mut result = vec![[0f32; 3]; n];

@@ -46,12 +46,32 @@ pub struct ModelArgs {
     /// Plain attention instead of surface attention (for comparison).
     #[arg(long)]
     pub plain_attention: bool,
-    /// Largest number of source points decoded together; larger sources are split in random chunks.
+    /// Sources up to this many points are decoded exactly (every point attends to every point);
+    /// also the chunk size of `--decoding chunked`.
     #[arg(long, default_value_t = tm_pipeline::registrar::DEFAULT_CHUNK as u32, value_parser = clap::value_parser!(u32).range(16..))]
     pub chunk: u32,
+    /// How sources larger than --chunk points are decoded: exact (O(n²) time, O(n) memory),
+    /// chunked (the authors' independent random chunks) or anchored (every point attends to
+    /// --anchors random points of the source).
+    #[arg(long, value_enum, default_value = "anchored")]
+    pub decoding: DecodingKind,
+    /// Anchor points of `--decoding anchored`.
+    #[arg(long, default_value_t = tm_pipeline::registrar::DEFAULT_ANCHORS as u32, value_parser = clap::value_parser!(u32).range(16..))]
+    pub anchors: u32,
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--decoding` values (see [`tm_pipeline::Decoding`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DecodingKind {
+    /// Full self-attention over all source points.
+    Exact,
+    /// Independent random chunks of at most --chunk points.
+    Chunked,
+    /// Every point attends to --anchors random source points.
+    Anchored,
 }
 
 /// The subcommands of cli.md.

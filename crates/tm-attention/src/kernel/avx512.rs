@@ -338,3 +338,26 @@ unsafe fn backward_head(x: &BackwardInputs, b: usize, h: usize, dq_out: &SharedM
         unsafe { dq_out.write(s.row(s.n_query, b, i, h), &row) };
     }
 }
+
+/// Independent FMA chains per thread in [`fma_chains`]: enough to hide the FMA latency on two ports.
+const CHAINS: usize = 12;
+
+/// `iters` rounds of [`CHAINS`] independent 16-lane FMAs: `iters · CHAINS · 32` FLOP.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn fma_chains(iters: usize) -> f32 {
+    // Opaque inputs: with constants the optimiser folds the chains to their fixed point.
+    let (a, b) = (splat(std::hint::black_box(0.999_9)), splat(std::hint::black_box(1e-4)));
+    let mut acc: [__m512; CHAINS] = std::array::from_fn(|k| splat(std::hint::black_box(k as f32)));
+    for _ in 0..iters {
+        for x in acc.iter_mut() {
+            *x = _mm512_fmadd_ps(*x, a, b);
+        }
+    }
+    acc.iter().map(|&x| _mm512_reduce_add_ps(x)).sum()
+}
+
+/// FLOP per round of [`fma_chains`].
+pub(super) const FMA_ROUND_FLOP: usize = CHAINS * D * 2;

@@ -215,6 +215,24 @@ impl SharedMut {
     }
 }
 
+/// This machine's measured f32 FMA throughput over all rayon threads, GFLOP/s: the peak the
+/// kernel's figures are compared with. `None` without AVX-512 (no 16-lane FMA to measure).
+pub fn fma_peak_gflops() -> Option<f64> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        const ITERS: usize = 20_000_000;
+        let threads = rayon::current_num_threads();
+        // SAFETY: AVX-512F was just detected.
+        let run = || (0..threads).into_par_iter().map(|_| unsafe { avx512::fma_chains(ITERS) }).sum::<f32>();
+        std::hint::black_box(run()); // warm-up: clocks and thread pool
+        let start = std::time::Instant::now();
+        std::hint::black_box(run());
+        let flop = (threads * ITERS * avx512::FMA_ROUND_FLOP) as f64;
+        return Some(flop / start.elapsed().as_secs_f64() / 1e9);
+    }
+    None
+}
+
 /// Runs `job(b, h)` for every problem and head in parallel.
 fn for_each_head(shape: AttentionShape, job: impl Fn(usize, usize) + Sync + Send) {
     (0..shape.batch * shape.heads).into_par_iter().for_each(|bh| job(bh / shape.heads, bh % shape.heads));

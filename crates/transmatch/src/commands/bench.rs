@@ -66,6 +66,59 @@ fn torus_mesh(nu: usize, nv: usize) -> Mesh {
     Mesh { points, faces, ..Default::default() }
 }
 
+/// The surface-attention operation alone, 4 heads of 16 (the paper's decoder self-attention):
+/// the fused kernel's forward and backward at 6 890 points, with GFLOP/s against this machine's
+/// measured FMA peak, and fused against Burn's composite attention (forward + backward, autodiff)
+/// at 1 000 and 6 890 points.
+fn attention_rows(wanted: &dyn Fn(&str) -> bool, reps: usize, timings: &mut BTreeMap<String, f64>, notes: &mut BTreeMap<String, String>, record: &mut dyn FnMut(&str, f64, &mut BTreeMap<String, f64>)) {
+    use burn::prelude::*;
+    use tm_attention::kernel::{self, AttentionShape, STATS_PER_ROW};
+    let peak = kernel::fma_peak_gflops();
+    let path = kernel::kernel_path(16);
+    for (name, n) in [("attention_1k", 1000usize), ("attention_7k", 6890)] {
+        if !wanted(name) {
+            continue;
+        }
+        let s = AttentionShape { batch: 1, heads: 4, n_query: n, n_key: n, d_head: 16 };
+        let w = s.width();
+        let wave = |k: usize, f: f32| (0..n * w).map(|i| ((i * k) % 2003) as f32 / 1001.5 * f - f).collect::<Vec<f32>>();
+        let (q, k, v, d_out) = (wave(7919, 1.5), wave(104_729, 1.5), wave(1_299_709, 1.0), wave(15_485_863, 1.0));
+        let la: Vec<f32> = (0..n).map(|i| -8.0 + (i % 17) as f32 / 17.0).collect();
+        let mut out = vec![0.0; n * w];
+        let mut stats = vec![0.0; STATS_PER_ROW * 4 * n];
+        let fwd = median(reps, || (), |_| kernel::forward(s, &q, &k, &v, Some(&la), 0.25, &mut out, Some(&mut stats)));
+        let bwd = median(reps, || (), |_| drop(kernel::backward(s, &q, &k, &v, Some(&la), 0.25, &out, &stats, &d_out)));
+        record(name, fwd, timings);
+        record(&format!("{name}_backward"), bwd, timings);
+        let (gf, gb) = (s.forward_flops() / fwd / 1e9, s.backward_flops() / bwd / 1e9);
+        let of_peak = |g: f64| peak.map_or(String::new(), |p| format!(" ({:.0} % of peak)", 100.0 * g / p));
+        notes.insert(name.into(), format!("fused kernel ({path:?}), 1 × 4 heads × {n}² × d 16: forward {gf:.1} GFLOP/s{}, backward {gb:.1} GFLOP/s{}", of_peak(gf), of_peak(gb)));
+        // Fused against composite, the way training and refinement call it (autodiff on).
+        let device = Device::flex().autodiff();
+        let t = |x: &[f32]| Tensor::<3>::from_data(TensorData::new(x.to_vec(), [1, n, w]), &device).require_grad();
+        let (tq, tk, tv, tw) = (t(&q), t(&k), t(&v), t(&d_out));
+        let la_t = Tensor::<2>::from_data(TensorData::new(la.clone(), [1, n]), &device);
+        let step = |fused: bool| {
+            let out = if fused {
+                tm_attention::surface_attention(tq.clone(), tk.clone(), tv.clone(), Some(la_t.clone()), 4)
+            } else {
+                let split = |x: Tensor<3>| x.reshape([1, n, 4, 16]).swap_dims(1, 2);
+                tm_attention::composite_surface_attention(split(tq.clone()), split(tk.clone()), split(tv.clone()), Some(la_t.clone())).swap_dims(1, 2).reshape([1, n, w])
+            };
+            let grads = (out * tw.clone()).sum().backward();
+            drop(tq.grad(&grads));
+        };
+        let fused = median(reps, || (), |_| step(true));
+        let composite = median(reps.min(3), || (), |_| step(false));
+        record(&format!("{name}_train_fused"), fused, timings);
+        record(&format!("{name}_train_composite"), composite, timings);
+        notes.insert(format!("{name}_train"), format!("forward + backward through Burn autodiff: fused {fused:.4} s, composite (Burn attention, autodiff fallback) {composite:.4} s, {:.1}× faster", composite / fused));
+    }
+    if let Some(p) = peak {
+        notes.insert("fma_peak".into(), format!("measured f32 FMA throughput of this machine: {p:.0} GFLOP/s ({} threads, AVX-512)", rayon::current_num_threads()));
+    }
+}
+
 /// A body-sized cloud: points on a 0.5 × 1.7 × 0.3 ellipsoid, in model units.
 fn body_like(n: usize, seed: u64) -> Vec<Point> {
     fixtures::sphere(n, seed).into_iter().map(|p| [p[0] * 0.25, p[1] * 0.85, p[2] * 0.15]).collect()
@@ -84,7 +137,7 @@ pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, se
             rss.insert(name.to_string(), r);
         }
         if !json {
-            eprintln!("{name:<16} {secs:>10.4} s");
+            eprintln!("{name:<28} {secs:>10.4} s");
         }
     };
     let big = || fixtures::random_cube(200_000, seed);
@@ -122,6 +175,9 @@ pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, se
         record("dijkstra_7k_1k", t, &mut timings);
         notes.insert("dijkstra_7k_1k".into(), "7 000-vertex torus mesh (stand-in for a body mesh), 1 000 sources".into());
     }
+    if wanted("attention_7k") || wanted("attention_1k") {
+        attention_rows(&wanted, reps, &mut timings, &mut notes, &mut |name, t, timings| record(name, t, timings));
+    }
     let config = TransMatchConfig::paper();
     device.seed(seed);
     let model = config.init(&device);
@@ -135,12 +191,14 @@ pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, se
             let _ = out.into_data();
         }
     };
-    for (name, n) in [("forward_1k", 1000usize), ("forward_7k", 6890)] {
-        if wanted(name) {
+    for (name, n) in [("forward_1k", 1000usize), ("forward_7k", 6890), ("forward_20k", 20_000), ("forward_50k", 50_000)] {
+        if wanted(name) && !(quick && n > 20_000) {
             let f = forward(n);
-            f(); // warm-up
+            if n <= 20_000 {
+                f(); // warm-up
+            }
             reset_peak_rss();
-            let t = median(if n > 5000 { 3 } else { reps }, || (), |_| f());
+            let t = median(if n > 10_000 { 1 } else if n > 5000 { 3 } else { reps }, || (), |_| f());
             record(name, t, &mut timings);
         }
     }
@@ -184,15 +242,31 @@ pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, se
         record("train_step", t, &mut timings);
         notes.insert("train_step".into(), format!("paper configuration, batch 16 (8 pairs) × 1000 points, supervised loss, Adam: {:.2} pairs/s", 8.0 / t));
     }
-    if !quick && wanted("forward_200k") {
+    use tm_pipeline::Decoding;
+    let large = [
+        ("forward_200k", Decoding::default()),
+        ("forward_200k_chunked", Decoding::Chunked),
+        ("forward_200k_exact", Decoding::Exact),
+    ];
+    if !quick && large.iter().any(|(name, _)| wanted(name)) {
         let n = 200_000;
         let source = body_like(n, seed);
         let target = body_like(n, seed + 1);
-        let registrar = tm_pipeline::Registrar::new(model.clone(), device.clone(), tm_pipeline::RegistrarOptions { normalize: false, seed, ..Default::default() });
-        reset_peak_rss();
-        let t = median(1, || (), |_| drop(registrar.register(&source, &target).expect("bench clouds are valid")));
-        record("forward_200k", t, &mut timings);
-        notes.insert("forward_200k".into(), format!("chunked: random source chunks of at most {} points share the latents (method.md); areas, encoder and Chamfer included", tm_pipeline::registrar::DEFAULT_CHUNK));
+        for (name, decoding) in large {
+            if !wanted(name) {
+                continue;
+            }
+            let registrar = tm_pipeline::Registrar::new(model.clone(), device.clone(), tm_pipeline::RegistrarOptions { normalize: false, seed, decoding, ..Default::default() });
+            reset_peak_rss();
+            let t = median(1, || (), |_| drop(registrar.register(&source, &target).expect("bench clouds are valid")));
+            record(name, t, &mut timings);
+            let how = match decoding {
+                Decoding::Exact => "exact: every source point attends to all 200 000 (fused streaming kernel)".to_string(),
+                Decoding::Chunked => format!("chunked: random source chunks of at most {} points share the latents (the authors' method)", tm_pipeline::registrar::DEFAULT_CHUNK),
+                Decoding::Anchored { anchors } => format!("anchored (the default): every source point attends to {anchors} random source points"),
+            };
+            notes.insert(name.into(), format!("{how}; areas, encoder over the 200 000 target points and Chamfer included"));
+        }
     }
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let threads = rayon::current_num_threads();

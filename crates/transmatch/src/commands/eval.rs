@@ -149,7 +149,9 @@ pub fn run(args: EvalArgs) -> CmdResult {
     if let Some(l) = args.limit {
         dirs.truncate(l.max(1));
     }
-    std::fs::create_dir_all(args.output.join("maps")).with_context(|| format!("creating {}", args.output.display()))?;
+    for sub in ["maps", "registered"] {
+        std::fs::create_dir_all(args.output.join(sub)).with_context(|| format!("creating {}", args.output.display()))?;
+    }
     let started = Instant::now();
     let mut method_time = 0.0;
     let mut rows = Vec::new();
@@ -165,6 +167,8 @@ pub fn run(args: EvalArgs) -> CmdResult {
         let (metrics, errors) = pair_metrics(&pair, &geo, &map, &registered, seconds)?;
         let map_text: String = map.iter().map(|i| format!("{i}\n")).collect();
         write_text(&args.output.join("maps").join(format!("{}.txt", pair.name)), &map_text)?;
+        let reg_path = args.output.join("registered").join(format!("{}.npy", pair.name));
+        tm_geom::io::write_shape(&reg_path, &tm_geom::mesh::Mesh::from_points(registered.clone())).with_context(|| format!("writing {}", reg_path.display()))?;
         if k < args.renders {
             render_pair(&pair, &map, &errors, &args.output.join(format!("pair_{}.png", pair.name)), args.method)?;
         }
@@ -240,6 +244,22 @@ pub fn render_pair(pair: &Pair, map: &[usize], errors: &[f32], out: &Path, metho
     Ok(())
 }
 
+/// Mean distance between the registrations of two reports (`registered/*.npy`, A onto B, in
+/// B's units), over the points of the pairs both have; `None` when they share none.
+fn registration_distance(first: &Path, other: &Path) -> Option<f32> {
+    let entries = std::fs::read_dir(first.join("registered")).ok()?;
+    let (mut total, mut count) = (0.0f64, 0usize);
+    for entry in entries.flatten() {
+        let (Ok(a), Ok(b)) = (tm_geom::io::read_shape(&entry.path()), tm_geom::io::read_shape(&other.join("registered").join(entry.file_name()))) else { continue };
+        if a.points.len() != b.points.len() {
+            continue;
+        }
+        total += a.points.iter().zip(&b.points).map(|(p, q)| tm_geom::mesh::dist_sq(p, q).sqrt() as f64).sum::<f64>();
+        count += a.points.len();
+    }
+    (count > 0).then(|| (total / count as f64) as f32)
+}
+
 /// `transmatch compare`: one table and one plot over several reports.
 pub fn compare(reports: &[PathBuf], output: &Path, json: bool) -> CmdResult {
     if reports.is_empty() {
@@ -247,14 +267,23 @@ pub fn compare(reports: &[PathBuf], output: &Path, json: bool) -> CmdResult {
     }
     std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
     let mut series = Vec::new();
-    let mut table = String::from("| report | method | set | pairs | refine | mean geodesic | Chamfer | Max EU | Mean EU | s/pair |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut table = String::from("| report | method | set | pairs | refine | mean geodesic | Δ geodesic vs first | distance to first | Chamfer | Max EU | Mean EU | s/pair |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     let mut aggs = Vec::new();
+    let first_geodesic = std::cell::Cell::new(None::<f32>);
     for r in reports {
         let path = r.join("metrics.json");
         let agg: Aggregate = serde_json::from_slice(&std::fs::read(&path).with_context(|| format!("{}: not an eval report", r.display()))?).with_context(|| format!("{}: malformed", path.display()))?;
         let errors: Vec<f32> = std::fs::read_to_string(r.join("errors.txt")).unwrap_or_default().lines().filter_map(|l| l.parse().ok()).collect();
         let label = format!("{} {}", agg.method, r.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
-        table.push_str(&format!("| {} | {} | {} | {} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.3} |\n", r.display(), agg.method, agg.set, agg.pairs, agg.refine_steps, agg.mean_geodesic_error, agg.chamfer, agg.max_eu, agg.mean_eu, agg.seconds_per_pair));
+        let delta = match first_geodesic.get() {
+            None => {
+                first_geodesic.set(Some(agg.mean_geodesic_error));
+                "—".to_string()
+            }
+            Some(g) => format!("{:+.4}", agg.mean_geodesic_error - g),
+        };
+        let distance = if r == &reports[0] { "—".to_string() } else { registration_distance(&reports[0], r).map_or("n/a".to_string(), |d| format!("{d:.4}")) };
+        table.push_str(&format!("| {} | {} | {} | {} | {} | {:.4} | {} | {} | {:.4} | {:.4} | {:.4} | {:.3} |\n", r.display(), agg.method, agg.set, agg.pairs, agg.refine_steps, agg.mean_geodesic_error, delta, distance, agg.chamfer, agg.max_eu, agg.mean_eu, agg.seconds_per_pair));
         series.push(Series { label, errors });
         aggs.push(agg);
     }

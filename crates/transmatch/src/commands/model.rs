@@ -3,9 +3,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use burn::prelude::Device;
-use tm_pipeline::{RefineOptions, Registrar, RegistrarOptions};
+use tm_pipeline::{Decoding, RefineOptions, Registrar, RegistrarOptions};
 
-use crate::cli::ModelArgs;
+use crate::cli::{DecodingKind, ModelArgs};
 use crate::device::select_device;
 
 /// Environment variable naming the default checkpoint.
@@ -50,6 +50,11 @@ pub fn registrar(args: &ModelArgs, seed: u64) -> anyhow::Result<Registrar> {
         up: args.up,
         refine,
         chunk: args.chunk as usize,
+        decoding: match args.decoding {
+            DecodingKind::Exact => Decoding::Exact,
+            DecodingKind::Chunked => Decoding::Chunked,
+            DecodingKind::Anchored => Decoding::Anchored { anchors: args.anchors as usize },
+        },
         surface_attention: !args.plain_attention,
         seed,
     };

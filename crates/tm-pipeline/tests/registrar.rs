@@ -1,0 +1,66 @@
+//! Registrar behaviour at toy sizes: the target cache and the large-source decodings.
+use burn::prelude::*;
+use tm_geom::fixtures;
+use tm_geom::Point;
+use tm_model::TransMatchConfig;
+use tm_pipeline::{Decoding, Registrar, RegistrarOptions};
+
+/// Seeding and initialising take turns: the device's generator is shared by the tests.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// A small network with the paper's head width (64 / 4), so the fused kernel runs where it can.
+fn model() -> tm_model::TransMatch {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let device = Device::flex();
+    device.seed(11);
+    TransMatchConfig::new().with_n_latents(8).with_n_encoder_layers(1).with_n_decoder_layers(2).with_d_ff(64).with_max_seq_len(8).init(&device)
+}
+
+fn registrar(model: &tm_model::TransMatch, options: RegistrarOptions) -> Registrar {
+    Registrar::new(model.clone(), Device::flex(), options)
+}
+
+fn body(n: usize, seed: u64) -> Vec<Point> {
+    fixtures::sphere(n, seed).into_iter().map(|p| [p[0] * 0.3, p[1] * 0.8, p[2] * 0.2]).collect()
+}
+
+fn max_diff(a: &[Point], b: &[Point]) -> f32 {
+    a.iter().flatten().zip(b.iter().flatten()).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+#[test]
+fn one_target_is_prepared_and_encoded_once() {
+    let net = model();
+    let r = registrar(&net, RegistrarOptions::default());
+    let target = body(300, 1);
+    let first = r.register(&body(200, 2), &target).unwrap();
+    assert_eq!(r.cache_hits(), 0);
+    // A second source meets the same target: its frame, areas and latents come from the cache.
+    let second = r.register(&body(250, 3), &target).unwrap();
+    assert_eq!(r.cache_hits(), 2);
+    let fresh = registrar(&net, RegistrarOptions::default()).register(&body(250, 3), &target).unwrap();
+    assert_eq!(second.registered, fresh.registered);
+    // The target shuffled: its areas are recomputed in the new order, its latents are reused.
+    let mut shuffled = target.clone();
+    shuffled.reverse();
+    let third = r.register(&body(250, 3), &shuffled).unwrap();
+    assert_eq!(r.cache_hits(), 3);
+    assert!(max_diff(&third.registered, &second.registered) < 1e-4);
+    assert_eq!(first.registered.len(), 200);
+}
+
+#[test]
+fn large_source_decodings() {
+    let (source, target) = (body(400, 4), body(300, 5));
+    let net = model();
+    let run = |decoding, chunk| registrar(&net, RegistrarOptions { decoding, chunk, ..Default::default() }).register(&source, &target).unwrap().registered;
+    let exact = run(Decoding::Exact, 100);
+    assert_eq!(exact, run(Decoding::Exact, 10_000), "below the chunk size every mode is exact");
+    assert!(max_diff(&exact, &run(Decoding::Anchored { anchors: 400 }, 100)) < 1e-4, "all points as anchors is exact");
+    for approx in [run(Decoding::Anchored { anchors: 64 }, 100), run(Decoding::Chunked, 100)] {
+        assert_eq!(approx.len(), 400);
+        assert!(approx.iter().flatten().all(|c| c.is_finite()));
+        let d = max_diff(&exact, &approx);
+        assert!(d > 0.0 && d < 0.5, "approximation off by {d}");
+    }
+}
