@@ -22,8 +22,9 @@ const VECS: usize = TILE / D;
 const ROWS: usize = 4;
 /// Query rows per forward job.
 const QUERY_BLOCK: usize = 64;
-/// Keys per pass over a query block in the forward pass (keeps the packed keys in L2).
-const KEY_CHUNK: usize = 4096;
+/// Keys per pass over a query block in the forward pass: their packed keys and values (32 KB)
+/// stay in L1 while all of the block's row groups use them.
+const KEY_CHUNK: usize = 256;
 const LOG2E: f32 = std::f32::consts::LOG2_E;
 const LN2: f32 = std::f32::consts::LN_2;
 /// Below this exponent `exp2` returns exactly 0 (keeps subnormals out of the products).
@@ -63,8 +64,8 @@ unsafe fn get(s: &[f32], i: usize) -> f32 {
 #[inline]
 #[target_feature(enable = "avx512f")]
 fn exp2(x: __m512) -> __m512 {
+    // Lanes below the floor (and -inf, whose polynomial is NaN) are zeroed by the final mask.
     let live = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x, splat(EXP2_FLOOR));
-    let x = _mm512_max_ps(x, splat(EXP2_FLOOR));
     let n = _mm512_roundscale_ps::<0x08>(x); // nearest integer, no exceptions
     let f = _mm512_sub_ps(x, n); // [-0.5, 0.5]
     // Taylor coefficients of 2^f = e^(f ln 2): ln2^k / k!.
@@ -190,15 +191,29 @@ unsafe fn forward_block(s: &AttentionShape, q: &[f32], keys: &PackedKeys, b: usi
                 for t in (c0..c1).step_by(TILE) {
                     let init = std::array::from_fn(|c| load(&keys.bias, t + c * D));
                     let acc = score_tile(&qs, r0, &keys.kt, n_pad, t, init);
-                    for r in 0..ROWS {
-                        let mx = _mm512_max_ps(_mm512_max_ps(acc[r][0], acc[r][1]), _mm512_max_ps(acc[r][2], acc[r][3]));
-                        let tile_max = _mm512_reduce_max_ps(mx);
-                        if tile_max > mr[r] {
-                            let alpha = splat((mr[r] - tile_max).exp2());
-                            ov[r] = _mm512_mul_ps(ov[r], alpha);
-                            lv[r] = _mm512_mul_ps(lv[r], alpha);
-                            mr[r] = tile_max;
+                    // Branch-free online softmax, all rows at once, so the 16 exp2 chains
+                    // overlap (and no scalar libm call spills the registers).
+                    let tile_max: [f32; ROWS] = std::array::from_fn(|r| {
+                        _mm512_reduce_max_ps(_mm512_max_ps(_mm512_max_ps(acc[r][0], acc[r][1]), _mm512_max_ps(acc[r][2], acc[r][3])))
+                    });
+                    if (0..ROWS).any(|r| tile_max[r] > mr[r]) {
+                        // A row's maximum grew (often on the first tiles, rarely later): rescale
+                        // the rows' sums, one exp2 for all of them (exp2(-inf) = 0 on the first
+                        // tile, 1 for a row whose maximum did not move).
+                        let mut shift = [0.0f32; D];
+                        for r in 0..ROWS {
+                            let new_max = mr[r].max(tile_max[r]);
+                            shift[r] = mr[r] - new_max;
+                            mr[r] = new_max;
                         }
+                        let mut alpha = [0.0f32; D];
+                        store(&mut alpha, 0, exp2(load(&shift, 0)));
+                        for r in 0..ROWS {
+                            ov[r] = _mm512_mul_ps(ov[r], splat(alpha[r]));
+                            lv[r] = _mm512_mul_ps(lv[r], splat(alpha[r]));
+                        }
+                    }
+                    for r in 0..ROWS {
                         let mv = splat(mr[r]);
                         for cc in 0..VECS {
                             let pv = exp2(_mm512_sub_ps(acc[r][cc], mv));
@@ -206,11 +221,18 @@ unsafe fn forward_block(s: &AttentionShape, q: &[f32], keys: &PackedKeys, b: usi
                             store(&mut p, r * TILE + cc * D, pv);
                         }
                     }
-                    for j in 0..TILE {
-                        let vj = load(&keys.rows, (t + j) * D);
+                    // Two accumulator sets (even / odd keys): 8 independent FMA chains hide the
+                    // FMA latency on both ports.
+                    let mut odd = [_mm512_setzero_ps(); ROWS];
+                    for j in (0..TILE).step_by(2) {
+                        let (v0, v1) = (load(&keys.rows, (t + j) * D), load(&keys.rows, (t + j + 1) * D));
                         for r in 0..ROWS {
-                            ov[r] = _mm512_fmadd_ps(splat(get(&p, r * TILE + j)), vj, ov[r]);
+                            ov[r] = _mm512_fmadd_ps(splat(get(&p, r * TILE + j)), v0, ov[r]);
+                            odd[r] = _mm512_fmadd_ps(splat(get(&p, r * TILE + j + 1)), v1, odd[r]);
                         }
+                    }
+                    for r in 0..ROWS {
+                        ov[r] = _mm512_add_ps(ov[r], odd[r]);
                     }
                 }
                 for r in 0..ROWS {
@@ -298,14 +320,16 @@ unsafe fn backward_head(x: &BackwardInputs, b: usize, h: usize, dq_out: &SharedM
                     }
                 }
                 let mut dqv: [__m512; ROWS] = std::array::from_fn(|r| load(&dq, (r0 + r) * D));
-                for j in 0..TILE {
-                    let kj = load(&keys.rows, (t + j) * D);
+                let mut odd = [_mm512_setzero_ps(); ROWS];
+                for j in (0..TILE).step_by(2) {
+                    let (k0, k1) = (load(&keys.rows, (t + j) * D), load(&keys.rows, (t + j + 1) * D));
                     for r in 0..ROWS {
-                        dqv[r] = _mm512_fmadd_ps(splat(get(&dsbuf, r * TILE + j)), kj, dqv[r]);
+                        dqv[r] = _mm512_fmadd_ps(splat(get(&dsbuf, r * TILE + j)), k0, dqv[r]);
+                        odd[r] = _mm512_fmadd_ps(splat(get(&dsbuf, r * TILE + j + 1)), k1, odd[r]);
                     }
                 }
                 for r in 0..ROWS {
-                    store(&mut dq, (r0 + r) * D, dqv[r]);
+                    store(&mut dq, (r0 + r) * D, _mm512_add_ps(dqv[r], odd[r]));
                 }
                 let dov: [__m512; ROWS] = std::array::from_fn(|r| load(&dout, (r0 + r) * D));
                 let qv: [__m512; ROWS] = std::array::from_fn(|r| load(&qs, (r0 + r) * D));
