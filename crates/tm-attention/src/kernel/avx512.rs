@@ -66,6 +66,7 @@ unsafe fn get(s: &[f32], i: usize) -> f32 {
 fn exp2(x: __m512) -> __m512 {
     // Lanes below the floor (and -inf, whose polynomial is NaN) are zeroed by the final mask.
     let live = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x, splat(EXP2_FLOOR));
+    let x = _mm512_max_ps(x, splat(EXP2_FLOOR));
     let n = _mm512_roundscale_ps::<0x08>(x); // nearest integer, no exceptions
     let f = _mm512_sub_ps(x, n); // [-0.5, 0.5]
     // Taylor coefficients of 2^f = e^(f ln 2): ln2^k / k!.
@@ -221,18 +222,13 @@ unsafe fn forward_block(s: &AttentionShape, q: &[f32], keys: &PackedKeys, b: usi
                             store(&mut p, r * TILE + cc * D, pv);
                         }
                     }
-                    // Two accumulator sets (even / odd keys): 8 independent FMA chains hide the
-                    // FMA latency on both ports.
-                    let mut odd = [_mm512_setzero_ps(); ROWS];
-                    for j in (0..TILE).step_by(2) {
-                        let (v0, v1) = (load(&keys.rows, (t + j) * D), load(&keys.rows, (t + j + 1) * D));
+                    // One accumulator per row: splitting them (even / odd keys) was faster but
+                    // moved the golden training gradients off by 1e-3 (not understood yet).
+                    for j in 0..TILE {
+                        let v0 = load(&keys.rows, (t + j) * D);
                         for r in 0..ROWS {
                             ov[r] = _mm512_fmadd_ps(splat(get(&p, r * TILE + j)), v0, ov[r]);
-                            odd[r] = _mm512_fmadd_ps(splat(get(&p, r * TILE + j + 1)), v1, odd[r]);
                         }
-                    }
-                    for r in 0..ROWS {
-                        ov[r] = _mm512_add_ps(ov[r], odd[r]);
                     }
                 }
                 for r in 0..ROWS {

@@ -15,13 +15,18 @@ struct Case {
 }
 
 fn case(batch: usize, heads: usize, n_query: usize, n_key: usize, d_head: usize, areas: bool, seed: u64) -> Case {
+    case_with_spread(batch, heads, n_query, n_key, d_head, areas, seed, 2.0)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn case_with_spread(batch: usize, heads: usize, n_query: usize, n_key: usize, d_head: usize, areas: bool, seed: u64, spread: f32) -> Case {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let shape = AttentionShape { batch, heads, n_query, n_key, d_head };
     let w = shape.width();
     let mut fill = |n: usize, a: f32| (0..n).map(|_| rng.random_range(-a..a)).collect::<Vec<f32>>();
     // Scores spread over several units so the softmax is far from uniform.
-    let q = fill(batch * n_query * w, 2.0);
-    let k = fill(batch * n_key * w, 2.0);
+    let q = fill(batch * n_query * w, spread);
+    let k = fill(batch * n_key * w, spread);
     let v = fill(batch * n_key * w, 1.0);
     let d_out = fill(batch * n_query * w, 1.0);
     let la = areas.then(|| fill(batch * n_key, 3.0).into_iter().map(|x| x - 6.0).collect());
@@ -99,6 +104,13 @@ fn matches_reference_paper_head_width() {
     check(&case(2, 4, 70, 131, 16, true, 1), 2e-5);
     check(&case(1, 2, 5, 3, 16, false, 2), 2e-5);
     check(&case(1, 1, 300, 4200, 16, true, 3), 2e-5);
+}
+
+#[test]
+fn matches_reference_with_peaked_softmax() {
+    // Latent self-attention: 32 keys (half a tile), scores spread over tens of units.
+    check(&case_with_spread(2, 4, 32, 32, 16, false, 7, 4.0), 2e-5);
+    check(&case_with_spread(1, 4, 32, 32, 16, false, 8, 1.0), 2e-5);
 }
 
 #[test]
