@@ -66,7 +66,6 @@ unsafe fn get(s: &[f32], i: usize) -> f32 {
 fn exp2(x: __m512) -> __m512 {
     // Lanes below the floor (and -inf, whose polynomial is NaN) are zeroed by the final mask.
     let live = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x, splat(EXP2_FLOOR));
-    let x = _mm512_max_ps(x, splat(EXP2_FLOOR));
     let n = _mm512_roundscale_ps::<0x08>(x); // nearest integer, no exceptions
     let f = _mm512_sub_ps(x, n); // [-0.5, 0.5]
     // Taylor coefficients of 2^f = e^(f ln 2): ln2^k / k!.

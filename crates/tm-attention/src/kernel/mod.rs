@@ -225,10 +225,16 @@ pub fn fma_peak_gflops() -> Option<f64> {
         // SAFETY: AVX-512F was just detected.
         let run = || (0..threads).into_par_iter().map(|_| unsafe { avx512::fma_chains(ITERS) }).sum::<f32>();
         std::hint::black_box(run()); // warm-up: clocks and thread pool
-        let start = std::time::Instant::now();
-        std::hint::black_box(run());
         let flop = (threads * ITERS * avx512::FMA_ROUND_FLOP) as f64;
-        return Some(flop / start.elapsed().as_secs_f64() / 1e9);
+        // Best of several short runs: a shared VM's neighbours only ever slow a run down.
+        let best = (0..7)
+            .map(|_| {
+                let start = std::time::Instant::now();
+                std::hint::black_box(run());
+                start.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min);
+        return Some(flop / best / 1e9);
     }
     None
 }
