@@ -46,7 +46,7 @@ pub fn attention_impl(device: &Device, d_head: usize, dtype: DType) -> Attention
 /// `log_areas` `[batch, n_key]` (None: plain attention) → `[batch, n_query, heads · d_head]`.
 /// The log areas get no gradient.
 pub fn surface_attention(query: Tensor<3>, key: Tensor<3>, value: Tensor<3>, log_areas: Option<Tensor<2>>, heads: usize) -> Tensor<3> {
-    let [batch, n_query, width] = query.dims();
+    let [batch, _, width] = query.dims();
     let n_key = key.dims()[1];
     let d_head = width / heads;
     let scale = 1.0 / (d_head as f64).sqrt();
@@ -59,15 +59,26 @@ pub fn surface_attention(query: Tensor<3>, key: Tensor<3>, value: Tensor<3>, log
             let out = <Dispatch as SurfaceAttentionBackend>::surface_attention(query.into_dispatch(), key.into_dispatch(), value.into_dispatch(), log_areas.into_dispatch(), heads, scale);
             Tensor::from_dispatch(out)
         }
-        AttentionImpl::Composite => {
-            let split = |x: Tensor<3>| {
-                let n = x.dims()[1];
-                x.reshape([batch, n, heads, d_head]).swap_dims(1, 2)
-            };
-            let out = composite_surface_attention(split(query), split(key), split(value), log_areas);
-            out.swap_dims(1, 2).reshape([batch, n_query, width])
-        }
+        AttentionImpl::Composite => composite_surface_attention_rows(query, key, value, log_areas, heads),
     }
+}
+
+/// Rows with the heads side by side, `[batch, n, heads · d_head]`, as `[batch, heads, n, d_head]`.
+pub fn split_heads(x: Tensor<3>, heads: usize) -> Tensor<4> {
+    let [batch, n, width] = x.dims();
+    x.reshape([batch, n, heads, width / heads]).swap_dims(1, 2)
+}
+
+/// The inverse of [`split_heads`]: `[batch, heads, n, d_head]` → `[batch, n, heads · d_head]`.
+pub fn merge_heads(x: Tensor<4>) -> Tensor<3> {
+    let [batch, heads, n, d_head] = x.dims();
+    x.swap_dims(1, 2).reshape([batch, n, heads * d_head])
+}
+
+/// [`composite_surface_attention`] on rows (shapes as [`surface_attention`]): Burn's path, for
+/// the backends and head widths the fused kernel does not cover, and for comparisons.
+pub fn composite_surface_attention_rows(query: Tensor<3>, key: Tensor<3>, value: Tensor<3>, log_areas: Option<Tensor<2>>, heads: usize) -> Tensor<3> {
+    merge_heads(composite_surface_attention(split_heads(query, heads), split_heads(key, heads), split_heads(value, heads), log_areas))
 }
 
 /// Surface attention composed of Burn operations, heads split out.

@@ -6,14 +6,8 @@ use super::*;
 
 const HEADS: usize = 4;
 
-fn split(x: Tensor<3>) -> Tensor<4> {
-    let [b, n, w] = x.dims();
-    x.reshape([b, n, HEADS, w / HEADS]).swap_dims(1, 2)
-}
-
 fn composite(q: Tensor<3>, k: Tensor<3>, v: Tensor<3>, la: Option<Tensor<2>>) -> Tensor<3> {
-    let [b, n, w] = q.dims();
-    composite_surface_attention(split(q), split(k), split(v), la).swap_dims(1, 2).reshape([b, n, w])
+    composite_surface_attention_rows(q, k, v, la, HEADS)
 }
 
 fn inputs(device: &Device, n_query: usize, n_key: usize) -> (Tensor<3>, Tensor<3>, Tensor<3>, Tensor<2>, Tensor<3>) {

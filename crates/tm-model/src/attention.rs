@@ -2,6 +2,7 @@
 use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig};
 use burn::prelude::*;
 pub use tm_attention::{composite_surface_attention, surface_attention};
+use tm_attention::split_heads;
 
 /// The explicit attention weights `softmax(Q Kᵀ / sqrt(d_head) + log a_j)`, for diagnostics.
 ///
@@ -43,11 +44,6 @@ impl MultiHeadAttention {
         }
     }
 
-    fn heads(&self, x: Tensor<3>) -> Tensor<4> {
-        let [batch, n, d] = x.dims();
-        x.reshape([batch, n, self.n_heads, d / self.n_heads]).swap_dims(1, 2) // [b, h, n, d_head]
-    }
-
 
     /// Attention of `query` over `context`, keys weighted by `context_log_areas` when given.
     ///
@@ -65,8 +61,8 @@ impl MultiHeadAttention {
 
     /// The attention weights this layer would use, `[batch, n_heads, n_query, n_key]`.
     pub fn weights(&self, query: Tensor<3>, context: Tensor<3>, context_log_areas: Option<Tensor<2>>) -> Tensor<4> {
-        let q = self.heads(self.q_linear.forward(query));
-        let k = self.heads(self.k_linear.forward(context));
+        let q = split_heads(self.q_linear.forward(query), self.n_heads);
+        let k = split_heads(self.k_linear.forward(context), self.n_heads);
         attention_weights(q, k, context_log_areas)
     }
 }

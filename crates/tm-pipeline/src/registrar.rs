@@ -158,16 +158,11 @@ fn sequence_key(points: &[Point]) -> u64 {
 /// An order-independent hash of points (and optional per-point values): the wrapping sum of
 /// each point's own hash, with the count.
 fn cloud_key(points: &[Point], values: Option<&[f32]>) -> u64 {
-    use std::hash::{BuildHasher, Hasher};
-    let state = std::hash::BuildHasherDefault::<std::collections::hash_map::DefaultHasher>::default();
+    use std::hash::{Hash, Hasher};
     let sum = points.iter().enumerate().fold(0u64, |acc, (i, p)| {
-        let mut h = state.build_hasher();
-        for c in p {
-            h.write_u32(c.to_bits());
-        }
-        if let Some(v) = values {
-            h.write_u32(v[i].to_bits());
-        }
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        p.map(f32::to_bits).hash(&mut h);
+        values.map(|v| v[i].to_bits()).hash(&mut h);
         acc.wrapping_add(h.finish())
     });
     sum ^ (points.len() as u64).rotate_left(32)
@@ -282,27 +277,29 @@ impl Registrar {
     /// as [`RegistrarOptions::decoding`] says.
     pub fn decode_model_frame(&self, source: &[Point], areas: &[f32], latents: &Tensor<3>) -> Vec<Point> {
         let n = source.len();
-        let decoding = if n <= self.options.chunk { Decoding::Exact } else { self.options.decoding };
+        let decoding = match self.options.decoding {
+            _ if n <= self.options.chunk => Decoding::Exact,
+            Decoding::Anchored { anchors } if anchors >= n => Decoding::Exact,
+            other => other,
+        };
         let mut rng = rand::rngs::StdRng::seed_from_u64(self.options.seed ^ 0x9e37_79b9);
         match decoding {
-            Decoding::Exact => self.decode_model_frame_exact(source, areas, latents),
-            Decoding::Anchored { anchors } if anchors >= n => self.decode_model_frame_exact(source, areas, latents),
-            Decoding::Anchored { anchors } => {
-                let mut index = tm_geom::sampling::random_subset(n, anchors.max(1), &mut rng);
-                index.sort_unstable();
-                let anchor_points: Vec<Point> = index.iter().map(|&i| source[i]).collect();
-                let anchor_areas = estimate_areas(&anchor_points, AREA_RADIUS);
-                let index: Vec<i64> = index.iter().map(|&i| i as i64).collect();
-                let m = index.len();
-                let keys = SelfKeys::anchors(Tensor::from_data(TensorData::new(index, [m]), &self.device), self.log_areas(&anchor_areas));
-                tensor_to_points(self.model.decode_with_keys(points_to_tensor(source, &self.device), &keys, latents.clone()), 0)
-            }
+            Decoding::Exact => tensor_to_points(self.model.decode(points_to_tensor(source, &self.device), self.log_areas(areas), latents.clone()), 0),
+            Decoding::Anchored { anchors } => self.decode_anchored(source, anchors, latents, &mut rng),
             Decoding::Chunked => self.decode_chunked(source, areas, latents, &mut rng),
         }
     }
 
-    fn decode_model_frame_exact(&self, source: &[Point], areas: &[f32], latents: &Tensor<3>) -> Vec<Point> {
-        tensor_to_points(self.model.decode(points_to_tensor(source, &self.device), self.log_areas(areas), latents.clone()), 0)
+    /// Every source point attends to `anchors` random source points, areas estimated on them.
+    fn decode_anchored(&self, source: &[Point], anchors: usize, latents: &Tensor<3>, rng: &mut rand::rngs::StdRng) -> Vec<Point> {
+        let mut index = tm_geom::sampling::random_subset(source.len(), anchors.max(1), rng);
+        index.sort_unstable();
+        let anchor_points: Vec<Point> = index.iter().map(|&i| source[i]).collect();
+        let anchor_areas = estimate_areas(&anchor_points, AREA_RADIUS);
+        let index: Vec<i64> = index.iter().map(|&i| i as i64).collect();
+        let m = index.len();
+        let keys = SelfKeys::anchors(Tensor::from_data(TensorData::new(index, [m]), &self.device), self.log_areas(&anchor_areas));
+        tensor_to_points(self.model.decode_with_keys(points_to_tensor(source, &self.device), &keys, latents.clone()), 0)
     }
 
     fn decode_chunked(&self, source: &[Point], areas: &[f32], latents: &Tensor<3>, rng: &mut rand::rngs::StdRng) -> Vec<Point> {

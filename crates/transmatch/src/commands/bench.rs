@@ -99,12 +99,8 @@ fn attention_rows(wanted: &dyn Fn(&str) -> bool, reps: usize, timings: &mut BTre
         let (tq, tk, tv, tw) = (t(&q), t(&k), t(&v), t(&d_out));
         let la_t = Tensor::<2>::from_data(TensorData::new(la.clone(), [1, n]), &device);
         let step = |fused: bool| {
-            let out = if fused {
-                tm_attention::surface_attention(tq.clone(), tk.clone(), tv.clone(), Some(la_t.clone()), 4)
-            } else {
-                let split = |x: Tensor<3>| x.reshape([1, n, 4, 16]).swap_dims(1, 2);
-                tm_attention::composite_surface_attention(split(tq.clone()), split(tk.clone()), split(tv.clone()), Some(la_t.clone())).swap_dims(1, 2).reshape([1, n, w])
-            };
+            let attend = if fused { tm_attention::surface_attention } else { tm_attention::composite_surface_attention_rows };
+            let out = attend(tq.clone(), tk.clone(), tv.clone(), Some(la_t.clone()), 4);
             let grads = (out * tw.clone()).sum().backward();
             drop(tq.grad(&grads));
         };

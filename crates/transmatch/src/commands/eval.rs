@@ -268,21 +268,20 @@ pub fn compare(reports: &[PathBuf], output: &Path, json: bool) -> CmdResult {
     std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
     let mut series = Vec::new();
     let mut table = String::from("| report | method | set | pairs | refine | mean geodesic | Δ geodesic vs first | distance to first | Chamfer | Max EU | Mean EU | s/pair |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
-    let mut aggs = Vec::new();
-    let first_geodesic = std::cell::Cell::new(None::<f32>);
+    let mut aggs: Vec<Aggregate> = Vec::new();
     for r in reports {
         let path = r.join("metrics.json");
         let agg: Aggregate = serde_json::from_slice(&std::fs::read(&path).with_context(|| format!("{}: not an eval report", r.display()))?).with_context(|| format!("{}: malformed", path.display()))?;
         let errors: Vec<f32> = std::fs::read_to_string(r.join("errors.txt")).unwrap_or_default().lines().filter_map(|l| l.parse().ok()).collect();
         let label = format!("{} {}", agg.method, r.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
-        let delta = match first_geodesic.get() {
-            None => {
-                first_geodesic.set(Some(agg.mean_geodesic_error));
-                "—".to_string()
-            }
-            Some(g) => format!("{:+.4}", agg.mean_geodesic_error - g),
+        // Against the first report (itself the reference: dashes).
+        let (delta, distance) = match aggs.first() {
+            None => ("—".to_string(), "—".to_string()),
+            Some(first) => (
+                format!("{:+.4}", agg.mean_geodesic_error - first.mean_geodesic_error),
+                registration_distance(&reports[0], r).map_or("n/a".to_string(), |d| format!("{d:.4}")),
+            ),
         };
-        let distance = if r == &reports[0] { "—".to_string() } else { registration_distance(&reports[0], r).map_or("n/a".to_string(), |d| format!("{d:.4}")) };
         table.push_str(&format!("| {} | {} | {} | {} | {} | {:.4} | {} | {} | {:.4} | {:.4} | {:.4} | {:.3} |\n", r.display(), agg.method, agg.set, agg.pairs, agg.refine_steps, agg.mean_geodesic_error, delta, distance, agg.chamfer, agg.max_eu, agg.mean_eu, agg.seconds_per_pair));
         series.push(Series { label, errors });
         aggs.push(agg);
