@@ -1,5 +1,5 @@
 //! Surface attention for transmatch: `softmax(Q Kᵀ / sqrt(d_head) + log a_j) V` per head
-//! (method.md, "Surface attention"), on rows with the heads side by side.
+//! (docs/method.md, "Surface attention"), on rows with the heads side by side.
 //!
 //! [`surface_attention`] is the one entry point the model uses. On the CPU (Burn's Flex backend,
 //! with or without autodiff) and where the fused kernel is fast ([`kernel::kernel_path`]), it runs

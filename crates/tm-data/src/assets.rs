@@ -12,7 +12,7 @@ use crate::DataError;
 
 /// The wheel's pinned version.
 pub const ANNY_VERSION: &str = "0.6.2";
-/// SHA-256 of `anny-0.6.2-py3-none-any.whl` (body-model-assets.md §1).
+/// SHA-256 of `anny-0.6.2-py3-none-any.whl` (docs/body-model.md §1).
 pub const WHEEL_SHA256: &str = "bad70bdc2be0dfa9880d60129c3a1339678f08f493184f637dc2825c3e27b8d2";
 /// Environment variable overriding the asset directory.
 pub const ASSETS_ENV: &str = "TRANSMATCH_ASSETS";

@@ -1,4 +1,4 @@
-//! The MakeHuman body model (body-model-assets.md §3–§7): base mesh, shape targets mixed by the
+//! The MakeHuman body model (docs/body-model.md §3–§7): base mesh, shape targets mixed by the
 //! macro formula, a skeleton regressed from the shaped mesh, and linear blend skinning onto the
 //! 12 272-vertex `notoes` topology. All rig maths in `f64`, in Blender's frame B.
 use std::collections::HashMap;
@@ -9,6 +9,7 @@ use rayon::prelude::*;
 use serde::Deserialize;
 
 use crate::linalg::{self, M3, V3};
+use crate::region::Region;
 use crate::shape::ShapeParams;
 use crate::DataError;
 
@@ -367,6 +368,19 @@ impl BodyModel {
         }
 
         Ok(BodyModel { base, output_map, faces, sample_ids, mirror, targets, bones, bone_index, skin_offsets, skin })
+    }
+
+    /// The body part of every output vertex: the region of its dominant skinning bone,
+    /// `[OUTPUT_VERTICES]`.
+    pub fn regions(&self) -> Vec<Region> {
+        self.skin_offsets
+            .windows(2)
+            .map(|w| {
+                let list = &self.skin[w[0] as usize..w[1] as usize];
+                let (bone, _) = list.iter().copied().max_by(|a, b| a.1.total_cmp(&b.1)).expect("every vertex is skinned");
+                Region::of_bone(&self.bones[bone as usize].name)
+            })
+            .collect()
     }
 
     /// Index of a bone by name.

@@ -24,9 +24,10 @@ use tm_geom::io::{encode_shape, write_atomic, Format};
 use tm_geom::{Mesh, Point};
 
 use crate::body::BodyModel;
-use crate::pose::PoseParams;
+use crate::pose::{HandPose, PoseFamily, PoseParams};
 use crate::procedural::ProceduralBody;
-use crate::shape::ShapeParams;
+use crate::region::Region;
+use crate::shape::{Build, ShapeParams};
 use crate::DataError;
 
 /// Default root yaw bound for evaluation pairs (radians): bodies roughly face the camera, as in FAUST.
@@ -40,6 +41,41 @@ pub struct Sample {
     pub params: serde_json::Value,
 }
 
+/// The body distribution of a set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Bodies {
+    /// The first generator: adults of moderate build ([`ShapeParams::random_adult`]) in the
+    /// SURREAL-like mixture ([`crate::pose::MIXTURE`]), rest hands.
+    Classic,
+    /// Real-population builds ([`ShapeParams::random_adult_wide`]) in the scan-pose mixture
+    /// ([`crate::pose::WIDE_MIXTURE`]) with hand poses.
+    #[default]
+    Wide,
+}
+
+/// How one body is drawn: distribution, build, pose families, hands and root yaw.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Draw {
+    /// The distribution.
+    pub bodies: Bodies,
+    /// Weight range ([`Bodies::Wide`] only).
+    pub build: Build,
+    /// Pose families to draw from; `None` = the distribution's own mixture.
+    pub poses: Option<&'static [(PoseFamily, f64)]>,
+    /// Both hands in this pose; `None` = drawn ([`Bodies::Wide`] only).
+    pub hands: Option<HandPose>,
+    /// Root yaw bound (radians, uniform in ±max_yaw).
+    pub max_yaw: f64,
+}
+
+impl Draw {
+    /// The distribution's defaults with a yaw bound.
+    pub fn new(bodies: Bodies, max_yaw: f64) -> Draw {
+        Draw { bodies, build: Build::Any, poses: None, hands: None, max_yaw }
+    }
+}
+
 /// A source of bodies on one fixed topology.
 pub trait BodyGenerator: Sync {
     /// Short name for metadata.
@@ -48,11 +84,14 @@ pub trait BodyGenerator: Sync {
     fn faces(&self) -> &[[u32; 3]];
     /// Vertices that may be sampled as points.
     fn sample_ids(&self) -> Vec<u32>;
-    /// The body of identity `identity` in pose `pose` (pose 0 = rest); `max_yaw` bounds the root yaw.
+    /// The body part of every vertex, `[n_vertices]`.
+    fn regions(&self) -> Vec<Region>;
+    /// The body of identity `identity` in pose `pose` (pose 0 = rest; identity 0 = the default
+    /// body), drawn as `draw` says.
     ///
     /// # Errors
     /// Generator-specific (missing assets).
-    fn body(&self, identity: u64, pose: u64, max_yaw: f64) -> Result<Sample, DataError>;
+    fn body(&self, identity: u64, pose: u64, draw: &Draw) -> Result<Sample, DataError>;
 }
 
 impl BodyGenerator for BodyModel {
@@ -65,10 +104,24 @@ impl BodyGenerator for BodyModel {
     fn sample_ids(&self) -> Vec<u32> {
         self.sample_ids.clone()
     }
-    fn body(&self, identity: u64, pose: u64, max_yaw: f64) -> Result<Sample, DataError> {
-        let shape = if identity == 0 { ShapeParams::default() } else { ShapeParams::random_adult(&mut ChaCha8Rng::seed_from_u64(identity)) };
+    fn regions(&self) -> Vec<Region> {
+        BodyModel::regions(self)
+    }
+    fn body(&self, identity: u64, pose: u64, draw: &Draw) -> Result<Sample, DataError> {
+        let mut id_rng = ChaCha8Rng::seed_from_u64(identity);
+        let shape = match (identity, draw.bodies) {
+            (0, _) => ShapeParams::default(),
+            (_, Bodies::Classic) => ShapeParams::random_adult(&mut id_rng),
+            (_, Bodies::Wide) => ShapeParams::random_adult_wide(draw.build, &mut id_rng),
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(pose ^ 0x5eed_0f_9053);
-        let pose_params = if pose == 0 { PoseParams::sample(crate::pose::PoseFamily::Rest, 0.0, &mut rng) } else { PoseParams::sample_mixture(max_yaw, &mut rng) };
+        let pose_params = match (pose, draw.bodies, draw.poses) {
+            (0, ..) => PoseParams::sample(PoseFamily::Rest, 0.0, &mut rng),
+            (_, Bodies::Classic, None) => PoseParams::sample_mixture(draw.max_yaw, &mut rng),
+            (_, Bodies::Classic, Some(m)) => PoseParams::sample_from(m, draw.max_yaw, Some(HandPose::Rest), &mut rng),
+            (_, Bodies::Wide, None) => PoseParams::sample_wide(draw.max_yaw, draw.hands, &mut rng),
+            (_, Bodies::Wide, Some(m)) => PoseParams::sample_from(m, draw.max_yaw, draw.hands, &mut rng),
+        };
         let body = self.generate(&shape, &pose_params.angles(self))?;
         let params = serde_json::json!({ "identity": identity, "pose": pose, "shape": shape, "pose_params": pose_params });
         Ok(Sample { vertices: body.vertices, params })
@@ -85,7 +138,10 @@ impl BodyGenerator for ProceduralBody {
     fn sample_ids(&self) -> Vec<u32> {
         (0..self.len() as u32).collect()
     }
-    fn body(&self, identity: u64, pose: u64, _max_yaw: f64) -> Result<Sample, DataError> {
+    fn regions(&self) -> Vec<Region> {
+        ProceduralBody::regions(self)
+    }
+    fn body(&self, identity: u64, pose: u64, _draw: &Draw) -> Result<Sample, DataError> {
         let shape = ProceduralBody::random_shape(identity);
         let vertices = self.generate(&shape, pose);
         Ok(Sample { vertices, params: serde_json::json!({ "identity": identity, "pose": pose, "shape": shape }) })
@@ -106,26 +162,45 @@ pub struct TrainOptions {
     pub pool: usize,
     /// Root yaw bound (radians); the trainer adds its own rotation augmentation.
     pub max_yaw: f64,
+    /// Body distribution.
+    pub bodies: Bodies,
+    /// Over-sample small parts in the pool ([`Region::pool_weight`]); plain FPS otherwise.
+    pub weighted_pool: bool,
     /// Run seed.
     pub seed: u64,
+}
+
+impl Default for TrainOptions {
+    /// 1 000 wide-distribution bodies, a weighted pool of 2 000 points, yaw ±π, seed 0.
+    fn default() -> Self {
+        TrainOptions { count: 1000, pool: 2000, max_yaw: std::f64::consts::PI, bodies: Bodies::Wide, weighted_pool: true, seed: 0 }
+    }
 }
 
 #[derive(Serialize)]
 struct TrainMeta<'a> {
     kind: &'a str,
     generator: &'a str,
+    bodies: Bodies,
     count: usize,
     pool: usize,
+    weighted_pool: bool,
     seed: u64,
     max_yaw: f64,
+    /// Points of the pool per region.
+    pool_regions: std::collections::BTreeMap<&'static str, usize>,
     ids: Vec<u32>,
 }
 
-fn pool_ids(generator: &dyn BodyGenerator, pool: usize) -> Result<(Vec<u32>, Sample), DataError> {
-    let reference = generator.body(0, 0, 0.0)?;
+/// The pool: `pool` sampling vertices, farthest-point sampled on the default body, small parts
+/// weighted by [`Region::pool_weight`] when `weighted`.
+fn pool_ids(generator: &dyn BodyGenerator, pool: usize, weighted: bool) -> Result<(Vec<u32>, Sample), DataError> {
+    let reference = generator.body(0, 0, &Draw::new(Bodies::Classic, 0.0))?;
     let candidates = generator.sample_ids();
     let pts: Vec<Point> = candidates.iter().map(|&i| reference.vertices[i as usize]).collect();
-    let chosen = tm_geom::sampling::farthest_point_sampling(&pts, pool, 0);
+    let regions = generator.regions();
+    let weights: Vec<f32> = candidates.iter().map(|&i| regions[i as usize].pool_weight()).collect();
+    let chosen = tm_geom::sampling::weighted_farthest_point_sampling(&pts, weighted.then_some(&weights[..]), pool, 0);
     Ok((chosen.into_iter().map(|k| candidates[k]).collect(), reference))
 }
 
@@ -138,13 +213,19 @@ pub fn generate_train(generator: &dyn BodyGenerator, out: &Path, opts: &TrainOpt
         return Err(DataError::Invalid("--count must be at least 1".into()));
     }
     std::fs::create_dir_all(out).map_err(|e| DataError::io(out, e))?;
-    let (ids, reference) = pool_ids(generator, opts.pool)?;
+    let (ids, reference) = pool_ids(generator, opts.pool, opts.weighted_pool)?;
     let pool = ids.len();
+    let draw = Draw::new(opts.bodies, opts.max_yaw);
+    let regions = generator.regions();
+    let mut pool_regions = std::collections::BTreeMap::new();
+    for &i in &ids {
+        *pool_regions.entry(regions[i as usize].name()).or_insert(0) += 1;
+    }
     let done = std::sync::atomic::AtomicUsize::new(0);
     let bodies: Vec<(Vec<f32>, String)> = (0..opts.count)
         .into_par_iter()
         .map(|i| {
-            let s = generator.body(item_seed(opts.seed, 2 * i as u64), item_seed(opts.seed, 2 * i as u64 + 1), opts.max_yaw)?;
+            let s = generator.body(item_seed(opts.seed, 2 * i as u64), item_seed(opts.seed, 2 * i as u64 + 1), &draw)?;
             let flat: Vec<f32> = ids.iter().flat_map(|&v| s.vertices[v as usize]).collect();
             let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
             if n % 100 == 0 || n == opts.count {
@@ -163,20 +244,27 @@ pub fn generate_train(generator: &dyn BodyGenerator, out: &Path, opts: &TrainOpt
     drop(bodies);
     write_atomic(&out.join("points.npy"), &tm_geom::io::npy::encode_f32(&values, &[opts.count, pool, 3]))?;
     write_atomic(&out.join("params.jsonl"), params.as_bytes())?;
-    let meta = TrainMeta { kind: "train", generator: generator.name(), count: opts.count, pool, seed: opts.seed, max_yaw: opts.max_yaw, ids };
+    let meta = TrainMeta { kind: "train", generator: generator.name(), bodies: opts.bodies, count: opts.count, pool, weighted_pool: opts.weighted_pool, seed: opts.seed, max_yaw: opts.max_yaw, pool_regions: pool_regions.clone(), ids };
     write_atomic(&out.join("meta.json"), serde_json::to_string_pretty(&meta).expect("meta").as_bytes())?;
     let template = Mesh { points: reference.vertices, faces: generator.faces().to_vec(), ..Default::default() };
     write_atomic(&out.join("template.ply"), &encode_shape(&template, Format::Ply, &out.join("template.ply"))?)?;
+    let (shapes, poses) = match opts.bodies {
+        Bodies::Classic => ("random adults of moderate build (macro ranges of the first generator, random local targets)", "SURREAL-like mixture (walk 0.3, arms up 0.2, sit 0.15, bend 0.15, random 0.2), rest hands"),
+        Bodies::Wide => ("adults over the range of real populations (very slim to obese, frail to very muscular, 1.40–2.0 m)", "scan-pose mixture (SURREAL-like families plus A/T poses, raised arms, hands on hips / at the face / crossed / behind the back, tree pose, kneeling, squats, lunges, raised legs, twists) with flat, spread, relaxed or closed hands"),
+    };
+    let per_region: Vec<String> = pool_regions.iter().map(|(r, n)| format!("{r} {n}")).collect();
     let readme = format!(
         "# Training set\n\nGenerated by `transmatch data generate --kind train` with the `{}` body generator.\n\n\
          - {} bodies, seed {}; identity and pose of body i come from seeds derived from (seed, i).\n\
-         - Shapes: random adults (body-model-assets.md §4.2 recommended ranges, random local targets).\n\
-         - Poses: SURREAL-like mixture (walk 0.3, arms up 0.2, sit 0.15, bend 0.15, random 0.2), root yaw within ±{:.2} rad.\n\
+         - Shapes: {shapes}.\n\
+         - Poses: {poses}; root yaw within ±{:.2} rad.\n\
          - `points.npy` `[{}, {}, 3]` f32, metres, Y up, +Z front: each body at the same {} vertex IDs \
-         (`meta.json` `ids`, farthest-point sampled on the default body, cavities excluded).\n\
+         (`meta.json` `ids`, farthest-point sampled on the default body{}, cavities excluded; per region: {}).\n\
            A trainer samples its training points per pair from this pool.\n\
          - `params.jsonl`: per-body parameters. `template.ply`: the default body with faces.\n",
-        generator.name(), opts.count, opts.seed, opts.max_yaw, opts.count, pool, pool
+        generator.name(), opts.count, opts.seed, opts.max_yaw, opts.count, pool, pool,
+        if opts.weighted_pool { ", hands, feet, head and forearms over-sampled" } else { "" },
+        per_region.join(", ")
     );
     write_atomic(&out.join("README.md"), readme.as_bytes())?;
     Ok(pool)
@@ -203,8 +291,64 @@ pub struct PairOptions {
     pub partial: bool,
     /// Root yaw bound (radians).
     pub max_yaw: f64,
+    /// Body distribution.
+    pub bodies: Bodies,
+    /// Which pairs: any two bodies, or A and B from the two sides of a contrast.
+    pub scenario: Scenario,
     /// Run seed.
     pub seed: u64,
+}
+
+/// A pair set that contrasts two kinds of body: A from one side, B from the other (either way
+/// round, at random). `Mixed` pairs any two bodies of the distribution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scenario {
+    /// Any two bodies.
+    #[default]
+    Mixed,
+    /// A heavy body against a very slim one (different identities, any poses).
+    HeavySlim,
+    /// Arms held out (A- to T-pose) against arms down (rest or walking).
+    ArmsOut,
+    /// Arms raised (bent beside the head or straight overhead) against any scan pose.
+    ArmsRaised,
+    /// Open hands (spread fingers) against closed or relaxed ones.
+    OpenHands,
+}
+
+const ARMS_OUT: [(PoseFamily, f64); 1] = [(PoseFamily::ArmsOut, 1.0)];
+const ARMS_DOWN: [(PoseFamily, f64); 2] = [(PoseFamily::Rest, 0.3), (PoseFamily::Walk, 0.7)];
+const ARMS_RAISED: [(PoseFamily, f64); 1] = [(PoseFamily::ArmsRaised, 1.0)];
+
+impl Scenario {
+    /// Every scenario.
+    pub const ALL: [Scenario; 5] = [Scenario::Mixed, Scenario::HeavySlim, Scenario::ArmsOut, Scenario::ArmsRaised, Scenario::OpenHands];
+
+    /// The draw of a body on `side` (0 or 1) of the contrast.
+    fn draw(self, side: usize, base: Draw) -> Draw {
+        match (self, side) {
+            (Scenario::Mixed, _) => base,
+            (Scenario::HeavySlim, 0) => Draw { build: Build::Heavy, ..base },
+            (Scenario::HeavySlim, _) => Draw { build: Build::Slim, ..base },
+            (Scenario::ArmsOut, 0) => Draw { poses: Some(&ARMS_OUT), ..base },
+            (Scenario::ArmsOut, _) => Draw { poses: Some(&ARMS_DOWN), ..base },
+            (Scenario::ArmsRaised, 0) => Draw { poses: Some(&ARMS_RAISED), ..base },
+            (Scenario::ArmsRaised, _) => base,
+            (Scenario::OpenHands, 0) => Draw { hands: Some(HandPose::Spread), ..base },
+            (Scenario::OpenHands, _) => Draw { hands: Some(HandPose::Fist), ..base },
+        }
+    }
+
+    /// Which side body `i` of the pool (identity `i / poses`, pose `i % poses`) is on: by
+    /// identity for builds, by pose otherwise; always 0 for `Mixed`.
+    fn side(self, i: usize, poses: usize) -> usize {
+        match self {
+            Scenario::Mixed => 0,
+            Scenario::HeavySlim => (i / poses) % 2,
+            _ => (i % poses) % 2,
+        }
+    }
 }
 
 /// A cloud drawn from a body: positions, and for each point the topology vertex nearest to it.
@@ -273,16 +417,23 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
     let mut rng = ChaCha8Rng::seed_from_u64(item_seed(opts.seed, 0xface));
     let id_seeds: Vec<u64> = (0..opts.identities).map(|i| item_seed(opts.seed ^ 0x1d, i as u64)).collect();
     let pose_seeds: Vec<u64> = (0..n_bodies).map(|i| item_seed(opts.seed ^ 0x905e, i as u64)).collect();
+    let contrast = opts.scenario != Scenario::Mixed;
+    if contrast && (opts.identities < 2 && opts.scenario == Scenario::HeavySlim || opts.poses < 2 && opts.scenario != Scenario::HeavySlim) {
+        return Err(DataError::Invalid(format!("scenario {:?} needs at least 2 identities and 2 poses per identity", opts.scenario)));
+    }
     let mut pairs = Vec::with_capacity(opts.count);
     while pairs.len() < opts.count {
         let a = rng.random_range(0..n_bodies);
         let b = rng.random_range(0..n_bodies);
-        if a != b {
+        let sides_ok = !contrast || opts.scenario.side(a, opts.poses) != opts.scenario.side(b, opts.poses);
+        if a != b && sides_ok {
             pairs.push((a, b, rng.random::<u64>()));
         }
     }
+    let base_draw = Draw::new(opts.bodies, opts.max_yaw);
+    let regions = generator.regions();
     let faces = generator.faces();
-    let reference = generator.body(0, 0, 0.0)?.vertices;
+    let reference = generator.body(0, 0, &base_draw)?.vertices;
     let sample_ids = generator.sample_ids();
     let n_vertices = reference.len();
     let mut allowed = vec![false; n_vertices];
@@ -292,12 +443,14 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
     let done = std::sync::atomic::AtomicUsize::new(0);
     pairs.par_iter().enumerate().try_for_each(|(k, &(ia, ib, pair_seed))| -> Result<(), DataError> {
         let mut rng = ChaCha8Rng::seed_from_u64(pair_seed);
-        let body = |i: usize| generator.body(id_seeds[i / opts.poses], pose_seeds[i], opts.max_yaw);
+        let body = |i: usize| generator.body(id_seeds[i / opts.poses], pose_seeds[i], &opts.scenario.draw(opts.scenario.side(i, opts.poses), base_draw));
         let (sa, sb) = (body(ia)?, body(ib)?);
         let dir = out.join(format!("{k:03}"));
         std::fs::create_dir_all(&dir).map_err(|e| DataError::io(&dir, e))?;
         let mut files: Vec<(&str, Vec<u8>)> = Vec::new();
         let (mut a_pts, mut b_pts, mut gt): (Vec<Point>, Vec<Point>, Vec<i64>);
+        // Each A point's vertex on the topology (`NO_VERTEX` for outliers), for its region.
+        let mut a_vertex: Vec<u32>;
         match opts.points {
             None if !opts.resample => {
                 // Full resolution: B's vertices shuffled so the matching is not the identity.
@@ -311,9 +464,10 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
                 b_pts = perm.iter().map(|&o| sb.vertices[o as usize]).collect();
                 let b_faces: Vec<[u32; 3]> = faces.iter().map(|f| f.map(|v| inv[v as usize])).collect();
                 gt = (0..n_vertices).map(|v| inv[v] as i64).collect();
+                a_vertex = (0..n_vertices as u32).collect();
                 files.push(("A.off", off_bytes(&a_pts, faces, &dir.join("A.off"))?));
                 if opts.noise > 0.0 || opts.outliers > 0.0 || opts.partial {
-                    perturb(&mut a_pts, &mut b_pts, &mut gt, opts, &mut rng);
+                    perturb(&mut a_pts, &mut b_pts, &mut gt, &mut a_vertex, opts, &mut rng);
                     files[0] = ("A.off", off_bytes(&a_pts, if opts.partial || opts.outliers > 0.0 { &[] } else { faces }, &dir.join("A.off"))?);
                 }
                 files.push(("B.off", off_bytes(&b_pts, if opts.outliers > 0.0 { &[] } else { &b_faces }, &dir.join("B.off"))?));
@@ -343,9 +497,10 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
                 let b_index = tm_geom::spatial::PointIndex::new(&b_on_ref);
                 gt = da.vertex.iter().map(|&v| b_index.nearest(&reference[v as usize]).0 as i64).collect();
                 a_pts = da.points;
+                a_vertex = da.vertex;
                 b_pts = db.points;
                 let b_vertex = db.vertex;
-                perturb(&mut a_pts, &mut b_pts, &mut gt, opts, &mut rng);
+                perturb(&mut a_pts, &mut b_pts, &mut gt, &mut a_vertex, opts, &mut rng);
                 files.push(("A.off", off_bytes(&a_pts, &[], &dir.join("A.off"))?));
                 files.push(("B.off", off_bytes(&b_pts, &[], &dir.join("B.off"))?));
                 files.push(("B_full.off", off_bytes(&sb.vertices, faces, &dir.join("B_full.off"))?));
@@ -364,6 +519,11 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
             let _ = writeln!(text, "{g}");
         }
         files.push(("gt_matching_A_to_B.txt", text.into_bytes()));
+        let mut region_text = String::with_capacity(a_vertex.len() * 6);
+        for &v in &a_vertex {
+            let _ = writeln!(region_text, "{}", if v == NO_VERTEX { "-" } else { regions[v as usize].name() });
+        }
+        files.push(("A_region.txt", region_text.into_bytes()));
         let meta = serde_json::json!({ "A": sa.params, "B": sb.params, "body_a": ia, "body_b": ib });
         files.push(("pair.json", serde_json::to_vec_pretty(&meta).expect("json")));
         for (name, bytes) in files {
@@ -377,8 +537,12 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
     Ok(pairs.len())
 }
 
-/// Noise, outliers and the partial cut, applied to both clouds, keeping `gt` consistent.
-fn perturb(a: &mut Vec<Point>, b: &mut Vec<Point>, gt: &mut Vec<i64>, opts: &PairOptions, rng: &mut ChaCha8Rng) {
+/// The vertex of an outlier point (none).
+const NO_VERTEX: u32 = u32::MAX;
+
+/// Noise, outliers and the partial cut, applied to both clouds, keeping `gt` and `a_vertex`
+/// (A's per-point labels) consistent.
+fn perturb(a: &mut Vec<Point>, b: &mut Vec<Point>, gt: &mut Vec<i64>, a_vertex: &mut Vec<u32>, opts: &PairOptions, rng: &mut ChaCha8Rng) {
     if opts.partial {
         // Cut A by a random plane through a point near its centre, keeping 55–80 % of it.
         let theta = rng.random_range(0.0..std::f32::consts::TAU);
@@ -390,6 +554,7 @@ fn perturb(a: &mut Vec<Point>, b: &mut Vec<Point>, gt: &mut Vec<i64>, opts: &Pai
         let kept = tm_geom::augment::planar_cut(a, normal, offset);
         *a = kept.iter().map(|&i| a[i]).collect();
         *gt = kept.iter().map(|&i| gt[i]).collect();
+        *a_vertex = kept.iter().map(|&i| a_vertex[i]).collect();
     }
     if opts.noise > 0.0 {
         tm_geom::augment::gaussian_noise(a, opts.noise, rng);
@@ -404,6 +569,7 @@ fn perturb(a: &mut Vec<Point>, b: &mut Vec<Point>, gt: &mut Vec<i64>, opts: &Pai
             cloud.extend(chosen.iter().map(|&i| extra[i]));
             if is_a {
                 gt.extend(std::iter::repeat_n(-1, chosen.len()));
+                a_vertex.extend(std::iter::repeat_n(NO_VERTEX, chosen.len()));
             }
         }
     }
@@ -424,7 +590,9 @@ fn pair_readme(generator: &str, o: &PairOptions) -> String {
          - Layout: `NNN/A.off`, `NNN/B.off`, `NNN/gt_matching_A_to_B.txt` (row i: index in B of the point matching A's point i, −1 = none).\n\
            Ground truth of subsampled or resampled clouds: A's point → its nearest body vertex → the B point whose vertex is nearest on the default body.\n\
            `B_full.off` + `B_vertex.txt` (each B point's vertex) let geodesics be measured on B's full surface.\n\
+         - `A_region.txt`: the body part of each A point (head, torso, upper-arms, forearms, hands, legs, feet; `-` for outliers).\n\
+         - Bodies: {:?}; scenario: {:?}.\n\
          - `pair.json`: both bodies' parameters. Units: metres, Y up, +Z front.\n",
-        o.seed, o.count, o.identities, o.poses, o.max_yaw, o.noise, o.outliers, if o.partial { "A cut by a random plane, 55–80 % kept" } else { "no" }
+        o.seed, o.count, o.identities, o.poses, o.max_yaw, o.noise, o.outliers, if o.partial { "A cut by a random plane, 55–80 % kept" } else { "no" }, o.bodies, o.scenario
     )
 }

@@ -1,4 +1,4 @@
-//! Random plausible poses (body-model-assets.md §8): per-joint limits, the pose families
+//! Random plausible poses (docs/body-model.md §8): per-joint limits, the pose families
 //! (walk, arms up, sit, bend, random) and their SURREAL-like mixture. Angles are Blender "XYZ"
 //! Euler triples in each bone's rest frame; +X is flexion for every spine, neck and limb bone.
 use rand::Rng;
@@ -10,7 +10,7 @@ use crate::linalg::{self, V3};
 
 /// Joint limits of the left and centre bones: `(bone, (x min, x max), y ±, (z min, z max))`.
 /// A right bone (`*.R`) uses the same X range and the Y and Z ranges negated and swapped.
-pub const LIMITS: [(&str, (f64, f64), f64, (f64, f64)); 21] = [
+pub const LIMITS: [(&str, (f64, f64), f64, (f64, f64)); 29] = [
     ("spine05", (-0.10, 0.25), 0.10, (-0.10, 0.10)),
     ("spine04", (-0.10, 0.25), 0.10, (-0.10, 0.10)),
     ("spine03", (-0.10, 0.25), 0.10, (-0.10, 0.10)),
@@ -22,15 +22,23 @@ pub const LIMITS: [(&str, (f64, f64), f64, (f64, f64)); 21] = [
     ("head", (-0.35, 0.35), 0.40, (-0.20, 0.20)),
     ("clavicle.L", (-0.15, 0.25), 0.10, (-0.15, 0.35)),
     ("shoulder01.L", (-0.10, 0.20), 0.10, (-0.10, 0.30)),
-    ("upperarm01.L", (-0.70, 1.80), 0.50, (-0.70, 2.00)),
-    ("upperarm02.L", (0.0, 0.0), 0.50, (0.0, 0.0)),
+    ("upperarm01.L", (-0.70, 1.80), 1.00, (-0.70, 2.60)),
+    ("upperarm02.L", (0.0, 0.0), 1.00, (0.0, 0.0)),
     ("lowerarm01.L", (-0.65, 1.90), 0.10, (-0.10, 0.10)),
     ("lowerarm02.L", (0.0, 0.0), 0.80, (0.0, 0.0)),
     ("wrist.L", (-0.60, 0.60), 0.10, (-0.30, 0.30)),
-    ("upperleg01.L", (-1.90, 0.45), 0.30, (-0.55, 0.25)),
+    ("upperleg01.L", (-2.30, 0.45), 0.30, (-1.30, 0.25)),
     ("upperleg02.L", (0.0, 0.0), 0.30, (0.0, 0.0)),
     ("lowerleg01.L", (0.0, 2.30), 0.15, (-0.05, 0.05)),
     ("foot.L", (-0.40, 0.60), 0.20, (-0.20, 0.20)),
+    ("finger1-1.L", (-0.30, 0.90), 0.20, (-0.50, 0.50)),
+    ("finger1-2.L", (-0.20, 1.00), 0.00, (0.0, 0.0)),
+    ("finger1-3.L", (-0.20, 1.20), 0.00, (0.0, 0.0)),
+    ("finger2-1.L", (-0.25, 1.60), 0.10, (-0.35, 0.35)),
+    ("finger3-1.L", (-0.25, 1.60), 0.10, (-0.35, 0.35)),
+    ("finger4-1.L", (-0.25, 1.60), 0.10, (-0.35, 0.35)),
+    ("finger5-1.L", (-0.25, 1.60), 0.10, (-0.35, 0.35)),
+    ("finger-tip.L", (-0.10, 1.70), 0.00, (0.0, 0.0)),
     ("root", (0.0, 0.0), 0.0, (0.0, 0.0)),
 ];
 
@@ -52,7 +60,75 @@ pub enum PoseFamily {
     Random,
     /// The rest A-pose.
     Rest,
+    /// Arms held out to the side, from a wide A-pose to a T-pose.
+    ArmsOut,
+    /// Arms raised with bent elbows (hands beside the head) or straight overhead.
+    ArmsRaised,
+    /// Hands on the hips.
+    HandsOnHips,
+    /// Hands at the face or the chest.
+    HandsToFace,
+    /// Arms crossed in front of the chest.
+    CrossedArms,
+    /// Hands behind the back.
+    BehindBack,
+    /// Standing on one leg, the other knee turned out with its foot at the standing knee (yoga
+    /// tree), arms overhead or at the chest.
+    Tree,
+    /// Kneeling on both knees or on one.
+    Kneel,
+    /// Deep squat.
+    Crouch,
+    /// One leg forward with the knee bent, the other stretched back.
+    Lunge,
+    /// One leg raised forward or to the side.
+    LegRaised,
+    /// Torso twisted and tilted.
+    Twist,
 }
+
+/// What the fingers do; drawn per hand in the scan-pose mixture ([`WIDE_MIXTURE`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HandPose {
+    /// The model's rest hand (slightly curled).
+    Rest,
+    /// Flat, fingers straight and together.
+    Flat,
+    /// Open, fingers straight and spread.
+    Spread,
+    /// Relaxed, fingers loosely curled.
+    Relaxed,
+    /// Closed fist.
+    Fist,
+}
+
+/// Mixture of hand poses of [`WIDE_MIXTURE`] draws.
+pub const HAND_MIXTURE: [(HandPose, f64); 5] = [(HandPose::Rest, 0.2), (HandPose::Flat, 0.2), (HandPose::Spread, 0.2), (HandPose::Relaxed, 0.25), (HandPose::Fist, 0.15)];
+
+/// The scan-pose mixture: the SURREAL-like families plus the arm, leg and torso poses people
+/// hold in scanners and in real collections (A / T poses, raised arms, hands on hips or at the
+/// face, crossed arms, tree pose, kneeling, squats, lunges, twists), each with random hands.
+pub const WIDE_MIXTURE: [(PoseFamily, f64); 18] = [
+    (PoseFamily::Walk, 0.09),
+    (PoseFamily::ArmsUp, 0.06),
+    (PoseFamily::Sit, 0.06),
+    (PoseFamily::Bend, 0.05),
+    (PoseFamily::Random, 0.07),
+    (PoseFamily::Rest, 0.03),
+    (PoseFamily::ArmsOut, 0.09),
+    (PoseFamily::ArmsRaised, 0.10),
+    (PoseFamily::HandsOnHips, 0.05),
+    (PoseFamily::HandsToFace, 0.05),
+    (PoseFamily::CrossedArms, 0.05),
+    (PoseFamily::BehindBack, 0.04),
+    (PoseFamily::Tree, 0.06),
+    (PoseFamily::Kneel, 0.04),
+    (PoseFamily::Crouch, 0.04),
+    (PoseFamily::Lunge, 0.05),
+    (PoseFamily::LegRaised, 0.04),
+    (PoseFamily::Twist, 0.03),
+];
 
 /// SURREAL-like mixture weights of the families.
 pub const MIXTURE: [(PoseFamily, f64); 5] =
@@ -77,9 +153,37 @@ pub fn limits(bone: &str) -> Option<((f64, f64), (f64, f64), (f64, f64))> {
         Some(stem) => (format!("{stem}.L"), true),
         None => (bone.to_string(), false),
     };
+    // Middle and distal segments of the four fingers share one row.
+    let tip = left.starts_with("finger") && !left.starts_with("finger1") && !left.contains("-1.");
+    let left = if tip { "finger-tip.L".to_string() } else { left };
     let &(_, x, y, z) = LIMITS.iter().find(|l| l.0 == left)?;
     let (y, z) = ((-y, y), z);
     Some(if mirrored { (x, (-y.1, -y.0), (-z.1, -z.0)) } else { (x, y, z) })
+}
+
+/// Draws one entry of a weighted list (weights need not sum to 1).
+fn pick<T: Copy>(mixture: &[(T, f64)], rng: &mut impl Rng) -> T {
+    let total: f64 = mixture.iter().map(|m| m.1).sum();
+    let r = rng.random_range(0.0..total.max(f64::MIN_POSITIVE));
+    let mut acc = 0.0;
+    for &(x, w) in mixture {
+        acc += w;
+        if r < acc {
+            return x;
+        }
+    }
+    mixture[mixture.len() - 1].0
+}
+
+/// Clamps every joint to [`limits`].
+fn clamp_all(joints: &mut [(String, [f64; 3])]) {
+    for (name, e) in joints.iter_mut() {
+        if let Some((x, y, z)) = limits(name) {
+            e[0] = e[0].clamp(x.0, x.1);
+            e[1] = e[1].clamp(y.0, y.1);
+            e[2] = e[2].clamp(z.0, z.1);
+        }
+    }
 }
 
 struct Builder {
@@ -109,6 +213,72 @@ impl Builder {
     fn head(&mut self, e: [f64; 3]) {
         self.add("neck01", [0.4 * e[0], 0.4 * e[1], 0.4 * e[2]]);
         self.add("head", [0.6 * e[0], 0.6 * e[1], 0.6 * e[2]]);
+    }
+}
+
+/// Arm recipes of the scan-pose families, per side (anatomical values, see [`Builder::side`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Arm {
+    Down,
+    Out,
+    RaisedBent,
+    Overhead,
+    OnHip,
+    ToFace,
+    Crossed,
+    Behind,
+}
+
+impl Arm {
+    const ANY: [Arm; 8] = [Arm::Down, Arm::Out, Arm::RaisedBent, Arm::Overhead, Arm::OnHip, Arm::ToFace, Arm::Crossed, Arm::Behind];
+}
+
+impl Builder {
+    /// One arm: shoulder flexion / twist / abduction, elbow, pronation, wrist, clavicle.
+    fn arm(&mut self, s: f64, arm: Arm, rng: &mut impl Rng) {
+        let (flex, twist, abduct, elbow, clav) = match arm {
+            Arm::Down => (u(rng, -0.3, 0.4), u(rng, -0.3, 0.3), u(rng, -0.7, -0.2), u(rng, -0.5, 0.5), 0.0),
+            Arm::Out => (u(rng, -0.25, 0.35), u(rng, -0.3, 0.3), u(rng, 0.3, 1.05), u(rng, -0.65, 0.3), u(rng, 0.0, 0.1)),
+            Arm::RaisedBent => (u(rng, -0.3, 0.6), u(rng, -0.5, 0.5), u(rng, 1.4, 2.4), u(rng, 1.1, 1.9), u(rng, 0.1, 0.35)),
+            Arm::Overhead => (u(rng, -0.3, 0.5), u(rng, -0.5, 0.5), u(rng, 2.0, 2.6), u(rng, -0.65, 0.3), u(rng, 0.15, 0.35)),
+            Arm::OnHip => (u(rng, -0.6, -0.15), u(rng, 0.0, 0.5), u(rng, 0.05, 0.5), u(rng, 1.1, 1.8), 0.0),
+            Arm::ToFace => (u(rng, 0.8, 1.6), u(rng, -0.4, 0.3), u(rng, -0.3, 0.5), u(rng, 1.6, 1.9), u(rng, 0.0, 0.2)),
+            Arm::Crossed => (u(rng, 0.2, 0.6), u(rng, 0.5, 1.0), u(rng, -0.6, -0.3), u(rng, 0.9, 1.3), 0.0),
+            Arm::Behind => (u(rng, -0.7, -0.35), u(rng, 0.1, 0.5), u(rng, -0.4, 0.0), u(rng, 0.8, 1.6), 0.0),
+        };
+        self.side("clavicle", s, 0.0, 0.0, clav);
+        self.side("upperarm01", s, flex, twist, abduct);
+        self.side("lowerarm01", s, elbow, 0.0, 0.0);
+        self.side("lowerarm02", s, 0.0, u(rng, -0.6, 0.6), 0.0);
+        self.side("wrist", s, u(rng, -0.4, 0.4), 0.0, u(rng, -0.2, 0.2));
+    }
+
+    /// A standing leg (slightly bent, a little abduction).
+    fn stand(&mut self, s: f64, rng: &mut impl Rng) {
+        self.side("upperleg01", s, u(rng, -0.15, 0.1), 0.0, u(rng, -0.2, 0.05));
+        self.side("lowerleg01", s, u(rng, 0.0, 0.15), 0.0, 0.0);
+    }
+
+    /// The fingers of one hand. Thumb is `finger1`; 2–5 index to little finger.
+    fn hand(&mut self, s: f64, hand: HandPose, rng: &mut impl Rng) {
+        let (curl, spread, thumb) = match hand {
+            HandPose::Rest => return,
+            HandPose::Flat => (u(rng, -0.15, 0.05), u(rng, -0.05, 0.05), u(rng, -0.2, 0.1)),
+            HandPose::Spread => (u(rng, -0.2, 0.1), u(rng, 0.15, 0.35), u(rng, -0.3, 0.0)),
+            HandPose::Relaxed => (u(rng, 0.2, 0.7), u(rng, -0.05, 0.1), u(rng, 0.1, 0.4)),
+            HandPose::Fist => (u(rng, 1.2, 1.6), 0.0, u(rng, 0.5, 0.9)),
+        };
+        for f in 2..=5 {
+            // Spread fans the fingers out from the middle one.
+            let fan = (f as f64 - 3.5) * spread;
+            let c = curl + u(rng, -0.1, 0.1);
+            self.side(&format!("finger{f}-1"), s, c, 0.0, fan);
+            self.side(&format!("finger{f}-2"), s, c * 1.1, 0.0, 0.0);
+            self.side(&format!("finger{f}-3"), s, c * 0.8, 0.0, 0.0);
+        }
+        self.side("finger1-1", s, thumb * 0.6, 0.0, -2.0 * spread);
+        self.side("finger1-2", s, thumb, 0.0, 0.0);
+        self.side("finger1-3", s, thumb, 0.0, 0.0);
     }
 }
 
@@ -165,10 +335,95 @@ impl PoseParams {
                 }
                 b.spine(u(rng, 0.6, 1.2), u(rng, -0.2, 0.2), 0.0);
             }
+            PoseFamily::ArmsOut | PoseFamily::ArmsRaised | PoseFamily::HandsOnHips | PoseFamily::HandsToFace | PoseFamily::CrossedArms | PoseFamily::BehindBack => {
+                let main = match family {
+                    PoseFamily::ArmsOut => Arm::Out,
+                    PoseFamily::ArmsRaised => if rng.random_bool(0.6) { Arm::RaisedBent } else { Arm::Overhead },
+                    PoseFamily::HandsOnHips => Arm::OnHip,
+                    PoseFamily::HandsToFace => Arm::ToFace,
+                    PoseFamily::CrossedArms => Arm::Crossed,
+                    _ => Arm::Behind,
+                };
+                // Three in ten are asymmetric: the other arm does something else.
+                let other = if rng.random_bool(0.3) { Arm::ANY[rng.random_range(0..Arm::ANY.len())] } else { main };
+                let first = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                b.arm(first, main, rng);
+                b.arm(-first, other, rng);
+                for s in [1.0, -1.0] {
+                    b.stand(s, rng);
+                }
+                b.spine(u(rng, -0.1, 0.2), u(rng, -0.15, 0.15), u(rng, -0.1, 0.1));
+            }
+            PoseFamily::Tree => {
+                let s = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                b.stand(-s, rng);
+                b.side("upperleg01", s, u(rng, -0.9, -0.3), u(rng, -0.6, 0.0), u(rng, -1.3, -0.7));
+                b.side("lowerleg01", s, u(rng, 1.8, 2.3), 0.0, 0.0);
+                let arms = [Arm::Overhead, Arm::ToFace, Arm::Out, Arm::RaisedBent][rng.random_range(0..4)];
+                b.arm(1.0, arms, rng);
+                b.arm(-1.0, arms, rng);
+                b.spine(u(rng, -0.1, 0.1), u(rng, -0.1, 0.1), u(rng, -0.1, 0.1));
+            }
+            PoseFamily::Kneel => {
+                let both = rng.random_bool(0.5);
+                let front = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                for s in [1.0, -1.0] {
+                    if !both && s == front {
+                        b.side("upperleg01", s, u(rng, -1.7, -1.2), 0.0, u(rng, -0.3, 0.05));
+                        b.side("lowerleg01", s, u(rng, 1.2, 1.7), 0.0, 0.0);
+                    } else {
+                        b.side("upperleg01", s, u(rng, -0.4, 0.15), 0.0, u(rng, -0.25, 0.05));
+                        b.side("lowerleg01", s, u(rng, 1.6, 2.3), 0.0, 0.0);
+                        b.side("foot", s, u(rng, 0.2, 0.6), 0.0, 0.0);
+                    }
+                    b.arm(s, Arm::ANY[rng.random_range(0..Arm::ANY.len())], rng);
+                }
+                b.spine(u(rng, -0.1, 0.4), u(rng, -0.2, 0.2), 0.0);
+            }
+            PoseFamily::Crouch => {
+                pitch = u(rng, 0.0, 0.4);
+                for s in [1.0, -1.0] {
+                    b.side("upperleg01", s, u(rng, -2.3, -1.7) + pitch, u(rng, -0.3, 0.0), u(rng, -0.6, -0.1));
+                    b.side("lowerleg01", s, u(rng, 1.9, 2.3), 0.0, 0.0);
+                    b.side("foot", s, u(rng, -0.4, -0.1), 0.0, 0.0);
+                    b.arm(s, [Arm::Down, Arm::ToFace, Arm::Crossed, Arm::Out][rng.random_range(0..4)], rng);
+                }
+                b.spine(u(rng, 0.2, 0.8), u(rng, -0.2, 0.2), 0.0);
+            }
+            PoseFamily::Lunge => {
+                let front = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                b.side("upperleg01", front, u(rng, -1.4, -0.8), 0.0, u(rng, -0.3, 0.05));
+                b.side("lowerleg01", front, u(rng, 0.9, 1.6), 0.0, 0.0);
+                b.side("upperleg01", -front, u(rng, 0.2, 0.45), 0.0, u(rng, -0.2, 0.05));
+                b.side("lowerleg01", -front, u(rng, 0.0, 0.6), 0.0, 0.0);
+                b.side("foot", -front, u(rng, 0.2, 0.6), 0.0, 0.0);
+                for s in [1.0, -1.0] {
+                    b.arm(s, [Arm::Down, Arm::Out, Arm::OnHip, Arm::Overhead][rng.random_range(0..4)], rng);
+                }
+                b.spine(u(rng, -0.2, 0.3), u(rng, -0.3, 0.3), 0.0);
+            }
+            PoseFamily::LegRaised => {
+                let s = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                b.stand(-s, rng);
+                b.side("upperleg01", s, u(rng, -1.7, -0.6), u(rng, -0.3, 0.3), u(rng, -1.2, 0.1));
+                b.side("lowerleg01", s, u(rng, 0.0, 1.8), 0.0, 0.0);
+                for s in [1.0, -1.0] {
+                    b.arm(s, Arm::ANY[rng.random_range(0..Arm::ANY.len())], rng);
+                }
+                b.spine(u(rng, -0.1, 0.3), u(rng, -0.2, 0.2), u(rng, -0.2, 0.2));
+            }
+            PoseFamily::Twist => {
+                for s in [1.0, -1.0] {
+                    b.stand(s, rng);
+                    b.arm(s, Arm::ANY[rng.random_range(0..Arm::ANY.len())], rng);
+                }
+                b.spine(u(rng, -0.1, 0.5), u(rng, -0.5, 0.5), u(rng, -0.4, 0.4));
+            }
             PoseFamily::Random => {
                 for &(bone, ..) in &LIMITS {
                     // Twist segments get their share from the 01 bone below.
-                    if bone == "root" || bone.starts_with("upperarm02") || bone.starts_with("upperleg02") {
+                    // Hands get their own pose ([`HandPose`]).
+                    if bone == "root" || bone.starts_with("upperarm02") || bone.starts_with("upperleg02") || bone.starts_with("finger") {
                         continue;
                     }
                     let sides: Vec<String> = match bone.strip_suffix(".L") {
@@ -198,13 +453,7 @@ impl PoseParams {
         }
         let yaw = if max_yaw > 0.0 { u(rng, -max_yaw, max_yaw) } else { 0.0 };
         let mut joints = b.joints;
-        for (name, e) in joints.iter_mut() {
-            if let Some((x, y, z)) = limits(name) {
-                e[0] = e[0].clamp(x.0, x.1);
-                e[1] = e[1].clamp(y.0, y.1);
-                e[2] = e[2].clamp(z.0, z.1);
-            }
-        }
+        clamp_all(&mut joints);
         // Twist split between the 01 and 02 segments keeps LBS candy-wrapping mild.
         for stem in ["upperarm", "upperleg"] {
             for side in ["L", "R"] {
@@ -232,6 +481,34 @@ impl PoseParams {
         Self::sample(PoseFamily::Random, max_yaw, rng)
     }
 
+    /// Draws the family from [`WIDE_MIXTURE`], then the pose, then each hand from
+    /// [`HAND_MIXTURE`] (or `hands` for both when given).
+    pub fn sample_wide(max_yaw: f64, hands: Option<HandPose>, rng: &mut impl Rng) -> PoseParams {
+        let family = pick(&WIDE_MIXTURE, rng);
+        let mut pose = Self::sample(family, max_yaw, rng);
+        pose.add_hands(hands, rng);
+        pose
+    }
+
+    /// Draws a family from a mixture, then the pose and the hands (as [`Self::sample_wide`]).
+    pub fn sample_from(mixture: &[(PoseFamily, f64)], max_yaw: f64, hands: Option<HandPose>, rng: &mut impl Rng) -> PoseParams {
+        let family = pick(mixture, rng);
+        let mut pose = Self::sample(family, max_yaw, rng);
+        pose.add_hands(hands, rng);
+        pose
+    }
+
+    /// Sets both hands' fingers (clamped to the limits).
+    fn add_hands(&mut self, hands: Option<HandPose>, rng: &mut impl Rng) {
+        let mut b = Builder { joints: std::mem::take(&mut self.joints) };
+        for s in [1.0, -1.0] {
+            let h = hands.unwrap_or_else(|| pick(&HAND_MIXTURE, rng));
+            b.hand(s, h, rng);
+        }
+        self.joints = b.joints;
+        clamp_all(&mut self.joints);
+    }
+
     /// The per-bone angles for a model's rig (unlisted bones at identity).
     pub fn angles(&self, model: &BodyModel) -> PoseAngles {
         let mut euler: Vec<V3> = vec![[0.0; 3]; model.bones.len()];
@@ -251,19 +528,43 @@ mod tests {
     use rand::SeedableRng;
 
     #[test]
+    fn wide_mixture_draws_every_family_and_hand() {
+        let total: f64 = WIDE_MIXTURE.iter().map(|m| m.1).sum();
+        assert!((total - 1.0).abs() < 1e-9, "{total}");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut seen = std::collections::HashSet::new();
+        let mut fists = 0;
+        for _ in 0..3000 {
+            let p = PoseParams::sample_wide(0.0, None, &mut rng);
+            seen.insert(format!("{:?}", p.family));
+            // A fist curls the index finger's first joint by more than 1 rad.
+            fists += p.joints.iter().any(|(n, e)| n == "finger2-1.L" && e[0] > 1.0) as usize;
+        }
+        assert_eq!(seen.len(), WIDE_MIXTURE.len(), "{seen:?}");
+        assert!(fists > 200 && fists < 800, "{fists} left fists in 3000");
+        let open = PoseParams::sample_wide(0.0, Some(HandPose::Spread), &mut rng);
+        let spread = open.joints.iter().find(|(n, _)| n == "finger5-1.R").unwrap().1[2];
+        assert!(spread.abs() > 0.2, "little finger spread {spread}");
+    }
+
+    #[test]
     fn right_limits_mirror_the_left() {
         let (x, y, z) = limits("upperarm01.R").unwrap();
         assert_eq!(x, (-0.70, 1.80));
-        assert_eq!(y, (-0.50, 0.50));
-        assert_eq!(z, (-2.00, 0.70));
-        assert!(limits("finger1-1.L").is_none());
+        assert_eq!(y, (-1.00, 1.00));
+        assert_eq!(z, (-2.60, 0.70));
+        assert!(limits("toe1-1.L").is_none());
+        // The four fingers' middle and distal segments share one row; the thumb has its own.
+        assert_eq!(limits("finger3-2.R"), limits("finger5-3.R"));
+        assert_ne!(limits("finger1-2.L"), limits("finger2-2.L"));
+        assert_eq!(limits("finger2-1.R").unwrap().2, (-0.35, 0.35));
     }
 
     #[test]
     fn every_sample_respects_the_limits() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        for _ in 0..500 {
-            let p = PoseParams::sample_mixture(std::f64::consts::PI, &mut rng);
+        for i in 0..2000 {
+            let p = if i % 2 == 0 { PoseParams::sample_mixture(std::f64::consts::PI, &mut rng) } else { PoseParams::sample_wide(0.5, None, &mut rng) };
             for (name, e) in &p.joints {
                 let (x, y, z) = limits(name).unwrap_or_else(|| panic!("{name} is not a posable bone"));
                 for (v, r) in e.iter().zip([x, y, z]) {

@@ -8,6 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use tm_geom::Point;
 
 use crate::linalg::{self, M3, V3};
+use crate::region::Region;
 
 /// Subdivision level of the icosphere (2 562 vertices at 4).
 pub const LEVEL: usize = 4;
@@ -75,6 +76,23 @@ impl ProceduralBody {
     /// True when empty (never, for a built body).
     pub fn is_empty(&self) -> bool {
         self.dirs.is_empty()
+    }
+
+    /// The body part of every vertex: head, arms split into upper arm / forearm / hand along
+    /// the limb, legs into leg / foot, the rest torso.
+    pub fn regions(&self) -> Vec<Region> {
+        self.limb
+            .iter()
+            .map(|l| match *l {
+                None => Region::Torso,
+                Some((0, _)) => Region::Head,
+                Some((1 | 2, t)) if t < 0.45 => Region::UpperArms,
+                Some((1 | 2, t)) if t < 0.85 => Region::Forearms,
+                Some((1 | 2, _)) => Region::Hands,
+                Some((_, t)) if t < 0.85 => Region::Legs,
+                Some(_) => Region::Feet,
+            })
+            .collect()
     }
 
     /// A random identity.

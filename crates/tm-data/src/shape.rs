@@ -1,4 +1,4 @@
-//! Body shape parameters and the MakeHuman 1.1 macro formula (body-model-assets.md §4.2–§4.3).
+//! Body shape parameters and the MakeHuman 1.1 macro formula (docs/body-model.md §4.2–§4.3).
 use rand::Rng;
 use rand_distr::{Distribution, Gamma};
 use serde::{Deserialize, Serialize};
@@ -68,6 +68,19 @@ impl Default for ShapeParams {
     }
 }
 
+/// Body-weight range of [`ShapeParams::random_adult_wide`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Build {
+    /// The whole range, extremes over-represented.
+    #[default]
+    Any,
+    /// Weight slider 0.75–1 (heavy to obese).
+    Heavy,
+    /// Weight slider 0–0.22 (very slim).
+    Slim,
+}
+
 /// `(min, average, max)` split of a slider.
 fn three_way(x: f64) -> [(&'static str, f64); 3] {
     let max = (2.0 * x - 1.0).max(0.0);
@@ -88,6 +101,45 @@ impl ShapeParams {
             weight: rng.random_range(0.15..=0.85),
             height: rng.random_range(0.25..=0.65),
             proportions: rng.random_range(0.3..=1.0),
+            race,
+            local,
+        }
+    }
+
+    /// A random adult over the wider range of real adult populations: weight and muscle over
+    /// the whole slider (very slim to obese, frail to very muscular; a quarter of the bodies heavy,
+    /// a fifth very slim), stature about 1.40–1.85 m (women) and 1.53–2.0 m (men), wider local
+    /// targets (belly, hips, chest, limb girth). `build` narrows the weight: see [`Build`].
+    pub fn random_adult_wide(build: Build, rng: &mut impl Rng) -> Self {
+        let gamma = Gamma::new(1.0, 1.0).expect("valid gamma");
+        let race = [gamma.sample(rng), gamma.sample(rng), gamma.sample(rng)];
+        let r: f64 = rng.random_range(0.0..1.0);
+        let weight = match build {
+            Build::Heavy => rng.random_range(0.75..=1.0),
+            Build::Slim => rng.random_range(0.0..=0.22),
+            Build::Any if r < 0.25 => rng.random_range(0.75..=1.0),
+            Build::Any if r < 0.45 => rng.random_range(0.0..=0.22),
+            Build::Any => rng.random_range(0.15..=0.85),
+        };
+        let muscle = if rng.random_bool(0.2) { rng.random_range(0.75..=1.0) } else { rng.random_range(0.0..=0.85) };
+        // Heavier bodies carry more local volume; slim ones less.
+        let girth: f64 = (weight - 0.5) * 0.8;
+        let local = LOCAL_TARGETS
+            .iter()
+            .map(|&(_, stem, max)| {
+                let volume = stem.contains("fat") || stem.contains("circ") || stem.contains("pregnant") || stem.contains("volume") || stem.contains("scale-horiz") || stem.contains("scale-depth");
+                let centre = if volume { girth } else { 0.0 };
+                let wide_max = if stem == "stomach-pregnant" { 0.6 } else { 1.0_f64.min(max * 1.6) };
+                (stem.to_string(), (centre + rng.random_range(-0.5..=0.5_f64)).clamp(-0.8, wide_max))
+            })
+            .collect();
+        ShapeParams {
+            gender: rng.random_range(0.0..=1.0),
+            age: rng.random_range(0.35..=0.85),
+            muscle,
+            weight,
+            height: rng.random_range(0.22..=0.69),
+            proportions: rng.random_range(0.2..=1.0),
             race,
             local,
         }
@@ -195,6 +247,21 @@ mod tests {
         assert!(names.contains(&"macrodetails/universal-female-young-averagemuscle-averageweight"));
         assert!(!names.iter().any(|n| n.contains("height/")), "h = 0.5 adds no height target");
         assert_eq!(names.len(), 8, "{names:?}");
+    }
+
+    #[test]
+    fn wide_adults_span_the_weight_range() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let w: Vec<f64> = (0..2000).map(|_| ShapeParams::random_adult_wide(Build::Any, &mut rng).weight).collect();
+        let heavy = w.iter().filter(|&&x| x >= 0.75).count();
+        let slim = w.iter().filter(|&&x| x <= 0.22).count();
+        assert!(heavy > 500 && slim > 400, "heavy {heavy}, slim {slim} of 2000");
+        for _ in 0..100 {
+            let h = ShapeParams::random_adult_wide(Build::Heavy, &mut rng);
+            assert!(h.weight >= 0.75 && h.local.iter().all(|(_, v)| (-0.8..=1.0).contains(v)));
+            assert!(ShapeParams::random_adult_wide(Build::Slim, &mut rng).weight <= 0.22);
+        }
     }
 
     #[test]

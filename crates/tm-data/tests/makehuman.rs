@@ -1,10 +1,10 @@
-//! The real body model, against the test vectors of body-model-assets.md §10. This is the one
+//! The real body model, against the test vectors of docs/body-model.md §10. This is the one
 //! test that fetches the assets (with pip, into `target/anny-assets`, once per checkout; or
 //! `$TRANSMATCH_ASSETS` when set).
 use std::path::PathBuf;
 
 use tm_data::body::{BodyModel, PoseAngles, OUTPUT_TRIANGLES, OUTPUT_VERTICES};
-use tm_data::dataset::{generate_train, BodyGenerator, TrainOptions};
+use tm_data::dataset::{generate_train, Bodies, BodyGenerator, Draw, TrainOptions};
 use tm_data::linalg;
 use tm_data::shape::ShapeParams;
 
@@ -74,13 +74,13 @@ fn makehuman_body_matches_the_reference_vectors() {
 
     // A few random bodies: plausible statures, bit-for-bit repeatable.
     let out = tempfile::tempdir().unwrap();
-    let opts = TrainOptions { count: 6, pool: 500, max_yaw: 3.14, seed: 5 };
+    let opts = TrainOptions { count: 6, pool: 500, max_yaw: 3.14, seed: 5, ..Default::default() };
     generate_train(&model, out.path(), &opts, &|_| {}).unwrap();
     let first = std::fs::read(out.path().join("points.npy")).unwrap();
     generate_train(&model, out.path(), &opts, &|_| {}).unwrap();
     assert_eq!(first, std::fs::read(out.path().join("points.npy")).unwrap(), "same seed, same bytes");
     for id in 1..6 {
-        let s = model.body(id, id + 100, 0.0).unwrap();
+        let s = model.body(id, id + 100, &Draw::new(Bodies::Wide, 0.0)).unwrap();
         let ext: Vec<f32> = (0..3).map(|k| tm_geom::frame::extent(&s.vertices, k)).collect();
         assert!(ext.iter().all(|&e| e < 2.6) && ext.iter().any(|&e| e > 0.9), "body {id}: extents {ext:?}");
     }

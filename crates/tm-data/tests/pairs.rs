@@ -63,7 +63,7 @@ fn training_sets_are_repeatable_and_correspond_by_index() {
     let gen = ProceduralBody::new();
     let d1 = tempfile::tempdir().unwrap();
     let d2 = tempfile::tempdir().unwrap();
-    let opts = TrainOptions { count: 5, pool: 200, max_yaw: 0.5, seed: 9 };
+    let opts = TrainOptions { count: 5, pool: 200, max_yaw: 0.5, seed: 9, ..Default::default() };
     generate_train(&gen, d1.path(), &opts, &|_| {}).unwrap();
     generate_train(&gen, d2.path(), &opts, &|_| {}).unwrap();
     let a = std::fs::read(d1.path().join("points.npy")).unwrap();

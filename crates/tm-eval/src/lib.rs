@@ -1,10 +1,12 @@
-//! Metrics of method.md's evaluation protocol, pair sets in the authors' layout with cached
-//! geodesics, and the classical baselines (nearest neighbour, non-rigid CPD).
+//! Metrics of docs/method.md's evaluation protocol, pair sets in the authors' layout with cached
+//! geodesics, the classical baselines (nearest neighbour, non-rigid CPD) and the evaluation
+//! of a method over a set with its report files ([`report`]).
 #![warn(missing_docs)]
 
 pub mod baselines;
 pub mod cpd;
 pub mod pairs;
+pub mod report;
 
 use tm_geom::geodesic::Graph;
 use tm_geom::{GeomError, Mesh, Point};

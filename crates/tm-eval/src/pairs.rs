@@ -1,4 +1,4 @@
-//! Pair sets in the authors' layout (method.md): `<set>/<NNN>/A.off`, `B.off`,
+//! Pair sets in the authors' layout (docs/method.md): `<set>/<NNN>/A.off`, `B.off`,
 //! `gt_matching_A_to_B.txt`, and, when B is a subsampled cloud, `B_full.off` + `B_vertex.txt`
 //! so geodesics are measured on B's full surface. Geodesic tables are cached next to each pair.
 use std::path::{Path, PathBuf};
@@ -46,6 +46,9 @@ pub struct Pair {
     pub gt: Vec<Option<usize>>,
     /// B's full surface and each B point's vertex on it, when given.
     pub b_surface: Option<(Mesh, Vec<usize>)>,
+    /// The body region of each of A's points (`A_region.txt`: one name a line, `-` for none),
+    /// when the set labels them.
+    pub regions: Option<Vec<String>>,
 }
 
 /// The pair directories of a set, sorted by name.
@@ -86,6 +89,23 @@ fn read_indices(path: &Path, bound: usize, allow_negative: bool) -> Result<Vec<O
     Ok(out)
 }
 
+/// Region labels of A's points, if the file exists: one short name per line.
+fn read_regions(path: &Path, n: usize) -> Result<Option<Vec<String>>, EvalError> {
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.to_path_buf(), cause: e })?;
+    let labels: Vec<String> = text.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_string).collect();
+    if labels.len() != n {
+        return Err(EvalError::Invalid { path: path.to_path_buf(), reason: format!("{} labels, but A has {n} points", labels.len()) });
+    }
+    if let Some((k, bad)) = labels.iter().enumerate().find(|(_, l)| l.len() > 32 || !l.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')) {
+        let shown: String = bad.chars().take(32).collect();
+        return Err(EvalError::Invalid { path: path.to_path_buf(), reason: format!("line {}: `{shown}` is not a region name", k + 1) });
+    }
+    Ok(Some(labels))
+}
+
 impl Pair {
     /// Loads one pair directory and checks its files against each other.
     ///
@@ -120,8 +140,9 @@ impl Pair {
         } else {
             None
         };
+        let regions = read_regions(&a_path.with_file_name("A_region.txt"), a.len())?;
         let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        Ok(Pair { name, dir: dir.to_path_buf(), a, b, gt, b_surface })
+        Ok(Pair { name, dir: dir.to_path_buf(), a, b, gt, b_surface, regions })
     }
 
     /// The graph geodesics are measured on and each B point's node in it.

@@ -1,6 +1,6 @@
 //! The paper's surface-area estimate: each point stands for `1 / |ball(x_i, r)|` of the surface.
 //!
-//! `a_i = 1 / |{x ∈ X : ‖x − x_i‖₂ < r}|`, the count including `x_i` itself (method.md,
+//! `a_i = 1 / |{x ∈ X : ‖x − x_i‖₂ < r}|`, the count including `x_i` itself (docs/method.md,
 //! "Surface attention"). These are relative weights: only their ratios matter. Computed with a
 //! radius query on a kd-tree, `O(n log n)`, never an `n × n` matrix.
 use rayon::prelude::*;
@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use crate::mesh::Point;
 use crate::spatial::PointIndex;
 
-/// method.md, "Surface attention": neighbourhood radius of the area estimate, in model units.
+/// docs/method.md, "Surface attention": neighbourhood radius of the area estimate, in model units.
 pub const AREA_RADIUS: f32 = 0.05;
 
 /// Relative surface area of each point, `[n_points]`, with neighbourhood radius `radius`.

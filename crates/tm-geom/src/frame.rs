@@ -1,4 +1,4 @@
-//! Normalisation into the model's frame and back (cli.md, method.md "Normalisation of inputs").
+//! Normalisation into the model's frame and back (docs/cli.md, docs/method.md "Normalisation of inputs").
 //!
 //! The network was trained on bodies about [`MODEL_HEIGHT`] units tall, up along `y`, centred at
 //! their area-weighted mean. A [`Frame`] maps user coordinates into that frame:
@@ -9,7 +9,7 @@ use crate::error::GeomError;
 use crate::mesh::{check_finite, Point};
 use crate::rigid::{apply, rotation, transpose, Axis, Mat3};
 
-/// method.md: bodies in the training data are about this tall along the up axis, in model units.
+/// docs/method.md: bodies in the training data are about this tall along the up axis, in model units.
 pub const MODEL_HEIGHT: f32 = 1.7;
 
 /// How to choose the scale factor `s`.

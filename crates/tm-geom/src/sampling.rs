@@ -10,9 +10,22 @@ use crate::mesh::{dist_sq, Point};
 ///
 /// Returns all indices (in FPS order) when `k ≥ n`.
 pub fn farthest_point_sampling(points: &[Point], k: usize, start: usize) -> Vec<usize> {
+    weighted_farthest_point_sampling(points, None, k, start)
+}
+
+/// Farthest point sampling where point `i`'s distance to the chosen set counts `weights[i]`
+/// times: on a surface, a region of weight `w` ends up about `w²` times as densely sampled (the
+/// pool of a training set over-samples hands and feet this way). `None` is plain FPS.
+///
+/// # Panics
+/// When `weights` is given with a length other than `points.len()`.
+pub fn weighted_farthest_point_sampling(points: &[Point], weights: Option<&[f32]>, k: usize, start: usize) -> Vec<usize> {
     let n = points.len();
     if n == 0 || k == 0 {
         return Vec::new();
+    }
+    if let Some(w) = weights {
+        assert_eq!(w.len(), n, "one weight per point");
     }
     let k = k.min(n);
     let mut chosen = Vec::with_capacity(k);
@@ -21,16 +34,19 @@ pub fn farthest_point_sampling(points: &[Point], k: usize, start: usize) -> Vec<
     for _ in 0..k {
         chosen.push(current);
         let c = points[current];
-        let update = |(d, p): (&mut f32, &Point)| {
-            let nd = dist_sq(p, &c);
+        let update = |(i, (d, p)): (usize, (&mut f32, &Point))| {
+            let mut nd = dist_sq(p, &c);
+            if let Some(w) = weights {
+                nd *= w[i] * w[i];
+            }
             if nd < *d {
                 *d = nd;
             }
         };
         if n > 20_000 {
-            nearest.par_iter_mut().zip(points.par_iter()).for_each(update);
+            nearest.par_iter_mut().zip(points.par_iter()).enumerate().for_each(update);
         } else {
-            nearest.iter_mut().zip(points.iter()).for_each(update);
+            nearest.iter_mut().zip(points.iter()).enumerate().for_each(update);
         }
         current = nearest
             .iter()
@@ -90,5 +106,21 @@ mod tests {
         s.dedup();
         assert_eq!(s.len(), 100);
         assert_eq!(random_subset(5, 10, &mut rng).len(), 5);
+    }
+
+    #[test]
+    fn weighted_fps_samples_heavy_regions_densely() {
+        // Two equal halves of a square; the right half weighs 2: on a surface that is 4× the
+        // density, so about 4/5 of the points.
+        let cloud = crate::fixtures::random_square(4000, 5);
+        let w: Vec<f32> = cloud.iter().map(|p| if p[0] > 0.5 { 2.0 } else { 1.0 }).collect();
+        let chosen = weighted_farthest_point_sampling(&cloud, Some(&w), 400, 0);
+        let right = chosen.iter().filter(|&&i| cloud[i][0] > 0.5).count() as f32 / 400.0;
+        assert!(right > 0.7 && right < 0.9, "right share {right}");
+        let plain = farthest_point_sampling(&cloud, 400, 0);
+        let right_plain = plain.iter().filter(|&&i| cloud[i][0] > 0.5).count() as f32 / 400.0;
+        assert!((right_plain - 0.5).abs() < 0.1, "plain share {right_plain}");
+        let unit = weighted_farthest_point_sampling(&cloud, Some(&vec![1.0; cloud.len()]), 400, 0);
+        assert_eq!(unit, plain);
     }
 }

@@ -1,8 +1,7 @@
 //! Multi-head attention with optional surface (area) weighting of the keys.
 use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig};
 use burn::prelude::*;
-pub use tm_attention::{composite_surface_attention, surface_attention};
-use tm_attention::split_heads;
+use tm_attention::{split_heads, surface_attention};
 
 /// The explicit attention weights `softmax(Q Kᵀ / sqrt(d_head) + log a_j)`, for diagnostics.
 ///
@@ -19,7 +18,7 @@ pub fn attention_weights(query: Tensor<4>, key: Tensor<4>, log_areas: Option<Ten
     burn::tensor::activation::softmax(scores, 3)
 }
 
-/// `MultiHeadAttention(q_in, kv_in)` of method.md: linear `q`, `k`, `v` (d→d), attention per
+/// `MultiHeadAttention(q_in, kv_in)` of docs/method.md: linear `q`, `k`, `v` (d→d), attention per
 /// head, concatenation, linear `out` (d→d). All linears have bias.
 #[derive(Module, Debug)]
 pub struct MultiHeadAttention {

@@ -1,13 +1,13 @@
-//! Building blocks of method.md: feed-forward, add & norm, the final norm with unbiased std,
+//! Building blocks of docs/method.md: feed-forward, add & norm, the final norm with unbiased std,
 //! MLPs (point embedder, output head) and the learnt positional table.
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::module::Param;
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
-/// method.md, "Norm": epsilon added to the (unbiased) standard deviation.
+/// docs/method.md, "Norm": epsilon added to the (unbiased) standard deviation.
 pub const NORM_EPS: f64 = 1e-6;
-/// method.md, "AddNorm": standard LayerNorm epsilon (on the biased variance).
+/// docs/method.md, "AddNorm": standard LayerNorm epsilon (on the biased variance).
 pub const LAYER_NORM_EPS: f64 = 1e-5;
 
 /// `linear(d→d_ff) → ReLU → linear(d_ff→d)`.

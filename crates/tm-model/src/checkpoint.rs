@@ -1,5 +1,5 @@
 //! Checkpoints: safetensors with our parameter names (through burn-store), or with the
-//! authors' PyTorch names (method.md), detected automatically.
+//! authors' PyTorch names (docs/method.md), detected automatically.
 //!
 //! Our files carry their [`TransMatchConfig`] as JSON in the safetensors metadata (key
 //! [`CONFIG_METADATA_KEY`]) and in a `config.json`-style sidecar (`<file>.json`). Files in the

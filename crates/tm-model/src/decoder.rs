@@ -4,7 +4,7 @@ use burn::prelude::*;
 use crate::blocks::{Mlp, PositionalEncoding, UnbiasedNorm};
 use crate::config::TransMatchConfig;
 use crate::layer::TransformerLayer;
-use crate::transmatch::SelfKeys;
+use crate::layer::SelfKeys;
 
 /// Decoder: one point embedder, positional table on the latents, `N` layers, final norm.
 /// The output MLP lives on the model (the authors' `out`).

@@ -4,7 +4,7 @@ use burn::prelude::*;
 use crate::blocks::{PositionalEncoding, UnbiasedNorm};
 use crate::config::TransMatchConfig;
 use crate::layer::TransformerLayer;
-use crate::transmatch::SelfKeys;
+use crate::layer::SelfKeys;
 
 /// Encoder: positional table, `N` layers (each with its own embedder), final [`UnbiasedNorm`].
 #[derive(Module, Debug)]

@@ -1,4 +1,4 @@
-//! One transformer layer of the encoder or the decoder (method.md, "Architecture"):
+//! One transformer layer of the encoder or the decoder (docs/method.md, "Architecture"):
 //!
 //! ```text
 //! x = AddNorm(x, Linear(CrossAttn(q = x, kv = context, area = a_context)))
@@ -11,9 +11,31 @@ use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 
 use crate::attention::MultiHeadAttention;
-use crate::transmatch::SelfKeys;
 use crate::blocks::{AddNorm, FeedForward, Mlp};
 use crate::config::TransMatchConfig;
+
+/// The keys of the decoder's self-attention.
+#[derive(Debug, Clone)]
+pub struct SelfKeys {
+    /// `None`: every source point is a key (exact). `Some(index)` `[n_anchors]`: only these
+    /// source rows are (anchored decoding, O(n · m) instead of O(n²)).
+    pub anchors: Option<Tensor<1, Int>>,
+    /// Log areas of the keys, `[batch, n_keys]`; `None` for plain attention.
+    pub log_areas: Option<Tensor<2>>,
+}
+
+impl SelfKeys {
+    /// Every source point is a key, weighted by `log_areas` `[batch, n_source]`.
+    pub fn all(log_areas: Option<Tensor<2>>) -> Self {
+        SelfKeys { anchors: None, log_areas }
+    }
+
+    /// Only the source rows `index` `[n_anchors]` are keys, weighted by `log_areas`
+    /// `[batch, n_anchors]` (areas estimated on the anchors alone).
+    pub fn anchors(index: Tensor<1, Int>, log_areas: Option<Tensor<2>>) -> Self {
+        SelfKeys { anchors: Some(index), log_areas }
+    }
+}
 
 /// A layer of cross-attention then self-attention, each followed by add & norm.
 #[derive(Module, Debug)]

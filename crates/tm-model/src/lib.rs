@@ -3,7 +3,7 @@
 //! that moves every source point onto the target, with *surface attention* (keys weighted by
 //! the surface area each point stands for) wherever keys are points.
 //!
-//! The specification is `shared/docs/method.md`; parameter names follow the authors' PyTorch
+//! The specification is `docs/method.md`; parameter names follow the authors' PyTorch
 //! release so their checkpoints import ([`checkpoint`]). Backend-generic: the backend travels
 //! inside the `Device`.
 #![warn(missing_docs)]
@@ -18,7 +18,8 @@ mod encoder;
 mod layer;
 pub mod transmatch;
 
-pub use attention::{composite_surface_attention, surface_attention};
+pub use tm_attention::{composite_surface_attention, surface_attention};
 pub use checkpoint::{load_checkpoint, save_checkpoint, CheckpointError};
 pub use config::TransMatchConfig;
-pub use transmatch::{DecoderTrace, SelfKeys, TransMatch};
+pub use layer::SelfKeys;
+pub use transmatch::{DecoderTrace, TransMatch};

@@ -7,8 +7,9 @@ use crate::blocks::Mlp;
 use crate::config::TransMatchConfig;
 use crate::decoder::Decoder;
 use crate::encoder::Encoder;
+use crate::layer::SelfKeys;
 
-/// The TransMatching network (method.md, "Architecture").
+/// The TransMatching network (docs/method.md, "Architecture").
 #[derive(Module, Debug)]
 pub struct TransMatch {
     /// The learnt probes `[n_latents, d_model]` (the authors' `tokens`).
@@ -16,29 +17,6 @@ pub struct TransMatch {
     encoder: Encoder,
     decoder: Decoder,
     out: Mlp,
-}
-
-/// The keys of the decoder's self-attention.
-#[derive(Debug, Clone)]
-pub struct SelfKeys {
-    /// `None`: every source point is a key (exact). `Some(index)` `[n_anchors]`: only these
-    /// source rows are (anchored decoding, O(n · m) instead of O(n²)).
-    pub anchors: Option<Tensor<1, Int>>,
-    /// Log areas of the keys, `[batch, n_keys]`; `None` for plain attention.
-    pub log_areas: Option<Tensor<2>>,
-}
-
-impl SelfKeys {
-    /// Every source point is a key, weighted by `log_areas` `[batch, n_source]`.
-    pub fn all(log_areas: Option<Tensor<2>>) -> Self {
-        SelfKeys { anchors: None, log_areas }
-    }
-
-    /// Only the source rows `index` `[n_anchors]` are keys, weighted by `log_areas`
-    /// `[batch, n_anchors]` (areas estimated on the anchors alone).
-    pub fn anchors(index: Tensor<1, Int>, log_areas: Option<Tensor<2>>) -> Self {
-        SelfKeys { anchors: Some(index), log_areas }
-    }
 }
 
 /// What the decoder attended to: per layer, the cross-attention of each source point over the
@@ -49,8 +27,21 @@ pub struct DecoderTrace {
     pub cross_attention: Vec<Tensor<4>>,
 }
 
+impl TransMatchConfig {
+    /// A freshly initialised network of this configuration.
+    ///
+    /// # Panics
+    /// If [`TransMatchConfig::check`] fails.
+    pub fn init(&self, device: &Device) -> TransMatch {
+        if let Err(e) = self.check() {
+            panic!("invalid TransMatchConfig: {e}");
+        }
+        TransMatch::new(self, device)
+    }
+}
+
 impl TransMatch {
-    pub(crate) fn new(c: &TransMatchConfig, device: &Device) -> Self {
+    fn new(c: &TransMatchConfig, device: &Device) -> Self {
         TransMatch {
             tokens: Initializer::Normal { mean: 0.0, std: 1.0 }.init([c.n_latents, c.d_model], device),
             encoder: Encoder::new(c, device),

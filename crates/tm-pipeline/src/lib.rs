@@ -23,11 +23,11 @@
 //! let reg = registrar.register(&source, &target)?;
 //! assert_eq!(reg.registered.len(), source.len());
 //!
-//! // Dense correspondence A → B (bidirectional, method.md): one index into B per point of A.
+//! // Dense correspondence A → B (bidirectional, docs/method.md): one index into B per point of A.
 //! let m = registrar.match_pair(&source, &target, false)?;
 //! assert!(m.a_to_b.iter().all(|&j| j < target.len()));
 //!
-//! // With latent refinement (method.md uses 100 steps).
+//! // With latent refinement (docs/method.md uses 100 steps).
 //! let refined = Registrar::new(registrar.model().clone(), registrar.device().clone(),
 //!     RegistrarOptions { refine: Some(RefineOptions { steps: 2, ..Default::default() }), ..Default::default() });
 //! let reg = refined.register(&source, &target)?;

@@ -1,4 +1,4 @@
-//! Latent refinement (method.md, "Refinement"): optimise `LS_T`, network frozen, to minimise
+//! Latent refinement (docs/method.md, "Refinement"): optimise `LS_T`, network frozen, to minimise
 //! `Chamfer(D(X_S, LS_T), X_T)` with Adam, decoding a random source subset each step.
 use burn::module::{Module, Param};
 use burn::optim::{AdamConfig, GradientsParams};
@@ -9,14 +9,14 @@ use tm_geom::Point;
 use tm_model::bridge::points_to_tensor;
 use tm_model::TransMatch;
 
-/// method.md: refinement learning rate.
+/// docs/method.md: refinement learning rate.
 pub const REFINE_LR: f64 = 5e-3;
-/// method.md: refinement steps.
+/// docs/method.md: refinement steps.
 pub const REFINE_STEPS: usize = 100;
-/// method.md: source points decoded per refinement step.
+/// docs/method.md: source points decoded per refinement step.
 pub const REFINE_SUBSET: usize = 1000;
 
-/// Settings of [`refine_latents`]; defaults are method.md's.
+/// Settings of [`refine_latents`]; defaults are docs/method.md's.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RefineOptions {
     /// Adam steps (100).

@@ -27,7 +27,7 @@ use crate::refine::{refine_latents, RefineOptions};
 /// Fewest points a shape may have: below this the area estimate and attention are meaningless.
 pub const MIN_POINTS: usize = 16;
 /// Sources up to this many points are always decoded exactly; larger ones as
-/// [`RegistrarOptions::decoding`] says (method.md, "Large clouds").
+/// [`RegistrarOptions::decoding`] says (docs/method.md, "Large clouds").
 pub const DEFAULT_CHUNK: usize = 10_000;
 /// Anchor points of [`Decoding::Anchored`] by default.
 pub const DEFAULT_ANCHORS: usize = 4096;
@@ -74,7 +74,7 @@ pub enum PipelineError {
 /// How the [`Registrar`] treats inputs.
 #[derive(Debug, Clone)]
 pub struct RegistrarOptions {
-    /// Map inputs into the model frame and outputs back (cli.md); `false` feeds coordinates as given.
+    /// Map inputs into the model frame and outputs back (docs/cli.md); `false` feeds coordinates as given.
     pub normalize: bool,
     /// The inputs' up axis.
     pub up: Axis,
@@ -101,7 +101,7 @@ impl Default for RegistrarOptions {
 pub struct Registration {
     /// Source points moved onto the target, in the caller's frame, source order.
     pub registered: Vec<Point>,
-    /// Chamfer distance (method.md, halved sum) between `registered` and the target, caller's units.
+    /// Chamfer distance (docs/method.md, halved sum) between `registered` and the target, caller's units.
     pub chamfer: f32,
     /// Refinement losses (empty without refinement).
     pub refine_losses: Vec<f32>,
@@ -331,7 +331,7 @@ impl Registrar {
         (self.decode_model_frame(&source.points, &source.areas, &latents), losses)
     }
 
-    /// Deforms `source` onto `target` (method.md, `register(S, T)`), with refinement if set.
+    /// Deforms `source` onto `target` (docs/method.md, `register(S, T)`), with refinement if set.
     ///
     /// # Errors
     /// An input with fewer than [`MIN_POINTS`] points, non-finite coordinates or zero extent.
@@ -383,7 +383,7 @@ impl Registrar {
         self.model.decoder_layers()
     }
 
-    /// Correspondence A → B (method.md, "Bidirectional matching"): register B onto A and A onto
+    /// Correspondence A → B (docs/method.md, "Bidirectional matching"): register B onto A and A onto
     /// B, keep the direction with the lower Chamfer distance. `one_way` registers B onto A only.
     ///
     /// # Errors

@@ -1,4 +1,4 @@
-//! Parity with the authors' PyTorch code on `shared/golden/` (see its README for how the
+//! Parity with the authors' PyTorch code on `tests/golden/` (see its README for how the
 //! references were made: torch 2.15.0, CPU, float32, `make_golden.py`, seed 0).
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -16,7 +16,7 @@ fn golden_dir() -> PathBuf {
     if let Ok(dir) = std::env::var("TRANSMATCH_GOLDEN") {
         return dir.into();
     }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/golden")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden")
 }
 
 struct Golden {

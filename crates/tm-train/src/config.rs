@@ -1,5 +1,5 @@
 //! The run configuration: a TOML file whose every key can be overridden by a CLI flag.
-//! Missing keys take the paper's defaults (method.md); unknown keys are an error.
+//! Missing keys take the paper's defaults (docs/method.md); unknown keys are an error.
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -7,20 +7,20 @@ use tm_model::TransMatchConfig;
 
 use crate::TrainError;
 
-/// method.md: Adam learning rate.
+/// docs/method.md: Adam learning rate.
 pub const PAPER_LR: f64 = 1e-4;
-/// method.md: Adam epsilon.
+/// docs/method.md: Adam epsilon.
 pub const PAPER_EPS: f32 = 1e-9;
-/// method.md: batch of 16 shapes = 8 (target, source) pairs.
+/// docs/method.md: batch of 16 shapes = 8 (target, source) pairs.
 pub const PAPER_BATCH: usize = 16;
-/// method.md: 1000-point samplings.
+/// docs/method.md: 1000-point samplings.
 pub const PAPER_POINTS: usize = 1000;
 
 /// Training loss.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LossKind {
-    /// Squared L2 against the target in correspondence, summed (method.md).
+    /// Squared L2 against the target in correspondence, summed (docs/method.md).
     Supervised,
     /// Symmetric Chamfer (no correspondence needed).
     Chamfer,
@@ -94,7 +94,7 @@ pub struct TrainConfig {
     pub clip: Option<f32>,
     /// Random rotation about the up axis.
     pub rotate: bool,
-    /// Range of that rotation: uniform in ±this many degrees (method.md: 180).
+    /// Range of that rotation: uniform in ±this many degrees (docs/method.md: 180).
     pub rotation_degrees: f32,
     /// Minutes between checkpoints.
     pub checkpoint_minutes: f64,

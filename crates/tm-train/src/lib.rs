@@ -1,4 +1,4 @@
-//! Training for transmatch (method.md, "Training"): run configuration, data loading and batch
+//! Training for transmatch (docs/method.md, "Training"): run configuration, data loading and batch
 //! preparation, the loop with validation, atomic checkpoints and exact resume.
 //!
 //! Backend-generic: the caller picks the [`burn::prelude::Device`]; autodiff is taken from it.

@@ -167,7 +167,7 @@ fn load_validation(cfg: &TrainConfig) -> Result<Vec<ValPair>, TrainError> {
         .collect()
 }
 
-/// Mean geodesic error of a model on validation pairs (B registered onto A, method.md's map).
+/// Mean geodesic error of a model on validation pairs (B registered onto A, docs/method.md's map).
 fn validate(model: &TransMatch, device: &Device, pairs: &[ValPair], seed: u64) -> Result<f32, TrainError> {
     let registrar = Registrar::new(model.clone(), device.clone(), RegistrarOptions { seed, ..Default::default() });
     let mut all = Vec::new();

@@ -41,7 +41,7 @@ fn losses(run: &Path) -> Vec<f32> {
 }
 
 fn dataset(dir: &Path) {
-    generate_train(&ProceduralBody::new(), dir, &TrainOptions { count: 10, pool: 128, max_yaw: 0.3, seed: 1 }, &|_| {}).unwrap();
+    generate_train(&ProceduralBody::new(), dir, &TrainOptions { count: 10, pool: 128, max_yaw: 0.3, seed: 1, ..Default::default() }, &|_| {}).unwrap();
 }
 
 #[test]
@@ -92,7 +92,7 @@ fn short_training_lowers_the_validation_error() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
-    generate_train(&ProceduralBody::new(), &data, &TrainOptions { count: 24, pool: 256, max_yaw: 0.3, seed: 1 }, &|_| {}).unwrap();
+    generate_train(&ProceduralBody::new(), &data, &TrainOptions { count: 24, pool: 256, max_yaw: 0.3, seed: 1, ..Default::default() }, &|_| {}).unwrap();
     let val = tmp.path().join("val");
     generate_pairs(&ProceduralBody::new(), &val, &PairOptions { count: 3, identities: 3, poses: 2, points: Some(200), seed: 5, ..Default::default() }, &|_| {}).unwrap();
     // Width 64 with 4 heads: the paper's head width, so training runs through the fused

@@ -1,4 +1,4 @@
-//! Command-line definitions (clap derive); the contract is cli.md.
+//! Command-line definitions (clap derive); the contract is docs/cli.md.
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
@@ -37,7 +37,7 @@ pub struct ModelArgs {
     /// Up axis of the inputs.
     #[arg(long, default_value = "y", value_parser = parse_axis)]
     pub up: Axis,
-    /// Latent refinement steps after the forward pass (method.md uses 100).
+    /// Latent refinement steps after the forward pass (docs/method.md uses 100).
     #[arg(long, default_value_t = 0)]
     pub refine: usize,
     /// Backend to run on.
@@ -74,7 +74,7 @@ pub enum DecodingKind {
     Anchored,
 }
 
-/// The subcommands of cli.md.
+/// The subcommands of docs/cli.md.
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Read any supported shape and write it in OUT's format (.ply .obj .off .xyz .txt .csv .npy).
@@ -216,9 +216,9 @@ pub enum Command {
         /// Report directory.
         #[arg(short, long)]
         output: PathBuf,
-        /// transmatch, cpd or nn.
-        #[arg(long, default_value = "transmatch")]
-        method: String,
+        /// The method to evaluate.
+        #[arg(long, value_enum, default_value = "transmatch")]
+        method: MethodArg,
         /// Evaluate only the first N pairs.
         #[arg(long)]
         limit: Option<usize>,
@@ -325,6 +325,18 @@ pub enum DataAction {
         /// makehuman (needs fetch-assets) or procedural (no assets; a test stand-in).
         #[arg(long, value_enum, default_value = "makehuman")]
         generator: GeneratorKind,
+        /// Body distribution: wide (real-population builds, scan poses, hand poses) or classic
+        /// (moderate builds, SURREAL-like poses, rest hands).
+        #[arg(long, value_enum, default_value = "wide")]
+        bodies: BodiesArg,
+        /// Pairs that contrast two kinds of body (pairs): heavy-slim, arms-out (vs arms down),
+        /// arms-raised (vs any), open-hands (vs fists); mixed = any two bodies.
+        #[arg(long, value_enum, default_value = "mixed")]
+        scenario: ScenarioArg,
+        /// Plain farthest point sampling for the training pool (default: hands, feet, head and
+        /// forearms over-sampled).
+        #[arg(long)]
+        uniform_pool: bool,
         /// Asset directory (default as for fetch-assets).
         #[arg(long)]
         assets: Option<PathBuf>,
@@ -361,6 +373,51 @@ pub enum DataKind {
     Train,
     /// Evaluation pairs in the authors' layout.
     Pairs,
+}
+
+/// Method of `eval` (see `tm_eval::report::MethodKind`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MethodArg {
+    /// The network (with `--refine N` steps of refinement).
+    Transmatch,
+    /// Non-rigid coherent point drift.
+    Cpd,
+    /// Nearest neighbour after normalisation.
+    Nn,
+}
+
+impl From<MethodArg> for tm_eval::report::MethodKind {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::Transmatch => tm_eval::report::MethodKind::TransMatch,
+            MethodArg::Cpd => tm_eval::report::MethodKind::Cpd,
+            MethodArg::Nn => tm_eval::report::MethodKind::Nn,
+        }
+    }
+}
+
+/// Body distribution of `data generate` (see `tm_data::dataset::Bodies`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BodiesArg {
+    /// Real-population builds, scan poses, hand poses.
+    Wide,
+    /// Moderate builds, SURREAL-like poses, rest hands.
+    Classic,
+}
+
+/// Pair-set contrast of `data generate --kind pairs` (see `tm_data::dataset::Scenario`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScenarioArg {
+    /// Any two bodies.
+    Mixed,
+    /// Heavy against very slim.
+    HeavySlim,
+    /// Arms out against arms down.
+    ArmsOut,
+    /// Arms raised against any pose.
+    ArmsRaised,
+    /// Spread fingers against fists.
+    OpenHands,
 }
 
 /// Which body generator.

@@ -1,4 +1,4 @@
-//! Exit-code classes of cli.md: 1 for usage or input errors, 2 for internal errors.
+//! Exit-code classes of docs/cli.md: 1 for usage or input errors, 2 for internal errors.
 
 /// A failed command: whose fault it was decides the exit code.
 #[derive(Debug)]

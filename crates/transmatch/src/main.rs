@@ -1,5 +1,5 @@
 //! `transmatch`: shape registration in the time of transformers, from the command line.
-//! The contract of every subcommand is `shared/docs/cli.md`.
+//! The contract of every subcommand is `docs/cli.md`.
 use std::process::ExitCode;
 
 use clap::Parser;

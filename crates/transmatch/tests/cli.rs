@@ -1,10 +1,10 @@
-//! The command-line contract of cli.md: exit codes, error sentences, JSON, outputs.
+//! The command-line contract of docs/cli.md: exit codes, error sentences, JSON, outputs.
 use std::path::PathBuf;
 
 use assert_cmd::Command;
 
 fn golden(name: &str) -> PathBuf {
-    let dir = std::env::var("TRANSMATCH_GOLDEN").map(PathBuf::from).unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/golden"));
+    let dir = std::env::var("TRANSMATCH_GOLDEN").map(PathBuf::from).unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tm-pipeline/tests/golden"));
     dir.join(name)
 }
 

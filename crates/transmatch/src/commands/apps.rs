@@ -1,4 +1,4 @@
-//! Applications of a trained network (method.md, "Applications"): template fitting, attribute
+//! Applications of a trained network (docs/method.md, "Applications"): template fitting, attribute
 //! transfer, latent interpolation, attention maps.
 use std::path::{Path, PathBuf};
 
@@ -38,17 +38,40 @@ pub fn fit(scan: &Path, output: &Path, template: Option<&Path>, args: &ModelArgs
     let scan_mesh = read_shape(scan)?;
     let r = registrar(args, seed)?;
     let start = std::time::Instant::now();
+    let regions = template_regions(&template_path, tmpl.len())?;
     let reg = r.register(&tmpl.points, &scan_mesh.points).map_err(|e| describe(e, &template_path, scan))?;
+    // The fit's Chamfer per body region of the template, in the scan's units.
+    let by_region = regions.map(|labels| tm_geom::chamfer::chamfer_by_label(&reg.registered, &labels, &scan_mesh.points)).unwrap_or_default();
     let mut out = tmpl.clone();
     out.points = reg.registered;
     out.normals = None;
     write_shape(output, &out).with_context(|| format!("writing {}", output.display()))?;
     if args.json {
-        println!("{}", serde_json::json!({"chamfer": reg.chamfer, "seconds": start.elapsed().as_secs_f64(), "points_template": tmpl.len(), "points_scan": scan_mesh.len()}));
+        println!("{}", serde_json::json!({"chamfer": reg.chamfer, "regions": by_region, "seconds": start.elapsed().as_secs_f64(), "points_template": tmpl.len(), "points_scan": scan_mesh.len()}));
     } else {
         eprintln!("fitted {} ({} vertices, {} faces) onto {} in {:.2} s, chamfer {:.5} -> {}", template_path.display(), tmpl.len(), tmpl.faces.len(), scan.display(), start.elapsed().as_secs_f64(), reg.chamfer, output.display());
+        if !by_region.is_empty() {
+            let parts: Vec<String> = by_region.iter().map(|(r, c)| format!("{r} {c:.5}")).collect();
+            eprintln!("chamfer per region: {}", parts.join(", "));
+        }
     }
     Ok(())
+}
+
+/// The body region of each template vertex from `<stem>_regions.txt` beside the template (one
+/// name a line, written by `data template`); `None` when there is no such file.
+fn template_regions(template: &Path, n: usize) -> anyhow::Result<Option<Vec<String>>> {
+    let stem = template.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let path = template.with_file_name(format!("{stem}_regions.txt"));
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let labels: Vec<String> = text.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_string).collect();
+    if labels.len() != n {
+        bail!("{}: {} region labels, but the template has {n} vertices", path.display(), labels.len());
+    }
+    Ok(Some(labels))
 }
 
 /// `transfer SOURCE TARGET -o OUT --attribute colors|uv`: each TARGET point takes the attribute

@@ -1,4 +1,4 @@
-//! `transmatch bench`: timings of the hot paths (cli.md names), median of several runs.
+//! `transmatch bench`: timings of the hot paths (docs/cli.md names), median of several runs.
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::time::Instant;

@@ -3,12 +3,33 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context};
-use tm_data::dataset::{generate_pairs, generate_train, BodyGenerator, PairOptions, TrainOptions, PAIR_MAX_YAW};
+use tm_data::dataset::{generate_pairs, generate_train, Bodies, BodyGenerator, Draw, PairOptions, Scenario, TrainOptions, PAIR_MAX_YAW};
 use tm_data::{assets, body::BodyModel, procedural::ProceduralBody};
 use tm_viz::render::{fit_frame, render, Camera, View};
 use tm_viz::{Panel, Sheet};
 
-use crate::cli::{DataAction, DataKind, GeneratorKind};
+use crate::cli::{BodiesArg, DataAction, DataKind, GeneratorKind, ScenarioArg};
+
+impl From<BodiesArg> for Bodies {
+    fn from(b: BodiesArg) -> Bodies {
+        match b {
+            BodiesArg::Wide => Bodies::Wide,
+            BodiesArg::Classic => Bodies::Classic,
+        }
+    }
+}
+
+impl From<ScenarioArg> for Scenario {
+    fn from(s: ScenarioArg) -> Scenario {
+        match s {
+            ScenarioArg::Mixed => Scenario::Mixed,
+            ScenarioArg::HeavySlim => Scenario::HeavySlim,
+            ScenarioArg::ArmsOut => Scenario::ArmsOut,
+            ScenarioArg::ArmsRaised => Scenario::ArmsRaised,
+            ScenarioArg::OpenHands => Scenario::OpenHands,
+        }
+    }
+}
 use crate::failure::CmdResult;
 
 /// Loads the MakeHuman model (with a clear error when the assets are missing) or the stand-in.
@@ -34,7 +55,7 @@ pub fn run(action: DataAction, seed: u64) -> CmdResult {
             println!("{n} asset files verified in {}", dir.display());
             Ok(())
         }
-        DataAction::Generate { out, count, points, kind, pool, noise, outliers, partial, resample, identities, poses, max_yaw, generator, assets } => {
+        DataAction::Generate { out, count, points, kind, pool, noise, outliers, partial, resample, identities, poses, max_yaw, generator, bodies, scenario, uniform_pool, assets } => {
             if !(0.0..1.0).contains(&outliers) || !noise.is_finite() || noise < 0.0 {
                 return Err(anyhow::anyhow!("--outliers must be in [0, 1) and --noise a non-negative number").into());
             }
@@ -50,6 +71,8 @@ pub fn run(action: DataAction, seed: u64) -> CmdResult {
                         count,
                         pool: pool.unwrap_or(2 * points),
                         max_yaw: max_yaw.unwrap_or(180.0).to_radians(),
+                        bodies: bodies.into(),
+                        weighted_pool: !uniform_pool,
                         seed,
                     };
                     let p = generate_train(gen.as_ref(), &out, &opts, &progress)?;
@@ -67,6 +90,8 @@ pub fn run(action: DataAction, seed: u64) -> CmdResult {
                         resample,
                         partial,
                         max_yaw: max_yaw.map(f64::to_radians).unwrap_or(PAIR_MAX_YAW),
+                        bodies: bodies.into(),
+                        scenario: scenario.into(),
                         seed,
                     };
                     let n = generate_pairs(gen.as_ref(), &out, &opts, &progress)?;
@@ -79,14 +104,18 @@ pub fn run(action: DataAction, seed: u64) -> CmdResult {
         DataAction::Preview { dir, output, count, assets } => preview(&dir, &output, count, assets.as_deref()),
         DataAction::Template { output, assets } => {
             let gen = load_generator(GeneratorKind::Makehuman, assets.as_deref())?;
-            let body = gen.body(0, 0, 0.0)?;
+            let body = gen.body(0, 0, &Draw::new(Bodies::Classic, 0.0))?;
             let colors = tm_viz::colors::reference_colors(&body.vertices);
             // Cylindrical UVs about the vertical axis: u = angle, v = height.
             let (lo, hi) = body.vertices.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p[1]), b.max(p[1])));
             let uvs = body.vertices.iter().map(|p| [0.5 + p[0].atan2(p[2]) / std::f32::consts::TAU, (p[1] - lo) / (hi - lo).max(1e-6)]).collect();
             let mesh = tm_geom::Mesh { points: body.vertices, faces: gen.faces().to_vec(), normals: None, colors: Some(colors), uvs: Some(uvs) };
             tm_geom::io::write_shape(&output, &mesh)?;
-            println!("template with {} vertices, {} triangles -> {}", mesh.len(), mesh.faces.len(), output.display());
+            let stem = output.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let regions_path = output.with_file_name(format!("{stem}_regions.txt"));
+            let labels: String = gen.regions().iter().map(|r| format!("{r}\n")).collect();
+            tm_geom::io::write_atomic(&regions_path, labels.as_bytes())?;
+            println!("template with {} vertices, {} triangles -> {} (body regions: {})", mesh.len(), mesh.faces.len(), output.display(), regions_path.display());
             Ok(())
         }
     }
@@ -100,12 +129,15 @@ fn preview_shapes(dir: &Path, count: usize, assets_dir: Option<&Path>) -> anyhow
         let kind = if meta["generator"] == "procedural" { GeneratorKind::Procedural } else { GeneratorKind::Makehuman };
         let gen = load_generator(kind, assets_dir)?;
         let max_yaw = meta["max_yaw"].as_f64().unwrap_or(0.0);
+        // Sets written before the wide distribution have no `bodies` field: classic.
+        let bodies: Bodies = serde_json::from_value(meta["bodies"].clone()).unwrap_or(Bodies::Classic);
+        let draw = Draw::new(bodies, max_yaw);
         let params = std::fs::read_to_string(dir.join("params.jsonl")).with_context(|| format!("{}: no params.jsonl", dir.display()))?;
         let mut out = Vec::new();
         for line in params.lines().take(count) {
             let p: serde_json::Value = serde_json::from_str(line)?;
             let (id, pose) = (p["identity"].as_u64().unwrap_or(0), p["pose"].as_u64().unwrap_or(0));
-            let s = gen.body(id, pose, max_yaw)?;
+            let s = gen.body(id, pose, &draw)?;
             let family = p["pose_params"]["family"].as_str().unwrap_or("").to_string();
             out.push((family, tm_geom::Mesh { points: s.vertices, faces: gen.faces().to_vec(), ..Default::default() }));
         }

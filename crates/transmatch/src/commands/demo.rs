@@ -5,11 +5,12 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use tm_eval::pairs::{Pair, PairGeodesics};
+use tm_eval::report::{pair_metrics, Method, MethodKind};
 use tm_viz::render::Camera;
 use tm_viz::Sheet;
 
 use crate::cli::ModelArgs;
-use crate::commands::eval::{pair_metrics, render_pair, Method};
+use crate::commands::eval::{method, render_pair};
 use crate::commands::pictures::{colors_through, panels};
 
 /// The shipped sample pair: `models/demo` here or in the repository the binary was built from.
@@ -29,13 +30,14 @@ pub fn run(output: &Path, args: &ModelArgs, seed: u64) -> anyhow::Result<()> {
     }
     let pair = Pair::from_files(&dir.join("A.ply"), &dir.join("B.ply"), &dir.join("gt_matching_A_to_B.txt"))?;
     let geo = PairGeodesics::for_pair(&pair, false)?;
-    let method = Method::from_name("transmatch", args, seed)?;
+    let network = method(MethodKind::TransMatch, args, seed)?;
     let t0 = Instant::now();
-    let (map, registered) = method.run(&pair.a.points, &pair.b.points, args.up)?;
+    let out = network.run(&pair.a.points, &pair.b.points, args.up).map_err(anyhow::Error::msg)?;
     let seconds = t0.elapsed().as_secs_f64();
-    let (metrics, errors) = pair_metrics(&pair, &geo, &map, &registered, seconds)?;
-    let nn = Method::Nn.run(&pair.a.points, &pair.b.points, args.up)?;
-    let (nn_metrics, _) = pair_metrics(&pair, &geo, &nn.0, &nn.1, 0.0)?;
+    let (metrics, errors) = pair_metrics(&pair, &geo, &out.a_to_b, &out.registered, seconds)?;
+    let nn = Method::Nn.run(&pair.a.points, &pair.b.points, args.up).map_err(anyhow::Error::msg)?;
+    let (nn_metrics, _) = pair_metrics(&pair, &geo, &nn.a_to_b, &nn.registered, 0.0)?;
+    let (map, registered) = (out.a_to_b, out.registered);
 
     std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
     let mut reg_mesh = pair.a.clone();

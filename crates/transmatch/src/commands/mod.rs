@@ -27,7 +27,7 @@ pub fn run(cli: Cli) -> CmdResult {
         Command::Interpolate { source, t1, t2, steps, output, keep, model } => Ok(apps::interpolate(&source, &t1, &t2, steps, &output, &keep, &model, seed)?),
         Command::Attention { source, target, output, layer, model } => Ok(apps::attention(&source, &target, &output, &layer, &model, seed)?),
         Command::Render { shapes, output, colors_from, reference, errors, views } => Ok(render::run(&shapes, &output, colors_from.as_deref(), reference.as_deref(), errors.as_deref(), &views)?),
-        Command::Eval { set, output, method, limit, renders, model } => eval::run(eval::EvalArgs { set: &set, output: &output, method: &method, model: &model, limit, renders, seed }),
+        Command::Eval { set, output, method, limit, renders, model } => eval::run(eval::EvalArgs { set: &set, output: &output, method: method.into(), model: &model, limit, renders, seed }),
         Command::Compare { reports, output, json } => eval::compare(&reports, &output, json),
         Command::Data { action } => data::run(action, seed),
         Command::Train(args) => train::run(args, seed),

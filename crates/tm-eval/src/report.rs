@@ -1,0 +1,407 @@
+//! Evaluation of a method over a pair set: per-pair metrics (mean geodesic error, its
+//! area-weighted and per-region variants, Chamfer, Max / Mean EU), their aggregate, and the
+//! report files (`pairs.json`, `metrics.json`, `errors.txt`, `summary.md`, `maps/`,
+//! `registered/`). The CLI's `eval` and `demo` and the trainer's validation call this module.
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+use tm_geom::chamfer::chamfer_distance;
+use tm_geom::frame::{Frame, ScaleMode, MODEL_HEIGHT};
+use tm_geom::io::write_atomic;
+use tm_geom::rigid::Axis;
+use tm_geom::{IoError, Point};
+
+use crate::baselines;
+use crate::cpd::CpdOptions;
+use crate::pairs::{list_pairs, EvalError, Pair, PairGeodesics};
+
+/// Per-pair metrics (one row of `pairs.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PairMetrics {
+    /// Pair directory name.
+    pub pair: String,
+    /// Mean geodesic error over A's points with a counterpart (method.md).
+    pub mean_geodesic_error: f32,
+    /// The same mean, each point weighted by the surface area it stands for (so a densely
+    /// meshed part counts by its area, not its vertex count).
+    #[serde(default)]
+    pub area_weighted_geodesic_error: f32,
+    /// Mean geodesic error per body region of A (`A_region.txt`), when the set labels them.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub regions: BTreeMap<String, f32>,
+    /// Chamfer between registered A and B.
+    pub chamfer: f32,
+    /// Max Euclidean distance between registered A and B[gt].
+    pub max_eu: f32,
+    /// Mean Euclidean distance between registered A and B[gt].
+    pub mean_eu: f32,
+    /// Method time for the pair, seconds.
+    pub seconds: f64,
+}
+
+/// The aggregate (`metrics.json`, `--json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Aggregate {
+    /// Method name.
+    pub method: String,
+    /// Pairs evaluated.
+    pub pairs: usize,
+    /// Mean over pairs of the per-pair mean geodesic error.
+    pub mean_geodesic_error: f32,
+    /// Mean over pairs of the area-weighted per-pair error.
+    #[serde(default)]
+    pub area_weighted_geodesic_error: f32,
+    /// Per region, the mean over the pairs that have that region of its per-pair error.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub regions: BTreeMap<String, f32>,
+    /// Mean Chamfer.
+    pub chamfer: f32,
+    /// Mean of per-pair Max EU.
+    pub max_eu: f32,
+    /// Mean of per-pair Mean EU.
+    pub mean_eu: f32,
+    /// Mean method time per pair.
+    pub seconds_per_pair: f64,
+    /// Refinement steps (transmatch).
+    pub refine_steps: usize,
+    /// The set evaluated, as given.
+    pub set: String,
+    /// Evaluation time excluding the method (geodesics, metrics, files), seconds.
+    pub overhead_seconds: f64,
+}
+
+/// Which method an evaluation runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MethodKind {
+    /// The network (with optional refinement).
+    TransMatch,
+    /// Non-rigid coherent point drift.
+    Cpd,
+    /// Nearest neighbour after normalisation.
+    Nn,
+}
+
+impl MethodKind {
+    /// The name used in reports and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            MethodKind::TransMatch => "transmatch",
+            MethodKind::Cpd => "cpd",
+            MethodKind::Nn => "nn",
+        }
+    }
+}
+
+/// A method that maps A → B and registers A onto B.
+pub enum Method {
+    /// The network.
+    TransMatch(Box<tm_pipeline::Registrar>),
+    /// Non-rigid CPD.
+    Cpd(CpdOptions),
+    /// Nearest neighbour after normalisation.
+    Nn,
+}
+
+/// What a method gives for one pair.
+pub struct MethodOutput {
+    /// Row i: the B point matched to A's point i.
+    pub a_to_b: Vec<usize>,
+    /// A registered onto B, `[n_A, 3]`.
+    pub registered: Vec<Point>,
+}
+
+impl Method {
+    /// Its kind.
+    pub fn kind(&self) -> MethodKind {
+        match self {
+            Method::TransMatch(_) => MethodKind::TransMatch,
+            Method::Cpd(_) => MethodKind::Cpd,
+            Method::Nn => MethodKind::Nn,
+        }
+    }
+
+    /// Runs the method on one pair (`up`: the shapes' vertical axis).
+    ///
+    /// # Errors
+    /// The method's own failures (degenerate shapes, …), as a sentence.
+    pub fn run(&self, a: &[Point], b: &[Point], up: Axis) -> Result<MethodOutput, String> {
+        Ok(match self {
+            Method::TransMatch(r) => {
+                let m = r.match_pair(a, b, false).map_err(|e| e.to_string())?;
+                let registered = match m.a_on_b {
+                    Some(p) => p,
+                    None => r.register(a, b).map_err(|e| e.to_string())?.registered,
+                };
+                MethodOutput { a_to_b: m.a_to_b, registered }
+            }
+            Method::Cpd(o) => {
+                let r = baselines::cpd(a, b, up, o).map_err(|e| e.to_string())?;
+                MethodOutput { a_to_b: r.a_to_b, registered: r.registered }
+            }
+            Method::Nn => {
+                let r = baselines::nearest_neighbour(a, b, up).map_err(|e| e.to_string())?;
+                MethodOutput { a_to_b: r.a_to_b, registered: r.registered }
+            }
+        })
+    }
+}
+
+/// Relative surface area of each of A's points, `[n_A]`: one third of the incident triangles'
+/// areas on a mesh, the point-cloud estimate of the network's frame otherwise.
+pub fn point_areas(pair: &Pair) -> Vec<f32> {
+    let a = &pair.a;
+    if !a.faces.is_empty() {
+        let mut w = vec![0f32; a.len()];
+        for f in &a.faces {
+            let [p, q, r] = f.map(|i| a.points[i as usize]);
+            let u = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
+            let v = [r[0] - p[0], r[1] - p[1], r[2] - p[2]];
+            let x = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+            let area = 0.5 * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt() / 3.0;
+            for &i in f {
+                w[i as usize] += area;
+            }
+        }
+        return w;
+    }
+    Frame::fit_with_areas(&a.points, Axis::Y, ScaleMode::Height(MODEL_HEIGHT)).map(|(_, w)| w).unwrap_or_else(|_| vec![1.0; a.len()])
+}
+
+/// Metrics of one pair from a map and a registration (shared with `match --gt`). Returns the
+/// metrics and the per-point geodesic errors of the rows with ground truth.
+///
+/// # Errors
+/// A map of the wrong length or with an index outside B.
+pub fn pair_metrics(pair: &Pair, geo: &PairGeodesics, map: &[usize], registered: &[Point], seconds: f64) -> Result<(PairMetrics, Vec<f32>), EvalError> {
+    let errors = geo.errors(pair, map)?;
+    let rows: Vec<(usize, usize)> = pair.gt.iter().enumerate().filter_map(|(i, g)| g.map(|g| (i, g))).collect();
+    let d: Vec<f32> = rows.iter().map(|&(i, g)| tm_geom::mesh::dist_sq(&registered[i], &pair.b.points[g]).sqrt()).collect();
+    let areas = point_areas(pair);
+    let (mut num, mut den) = (0f64, 0f64);
+    for (&(i, _), &e) in rows.iter().zip(&errors) {
+        num += (areas[i] * e) as f64;
+        den += areas[i] as f64;
+    }
+    let mut per_region: BTreeMap<String, (f64, usize)> = BTreeMap::new();
+    if let Some(labels) = &pair.regions {
+        for (&(i, _), &e) in rows.iter().zip(&errors) {
+            let entry = per_region.entry(labels[i].clone()).or_default();
+            entry.0 += e as f64;
+            entry.1 += 1;
+        }
+    }
+    let m = PairMetrics {
+        pair: pair.name.clone(),
+        mean_geodesic_error: crate::mean(&errors),
+        area_weighted_geodesic_error: if den > 0.0 { (num / den) as f32 } else { crate::mean(&errors) },
+        regions: per_region.into_iter().map(|(r, (s, n))| (r, (s / n as f64) as f32)).collect(),
+        chamfer: chamfer_distance(registered, &pair.b.points),
+        max_eu: d.iter().copied().fold(0.0, f32::max),
+        mean_eu: crate::mean(&d),
+        seconds,
+    };
+    Ok((m, errors))
+}
+
+/// One evaluated pair, handed to the caller's per-pair hook (pictures, progress).
+pub struct PairOutcome<'a> {
+    /// The pair.
+    pub pair: &'a Pair,
+    /// The method's map A → B.
+    pub map: &'a [usize],
+    /// Per-point geodesic errors of the rows with ground truth.
+    pub errors: &'a [f32],
+    /// Its metrics.
+    pub metrics: &'a PairMetrics,
+}
+
+/// A finished evaluation.
+pub struct Evaluation {
+    /// One row per pair.
+    pub rows: Vec<PairMetrics>,
+    /// Every point's geodesic error, all pairs (the cumulative curve).
+    pub errors: Vec<f32>,
+    /// The aggregate.
+    pub aggregate: Aggregate,
+}
+
+/// Options of [`evaluate`].
+pub struct EvalOptions<'a> {
+    /// The set, as the user named it (reported as given).
+    pub set: &'a Path,
+    /// Evaluate the first `limit` pairs only.
+    pub limit: Option<usize>,
+    /// The shapes' vertical axis.
+    pub up: Axis,
+    /// Refinement steps the method runs (reported).
+    pub refine_steps: usize,
+    /// Report directory: maps and registrations are written there per pair; `None` writes nothing.
+    pub output: Option<&'a Path>,
+}
+
+fn io(path: &Path, cause: std::io::Error) -> EvalError {
+    EvalError::Io(IoError::Io { path: path.to_path_buf(), cause })
+}
+
+/// Runs `method` over the pairs of a set, calling `on_pair` after each.
+///
+/// # Errors
+/// An unreadable set or pair, a method failure (naming the pair), unwritable output.
+pub fn evaluate(method: &Method, opts: &EvalOptions, on_pair: &mut dyn FnMut(&PairOutcome) -> Result<(), EvalError>) -> Result<Evaluation, EvalError> {
+    let mut dirs: Vec<PathBuf> = list_pairs(opts.set)?;
+    if let Some(l) = opts.limit {
+        dirs.truncate(l.max(1));
+    }
+    if let Some(out) = opts.output {
+        for sub in ["maps", "registered"] {
+            std::fs::create_dir_all(out.join(sub)).map_err(|e| io(&out.join(sub), e))?;
+        }
+    }
+    let started = Instant::now();
+    let mut method_time = 0.0;
+    let mut rows = Vec::new();
+    let mut all_errors = Vec::new();
+    for dir in &dirs {
+        let pair = Pair::load(dir)?;
+        let geo = PairGeodesics::for_pair(&pair, true)?;
+        let t0 = Instant::now();
+        let out = method.run(&pair.a.points, &pair.b.points, opts.up).map_err(|reason| EvalError::Invalid { path: dir.clone(), reason })?;
+        let seconds = t0.elapsed().as_secs_f64();
+        method_time += seconds;
+        let (metrics, errors) = pair_metrics(&pair, &geo, &out.a_to_b, &out.registered, seconds)?;
+        if let Some(report) = opts.output {
+            let map_text: String = out.a_to_b.iter().map(|i| format!("{i}\n")).collect();
+            let map_path = report.join("maps").join(format!("{}.txt", pair.name));
+            write_atomic(&map_path, map_text.as_bytes())?;
+            let reg_path = report.join("registered").join(format!("{}.npy", pair.name));
+            tm_geom::io::write_shape(&reg_path, &tm_geom::mesh::Mesh::from_points(out.registered.clone()))?;
+        }
+        on_pair(&PairOutcome { pair: &pair, map: &out.a_to_b, errors: &errors, metrics: &metrics })?;
+        all_errors.extend(errors);
+        rows.push(metrics);
+    }
+    let aggregate = aggregate(method.kind().name(), &rows, opts, method_time, started.elapsed().as_secs_f64() - method_time);
+    Ok(Evaluation { rows, errors: all_errors, aggregate })
+}
+
+/// The aggregate of per-pair rows.
+fn aggregate(method: &str, rows: &[PairMetrics], opts: &EvalOptions, method_time: f64, overhead: f64) -> Aggregate {
+    let n = rows.len().max(1) as f32;
+    let avg = |f: fn(&PairMetrics) -> f32| rows.iter().map(f).sum::<f32>() / n;
+    let mut regions: BTreeMap<String, (f32, usize)> = BTreeMap::new();
+    for r in rows {
+        for (name, &e) in &r.regions {
+            let entry = regions.entry(name.clone()).or_default();
+            entry.0 += e;
+            entry.1 += 1;
+        }
+    }
+    Aggregate {
+        method: method.to_string(),
+        pairs: rows.len(),
+        mean_geodesic_error: avg(|r| r.mean_geodesic_error),
+        area_weighted_geodesic_error: avg(|r| r.area_weighted_geodesic_error),
+        regions: regions.into_iter().map(|(k, (s, c))| (k, s / c as f32)).collect(),
+        chamfer: avg(|r| r.chamfer),
+        max_eu: avg(|r| r.max_eu),
+        mean_eu: avg(|r| r.mean_eu),
+        seconds_per_pair: method_time / rows.len().max(1) as f64,
+        refine_steps: opts.refine_steps,
+        set: opts.set.display().to_string(),
+        overhead_seconds: overhead,
+    }
+}
+
+/// Region names in report order (the body's order from head to feet), then any others.
+fn ordered_regions(names: impl Iterator<Item = String>) -> Vec<String> {
+    const ORDER: [&str; 7] = ["head", "torso", "upper-arms", "forearms", "hands", "legs", "feet"];
+    let mut all: Vec<String> = names.collect();
+    all.sort_by_key(|n| (ORDER.iter().position(|o| o == n).unwrap_or(ORDER.len()), n.clone()));
+    all.dedup();
+    all
+}
+
+/// The Markdown summary of an evaluation (`summary.md`).
+pub fn summary_markdown(e: &Evaluation) -> String {
+    let a = &e.aggregate;
+    let mut md = format!(
+        "# Evaluation: {}\n\nSet `{}`, {} pairs, refinement {} steps.\n\n| metric | value |\n|---|---|\n| mean geodesic error | {:.4} |\n| area-weighted mean geodesic error | {:.4} |\n| Chamfer | {:.4} |\n| Max EU | {:.4} |\n| Mean EU | {:.4} |\n| seconds per pair | {:.3} |\n\n![curve](curve.png)\n\n",
+        a.method, a.set, a.pairs, a.refine_steps, a.mean_geodesic_error, a.area_weighted_geodesic_error, a.chamfer, a.max_eu, a.mean_eu, a.seconds_per_pair
+    );
+    let regions = ordered_regions(a.regions.keys().cloned());
+    if !regions.is_empty() {
+        md.push_str("Mean geodesic error per region of A (mean over the pairs that have it):\n\n| region | error |\n|---|---|\n");
+        for r in &regions {
+            md.push_str(&format!("| {r} | {:.4} |\n", a.regions[r]));
+        }
+        md.push('\n');
+    }
+    md.push_str("| pair | geodesic | area-weighted | Chamfer | Max EU | Mean EU | s |");
+    for r in &regions {
+        md.push_str(&format!(" {r} |"));
+    }
+    md.push_str(&format!("\n|---|---|---|---|---|---|---|{}\n", "---|".repeat(regions.len())));
+    for r in &e.rows {
+        md.push_str(&format!("| {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2} |", r.pair, r.mean_geodesic_error, r.area_weighted_geodesic_error, r.chamfer, r.max_eu, r.mean_eu, r.seconds));
+        for g in &regions {
+            md.push_str(&r.regions.get(g).map_or(" — |".to_string(), |v| format!(" {v:.4} |")));
+        }
+        md.push('\n');
+    }
+    md
+}
+
+/// Writes `pairs.json`, `errors.txt`, `metrics.json` and `summary.md` into `dir` (each
+/// atomically).
+///
+/// # Errors
+/// Unwritable files.
+pub fn write_report(dir: &Path, e: &Evaluation) -> Result<(), EvalError> {
+    std::fs::create_dir_all(dir).map_err(|err| io(dir, err))?;
+    write_atomic(&dir.join("pairs.json"), pretty(&e.rows).as_bytes())?;
+    let errs_text: String = e.errors.iter().map(|x| format!("{x}\n")).collect();
+    write_atomic(&dir.join("errors.txt"), errs_text.as_bytes())?;
+    write_atomic(&dir.join("metrics.json"), pretty(&e.aggregate).as_bytes())?;
+    write_atomic(&dir.join("summary.md"), summary_markdown(e).as_bytes())?;
+    Ok(())
+}
+
+/// Pretty JSON of a report value (plain data: serialising cannot fail).
+fn pretty<T: Serialize>(v: &T) -> String {
+    serde_json::to_string_pretty(v).expect("report values serialise")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pair_with(points: Vec<Point>, faces: Vec<[u32; 3]>, regions: Option<Vec<String>>) -> Pair {
+        let mesh = tm_geom::Mesh { points: points.clone(), faces: faces.clone(), ..Default::default() };
+        let gt = (0..points.len()).map(Some).collect();
+        Pair { name: "p".into(), dir: PathBuf::from("."), a: mesh.clone(), b: mesh, gt, b_surface: None, regions }
+    }
+
+    #[test]
+    fn region_and_area_weighted_means() {
+        // A strip of two big triangles (vertices 0-3) and a tiny fan (4-6): the tiny part's
+        // errors count by their small area in the weighted mean, fully in the plain one.
+        let points = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0], [2.0, 0.0, 0.0], [2.01, 0.0, 0.0], [2.0, 0.01, 0.0]];
+        let faces = vec![[0, 1, 2], [0, 2, 3], [4, 5, 6]];
+        let labels: Vec<String> = ["torso", "torso", "torso", "torso", "hands", "hands", "hands"].iter().map(|s| s.to_string()).collect();
+        let pair = pair_with(points.clone(), faces, Some(labels));
+        let geo = PairGeodesics::for_pair(&pair, false).unwrap();
+        // Map the hand vertices wrongly (onto vertex 0), the rest exactly.
+        let map = vec![0, 1, 2, 3, 0, 0, 0];
+        let (m, errors) = pair_metrics(&pair, &geo, &map, &points, 0.0).unwrap();
+        assert_eq!(errors.len(), 7);
+        assert_eq!(m.regions["torso"], 0.0);
+        assert!(m.regions["hands"] > 0.5, "{:?}", m.regions);
+        assert!((m.mean_geodesic_error - m.regions["hands"] * 3.0 / 7.0).abs() < 1e-5);
+        assert!(m.area_weighted_geodesic_error < 0.01 * m.mean_geodesic_error, "{} vs {}", m.area_weighted_geodesic_error, m.mean_geodesic_error);
+        let md = summary_markdown(&Evaluation { rows: vec![m.clone()], errors, aggregate: aggregate("nn", &[m], &EvalOptions { set: Path::new("s"), limit: None, up: Axis::Y, refine_steps: 0, output: None }, 0.0, 0.0) });
+        assert!(md.contains("| hands |") && md.find("| torso |") < md.find("| hands |"), "{md}");
+    }
+}
