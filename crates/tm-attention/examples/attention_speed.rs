@@ -21,6 +21,12 @@ fn main() {
         let g = kernel::backward(s, &q, &k, &v, Some(&la), 0.25, &out, &lse, &v);
         let bw = t.elapsed().as_secs_f64();
         std::hint::black_box(g);
-        println!("n {n}: forward {:.4} s ({:.1} GFLOP/s), backward {:.4} s ({:.1} GFLOP/s)", f, s.forward_flops() / f / 1e9, bw, s.backward_flops() / bw / 1e9);
+        println!(
+            "n {n}: forward {:.4} s ({:.1} GFLOP/s), backward {:.4} s ({:.1} GFLOP/s)",
+            f,
+            s.forward_flops() / f / 1e9,
+            bw,
+            s.backward_flops() / bw / 1e9
+        );
     }
 }

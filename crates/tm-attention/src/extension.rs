@@ -21,7 +21,14 @@ pub trait SurfaceAttentionBackend: Backend {
     /// # Shapes
     /// `query` `[b, n_q, heads · d]`, `key`, `value` `[b, n_k, heads · d]`, `log_areas` `[b, n_k]`
     /// (zeros for plain attention) → `[b, n_q, heads · d]`
-    fn surface_attention(query: FloatTensor<Self>, key: FloatTensor<Self>, value: FloatTensor<Self>, log_areas: FloatTensor<Self>, heads: usize, scale: f64) -> FloatTensor<Self>;
+    fn surface_attention(
+        query: FloatTensor<Self>,
+        key: FloatTensor<Self>,
+        value: FloatTensor<Self>,
+        log_areas: FloatTensor<Self>,
+        heads: usize,
+        scale: f64,
+    ) -> FloatTensor<Self>;
 }
 
 /// A contiguous `f32` view of a Flex tensor (copies only when it is a strided view).
@@ -68,13 +75,29 @@ impl Inputs {
         let s = self.shape;
         let mut out = vec![0.0f32; s.batch * s.n_query * s.width()];
         let mut stats = with_stats.then(|| vec![0.0f32; kernel::STATS_PER_ROW * s.batch * s.heads * s.n_query]);
-        kernel::forward(s, self.q.storage(), self.k.storage(), self.v.storage(), Some(self.log_areas.storage()), self.scale, &mut out, stats.as_deref_mut());
+        kernel::forward(
+            s,
+            self.q.storage(),
+            self.k.storage(),
+            self.v.storage(),
+            Some(self.log_areas.storage()),
+            self.scale,
+            &mut out,
+            stats.as_deref_mut(),
+        );
         (flex_f32(out, vec![s.batch, s.n_query, s.width()]), stats)
     }
 }
 
 impl SurfaceAttentionBackend for Flex {
-    fn surface_attention(query: FlexTensor, key: FlexTensor, value: FlexTensor, log_areas: FlexTensor, heads: usize, scale: f64) -> FlexTensor {
+    fn surface_attention(
+        query: FlexTensor,
+        key: FlexTensor,
+        value: FlexTensor,
+        log_areas: FlexTensor,
+        heads: usize,
+        scale: f64,
+    ) -> FlexTensor {
         Inputs::new(query, key, value, log_areas, heads, scale).forward(false).0
     }
 }
@@ -99,7 +122,17 @@ impl Backward<Flex, 3> for SurfaceAttentionBackward {
         let d_out = contiguous(&grads.consume::<Flex>(&ops.node));
         let SavedAttention { inputs: x, out, stats } = ops.state;
         let s = x.shape;
-        let g = kernel::backward(s, x.q.storage(), x.k.storage(), x.v.storage(), Some(x.log_areas.storage()), x.scale, out.storage(), &stats, d_out.storage());
+        let g = kernel::backward(
+            s,
+            x.q.storage(),
+            x.k.storage(),
+            x.v.storage(),
+            Some(x.log_areas.storage()),
+            x.scale,
+            out.storage(),
+            &stats,
+            d_out.storage(),
+        );
         for (node, values, n) in [(node_q, g.query, s.n_query), (node_k, g.key, s.n_key), (node_v, g.value, s.n_key)] {
             if let Some(node) = node {
                 grads.register::<Flex>(node.id, flex_f32(values, vec![s.batch, n, s.width()]));
@@ -109,7 +142,14 @@ impl Backward<Flex, 3> for SurfaceAttentionBackward {
 }
 
 impl<C: CheckpointStrategy> SurfaceAttentionBackend for Autodiff<Flex, C> {
-    fn surface_attention(query: FloatTensor<Self>, key: FloatTensor<Self>, value: FloatTensor<Self>, log_areas: FloatTensor<Self>, heads: usize, scale: f64) -> FloatTensor<Self> {
+    fn surface_attention(
+        query: FloatTensor<Self>,
+        key: FloatTensor<Self>,
+        value: FloatTensor<Self>,
+        log_areas: FloatTensor<Self>,
+        heads: usize,
+        scale: f64,
+    ) -> FloatTensor<Self> {
         // The log areas are constants of the network (areas are not learnt): no gradient.
         let log_areas = log_areas.into_primitive();
         match SurfaceAttentionBackward.prepare::<C>([query.node(), key.node(), value.node()]).compute_bound().stateful() {

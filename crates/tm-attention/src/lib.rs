@@ -56,7 +56,14 @@ pub fn surface_attention(query: Tensor<3>, key: Tensor<3>, value: Tensor<3>, log
                 Some(la) => la.detach(),
                 None => Tensor::zeros([batch, n_key], &query.device()),
             };
-            let out = <Dispatch as SurfaceAttentionBackend>::surface_attention(query.into_dispatch(), key.into_dispatch(), value.into_dispatch(), log_areas.into_dispatch(), heads, scale);
+            let out = <Dispatch as SurfaceAttentionBackend>::surface_attention(
+                query.into_dispatch(),
+                key.into_dispatch(),
+                value.into_dispatch(),
+                log_areas.into_dispatch(),
+                heads,
+                scale,
+            );
             Tensor::from_dispatch(out)
         }
         AttentionImpl::Composite => composite_surface_attention_rows(query, key, value, log_areas, heads),
@@ -77,7 +84,13 @@ pub fn merge_heads(x: Tensor<4>) -> Tensor<3> {
 
 /// [`composite_surface_attention`] on rows (shapes as [`surface_attention`]): Burn's path, for
 /// the backends and head widths the fused kernel does not cover, and for comparisons.
-pub fn composite_surface_attention_rows(query: Tensor<3>, key: Tensor<3>, value: Tensor<3>, log_areas: Option<Tensor<2>>, heads: usize) -> Tensor<3> {
+pub fn composite_surface_attention_rows(
+    query: Tensor<3>,
+    key: Tensor<3>,
+    value: Tensor<3>,
+    log_areas: Option<Tensor<2>>,
+    heads: usize,
+) -> Tensor<3> {
     merge_heads(composite_surface_attention(split_heads(query, heads), split_heads(key, heads), split_heads(value, heads), log_areas))
 }
 

@@ -46,7 +46,11 @@ fn fused_gradients_match_composite() {
     let (q, k, v, la, w) = inputs(&device, 37, 90);
     let grads_of = |fused: bool| {
         let (q, k, v) = (q.clone().require_grad(), k.clone().require_grad(), v.clone().require_grad());
-        let out = if fused { surface_attention(q.clone(), k.clone(), v.clone(), Some(la.clone()), HEADS) } else { composite(q.clone(), k.clone(), v.clone(), Some(la.clone())) };
+        let out = if fused {
+            surface_attention(q.clone(), k.clone(), v.clone(), Some(la.clone()), HEADS)
+        } else {
+            composite(q.clone(), k.clone(), v.clone(), Some(la.clone()))
+        };
         let grads = (out * w.clone()).sum().backward();
         [q.grad(&grads).unwrap(), k.grad(&grads).unwrap(), v.grad(&grads).unwrap()]
     };

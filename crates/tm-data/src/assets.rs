@@ -40,10 +40,7 @@ pub fn default_dir() -> PathBuf {
     if let Some(dir) = std::env::var_os(ASSETS_ENV) {
         return PathBuf::from(dir);
     }
-    dirs::cache_dir()
-        .unwrap_or_else(std::env::temp_dir)
-        .join("transmatch")
-        .join(format!("anny-{ANNY_VERSION}"))
+    dirs::cache_dir().unwrap_or_else(std::env::temp_dir).join("transmatch").join(format!("anny-{ANNY_VERSION}"))
 }
 
 /// Whether a wheel member (path below `anny/`) is one the generator uses.
@@ -124,9 +121,7 @@ pub fn extract_wheel(wheel: &Path, dir: &Path, log: &mut dyn FnMut(&str)) -> Res
     let staging = tempdir_in(dir)?;
     let mut manifest = BTreeMap::new();
     for i in 0..archive.len() {
-        let mut file = archive
-            .by_index(i)
-            .map_err(|e| DataError::Asset { path: wheel.to_path_buf(), reason: e.to_string() })?;
+        let mut file = archive.by_index(i).map_err(|e| DataError::Asset { path: wheel.to_path_buf(), reason: e.to_string() })?;
         let name = file.name().to_string();
         let Some(member) = name.strip_prefix("anny/") else { continue };
         let member = member.to_string();
@@ -210,11 +205,8 @@ fn convert_cavities(pth: &Path) -> Result<Vec<u8>, DataError> {
     let bad = |reason: String| DataError::Asset { path: pth.to_path_buf(), reason };
     let bytes = std::fs::read(pth).map_err(|e| DataError::io(pth, e))?;
     let mut archive = zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|e| bad(e.to_string()))?;
-    let name = archive
-        .file_names()
-        .find(|n| n.ends_with("data.pkl"))
-        .map(str::to_string)
-        .ok_or_else(|| bad("no data.pkl inside".into()))?;
+    let name =
+        archive.file_names().find(|n| n.ends_with("data.pkl")).map(str::to_string).ok_or_else(|| bad("no data.pkl inside".into()))?;
     let mut pickle = Vec::new();
     archive.by_name(&name).map_err(|e| bad(e.to_string()))?.read_to_end(&mut pickle).map_err(|e| bad(e.to_string()))?;
     let lists: BTreeMap<String, Vec<u32>> =

@@ -130,10 +130,7 @@ fn parse_base(dir: &Path, rel: &str) -> Result<(Vec<V3>, HashMap<String, Vec<u32
             Some("v") => {
                 let mut v = [0.0; 3];
                 for c in v.iter_mut() {
-                    *c = it
-                        .next()
-                        .and_then(|s| s.parse().ok())
-                        .ok_or_else(|| bad(dir, rel, format!("line {}: bad vertex", lineno + 1)))?;
+                    *c = it.next().and_then(|s| s.parse().ok()).ok_or_else(|| bad(dir, rel, format!("line {}: bad vertex", lineno + 1)))?;
                 }
                 verts.push(v);
             }
@@ -239,12 +236,19 @@ impl BodyModel {
         let output_map: Vec<u32> = notoes
             .iter()
             .enumerate()
-            .map(|(i, v)| lookup.get(&key(v, 1e5)).copied().ok_or_else(|| bad(dir, "data/topology/notoes.obj", format!("vertex {i} has no base twin"))))
+            .map(|(i, v)| {
+                lookup
+                    .get(&key(v, 1e5))
+                    .copied()
+                    .ok_or_else(|| bad(dir, "data/topology/notoes.obj", format!("vertex {i} has no base twin")))
+            })
             .collect::<Result<_, _>>()?;
 
         // Triangulate each quad along its shorter diagonal, measured on the rest mesh.
         let mut faces = Vec::with_capacity(OUTPUT_TRIANGLES);
-        let d2 = |a: u32, b: u32| linalg::dot(&linalg::sub(&notoes[a as usize], &notoes[b as usize]), &linalg::sub(&notoes[a as usize], &notoes[b as usize]));
+        let d2 = |a: u32, b: u32| {
+            linalg::dot(&linalg::sub(&notoes[a as usize], &notoes[b as usize]), &linalg::sub(&notoes[a as usize], &notoes[b as usize]))
+        };
         for p in &polys {
             if p.iter().any(|&i| i as usize >= OUTPUT_VERTICES) {
                 return Err(bad(dir, "data/topology/notoes.obj", "face index out of range"));
@@ -438,7 +442,11 @@ impl BodyModel {
             let c = linalg::cross(&up, &y);
             let s = linalg::norm(&c);
             let a = if s < 1e-9 {
-                if linalg::dot(&up, &y) > 0.0 { linalg::I3 } else { [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]] }
+                if linalg::dot(&up, &y) > 0.0 {
+                    linalg::I3
+                } else {
+                    [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
+                }
             } else {
                 linalg::axis_angle(&[c[0] / s, c[1] / s, c[2] / s], s.atan2(linalg::dot(&up, &y)))
             };

@@ -208,7 +208,12 @@ fn pool_ids(generator: &dyn BodyGenerator, pool: usize, weighted: bool) -> Resul
 ///
 /// # Errors
 /// Generator failures or unwritable output.
-pub fn generate_train(generator: &dyn BodyGenerator, out: &Path, opts: &TrainOptions, progress: &(dyn Fn(usize) + Sync)) -> Result<usize, DataError> {
+pub fn generate_train(
+    generator: &dyn BodyGenerator,
+    out: &Path,
+    opts: &TrainOptions,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<usize, DataError> {
     if opts.count == 0 {
         return Err(DataError::Invalid("--count must be at least 1".into()));
     }
@@ -244,7 +249,18 @@ pub fn generate_train(generator: &dyn BodyGenerator, out: &Path, opts: &TrainOpt
     drop(bodies);
     write_atomic(&out.join("points.npy"), &tm_geom::io::npy::encode_f32(&values, &[opts.count, pool, 3]))?;
     write_atomic(&out.join("params.jsonl"), params.as_bytes())?;
-    let meta = TrainMeta { kind: "train", generator: generator.name(), bodies: opts.bodies, count: opts.count, pool, weighted_pool: opts.weighted_pool, seed: opts.seed, max_yaw: opts.max_yaw, pool_regions: pool_regions.clone(), ids };
+    let meta = TrainMeta {
+        kind: "train",
+        generator: generator.name(),
+        bodies: opts.bodies,
+        count: opts.count,
+        pool,
+        weighted_pool: opts.weighted_pool,
+        seed: opts.seed,
+        max_yaw: opts.max_yaw,
+        pool_regions: pool_regions.clone(),
+        ids,
+    };
     write_atomic(&out.join("meta.json"), serde_json::to_string_pretty(&meta).expect("meta").as_bytes())?;
     let template = Mesh { points: reference.vertices, faces: generator.faces().to_vec(), ..Default::default() };
     write_atomic(&out.join("template.ply"), &encode_shape(&template, Format::Ply, &out.join("template.ply"))?)?;
@@ -262,7 +278,13 @@ pub fn generate_train(generator: &dyn BodyGenerator, out: &Path, opts: &TrainOpt
          (`meta.json` `ids`, farthest-point sampled on the default body{}, cavities excluded; per region: {}).\n\
            A trainer samples its training points per pair from this pool.\n\
          - `params.jsonl`: per-body parameters. `template.ply`: the default body with faces.\n",
-        generator.name(), opts.count, opts.seed, opts.max_yaw, opts.count, pool, pool,
+        generator.name(),
+        opts.count,
+        opts.seed,
+        opts.max_yaw,
+        opts.count,
+        pool,
+        pool,
         if opts.weighted_pool { ", hands, feet, head and forearms over-sampled" } else { "" },
         per_region.join(", ")
     );
@@ -400,7 +422,12 @@ fn off_bytes(points: &[Point], faces: &[[u32; 3]], path: &Path) -> Result<Vec<u8
 ///
 /// # Errors
 /// Bad options, generator failures or unwritable output.
-pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOptions, progress: &(dyn Fn(usize) + Sync)) -> Result<usize, DataError> {
+pub fn generate_pairs(
+    generator: &dyn BodyGenerator,
+    out: &Path,
+    opts: &PairOptions,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<usize, DataError> {
     if opts.count == 0 || opts.identities == 0 || opts.poses == 0 {
         return Err(DataError::Invalid("--count, identities and poses must be at least 1".into()));
     }
@@ -443,7 +470,9 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
     let done = std::sync::atomic::AtomicUsize::new(0);
     pairs.par_iter().enumerate().try_for_each(|(k, &(ia, ib, pair_seed))| -> Result<(), DataError> {
         let mut rng = ChaCha8Rng::seed_from_u64(pair_seed);
-        let body = |i: usize| generator.body(id_seeds[i / opts.poses], pose_seeds[i], &opts.scenario.draw(opts.scenario.side(i, opts.poses), base_draw));
+        let body = |i: usize| {
+            generator.body(id_seeds[i / opts.poses], pose_seeds[i], &opts.scenario.draw(opts.scenario.side(i, opts.poses), base_draw))
+        };
         let (sa, sb) = (body(ia)?, body(ib)?);
         let dir = out.join(format!("{k:03}"));
         std::fs::create_dir_all(&dir).map_err(|e| DataError::io(&dir, e))?;
@@ -468,12 +497,19 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
                 files.push(("A.off", off_bytes(&a_pts, faces, &dir.join("A.off"))?));
                 if opts.noise > 0.0 || opts.outliers > 0.0 || opts.partial {
                     perturb(&mut a_pts, &mut b_pts, &mut gt, &mut a_vertex, opts, &mut rng);
-                    files[0] = ("A.off", off_bytes(&a_pts, if opts.partial || opts.outliers > 0.0 { &[] } else { faces }, &dir.join("A.off"))?);
+                    files[0] =
+                        ("A.off", off_bytes(&a_pts, if opts.partial || opts.outliers > 0.0 { &[] } else { faces }, &dir.join("A.off"))?);
                 }
                 files.push(("B.off", off_bytes(&b_pts, if opts.outliers > 0.0 { &[] } else { &b_faces }, &dir.join("B.off"))?));
                 if opts.outliers > 0.0 {
-                    files.push(("B_full.off", off_bytes(&perm.iter().map(|&o| sb.vertices[o as usize]).collect::<Vec<_>>(), &b_faces, &dir.join("B_full.off"))?));
-                    files.push(("B_vertex.txt", (0..b_pts.len()).map(|i| format!("{}\n", i.min(n_vertices - 1))).collect::<String>().into_bytes()));
+                    files.push((
+                        "B_full.off",
+                        off_bytes(&perm.iter().map(|&o| sb.vertices[o as usize]).collect::<Vec<_>>(), &b_faces, &dir.join("B_full.off"))?,
+                    ));
+                    files.push((
+                        "B_vertex.txt",
+                        (0..b_pts.len()).map(|i| format!("{}\n", i.min(n_vertices - 1))).collect::<String>().into_bytes(),
+                    ));
                 }
             }
             _ => {
@@ -482,7 +518,10 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
                     // Different densities and different surface points for A and B.
                     let na = rng.random_range(target * 7 / 10..=target * 13 / 10).max(16);
                     let nb = rng.random_range(target * 7 / 10..=target * 13 / 10).max(16);
-                    (surface_points(&sa.vertices, faces, &allowed, na, &mut rng), surface_points(&sb.vertices, faces, &allowed, nb, &mut rng))
+                    (
+                        surface_points(&sa.vertices, faces, &allowed, na, &mut rng),
+                        surface_points(&sb.vertices, faces, &allowed, nb, &mut rng),
+                    )
                 } else {
                     let fps = |s: &Sample, rng: &mut ChaCha8Rng| {
                         let pts: Vec<Point> = sample_ids.iter().map(|&i| s.vertices[i as usize]).collect();
@@ -508,7 +547,10 @@ pub fn generate_pairs(generator: &dyn BodyGenerator, out: &Path, opts: &PairOpti
                 // Outliers appended to B have no surface vertex: map them to their nearest.
                 let full_index = (b_pts.len() > b_vertex.len()).then(|| tm_geom::spatial::PointIndex::new(&sb.vertices));
                 for i in 0..b_pts.len() {
-                    let v = b_vertex.get(i).copied().unwrap_or_else(|| full_index.as_ref().expect("built for outliers").nearest(&b_pts[i]).0 as u32);
+                    let v = b_vertex
+                        .get(i)
+                        .copied()
+                        .unwrap_or_else(|| full_index.as_ref().expect("built for outliers").nearest(&b_pts[i]).0 as u32);
                     let _ = writeln!(bv, "{v}");
                 }
                 files.push(("B_vertex.txt", bv.into_bytes()));

@@ -100,7 +100,11 @@ mod tests {
     #[test]
     fn axis_angle_agrees_with_elementary_rotations() {
         for a in [-2.0, -0.3, 0.0, 0.7, 3.0] {
-            let pairs = [(axis_angle(&[1.0, 0.0, 0.0], a), rx(a)), (axis_angle(&[0.0, 1.0, 0.0], a), ry(a)), (axis_angle(&[0.0, 0.0, 1.0], a), rz(a))];
+            let pairs = [
+                (axis_angle(&[1.0, 0.0, 0.0], a), rx(a)),
+                (axis_angle(&[0.0, 1.0, 0.0], a), ry(a)),
+                (axis_angle(&[0.0, 0.0, 1.0], a), rz(a)),
+            ];
             for (m, r) in pairs {
                 for i in 0..3 {
                     for j in 0..3 {

@@ -104,7 +104,8 @@ pub enum HandPose {
 }
 
 /// Mixture of hand poses of [`WIDE_MIXTURE`] draws.
-pub const HAND_MIXTURE: [(HandPose, f64); 5] = [(HandPose::Rest, 0.2), (HandPose::Flat, 0.2), (HandPose::Spread, 0.2), (HandPose::Relaxed, 0.25), (HandPose::Fist, 0.15)];
+pub const HAND_MIXTURE: [(HandPose, f64); 5] =
+    [(HandPose::Rest, 0.2), (HandPose::Flat, 0.2), (HandPose::Spread, 0.2), (HandPose::Relaxed, 0.25), (HandPose::Fist, 0.15)];
 
 /// The scan-pose mixture: the SURREAL-like families plus the arm, leg and torso poses people
 /// hold in scanners and in real collections (A / T poses, raised arms, hands on hips or at the
@@ -283,7 +284,11 @@ impl Builder {
 }
 
 fn u(rng: &mut impl Rng, a: f64, b: f64) -> f64 {
-    if a < b { rng.random_range(a..b) } else { a }
+    if a < b {
+        rng.random_range(a..b)
+    } else {
+        a
+    }
 }
 
 impl PoseParams {
@@ -335,10 +340,21 @@ impl PoseParams {
                 }
                 b.spine(u(rng, 0.6, 1.2), u(rng, -0.2, 0.2), 0.0);
             }
-            PoseFamily::ArmsOut | PoseFamily::ArmsRaised | PoseFamily::HandsOnHips | PoseFamily::HandsToFace | PoseFamily::CrossedArms | PoseFamily::BehindBack => {
+            PoseFamily::ArmsOut
+            | PoseFamily::ArmsRaised
+            | PoseFamily::HandsOnHips
+            | PoseFamily::HandsToFace
+            | PoseFamily::CrossedArms
+            | PoseFamily::BehindBack => {
                 let main = match family {
                     PoseFamily::ArmsOut => Arm::Out,
-                    PoseFamily::ArmsRaised => if rng.random_bool(0.6) { Arm::RaisedBent } else { Arm::Overhead },
+                    PoseFamily::ArmsRaised => {
+                        if rng.random_bool(0.6) {
+                            Arm::RaisedBent
+                        } else {
+                            Arm::Overhead
+                        }
+                    }
                     PoseFamily::HandsOnHips => Arm::OnHip,
                     PoseFamily::HandsToFace => Arm::ToFace,
                     PoseFamily::CrossedArms => Arm::Crossed,
@@ -564,7 +580,11 @@ mod tests {
     fn every_sample_respects_the_limits() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         for i in 0..2000 {
-            let p = if i % 2 == 0 { PoseParams::sample_mixture(std::f64::consts::PI, &mut rng) } else { PoseParams::sample_wide(0.5, None, &mut rng) };
+            let p = if i % 2 == 0 {
+                PoseParams::sample_mixture(std::f64::consts::PI, &mut rng)
+            } else {
+                PoseParams::sample_wide(0.5, None, &mut rng)
+            };
             for (name, e) in &p.joints {
                 let (x, y, z) = limits(name).unwrap_or_else(|| panic!("{name} is not a posable bone"));
                 for (v, r) in e.iter().zip([x, y, z]) {

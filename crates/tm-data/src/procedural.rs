@@ -52,15 +52,20 @@ impl ProceduralBody {
     /// Builds the sphere and assigns every vertex to a limb cone or the torso.
     pub fn new() -> Self {
         let sphere = tm_geom::fixtures::icosphere(LEVEL);
-        let dirs: Vec<V3> = sphere.points.iter().map(|p| {
-            let v = [p[0] as f64, p[1] as f64, p[2] as f64];
-            let n = linalg::norm(&v);
-            [v[0] / n, v[1] / n, v[2] / n]
-        }).collect();
+        let dirs: Vec<V3> = sphere
+            .points
+            .iter()
+            .map(|p| {
+                let v = [p[0] as f64, p[1] as f64, p[2] as f64];
+                let n = linalg::norm(&v);
+                [v[0] / n, v[1] / n, v[2] / n]
+            })
+            .collect();
         let limb = dirs
             .iter()
             .map(|d| {
-                let (k, c) = LIMBS.iter().enumerate().map(|(k, l)| (k, linalg::dot(d, &l.1))).max_by(|a, b| a.1.total_cmp(&b.1)).expect("limbs");
+                let (k, c) =
+                    LIMBS.iter().enumerate().map(|(k, l)| (k, linalg::dot(d, &l.1))).max_by(|a, b| a.1.total_cmp(&b.1)).expect("limbs");
                 let start = 0.8;
                 (c > start).then(|| (k, ((c - start) / (1.0 - start)).min(1.0)))
             })
@@ -100,7 +105,11 @@ impl ProceduralBody {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let arm = rng.random_range(0.55..0.75);
         let leg = rng.random_range(0.75..0.95);
-        ProceduralShape { torso: rng.random_range(0.22..0.3), lengths: [rng.random_range(0.18..0.26), arm, arm, leg, leg], thickness: rng.random_range(0.8..1.2) }
+        ProceduralShape {
+            torso: rng.random_range(0.22..0.3),
+            lengths: [rng.random_range(0.18..0.26), arm, arm, leg, leg],
+            thickness: rng.random_range(0.8..1.2),
+        }
     }
 
     /// The body of `shape` with joint bends drawn from `pose_seed` (0 = rest pose), in metres.
@@ -134,13 +143,22 @@ impl ProceduralBody {
                     let axis = LIMBS[k].1;
                     let base = [axis[0] * r, axis[1] * r * 1.5, axis[2] * r * 0.7];
                     let along = t * shape.lengths[k];
-                    let radial = linalg::sub(d, &[axis[0] * linalg::dot(d, &axis), axis[1] * linalg::dot(d, &axis), axis[2] * linalg::dot(d, &axis)]);
+                    let radial = linalg::sub(
+                        d,
+                        &[axis[0] * linalg::dot(d, &axis), axis[1] * linalg::dot(d, &axis), axis[2] * linalg::dot(d, &axis)],
+                    );
                     let thick = 0.35 * shape.thickness * (1.0 - 0.3 * t);
-                    let rest = linalg::add(&linalg::add(&base, &[axis[0] * along, axis[1] * along, axis[2] * along]), &[radial[0] * r * thick * 2.0, radial[1] * r * thick * 2.0, radial[2] * r * thick * 2.0]);
+                    let rest = linalg::add(
+                        &linalg::add(&base, &[axis[0] * along, axis[1] * along, axis[2] * along]),
+                        &[radial[0] * r * thick * 2.0, radial[1] * r * thick * 2.0, radial[2] * r * thick * 2.0],
+                    );
                     // Smooth skinning: base bend fades in over the first 20 %, the middle one around 50 %.
                     let w1 = smooth(t / 0.2);
                     let w2 = smooth((t - 0.4) / 0.2);
-                    let mid = linalg::add(&base, &[axis[0] * 0.5 * shape.lengths[k], axis[1] * 0.5 * shape.lengths[k], axis[2] * 0.5 * shape.lengths[k]]);
+                    let mid = linalg::add(
+                        &base,
+                        &[axis[0] * 0.5 * shape.lengths[k], axis[1] * 0.5 * shape.lengths[k], axis[2] * 0.5 * shape.lengths[k]],
+                    );
                     let (b1, b2) = &bends[k];
                     let q = blend(&rest, &mid, b2, w2);
                     p = blend(&q, &base, b1, w1);

@@ -25,7 +25,8 @@ pub enum Region {
 
 impl Region {
     /// Every region, in report order.
-    pub const ALL: [Region; 7] = [Region::Head, Region::Torso, Region::UpperArms, Region::Forearms, Region::Hands, Region::Legs, Region::Feet];
+    pub const ALL: [Region; 7] =
+        [Region::Head, Region::Torso, Region::UpperArms, Region::Forearms, Region::Hands, Region::Legs, Region::Feet];
 
     /// The name written in pair sets and reports.
     pub fn name(self) -> &'static str {
@@ -85,7 +86,10 @@ impl std::fmt::Display for Region {
 impl std::str::FromStr for Region {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Region::ALL.into_iter().find(|r| r.name() == s).ok_or_else(|| format!("unknown body region `{s}` (expected one of {})", Region::ALL.map(Region::name).join(", ")))
+        Region::ALL
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| format!("unknown body region `{s}` (expected one of {})", Region::ALL.map(Region::name).join(", ")))
     }
 }
 

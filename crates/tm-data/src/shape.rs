@@ -64,7 +64,16 @@ pub struct ShapeParams {
 impl Default for ShapeParams {
     /// The default MakeHuman body: every input 0.5, races 1/3, no local targets.
     fn default() -> Self {
-        ShapeParams { gender: 0.5, age: 0.5, muscle: 0.5, weight: 0.5, height: 0.5, proportions: 0.5, race: [1.0 / 3.0; 3], local: Vec::new() }
+        ShapeParams {
+            gender: 0.5,
+            age: 0.5,
+            muscle: 0.5,
+            weight: 0.5,
+            height: 0.5,
+            proportions: 0.5,
+            race: [1.0 / 3.0; 3],
+            local: Vec::new(),
+        }
     }
 }
 
@@ -127,7 +136,12 @@ impl ShapeParams {
         let local = LOCAL_TARGETS
             .iter()
             .map(|&(_, stem, max)| {
-                let volume = stem.contains("fat") || stem.contains("circ") || stem.contains("pregnant") || stem.contains("volume") || stem.contains("scale-horiz") || stem.contains("scale-depth");
+                let volume = stem.contains("fat")
+                    || stem.contains("circ")
+                    || stem.contains("pregnant")
+                    || stem.contains("volume")
+                    || stem.contains("scale-horiz")
+                    || stem.contains("scale-depth");
                 let centre = if volume { girth } else { 0.0 };
                 let wide_max = if stem == "stomach-pregnant" { 0.6 } else { 1.0_f64.min(max * 1.6) };
                 (stem.to_string(), (centre + rng.random_range(-0.5..=0.5_f64)).clamp(-0.8, wide_max))

@@ -49,7 +49,8 @@ fn makehuman_body_matches_the_reference_vectors() {
     assert!(close(x_col, [0.9976, -0.0478, 0.0493], 1e-4), "{x_col:?}");
 
     // t-pose rotations (§10).
-    let tpose: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("data/mpfb2/poses/default_fk/t-pose.json")).unwrap()).unwrap();
+    let tpose: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("data/mpfb2/poses/default_fk/t-pose.json")).unwrap()).unwrap();
     let mut euler = vec![[0.0; 3]; model.bones.len()];
     for (k, v) in tpose["bone_rotations"].as_object().unwrap() {
         if let Some(i) = model.bone(k) {
@@ -61,7 +62,16 @@ fn makehuman_body_matches_the_reference_vectors() {
     assert!(close(posed_b(&model, &body.vertices, 8787), [0.83318, -0.04358, 0.49240], 2e-5));
 
     // A shaped and posed body (§10).
-    let shape = ShapeParams { gender: 1.0, age: 0.846, muscle: 0.7, weight: 0.3, height: 0.4, proportions: 0.8, race: [0.0, 0.0, 1.0], local: vec![] };
+    let shape = ShapeParams {
+        gender: 1.0,
+        age: 0.846,
+        muscle: 0.7,
+        weight: 0.3,
+        height: 0.4,
+        proportions: 0.8,
+        race: [0.0, 0.0, 1.0],
+        local: vec![],
+    };
     assert_eq!(shape.target_weights().len(), 26);
     let mut euler = vec![[0.0; 3]; model.bones.len()];
     euler[model.bone("upperleg01.L").unwrap()] = [-1.0, 0.1, -0.2];

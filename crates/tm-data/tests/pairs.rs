@@ -28,9 +28,22 @@ fn full_resolution_pairs_have_a_permutation_as_ground_truth() {
 #[test]
 fn subsampled_noisy_partial_and_outlier_variants() {
     let gen = ProceduralBody::new();
-    for (noise, outliers, partial, resample) in [(0.0, 0.0, false, false), (0.01, 0.0, false, false), (0.0, 0.1, false, false), (0.0, 0.0, true, false), (0.0, 0.0, false, true)] {
+    for (noise, outliers, partial, resample) in
+        [(0.0, 0.0, false, false), (0.01, 0.0, false, false), (0.0, 0.1, false, false), (0.0, 0.0, true, false), (0.0, 0.0, false, true)]
+    {
         let dir = tempfile::tempdir().unwrap();
-        let opts = PairOptions { count: 2, identities: 2, poses: 2, points: Some(300), noise, outliers, partial, resample, seed: 3, ..Default::default() };
+        let opts = PairOptions {
+            count: 2,
+            identities: 2,
+            poses: 2,
+            points: Some(300),
+            noise,
+            outliers,
+            partial,
+            resample,
+            seed: 3,
+            ..Default::default()
+        };
         generate_pairs(&gen, dir.path(), &opts, &|_| {}).unwrap();
         let p = dir.path().join("001");
         let a = tm_geom::io::read_shape(&p.join("A.off")).unwrap();

@@ -119,7 +119,8 @@ pub fn cpd_nonrigid(fixed: &[Point], moving: &[Point], opts: &CpdOptions) -> Cpd
         let cols: Vec<Vec<f64>> = (0..n)
             .into_par_iter()
             .map(|i| {
-                let mut col: Vec<f64> = (0..m).map(|j| (-(0..3).map(|k| (x[(i, k)] - t[(j, k)]).powi(2)).sum::<f64>() / (2.0 * sigma2)).exp()).collect();
+                let mut col: Vec<f64> =
+                    (0..m).map(|j| (-(0..3).map(|k| (x[(i, k)] - t[(j, k)]).powi(2)).sum::<f64>() / (2.0 * sigma2)).exp()).collect();
                 let den: f64 = col.iter().sum::<f64>() + c;
                 let den = if den > 0.0 { den } else { f64::MIN_POSITIVE };
                 col.iter_mut().for_each(|v| *v /= den);

@@ -57,10 +57,14 @@ pub struct Pair {
 /// An unreadable directory or one without any pair.
 pub fn list_pairs(set: &Path) -> Result<Vec<PathBuf>, EvalError> {
     let entries = std::fs::read_dir(set).map_err(|e| IoError::Io { path: set.to_path_buf(), cause: e })?;
-    let mut dirs: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join("A.off").is_file() || p.join("A.ply").is_file()).collect();
+    let mut dirs: Vec<PathBuf> =
+        entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join("A.off").is_file() || p.join("A.ply").is_file()).collect();
     dirs.sort();
     if dirs.is_empty() {
-        return Err(EvalError::Invalid { path: set.to_path_buf(), reason: "no pair directories (NNN/A.off, B.off, gt_matching_A_to_B.txt)".into() });
+        return Err(EvalError::Invalid {
+            path: set.to_path_buf(),
+            reason: "no pair directories (NNN/A.off, B.off, gt_matching_A_to_B.txt)".into(),
+        });
     }
     Ok(dirs)
 }
@@ -99,7 +103,9 @@ fn read_regions(path: &Path, n: usize) -> Result<Option<Vec<String>>, EvalError>
     if labels.len() != n {
         return Err(EvalError::Invalid { path: path.to_path_buf(), reason: format!("{} labels, but A has {n} points", labels.len()) });
     }
-    if let Some((k, bad)) = labels.iter().enumerate().find(|(_, l)| l.len() > 32 || !l.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')) {
+    if let Some((k, bad)) =
+        labels.iter().enumerate().find(|(_, l)| l.len() > 32 || !l.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'))
+    {
         let shown: String = bad.chars().take(32).collect();
         return Err(EvalError::Invalid { path: path.to_path_buf(), reason: format!("line {}: `{shown}` is not a region name", k + 1) });
     }
@@ -112,7 +118,13 @@ impl Pair {
     /// # Errors
     /// Missing files, unreadable shapes, ground truth of the wrong length or out of range.
     pub fn load(dir: &Path) -> Result<Pair, EvalError> {
-        let pick = |stem: &str| ["off", "ply", "obj"].iter().map(|e| dir.join(format!("{stem}.{e}"))).find(|p| p.is_file()).unwrap_or_else(|| dir.join(format!("{stem}.off")));
+        let pick = |stem: &str| {
+            ["off", "ply", "obj"]
+                .iter()
+                .map(|e| dir.join(format!("{stem}.{e}")))
+                .find(|p| p.is_file())
+                .unwrap_or_else(|| dir.join(format!("{stem}.off")))
+        };
         Pair::from_files(&pick("A"), &pick("B"), &dir.join("gt_matching_A_to_B.txt"))
     }
 
@@ -126,7 +138,10 @@ impl Pair {
         let b = read_shape(b_path)?;
         let gt = read_indices(gt_path, b.len(), true)?;
         if gt.len() != a.len() {
-            return Err(EvalError::Invalid { path: gt_path.to_path_buf(), reason: format!("{} rows, but A has {} points", gt.len(), a.len()) });
+            return Err(EvalError::Invalid {
+                path: gt_path.to_path_buf(),
+                reason: format!("{} rows, but A has {} points", gt.len(), a.len()),
+            });
         }
         let full = ["B_full.off", "B_full.ply"].iter().map(|f| dir.join(f)).find(|p| p.is_file()).unwrap_or_else(|| dir.join("B_full.off"));
         let b_surface = if full.is_file() {
@@ -214,7 +229,8 @@ impl PairGeodesics {
             let mut diameter = 0f32;
             for _ in 0..4 {
                 let d = graph.dijkstra(start);
-                let (far, &dist) = d.iter().enumerate().filter(|(_, x)| x.is_finite()).max_by(|a, b| a.1.total_cmp(b.1)).expect("source reaches itself");
+                let (far, &dist) =
+                    d.iter().enumerate().filter(|(_, x)| x.is_finite()).max_by(|a, b| a.1.total_cmp(b.1)).expect("source reaches itself");
                 diameter = diameter.max(dist);
                 start = far;
             }
@@ -260,10 +276,16 @@ impl PairGeodesics {
     /// A map of the wrong length or with an index outside B.
     pub fn errors(&self, pair: &Pair, predicted: &[usize]) -> Result<Vec<f32>, EvalError> {
         if predicted.len() != pair.gt.len() {
-            return Err(EvalError::Invalid { path: pair.dir.clone(), reason: format!("map has {} rows, A has {} points", predicted.len(), pair.gt.len()) });
+            return Err(EvalError::Invalid {
+                path: pair.dir.clone(),
+                reason: format!("map has {} rows, A has {} points", predicted.len(), pair.gt.len()),
+            });
         }
         if let Some(&bad) = predicted.iter().find(|&&p| p >= pair.b.len()) {
-            return Err(EvalError::Invalid { path: pair.dir.clone(), reason: format!("map index {bad} outside B ({} points)", pair.b.len()) });
+            return Err(EvalError::Invalid {
+                path: pair.dir.clone(),
+                reason: format!("map index {bad} outside B ({} points)", pair.b.len()),
+            });
         }
         let rows: Vec<(usize, usize)> = predicted.iter().zip(&pair.gt).filter_map(|(&p, g)| g.map(|g| (p, g))).collect();
         Ok(match self {

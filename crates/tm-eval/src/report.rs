@@ -175,7 +175,13 @@ pub fn point_areas(pair: &Pair) -> Vec<f32> {
 ///
 /// # Errors
 /// A map of the wrong length or with an index outside B.
-pub fn pair_metrics(pair: &Pair, geo: &PairGeodesics, map: &[usize], registered: &[Point], seconds: f64) -> Result<(PairMetrics, Vec<f32>), EvalError> {
+pub fn pair_metrics(
+    pair: &Pair,
+    geo: &PairGeodesics,
+    map: &[usize],
+    registered: &[Point],
+    seconds: f64,
+) -> Result<(PairMetrics, Vec<f32>), EvalError> {
     let errors = geo.errors(pair, map)?;
     let rows: Vec<(usize, usize)> = pair.gt.iter().enumerate().filter_map(|(i, g)| g.map(|g| (i, g))).collect();
     let d: Vec<f32> = rows.iter().map(|&(i, g)| tm_geom::mesh::dist_sq(&registered[i], &pair.b.points[g]).sqrt()).collect();
@@ -250,7 +256,11 @@ fn io(path: &Path, cause: std::io::Error) -> EvalError {
 ///
 /// # Errors
 /// An unreadable set or pair, a method failure (naming the pair), unwritable output.
-pub fn evaluate(method: &Method, opts: &EvalOptions, on_pair: &mut dyn FnMut(&PairOutcome) -> Result<(), EvalError>) -> Result<Evaluation, EvalError> {
+pub fn evaluate(
+    method: &Method,
+    opts: &EvalOptions,
+    on_pair: &mut dyn FnMut(&PairOutcome) -> Result<(), EvalError>,
+) -> Result<Evaluation, EvalError> {
     let mut dirs: Vec<PathBuf> = list_pairs(opts.set)?;
     if let Some(l) = opts.limit {
         dirs.truncate(l.max(1));
@@ -345,7 +355,10 @@ pub fn summary_markdown(e: &Evaluation) -> String {
     }
     md.push_str(&format!("\n|---|---|---|---|---|---|---|{}\n", "---|".repeat(regions.len())));
     for r in &e.rows {
-        md.push_str(&format!("| {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2} |", r.pair, r.mean_geodesic_error, r.area_weighted_geodesic_error, r.chamfer, r.max_eu, r.mean_eu, r.seconds));
+        md.push_str(&format!(
+            "| {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2} |",
+            r.pair, r.mean_geodesic_error, r.area_weighted_geodesic_error, r.chamfer, r.max_eu, r.mean_eu, r.seconds
+        ));
         for g in &regions {
             md.push_str(&r.regions.get(g).map_or(" — |".to_string(), |v| format!(" {v:.4} |")));
         }
@@ -388,7 +401,8 @@ mod tests {
     fn region_and_area_weighted_means() {
         // A strip of two big triangles (vertices 0-3) and a tiny fan (4-6): the tiny part's
         // errors count by their small area in the weighted mean, fully in the plain one.
-        let points = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0], [2.0, 0.0, 0.0], [2.01, 0.0, 0.0], [2.0, 0.01, 0.0]];
+        let points =
+            vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0], [2.0, 0.0, 0.0], [2.01, 0.0, 0.0], [2.0, 0.01, 0.0]];
         let faces = vec![[0, 1, 2], [0, 2, 3], [4, 5, 6]];
         let labels: Vec<String> = ["torso", "torso", "torso", "torso", "hands", "hands", "hands"].iter().map(|s| s.to_string()).collect();
         let pair = pair_with(points.clone(), faces, Some(labels));
@@ -400,8 +414,23 @@ mod tests {
         assert_eq!(m.regions["torso"], 0.0);
         assert!(m.regions["hands"] > 0.5, "{:?}", m.regions);
         assert!((m.mean_geodesic_error - m.regions["hands"] * 3.0 / 7.0).abs() < 1e-5);
-        assert!(m.area_weighted_geodesic_error < 0.01 * m.mean_geodesic_error, "{} vs {}", m.area_weighted_geodesic_error, m.mean_geodesic_error);
-        let md = summary_markdown(&Evaluation { rows: vec![m.clone()], errors, aggregate: aggregate("nn", &[m], &EvalOptions { set: Path::new("s"), limit: None, up: Axis::Y, refine_steps: 0, output: None }, 0.0, 0.0) });
+        assert!(
+            m.area_weighted_geodesic_error < 0.01 * m.mean_geodesic_error,
+            "{} vs {}",
+            m.area_weighted_geodesic_error,
+            m.mean_geodesic_error
+        );
+        let md = summary_markdown(&Evaluation {
+            rows: vec![m.clone()],
+            errors,
+            aggregate: aggregate(
+                "nn",
+                &[m],
+                &EvalOptions { set: Path::new("s"), limit: None, up: Axis::Y, refine_steps: 0, output: None },
+                0.0,
+                0.0,
+            ),
+        });
         assert!(md.contains("| hands |") && md.find("| torso |") < md.find("| hands |"), "{md}");
     }
 }

@@ -20,10 +20,7 @@ pub fn estimate_areas(points: &[Point], radius: f32) -> Vec<f32> {
     }
     let index = PointIndex::new(points);
     let radius_sq = radius * radius;
-    points
-        .par_iter()
-        .map(|p| 1.0 / index.count_within(p, radius_sq).max(1) as f32)
-        .collect()
+    points.par_iter().map(|p| 1.0 / index.count_within(p, radius_sq).max(1) as f32).collect()
 }
 
 /// Area-weighted mean `Σ a_j x_j / Σ a_j`.
@@ -55,19 +52,13 @@ mod tests {
         let s = 0.011f32;
         let grid = fixtures::grid_plane(40, s);
         let areas = estimate_areas(&grid, AREA_RADIUS);
-        let interior: Vec<f32> = grid
-            .iter()
-            .zip(&areas)
-            .filter(|(p, _)| p[0] > 0.06 && p[0] < 0.37 && p[2] > 0.06 && p[2] < 0.37)
-            .map(|(_, &a)| a)
-            .collect();
+        let interior: Vec<f32> =
+            grid.iter().zip(&areas).filter(|(p, _)| p[0] > 0.06 && p[0] < 0.37 && p[2] > 0.06 && p[2] < 0.37).map(|(_, &a)| a).collect();
         assert!(interior.len() > 300);
         assert!(interior.iter().all(|&a| a == interior[0]), "interior areas differ");
         let ratio_sq = (AREA_RADIUS as f64 / s as f64).powi(2);
-        let lattice = (-6i32..=6)
-            .flat_map(|i| (-6i32..=6).map(move |j| (i, j)))
-            .filter(|&(i, j)| ((i * i + j * j) as f64) < ratio_sq)
-            .count();
+        let lattice =
+            (-6i32..=6).flat_map(|i| (-6i32..=6).map(move |j| (i, j))).filter(|&(i, j)| ((i * i + j * j) as f64) < ratio_sq).count();
         assert_eq!(1.0 / interior[0], lattice as f32);
         assert!(areas[0] > interior[0], "a corner stands for more area");
     }

@@ -54,12 +54,7 @@ pub fn outliers(points: &mut [Point], fraction: f32, rng: &mut impl Rng) -> Vec<
 
 /// Indices of the points on the kept side of a plane: `n · p ≤ offset` (`n` need not be unit).
 pub fn planar_cut(points: &[Point], normal: [f32; 3], offset: f32) -> Vec<usize> {
-    points
-        .iter()
-        .enumerate()
-        .filter(|(_, p)| normal[0] * p[0] + normal[1] * p[1] + normal[2] * p[2] <= offset)
-        .map(|(i, _)| i)
-        .collect()
+    points.iter().enumerate().filter(|(_, p)| normal[0] * p[0] + normal[1] * p[1] + normal[2] * p[2] <= offset).map(|(i, _)| i).collect()
 }
 
 #[cfg(test)]

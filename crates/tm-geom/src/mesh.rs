@@ -56,15 +56,9 @@ impl Mesh {
                 }
             }
         }
-        let lens = [
-            self.normals.as_ref().map(Vec::len),
-            self.colors.as_ref().map(Vec::len),
-            self.uvs.as_ref().map(Vec::len),
-        ];
+        let lens = [self.normals.as_ref().map(Vec::len), self.colors.as_ref().map(Vec::len), self.uvs.as_ref().map(Vec::len)];
         if lens.iter().flatten().any(|&l| l != n) {
-            return Err(GeomError::InvalidArgument(format!(
-                "attribute count differs from the {n} vertices"
-            )));
+            return Err(GeomError::InvalidArgument(format!("attribute count differs from the {n} vertices")));
         }
         Ok(())
     }

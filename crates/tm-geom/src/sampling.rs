@@ -48,12 +48,7 @@ pub fn weighted_farthest_point_sampling(points: &[Point], weights: Option<&[f32]
         } else {
             nearest.iter_mut().zip(points.iter()).enumerate().for_each(update);
         }
-        current = nearest
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .map(|(i, _)| i)
-            .expect("non-empty");
+        current = nearest.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i).expect("non-empty");
     }
     chosen
 }

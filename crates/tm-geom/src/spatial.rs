@@ -45,13 +45,7 @@ impl PointIndex {
     /// The `k` nearest indexed points, closest first, as `(index, dist_sq)`.
     pub fn k_nearest(&self, query: &Point, k: usize) -> Vec<(usize, f32)> {
         let Some(k) = NonZeroUsize::new(k.min(self.len)) else { return Vec::new() };
-        self.tree
-            .query(query)
-            .nearest_n::<SquaredEuclidean<f32>>(k)
-            .execute()
-            .into_iter()
-            .map(|r| (r.item as usize, r.distance))
-            .collect()
+        self.tree.query(query).nearest_n::<SquaredEuclidean<f32>>(k).execute().into_iter().map(|r| (r.item as usize, r.distance)).collect()
     }
 
     /// Number of indexed points strictly closer than `sqrt(radius_sq)`.

@@ -43,7 +43,6 @@ impl MultiHeadAttention {
         }
     }
 
-
     /// Attention of `query` over `context`, keys weighted by `context_log_areas` when given.
     ///
     /// # Shapes

@@ -1,7 +1,7 @@
 //! Building blocks of docs/method.md: feed-forward, add & norm, the final norm with unbiased std,
 //! MLPs (point embedder, output head) and the learnt positional table.
-use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::module::Param;
+use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 

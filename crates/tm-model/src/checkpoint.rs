@@ -62,7 +62,11 @@ pub enum Naming {
 /// Detects the naming from the tensor names.
 pub fn detect_naming(names: &[&str]) -> Naming {
     let authors = names.iter().any(|n| n.ends_with(".ln.weight") || n.contains("embedder.0.") || n.starts_with("out.0."));
-    if authors { Naming::Authors } else { Naming::Ours }
+    if authors {
+        Naming::Authors
+    } else {
+        Naming::Ours
+    }
 }
 
 /// Maps one authors' parameter name to ours; `true` when the tensor must be transposed
@@ -100,7 +104,10 @@ fn convert_authors(bytes: &[u8], path: &Path) -> Result<Vec<u8>, CheckpointError
     let mut out: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     for (name, view) in st.tensors() {
         if view.dtype() != Dtype::F32 {
-            return Err(CheckpointError::Mismatch { path: path.into(), reason: format!("tensor {name} is {:?}, expected F32", view.dtype()) });
+            return Err(CheckpointError::Mismatch {
+                path: path.into(),
+                reason: format!("tensor {name} is {:?}, expected F32", view.dtype()),
+            });
         }
         let (ours, transpose) = authors_to_ours(&name);
         let shape = view.shape().to_vec();
@@ -120,10 +127,8 @@ fn convert_authors(bytes: &[u8], path: &Path) -> Result<Vec<u8>, CheckpointError
             out.push((ours, shape, data));
         }
     }
-    let views: Vec<(String, TensorView<'_>)> = out
-        .iter()
-        .map(|(n, s, d)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), d).expect("consistent view")))
-        .collect();
+    let views: Vec<(String, TensorView<'_>)> =
+        out.iter().map(|(n, s, d)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), d).expect("consistent view"))).collect();
     safetensors::serialize(views, None).map_err(|e| format_err(path, e))
 }
 
@@ -159,7 +164,11 @@ pub fn sidecar_path(path: &Path) -> PathBuf {
 ///
 /// # Errors
 /// Unreadable file, not safetensors, missing/unused tensors, or the first shape mismatch.
-pub fn load_checkpoint(path: &Path, config: Option<TransMatchConfig>, device: &Device) -> Result<(TransMatch, TransMatchConfig), CheckpointError> {
+pub fn load_checkpoint(
+    path: &Path,
+    config: Option<TransMatchConfig>,
+    device: &Device,
+) -> Result<(TransMatch, TransMatchConfig), CheckpointError> {
     let raw = std::fs::read(path).map_err(|e| CheckpointError::Io { path: path.into(), cause: e })?;
     load_checkpoint_bytes(raw, path, config, device)
 }
@@ -169,7 +178,12 @@ pub fn load_checkpoint(path: &Path, config: Option<TransMatchConfig>, device: &D
 ///
 /// # Errors
 /// As [`load_checkpoint`].
-pub fn load_checkpoint_bytes(raw: Vec<u8>, path: &Path, config: Option<TransMatchConfig>, device: &Device) -> Result<(TransMatch, TransMatchConfig), CheckpointError> {
+pub fn load_checkpoint_bytes(
+    raw: Vec<u8>,
+    path: &Path,
+    config: Option<TransMatchConfig>,
+    device: &Device,
+) -> Result<(TransMatch, TransMatchConfig), CheckpointError> {
     let (raw_shapes, metadata) = shapes_of(&raw, path)?;
     let names: Vec<&str> = raw_shapes.keys().map(String::as_str).collect();
     let (bytes, shapes) = match detect_naming(&names) {
@@ -192,7 +206,10 @@ pub fn load_checkpoint_bytes(raw: Vec<u8>, path: &Path, config: Option<TransMatc
                     let text = std::fs::read_to_string(&sidecar).map_err(|e| CheckpointError::Io { path: sidecar.clone(), cause: e })?;
                     serde_json::from_str(&text).map_err(|e| format_err(&sidecar, format!("bad config: {e}")))?
                 }
-                None => infer_config(&shapes).ok_or_else(|| CheckpointError::Mismatch { path: path.into(), reason: "no config and no `tokens` tensor to infer one from".into() })?,
+                None => infer_config(&shapes).ok_or_else(|| CheckpointError::Mismatch {
+                    path: path.into(),
+                    reason: "no config and no `tokens` tensor to infer one from".into(),
+                })?,
             }
         }
     };
@@ -203,7 +220,10 @@ pub fn load_checkpoint_bytes(raw: Vec<u8>, path: &Path, config: Option<TransMatc
         match shapes.get(name) {
             None => return Err(CheckpointError::Mismatch { path: path.into(), reason: format!("tensor {name} is missing") }),
             Some(s) if s != shape => {
-                return Err(CheckpointError::Mismatch { path: path.into(), reason: format!("tensor {name} has shape {s:?}, the config needs {shape:?}") })
+                return Err(CheckpointError::Mismatch {
+                    path: path.into(),
+                    reason: format!("tensor {name} has shape {s:?}, the config needs {shape:?}"),
+                })
             }
             _ => {}
         }
@@ -235,6 +255,8 @@ pub fn save_checkpoint(model: &TransMatch, config: &TransMatchConfig, path: &Pat
     model.save_into(&mut store).map_err(|e| format_err(path, e))?;
     let sidecar = sidecar_path(path);
     let tmp = sidecar.with_extension("json.tmp");
-    std::fs::write(&tmp, json).and_then(|_| std::fs::rename(&tmp, &sidecar)).map_err(|e| CheckpointError::Io { path: sidecar, cause: e })?;
+    std::fs::write(&tmp, json)
+        .and_then(|_| std::fs::rename(&tmp, &sidecar))
+        .map_err(|e| CheckpointError::Io { path: sidecar, cause: e })?;
     Ok(())
 }

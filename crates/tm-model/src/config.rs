@@ -3,7 +3,8 @@ use burn::prelude::*;
 
 /// Largest sizes a configuration may ask for (a checkpoint's metadata or a training flag):
 /// far above any useful network, far below an allocation that would abort the process.
-pub const LIMITS: SizeLimits = SizeLimits { d_model: 4096, layers: 128, heads: 256, d_ff: 65_536, latents_or_rows: 65_536, parameters: 500_000_000 };
+pub const LIMITS: SizeLimits =
+    SizeLimits { d_model: 4096, layers: 128, heads: 256, d_ff: 65_536, latents_or_rows: 65_536, parameters: 500_000_000 };
 
 /// See [`LIMITS`].
 #[derive(Debug, Clone, Copy)]

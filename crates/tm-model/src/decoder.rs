@@ -3,8 +3,8 @@ use burn::prelude::*;
 
 use crate::blocks::{Mlp, PositionalEncoding, UnbiasedNorm};
 use crate::config::TransMatchConfig;
-use crate::layer::TransformerLayer;
 use crate::layer::SelfKeys;
+use crate::layer::TransformerLayer;
 
 /// Decoder: one point embedder, positional table on the latents, `N` layers, final norm.
 /// The output MLP lives on the model (the authors' `out`).

@@ -3,8 +3,8 @@ use burn::prelude::*;
 
 use crate::blocks::{PositionalEncoding, UnbiasedNorm};
 use crate::config::TransMatchConfig;
-use crate::layer::TransformerLayer;
 use crate::layer::SelfKeys;
+use crate::layer::TransformerLayer;
 
 /// Encoder: positional table, `N` layers (each with its own embedder), final [`UnbiasedNorm`].
 #[derive(Module, Debug)]

@@ -83,7 +83,13 @@ impl TransformerLayer {
     /// `x` `[batch, n_x, d]`; `context` `[batch, n_context, 3]` with an embedder, else
     /// `[batch, n_context, d]`; `context_log_areas` `[batch, n_context]`; `self_keys` log areas
     /// `[batch, n_x]` (all) or `[batch, n_anchors]` → `[batch, n_x, d]`
-    pub(crate) fn forward(&self, x: Tensor<3>, context: Tensor<3>, context_log_areas: Option<Tensor<2>>, self_keys: &SelfKeys) -> Tensor<3> {
+    pub(crate) fn forward(
+        &self,
+        x: Tensor<3>,
+        context: Tensor<3>,
+        context_log_areas: Option<Tensor<2>>,
+        self_keys: &SelfKeys,
+    ) -> Tensor<3> {
         let cross = self.linear1.forward(self.attn1.forward(x.clone(), self.embed(context), context_log_areas));
         let x = self.ln1.forward(x, cross);
         let keys = match &self_keys.anchors {

@@ -18,8 +18,8 @@ mod encoder;
 mod layer;
 pub mod transmatch;
 
-pub use tm_attention::{composite_surface_attention, surface_attention};
 pub use checkpoint::{load_checkpoint, save_checkpoint, CheckpointError};
 pub use config::TransMatchConfig;
 pub use layer::SelfKeys;
+pub use tm_attention::{composite_surface_attention, surface_attention};
 pub use transmatch::{DecoderTrace, TransMatch};

@@ -1,6 +1,6 @@
 //! The whole network: `register(S, T) = Decoder(X_S, a_S, Encoder(X_T, a_T))`.
-use burn::nn::Initializer;
 use burn::module::Param;
+use burn::nn::Initializer;
 use burn::prelude::*;
 
 use crate::blocks::Mlp;

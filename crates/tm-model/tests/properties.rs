@@ -9,7 +9,14 @@ use tm_model::{load_checkpoint, save_checkpoint, TransMatchConfig};
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn toy() -> TransMatchConfig {
-    TransMatchConfig::new().with_n_latents(4).with_d_model(32).with_n_encoder_layers(1).with_n_decoder_layers(1).with_n_heads(2).with_d_ff(32).with_max_seq_len(8)
+    TransMatchConfig::new()
+        .with_n_latents(4)
+        .with_d_model(32)
+        .with_n_encoder_layers(1)
+        .with_n_decoder_layers(1)
+        .with_n_heads(2)
+        .with_d_ff(32)
+        .with_max_seq_len(8)
 }
 
 /// Scales every weight up so the toy network's output depends clearly on its input (a random
@@ -75,7 +82,15 @@ fn uniform_areas_equal_plain_attention_and_areas_matter() {
     let model = sensitive(&toy(), &device);
     let (s, t) = (cloud(30, 3), cloud(30, 4));
     let run = |sa: Option<&[f32]>, ta: Option<&[f32]>| {
-        tensor_to_points(model.register(points_to_tensor(&s, &device), sa.map(|a| log_areas_to_tensor(a, &device)), points_to_tensor(&t, &device), ta.map(|a| log_areas_to_tensor(a, &device))), 0)
+        tensor_to_points(
+            model.register(
+                points_to_tensor(&s, &device),
+                sa.map(|a| log_areas_to_tensor(a, &device)),
+                points_to_tensor(&t, &device),
+                ta.map(|a| log_areas_to_tensor(a, &device)),
+            ),
+            0,
+        )
     };
     let plain = run(None, None);
     let uniform = vec![0.37f32; 30];
@@ -106,7 +121,12 @@ fn backward_reaches_every_parameter() {
     let model = toy().init(&device);
     let (s, t) = (cloud(16, 5), cloud(16, 6));
     let (sa, ta) = (estimate_areas(&s, AREA_RADIUS), estimate_areas(&t, AREA_RADIUS));
-    let out = model.register(points_to_tensor(&s, &device), Some(log_areas_to_tensor(&sa, &device)), points_to_tensor(&t, &device), Some(log_areas_to_tensor(&ta, &device)));
+    let out = model.register(
+        points_to_tensor(&s, &device),
+        Some(log_areas_to_tensor(&sa, &device)),
+        points_to_tensor(&t, &device),
+        Some(log_areas_to_tensor(&ta, &device)),
+    );
     let grads = burn::optim::GradientsParams::from_grads((out - points_to_tensor(&t, &device)).powi_scalar(2).sum().backward(), &model);
     struct Count<'a>(&'a burn::optim::GradientsParams, usize);
     impl burn::module::ModuleVisitor for Count<'_> {
@@ -148,7 +168,10 @@ fn checkpoint_round_trip_is_bit_identical_and_mismatch_is_named() {
 fn authors_names_map_to_ours() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     use tm_model::checkpoint::authors_to_ours;
-    assert_eq!(authors_to_ours("encoder.encoder_layer.3.embedder.4.weight"), ("encoder.encoder_layer.3.embedder.layers.2.weight".into(), true));
+    assert_eq!(
+        authors_to_ours("encoder.encoder_layer.3.embedder.4.weight"),
+        ("encoder.encoder_layer.3.embedder.layers.2.weight".into(), true)
+    );
     assert_eq!(authors_to_ours("out.8.bias"), ("out.layers.4.bias".into(), false));
     assert_eq!(authors_to_ours("decoder.decoder_layer.0.ln2.ln.weight"), ("decoder.decoder_layer.0.ln2.ln.gamma".into(), false));
     assert_eq!(authors_to_ours("encoder.norm.alpha"), ("encoder.norm.alpha".into(), false));
@@ -162,7 +185,8 @@ fn anchored_decoding_with_every_point_as_anchor_is_exact() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let device = Device::flex();
     device.seed(3);
-    let config = TransMatchConfig::new().with_n_latents(4).with_n_encoder_layers(1).with_n_decoder_layers(2).with_d_ff(32).with_max_seq_len(8);
+    let config =
+        TransMatchConfig::new().with_n_latents(4).with_n_encoder_layers(1).with_n_decoder_layers(2).with_d_ff(32).with_max_seq_len(8);
     let model = sensitive(&config, &device);
     let (s, t) = (cloud(60, 4), cloud(50, 5));
     let (sa, ta) = (estimate_areas(&s, AREA_RADIUS), estimate_areas(&t, AREA_RADIUS));
@@ -171,13 +195,17 @@ fn anchored_decoding_with_every_point_as_anchor_is_exact() {
     // Every point, in another order, is an anchor: the same keys, so the same output.
     let order: Vec<i64> = (0..60).rev().collect();
     let anchor_areas: Vec<f32> = order.iter().map(|&i| sa[i as usize]).collect();
-    let keys = tm_model::SelfKeys::anchors(Tensor::from_data(TensorData::new(order, [60]), &device), Some(log_areas_to_tensor(&anchor_areas, &device)));
+    let keys = tm_model::SelfKeys::anchors(
+        Tensor::from_data(TensorData::new(order, [60]), &device),
+        Some(log_areas_to_tensor(&anchor_areas, &device)),
+    );
     let all = tensor_to_points(model.decode_with_keys(points_to_tensor(&s, &device), &keys, latents.clone()), 0);
     assert!(max_diff(&exact, &all) < 1e-4, "{}", max_diff(&exact, &all));
     // A proper subset of anchors changes the output, but every point is still decoded.
     let few: Vec<i64> = (0..60).step_by(3).collect();
     let few_areas = estimate_areas(&few.iter().map(|&i| s[i as usize]).collect::<Vec<_>>(), AREA_RADIUS);
-    let keys = tm_model::SelfKeys::anchors(Tensor::from_data(TensorData::new(few, [20]), &device), Some(log_areas_to_tensor(&few_areas, &device)));
+    let keys =
+        tm_model::SelfKeys::anchors(Tensor::from_data(TensorData::new(few, [20]), &device), Some(log_areas_to_tensor(&few_areas, &device)));
     let anchored = tensor_to_points(model.decode_with_keys(points_to_tensor(&s, &device), &keys, latents), 0);
     assert_eq!(anchored.len(), 60);
     assert!(max_diff(&exact, &anchored) > 1e-4);

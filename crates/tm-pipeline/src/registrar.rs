@@ -92,7 +92,15 @@ pub struct RegistrarOptions {
 
 impl Default for RegistrarOptions {
     fn default() -> Self {
-        RegistrarOptions { normalize: true, up: Axis::Y, refine: None, chunk: DEFAULT_CHUNK, decoding: Decoding::default(), surface_attention: true, seed: 0 }
+        RegistrarOptions {
+            normalize: true,
+            up: Axis::Y,
+            refine: None,
+            chunk: DEFAULT_CHUNK,
+            decoding: Decoding::default(),
+            surface_attention: true,
+            seed: 0,
+        }
     }
 }
 
@@ -169,7 +177,12 @@ fn cloud_key(points: &[Point], values: Option<&[f32]>) -> u64 {
 }
 
 /// The entry under `key`, moved to the front, or `make()`'s value stored there.
-fn cached<T: Clone, E>(list: &mut std::collections::VecDeque<(u64, T)>, key: u64, hits: &mut usize, make: impl FnOnce() -> Result<T, E>) -> Result<T, E> {
+fn cached<T: Clone, E>(
+    list: &mut std::collections::VecDeque<(u64, T)>,
+    key: u64,
+    hits: &mut usize,
+    make: impl FnOnce() -> Result<T, E>,
+) -> Result<T, E> {
     if let Some(pos) = list.iter().position(|(k, _)| *k == key) {
         *hits += 1;
         let entry = list.remove(pos).expect("position is in range");
@@ -238,7 +251,9 @@ impl Registrar {
         validate(source, "source")?;
         validate(target, "target")?;
         let up = self.options.up;
-        let fit = |pts: &[Point], which, mode| Frame::fit_with_areas(pts, up, mode).map_err(|source| PipelineError::Input { which, error: source });
+        let fit = |pts: &[Point], which, mode| {
+            Frame::fit_with_areas(pts, up, mode).map_err(|source| PipelineError::Input { which, error: source })
+        };
         let prep = |pts: &[Point], (frame, areas): (Frame, Vec<f32>)| Prepared { points: frame.to_model(pts), areas, frame };
         if !self.options.normalize {
             let identity = Frame { center: [0.0; 3], scale: 1.0, rotation: tm_geom::frame::up_rotation(Axis::Y) };
@@ -269,7 +284,9 @@ impl Registrar {
         let key = cloud_key(target, self.options.surface_attention.then_some(areas));
         let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
         let TargetCache { latents, hits, .. } = &mut *cache;
-        let encoded = cached(latents, key, hits, || Ok::<_, std::convert::Infallible>(self.model.encode(points_to_tensor(target, &self.device), self.log_areas(areas))));
+        let encoded = cached(latents, key, hits, || {
+            Ok::<_, std::convert::Infallible>(self.model.encode(points_to_tensor(target, &self.device), self.log_areas(areas)))
+        });
         encoded.unwrap_or_else(|never| match never {})
     }
 
@@ -284,7 +301,9 @@ impl Registrar {
         };
         let mut rng = rand::rngs::StdRng::seed_from_u64(self.options.seed ^ 0x9e37_79b9);
         match decoding {
-            Decoding::Exact => tensor_to_points(self.model.decode(points_to_tensor(source, &self.device), self.log_areas(areas), latents.clone()), 0),
+            Decoding::Exact => {
+                tensor_to_points(self.model.decode(points_to_tensor(source, &self.device), self.log_areas(areas), latents.clone()), 0)
+            }
             Decoding::Anchored { anchors } => self.decode_anchored(source, anchors, latents, &mut rng),
             Decoding::Chunked => self.decode_chunked(source, areas, latents, &mut rng),
         }
@@ -343,7 +362,12 @@ impl Registrar {
     ///
     /// # Errors
     /// As [`Registrar::register`].
-    pub fn register_with_progress(&self, source: &[Point], target: &[Point], progress: &mut dyn FnMut(usize, f32)) -> Result<Registration, PipelineError> {
+    pub fn register_with_progress(
+        &self,
+        source: &[Point],
+        target: &[Point],
+        progress: &mut dyn FnMut(usize, f32),
+    ) -> Result<Registration, PipelineError> {
         validate(source, "source")?;
         validate(target, "target")?;
         let (s, t) = self.prepare_pair(source, target)?;
@@ -407,7 +431,12 @@ impl Registrar {
             MatchResult { a_to_b: from_b_onto_a(), chamfer: chamfer_ba / ta.frame.scale, used_b_onto_a: true, a_on_b: a_on_b_user }
         } else {
             // Registered A lies on B: each A point takes its nearest B point (S→T).
-            MatchResult { a_to_b: PointIndex::new(&tb.points).nearest_map(&a_on_b), chamfer: chamfer_ab / tb.frame.scale, used_b_onto_a: false, a_on_b: a_on_b_user }
+            MatchResult {
+                a_to_b: PointIndex::new(&tb.points).nearest_map(&a_on_b),
+                chamfer: chamfer_ab / tb.frame.scale,
+                used_b_onto_a: false,
+                a_on_b: a_on_b_user,
+            }
         })
     }
 }

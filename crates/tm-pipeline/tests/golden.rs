@@ -57,7 +57,8 @@ fn flat(points: &[[f32; 3]]) -> Vec<f32> {
 
 fn model() -> (tm_model::TransMatch, Device) {
     let device = Device::flex();
-    let (model, config) = tm_model::load_checkpoint(&golden_dir().join("weights_authors_naming.safetensors"), None, &device).expect("golden weights load");
+    let (model, config) =
+        tm_model::load_checkpoint(&golden_dir().join("weights_authors_naming.safetensors"), None, &device).expect("golden weights load");
     assert_eq!(config, tm_model::TransMatchConfig::paper());
     (model, device)
 }
@@ -95,7 +96,8 @@ fn golden_refinement() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = Golden::load("reference.safetensors");
     let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(golden_dir().join("meta.json")).unwrap()).unwrap();
-    let expected_losses: Vec<f32> = meta["refine"]["chamfer_losses_before_each_step"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
+    let expected_losses: Vec<f32> =
+        meta["refine"]["chamfer_losses_before_each_step"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
     let (model, device) = model();
     let source = r.points("source");
     let target = r.points("target");
@@ -134,17 +136,25 @@ fn golden_training_gradients() {
     let device = Device::flex().autodiff();
     let (model, _) = tm_model::load_checkpoint(&golden_dir().join("weights_authors_naming.safetensors"), None, &device).unwrap();
     let (targets, sources) = (r.get("train_targets").to_vec(), r.get("train_sources").to_vec());
-    let clouds = |flat: &[f32]| -> Vec<Vec<[f32; 3]>> { flat.chunks_exact(3000).map(|c| c.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect()).collect() };
+    let clouds = |flat: &[f32]| -> Vec<Vec<[f32; 3]>> {
+        flat.chunks_exact(3000).map(|c| c.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect()).collect()
+    };
     let (t_clouds, s_clouds) = (clouds(&targets), clouds(&sources));
     let areas = |cs: &[Vec<[f32; 3]>]| -> Vec<Vec<f32>> { cs.iter().map(|c| estimate_areas(c, AREA_RADIUS)).collect() };
     let (ta, sa) = (areas(&t_clouds), areas(&s_clouds));
     let ta_refs: Vec<&[f32]> = ta.iter().map(Vec::as_slice).collect();
     let sa_refs: Vec<&[f32]> = sa.iter().map(Vec::as_slice).collect();
-    let (t_refs, s_refs): (Vec<&[[f32; 3]]>, Vec<&[[f32; 3]]>) = (t_clouds.iter().map(Vec::as_slice).collect(), s_clouds.iter().map(Vec::as_slice).collect());
+    let (t_refs, s_refs): (Vec<&[[f32; 3]]>, Vec<&[[f32; 3]]>) =
+        (t_clouds.iter().map(Vec::as_slice).collect(), s_clouds.iter().map(Vec::as_slice).collect());
     let target = tm_model::bridge::batch_to_tensor(&t_refs, &device);
     let source = tm_model::bridge::batch_to_tensor(&s_refs, &device);
     assert_eq!(target.dims(), [2, 1000, 3]);
-    let out = model.register(source, Some(tm_model::bridge::batch_log_areas(&sa_refs, &device)), target.clone(), Some(tm_model::bridge::batch_log_areas(&ta_refs, &device)));
+    let out = model.register(
+        source,
+        Some(tm_model::bridge::batch_log_areas(&sa_refs, &device)),
+        target.clone(),
+        Some(tm_model::bridge::batch_log_areas(&ta_refs, &device)),
+    );
     let loss = (out - target).powi_scalar(2).sum();
     let loss_value = loss.clone().into_scalar::<f32>();
     let expected_loss = meta["train_loss"].as_f64().unwrap() as f32;

@@ -13,7 +13,13 @@ fn model() -> tm_model::TransMatch {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let device = Device::flex();
     device.seed(11);
-    TransMatchConfig::new().with_n_latents(8).with_n_encoder_layers(1).with_n_decoder_layers(2).with_d_ff(64).with_max_seq_len(8).init(&device)
+    TransMatchConfig::new()
+        .with_n_latents(8)
+        .with_n_encoder_layers(1)
+        .with_n_decoder_layers(2)
+        .with_d_ff(64)
+        .with_max_seq_len(8)
+        .init(&device)
 }
 
 fn registrar(model: &tm_model::TransMatch, options: RegistrarOptions) -> Registrar {
@@ -53,7 +59,9 @@ fn one_target_is_prepared_and_encoded_once() {
 fn large_source_decodings() {
     let (source, target) = (body(400, 4), body(300, 5));
     let net = model();
-    let run = |decoding, chunk| registrar(&net, RegistrarOptions { decoding, chunk, ..Default::default() }).register(&source, &target).unwrap().registered;
+    let run = |decoding, chunk| {
+        registrar(&net, RegistrarOptions { decoding, chunk, ..Default::default() }).register(&source, &target).unwrap().registered
+    };
     let exact = run(Decoding::Exact, 100);
     assert_eq!(exact, run(Decoding::Exact, 10_000), "below the chunk size every mode is exact");
     assert!(max_diff(&exact, &run(Decoding::Anchored { anchors: 400 }, 100)) < 1e-4, "all points as anchors is exact");

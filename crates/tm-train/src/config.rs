@@ -163,7 +163,8 @@ impl TrainConfig {
     /// Unreadable file, bad TOML, unknown keys.
     pub fn from_file(path: &Path) -> Result<TrainConfig, TrainError> {
         let text = std::fs::read_to_string(path).map_err(|e| TrainError::io(path, e))?;
-        let mut cfg: TrainConfig = toml::from_str(&text).map_err(|e| TrainError::Config(format!("{}: {}", path.display(), e.to_string().trim())))?;
+        let mut cfg: TrainConfig =
+            toml::from_str(&text).map_err(|e| TrainError::Config(format!("{}: {}", path.display(), e.to_string().trim())))?;
         let base = path.parent().unwrap_or(Path::new("."));
         for p in [&mut cfg.data, &mut cfg.run_dir] {
             if p.is_relative() {
@@ -180,7 +181,11 @@ impl TrainConfig {
 
     /// Rotation augmentation range in degrees (0 when `rotate` is off).
     pub fn rotation(&self) -> f32 {
-        if self.rotate { self.rotation_degrees } else { 0.0 }
+        if self.rotate {
+            self.rotation_degrees
+        } else {
+            0.0
+        }
     }
 
     /// The network configuration.

@@ -42,16 +42,33 @@ fn npy_header(bytes: &[u8], path: &Path) -> Result<(Vec<usize>, usize), TrainErr
     if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
         return Err(bad("not an NPY file"));
     }
-    let (len, start) = if bytes[6] == 1 { (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10) } else if bytes.len() >= 12 { (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12) } else { return Err(bad("truncated header")) };
-    let header = std::str::from_utf8(bytes.get(start..start + len).ok_or_else(|| bad("truncated header"))?).map_err(|_| bad("header is not text"))?;
+    let (len, start) = if bytes[6] == 1 {
+        (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10)
+    } else if bytes.len() >= 12 {
+        (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12)
+    } else {
+        return Err(bad("truncated header"));
+    };
+    let header = std::str::from_utf8(bytes.get(start..start + len).ok_or_else(|| bad("truncated header"))?)
+        .map_err(|_| bad("header is not text"))?;
     if !header.contains("'<f4'") {
         return Err(bad("dtype must be little-endian float32 ('<f4')"));
     }
     if header.contains("'fortran_order': True") {
         return Err(bad("Fortran order is not supported for training sets"));
     }
-    let shape_txt = header.split("'shape':").nth(1).and_then(|s| s.split('(').nth(1)).and_then(|s| s.split(')').next()).ok_or_else(|| bad("no shape in header"))?;
-    let shape: Vec<usize> = shape_txt.split(',').map(str::trim).filter(|s| !s.is_empty()).map(|s| s.parse().map_err(|_| bad("bad shape"))).collect::<Result<_, _>>()?;
+    let shape_txt = header
+        .split("'shape':")
+        .nth(1)
+        .and_then(|s| s.split('(').nth(1))
+        .and_then(|s| s.split(')').next())
+        .ok_or_else(|| bad("no shape in header"))?;
+    let shape: Vec<usize> = shape_txt
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().map_err(|_| bad("bad shape")))
+        .collect::<Result<_, _>>()?;
     Ok((shape, start + len))
 }
 
@@ -67,7 +84,9 @@ impl Shapes {
             // SAFETY: the file is opened read-only and not modified while training reads it.
             let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| TrainError::io(&npy, e))?;
             let (shape, offset) = npy_header(&map, &npy)?;
-            let [count, pool, three] = shape[..] else { return Err(TrainError::Data(format!("{}: shape {shape:?} is not [N, P, 3]", npy.display()))) };
+            let [count, pool, three] = shape[..] else {
+                return Err(TrainError::Data(format!("{}: shape {shape:?} is not [N, P, 3]", npy.display())));
+            };
             if three != 3 || count < 2 || pool < 16 {
                 return Err(TrainError::Data(format!("{}: shape {shape:?}: need [N ≥ 2, P ≥ 16, 3]", npy.display())));
             }
@@ -82,7 +101,11 @@ impl Shapes {
         if !path.is_dir() {
             return Err(TrainError::Data(format!("{}: not a training set (points.npy) nor a folder of shapes", path.display())));
         }
-        let mut files: Vec<PathBuf> = std::fs::read_dir(path).map_err(|e| TrainError::io(path, e))?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| tm_geom::io::Format::from_path(p).is_ok()).collect();
+        let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+            .map_err(|e| TrainError::io(path, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| tm_geom::io::Format::from_path(p).is_ok())
+            .collect();
         files.sort();
         let clouds: Vec<Vec<Point>> = files
             .par_iter()
@@ -125,7 +148,10 @@ impl Shapes {
         match self {
             Shapes::Generated { map, offset, pool, .. } => {
                 let start = offset + i * pool * 12;
-                map[start..start + pool * 12].chunks_exact(12).map(|c| [0, 1, 2].map(|k| f32::from_le_bytes([c[4 * k], c[4 * k + 1], c[4 * k + 2], c[4 * k + 3]]))).collect()
+                map[start..start + pool * 12]
+                    .chunks_exact(12)
+                    .map(|c| [0, 1, 2].map(|k| f32::from_le_bytes([c[4 * k], c[4 * k + 1], c[4 * k + 2], c[4 * k + 3]])))
+                    .collect()
             }
             Shapes::Folder { clouds, .. } => clouds[i].clone(),
         }
@@ -163,7 +189,15 @@ pub fn normalise_pair(target: &[Point], source: &[Point], truth: Option<&[Point]
 
 /// Draws and prepares the pairs of one batch: pairs `k` of step `step` use their own RNG, so
 /// the batch does not depend on anything but `(seed, step)`.
-pub fn make_batch(shapes: &Shapes, train_ids: &[usize], n_pairs: usize, points: usize, rotation_deg: f32, seed: u64, step: usize) -> Vec<PreparedPair> {
+pub fn make_batch(
+    shapes: &Shapes,
+    train_ids: &[usize],
+    n_pairs: usize,
+    points: usize,
+    rotation_deg: f32,
+    seed: u64,
+    step: usize,
+) -> Vec<PreparedPair> {
     let max_angle = rotation_deg.clamp(0.0, 180.0).to_radians();
     (0..n_pairs)
         .into_par_iter()

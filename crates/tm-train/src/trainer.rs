@@ -123,7 +123,8 @@ pub fn batch_loss(model: &TransMatch, batch: &[PreparedPair], kind: LossKind, ch
     let out = model.register(s, Some(batch_log_areas(&sa, device)), t.clone(), Some(batch_log_areas(&ta, device)));
     let n_pairs = batch.len() as f64;
     let supervised = || {
-        let truth: Vec<&[tm_geom::Point]> = batch.iter().map(|p| p.truth.as_deref().expect("supervised loss needs correspondence")).collect();
+        let truth: Vec<&[tm_geom::Point]> =
+            batch.iter().map(|p| p.truth.as_deref().expect("supervised loss needs correspondence")).collect();
         let truth = batch_to_tensor(&truth, device);
         (out.clone() - truth).powi_scalar(2).sum().div_scalar(n_pairs)
     };
@@ -172,7 +173,9 @@ fn validate(model: &TransMatch, device: &Device, pairs: &[ValPair], seed: u64) -
     let registrar = Registrar::new(model.clone(), device.clone(), RegistrarOptions { seed, ..Default::default() });
     let mut all = Vec::new();
     for vp in pairs {
-        let m = registrar.match_pair(&vp.pair.a.points, &vp.pair.b.points, true).map_err(|e| TrainError::Data(format!("{}: {e}", vp.pair.dir.display())))?;
+        let m = registrar
+            .match_pair(&vp.pair.a.points, &vp.pair.b.points, true)
+            .map_err(|e| TrainError::Data(format!("{}: {e}", vp.pair.dir.display())))?;
         all.extend(vp.geo.errors(&vp.pair, &m.a_to_b)?);
     }
     Ok(tm_eval::mean(&all))
@@ -199,7 +202,11 @@ fn write_checkpoint(run: &Path, model: &TransMatch, optim: &ModuleOptimizer, sta
     std::fs::rename(&tmp, &dest).map_err(|e| TrainError::io(&dest, e))?;
     tm_geom::io::write_atomic(&root.join("latest"), name.as_bytes())?;
     // Prune old checkpoints.
-    let mut old: Vec<PathBuf> = std::fs::read_dir(&root).map_err(|e| TrainError::io(&root, e))?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step-"))).collect();
+    let mut old: Vec<PathBuf> = std::fs::read_dir(&root)
+        .map_err(|e| TrainError::io(&root, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step-")))
+        .collect();
     old.sort();
     let n = old.len();
     for p in old.into_iter().take(n.saturating_sub(KEEP_CHECKPOINTS)) {
@@ -209,12 +216,20 @@ fn write_checkpoint(run: &Path, model: &TransMatch, optim: &ModuleOptimizer, sta
 }
 
 /// Loads the latest checkpoint of a run: model (with its parameter ids), optimiser, state.
-fn read_checkpoint(run: &Path, cfg: &TrainConfig, device: &Device, optim: ModuleOptimizer) -> Result<(TransMatch, ModuleOptimizer, State), TrainError> {
+fn read_checkpoint(
+    run: &Path,
+    cfg: &TrainConfig,
+    device: &Device,
+    optim: ModuleOptimizer,
+) -> Result<(TransMatch, ModuleOptimizer, State), TrainError> {
     let root = checkpoint_dir(run);
-    let latest = std::fs::read_to_string(root.join("latest")).map_err(|_| TrainError::Checkpoint(format!("{}: no checkpoint to resume from (no `latest`)", root.display())))?;
+    let latest = std::fs::read_to_string(root.join("latest"))
+        .map_err(|_| TrainError::Checkpoint(format!("{}: no checkpoint to resume from (no `latest`)", root.display())))?;
     let dir = root.join(latest.trim());
-    let bad = |r: String| TrainError::Checkpoint(format!("{}: {r}; refusing to resume (delete the run directory to start over)", dir.display()));
-    let state: State = serde_json::from_slice(&std::fs::read(dir.join("state.json")).map_err(|e| bad(format!("state.json: {e}")))?).map_err(|e| bad(format!("state.json: {e}")))?;
+    let bad =
+        |r: String| TrainError::Checkpoint(format!("{}: {r}; refusing to resume (delete the run directory to start over)", dir.display()));
+    let state: State = serde_json::from_slice(&std::fs::read(dir.join("state.json")).map_err(|e| bad(format!("state.json: {e}")))?)
+        .map_err(|e| bad(format!("state.json: {e}")))?;
     let expected = cfg.model_config();
     if state.model_config != expected {
         return Err(bad(format!("the checkpoint's network ({:?}) differs from the config's ({:?})", state.model_config, expected)));
@@ -230,7 +245,12 @@ fn read_checkpoint(run: &Path, cfg: &TrainConfig, device: &Device, optim: Module
 }
 
 fn read_log(path: &Path, upto: usize) -> Vec<LogLine> {
-    std::fs::read_to_string(path).unwrap_or_default().lines().filter_map(|l| serde_json::from_str::<LogLine>(l).ok()).filter(|l| l.step <= upto).collect()
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<LogLine>(l).ok())
+        .filter(|l| l.step <= upto)
+        .collect()
 }
 
 fn write_log(path: &Path, lines: &[LogLine]) -> Result<(), TrainError> {
@@ -251,17 +271,30 @@ fn plot_curves(run: &Path, log: &[LogLine]) -> Result<(), TrainError> {
 ///
 /// # Errors
 /// Bad config or data, unreadable checkpoints, I/O failures.
-pub fn train(cfg: &TrainConfig, device: &Device, resume: bool, progress: &mut dyn Progress, stop: &dyn Fn(usize) -> bool) -> Result<RunSummary, TrainError> {
+pub fn train(
+    cfg: &TrainConfig,
+    device: &Device,
+    resume: bool,
+    progress: &mut dyn Progress,
+    stop: &dyn Fn(usize) -> bool,
+) -> Result<RunSummary, TrainError> {
     cfg.check()?;
     let shapes = Shapes::open(&cfg.data)?;
     if matches!(cfg.loss, LossKind::Supervised | LossKind::Mixed) && !shapes.corresponding() {
-        return Err(TrainError::Config(format!("{}: shapes have different point counts, so there is no correspondence for the `{:?}` loss; use loss = \"chamfer\"", cfg.data.display(), cfg.loss)));
+        return Err(TrainError::Config(format!(
+            "{}: shapes have different point counts, so there is no correspondence for the `{:?}` loss; use loss = \"chamfer\"",
+            cfg.data.display(),
+            cfg.loss
+        )));
     }
     let run = &cfg.run_dir;
     std::fs::create_dir_all(run).map_err(|e| TrainError::io(run, e))?;
     let has_checkpoint = checkpoint_dir(run).join("latest").exists();
     if has_checkpoint && !resume {
-        return Err(TrainError::Checkpoint(format!("{} already holds a run; pass --resume to continue it, or choose another run_dir", run.display())));
+        return Err(TrainError::Checkpoint(format!(
+            "{} already holds a run; pass --resume to continue it, or choose another run_dir",
+            run.display()
+        )));
     }
     tm_geom::io::write_atomic(&run.join("config.toml"), toml::to_string(cfg).map_err(|e| TrainError::Config(e.to_string()))?.as_bytes())?;
 
@@ -371,9 +404,16 @@ pub fn train(cfg: &TrainConfig, device: &Device, resume: bool, progress: &mut dy
             }
             log.push(line);
             let stopping = stop(start);
-            let due = last_ckpt.elapsed() >= Duration::from_secs_f64(cfg.checkpoint_minutes * 60.0) || (cfg.checkpoint_every > 0 && start % cfg.checkpoint_every == 0);
+            let due = last_ckpt.elapsed() >= Duration::from_secs_f64(cfg.checkpoint_minutes * 60.0)
+                || (cfg.checkpoint_every > 0 && start % cfg.checkpoint_every == 0);
             if due || stopping || start == cfg.steps {
-                let state = State { step: start, seed: cfg.seed, best_val, elapsed_s: elapsed_before + run_started.elapsed().as_secs_f64(), model_config: cfg.model_config() };
+                let state = State {
+                    step: start,
+                    seed: cfg.seed,
+                    best_val,
+                    elapsed_s: elapsed_before + run_started.elapsed().as_secs_f64(),
+                    model_config: cfg.model_config(),
+                };
                 // Log first, then the checkpoint: a resume truncates the log to the checkpoint's step.
                 write_log(&log_path, &log)?;
                 write_checkpoint(run, &model, &optim, &state)?;
@@ -413,7 +453,13 @@ mod tests {
     #[test]
     fn residual_gain_finds_the_branch_ends() {
         let device = Device::flex().autodiff();
-        let cfg = TransMatchConfig::new().with_n_encoder_layers(1).with_n_decoder_layers(1).with_d_model(16).with_n_heads(2).with_d_ff(32).with_n_latents(4);
+        let cfg = TransMatchConfig::new()
+            .with_n_encoder_layers(1)
+            .with_n_decoder_layers(1)
+            .with_d_model(16)
+            .with_n_heads(2)
+            .with_d_ff(32)
+            .with_n_latents(4);
         let m = cfg.init(&device);
         let mut p = Paths(Vec::new(), Vec::new());
         let m = burn::module::Module::map(m, &mut p);

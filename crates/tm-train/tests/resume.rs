@@ -37,11 +37,21 @@ fn tiny(data: &Path, run: &Path) -> TrainConfig {
 }
 
 fn losses(run: &Path) -> Vec<f32> {
-    std::fs::read_to_string(run.join("log.jsonl")).unwrap().lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"].as_f64().unwrap() as f32).collect()
+    std::fs::read_to_string(run.join("log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"].as_f64().unwrap() as f32)
+        .collect()
 }
 
 fn dataset(dir: &Path) {
-    generate_train(&ProceduralBody::new(), dir, &TrainOptions { count: 10, pool: 128, max_yaw: 0.3, seed: 1, ..Default::default() }, &|_| {}).unwrap();
+    generate_train(
+        &ProceduralBody::new(),
+        dir,
+        &TrainOptions { count: 10, pool: 128, max_yaw: 0.3, seed: 1, ..Default::default() },
+        &|_| {},
+    )
+    .unwrap();
 }
 
 #[test]
@@ -92,12 +102,38 @@ fn short_training_lowers_the_validation_error() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
-    generate_train(&ProceduralBody::new(), &data, &TrainOptions { count: 24, pool: 256, max_yaw: 0.3, seed: 1, ..Default::default() }, &|_| {}).unwrap();
+    generate_train(
+        &ProceduralBody::new(),
+        &data,
+        &TrainOptions { count: 24, pool: 256, max_yaw: 0.3, seed: 1, ..Default::default() },
+        &|_| {},
+    )
+    .unwrap();
     let val = tmp.path().join("val");
-    generate_pairs(&ProceduralBody::new(), &val, &PairOptions { count: 3, identities: 3, poses: 2, points: Some(200), seed: 5, ..Default::default() }, &|_| {}).unwrap();
+    generate_pairs(
+        &ProceduralBody::new(),
+        &val,
+        &PairOptions { count: 3, identities: 3, poses: 2, points: Some(200), seed: 5, ..Default::default() },
+        &|_| {},
+    )
+    .unwrap();
     // Width 64 with 4 heads: the paper's head width, so training runs through the fused
     // attention kernel and its backward pass where the CPU has it.
-    let cfg = TrainConfig { steps: 500, validate_every: 500, validation_set: Some(val), validation_pairs: 3, points: 128, width: 64, ff: 64, latents: 8, layers: 2, batch_size: 8, lr: 2e-3, rotation_degrees: 30.0, ..tiny(&data, &tmp.path().join("run")) };
+    let cfg = TrainConfig {
+        steps: 500,
+        validate_every: 500,
+        validation_set: Some(val),
+        validation_pairs: 3,
+        points: 128,
+        width: 64,
+        ff: 64,
+        latents: 8,
+        layers: 2,
+        batch_size: 8,
+        lr: 2e-3,
+        rotation_degrees: 30.0,
+        ..tiny(&data, &tmp.path().join("run"))
+    };
     let device = Device::flex();
     let untrained = TrainConfig { steps: 1, lr: 1e-12, validate_every: 1, run_dir: tmp.path().join("run0"), ..cfg.clone() };
     let before = train(&untrained, &device, false, &mut Quiet, &|_| false).unwrap().last_val.unwrap();

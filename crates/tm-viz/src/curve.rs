@@ -21,7 +21,14 @@ pub fn cumulative(errors: &[f32], xs: &[f32]) -> Vec<f32> {
     xs.iter().map(|&x| sorted.partition_point(|&e| e <= x) as f32 / n).collect()
 }
 
-const PALETTE: [RGBColor; 6] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(255, 127, 14), RGBColor(23, 190, 207)];
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+];
 
 /// Plots the curves over `[0, x_max]`, 640×440 pixels.
 pub fn plot(series: &[Series], x_max: f32, title: &str) -> RgbImage {
@@ -99,7 +106,10 @@ pub fn plot_lines(left: &[(String, Vec<(f32, f32)>)], right: &[(String, Vec<(f32
     let all = left.iter().chain(right).flat_map(|s| s.1.iter().map(|p| p.0));
     let x_max = all.fold(1.0f32, f32::max);
     let ly: Vec<f32> = left.iter().flat_map(|s| s.1.iter().map(|p| p.1)).filter(|v| v.is_finite() && *v > 0.0).collect();
-    let (l_lo, l_hi) = (ly.iter().copied().fold(f32::INFINITY, f32::min).log10().floor(), ly.iter().copied().fold(f32::NEG_INFINITY, f32::max).log10().ceil());
+    let (l_lo, l_hi) = (
+        ly.iter().copied().fold(f32::INFINITY, f32::min).log10().floor(),
+        ly.iter().copied().fold(f32::NEG_INFINITY, f32::max).log10().ceil(),
+    );
     let (l_lo, l_hi) = if l_lo.is_finite() && l_hi > l_lo { (l_lo, l_hi) } else { (0.0, 1.0) };
     let ry: Vec<f32> = right.iter().flat_map(|s| s.1.iter().map(|p| p.1)).filter(|v| v.is_finite()).collect();
     let r_hi = ry.iter().copied().fold(0.0f32, f32::max).max(1e-6) * 1.1;
@@ -110,7 +120,11 @@ pub fn plot_lines(left: &[(String, Vec<(f32, f32)>)], right: &[(String, Vec<(f32
         let px = |x: f32| (x / x_max * pw as f32) as i32;
         let _ = area.draw(&Rectangle::new([(0, 0), (pw as i32 - 1, ph as i32 - 1)], BLACK));
         for (k, (_, s)) in left.iter().enumerate() {
-            let pts: Vec<(i32, i32)> = s.iter().filter(|p| p.1 > 0.0 && p.1.is_finite()).map(|&(x, y)| (px(x), ((1.0 - (y.log10() - l_lo) / (l_hi - l_lo)) * ph as f32) as i32)).collect();
+            let pts: Vec<(i32, i32)> = s
+                .iter()
+                .filter(|p| p.1 > 0.0 && p.1.is_finite())
+                .map(|&(x, y)| (px(x), ((1.0 - (y.log10() - l_lo) / (l_hi - l_lo)) * ph as f32) as i32))
+                .collect();
             let _ = area.draw(&PathElement::new(pts, PALETTE[k % PALETTE.len()].stroke_width(1)));
         }
         for (k, (_, s)) in right.iter().enumerate() {

@@ -127,7 +127,8 @@ pub fn render(view: &View) -> RgbImage {
                     let k = (y as u32 * w + x as u32) as usize;
                     if z > depth[k] {
                         depth[k] = z;
-                        let rgb = [0, 1, 2].map(|q| ((w0 * ca[q] as f32 + w1 * cb[q] as f32 + w2 * cc[q] as f32) * shade).clamp(0.0, 255.0) as u8);
+                        let rgb = [0, 1, 2]
+                            .map(|q| ((w0 * ca[q] as f32 + w1 * cb[q] as f32 + w2 * cc[q] as f32) * shade).clamp(0.0, 255.0) as u8);
                         img.put_pixel(x as u32, y as u32, Rgb(rgb));
                     }
                 }
@@ -192,10 +193,20 @@ mod tests {
     #[test]
     fn nearer_surface_wins_the_depth_test() {
         // Two squares, the red one nearer the front camera.
-        let pts = vec![[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [-1.0, 1.0, 0.0], [-1.0, -1.0, 0.5], [1.0, -1.0, 0.5], [1.0, 1.0, 0.5], [-1.0, 1.0, 0.5]];
+        let pts = vec![
+            [-1.0, -1.0, 0.0],
+            [1.0, -1.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [-1.0, 1.0, 0.0],
+            [-1.0, -1.0, 0.5],
+            [1.0, -1.0, 0.5],
+            [1.0, 1.0, 0.5],
+            [-1.0, 1.0, 0.5],
+        ];
         let faces = vec![[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]];
         let colors = vec![[0, 0, 255]; 4].into_iter().chain(vec![[255, 0, 0]; 4]).collect::<Vec<_>>();
-        let front = render(&View { points: &pts, faces: &faces, colors: Some(&colors), camera: Camera::Front, size: (40, 40), frame: None });
+        let front =
+            render(&View { points: &pts, faces: &faces, colors: Some(&colors), camera: Camera::Front, size: (40, 40), frame: None });
         let back = render(&View { points: &pts, faces: &faces, colors: Some(&colors), camera: Camera::Back, size: (40, 40), frame: None });
         assert!(front.get_pixel(20, 20).0[0] > front.get_pixel(20, 20).0[2]);
         assert!(back.get_pixel(20, 20).0[2] > back.get_pixel(20, 20).0[0]);

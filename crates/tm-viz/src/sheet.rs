@@ -85,6 +85,7 @@ impl Sheet {
 /// An unwritable path.
 pub fn save_png(img: &RgbImage, path: &Path) -> Result<(), tm_geom::IoError> {
     let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| tm_geom::IoError::Io { path: path.to_path_buf(), cause: std::io::Error::other(e) })?;
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .map_err(|e| tm_geom::IoError::Io { path: path.to_path_buf(), cause: std::io::Error::other(e) })?;
     tm_geom::io::write_atomic(path, &bytes)
 }

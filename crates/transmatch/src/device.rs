@@ -22,11 +22,14 @@ pub fn select_device(kind: DeviceKind) -> anyhow::Result<Device> {
         #[cfg(feature = "wgpu")]
         DeviceKind::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
         #[allow(unreachable_patterns)]
-        other => anyhow::bail!("this transmatch was built without the {other:?} backend: rebuild with `cargo build --release --features {}`", match other {
-            DeviceKind::Cpu => "flex",
-            DeviceKind::Cuda => "cuda",
-            DeviceKind::Wgpu => "wgpu",
-        }),
+        other => anyhow::bail!(
+            "this transmatch was built without the {other:?} backend: rebuild with `cargo build --release --features {}`",
+            match other {
+                DeviceKind::Cpu => "flex",
+                DeviceKind::Cuda => "cuda",
+                DeviceKind::Wgpu => "wgpu",
+            }
+        ),
     }
 }
 

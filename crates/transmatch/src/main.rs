@@ -28,7 +28,8 @@ fn main() -> ExitCode {
     }
     // A panic is our bug, never the input's: report it as an internal error (exit 2).
     std::panic::set_hook(Box::new(|info| eprintln!("internal error (a bug in transmatch, please report it): {info}")));
-    let outcome = std::panic::catch_unwind(|| commands::run(cli)).unwrap_or_else(|_| Err(Failure::Internal(anyhow::anyhow!("the command stopped on an internal error"))));
+    let outcome = std::panic::catch_unwind(|| commands::run(cli))
+        .unwrap_or_else(|_| Err(Failure::Internal(anyhow::anyhow!("the command stopped on an internal error"))));
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::Input(e)) => report(&e, 1),

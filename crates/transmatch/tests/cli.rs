@@ -4,7 +4,9 @@ use std::path::PathBuf;
 use assert_cmd::Command;
 
 fn golden(name: &str) -> PathBuf {
-    let dir = std::env::var("TRANSMATCH_GOLDEN").map(PathBuf::from).unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tm-pipeline/tests/golden"));
+    let dir = std::env::var("TRANSMATCH_GOLDEN")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tm-pipeline/tests/golden"));
     dir.join(name)
 }
 
@@ -16,7 +18,9 @@ fn tm() -> Command {
 fn help_and_version_exit_zero_bad_usage_exits_one() {
     tm().arg("--help").assert().code(0);
     tm().arg("--version").assert().code(0);
-    for sub in ["convert", "register", "match", "fit", "transfer", "interpolate", "attention", "render", "eval", "data", "train", "demo", "bench"] {
+    for sub in
+        ["convert", "register", "match", "fit", "transfer", "interpolate", "attention", "render", "eval", "data", "train", "demo", "bench"]
+    {
         tm().args([sub, "--help"]).assert().code(0);
     }
     tm().arg("frobnicate").assert().code(1);
@@ -51,7 +55,15 @@ fn register_golden_pair_with_json() {
 fn match_writes_one_index_per_point_of_a() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("map.txt");
-    tm().arg("match").arg(golden("source_b.ply")).arg(golden("target_b.ply")).arg("-o").arg(&out).arg("--model").arg(golden("weights_authors_naming.safetensors")).assert().code(0);
+    tm().arg("match")
+        .arg(golden("source_b.ply"))
+        .arg(golden("target_b.ply"))
+        .arg("-o")
+        .arg(&out)
+        .arg("--model")
+        .arg(golden("weights_authors_naming.safetensors"))
+        .assert()
+        .code(0);
     let map: Vec<usize> = std::fs::read_to_string(&out).unwrap().lines().map(|l| l.parse().unwrap()).collect();
     assert_eq!(map.len(), 700);
     assert!(map.iter().all(|&i| i < 1200));
@@ -70,13 +82,31 @@ fn bad_inputs_exit_one_naming_the_file() {
     // Too few points for the network.
     let tiny = dir.path().join("tiny.xyz");
     std::fs::write(&tiny, "0 0 0\n1 0 0\n0 1 0\n").unwrap();
-    let a = tm().arg("register").arg(&tiny).arg(golden("target.ply")).arg("-o").arg(&out).arg("--model").arg(golden("weights_authors_naming.safetensors")).assert().code(1);
+    let a = tm()
+        .arg("register")
+        .arg(&tiny)
+        .arg(golden("target.ply"))
+        .arg("-o")
+        .arg(&out)
+        .arg("--model")
+        .arg(golden("weights_authors_naming.safetensors"))
+        .assert()
+        .code(1);
     let err = String::from_utf8(a.get_output().stderr.clone()).unwrap();
     assert!(err.contains("tiny.xyz") && err.contains("at least 16"), "{err}");
     // A checkpoint that is not one.
     let fake = dir.path().join("fake.safetensors");
     std::fs::write(&fake, b"not a checkpoint").unwrap();
-    let a = tm().arg("register").arg(golden("source.ply")).arg(golden("target.ply")).arg("-o").arg(&out).arg("--model").arg(&fake).assert().code(1);
+    let a = tm()
+        .arg("register")
+        .arg(golden("source.ply"))
+        .arg(golden("target.ply"))
+        .arg("-o")
+        .arg(&out)
+        .arg("--model")
+        .arg(&fake)
+        .assert()
+        .code(1);
     assert!(String::from_utf8(a.get_output().stderr.clone()).unwrap().contains("fake.safetensors"));
 }
 
@@ -112,17 +142,54 @@ fn whole_workflow_on_procedural_bodies() {
     let p = |s: &str| tmp.path().join(s).to_string_lossy().into_owned();
     let (train, pairs, run) = (p("train"), p("pairs"), p("run"));
     run_ok(&["data", "generate", "--generator", "procedural", "--kind", "train", "--count", "12", "--points", "100", "--out", &train]);
-    run_ok(&["data", "generate", "--generator", "procedural", "--kind", "pairs", "--count", "3", "--points", "150", "--out", &pairs, "--identities", "2", "--poses", "2"]);
+    run_ok(&[
+        "data",
+        "generate",
+        "--generator",
+        "procedural",
+        "--kind",
+        "pairs",
+        "--count",
+        "3",
+        "--points",
+        "150",
+        "--out",
+        &pairs,
+        "--identities",
+        "2",
+        "--poses",
+        "2",
+    ]);
     run_ok(&["data", "preview", &pairs, "-o", &p("sheet.png")]);
     run_ok(&["data", "preview", &train, "-o", &p("sheet_train.png"), "--count", "2"]);
-    let tiny = ["--steps", "3", "--points", "64", "--batch-size", "4", "--latents", "4", "--width", "16", "--layers", "1", "--heads", "2", "--ff", "32", "--validate-every", "3"];
+    let tiny = [
+        "--steps",
+        "3",
+        "--points",
+        "64",
+        "--batch-size",
+        "4",
+        "--latents",
+        "4",
+        "--width",
+        "16",
+        "--layers",
+        "1",
+        "--heads",
+        "2",
+        "--ff",
+        "32",
+        "--validate-every",
+        "3",
+    ];
     let mut args = vec!["train", "--data", &train, "--run-dir", &run, "--validation-set", &pairs];
     args.extend(tiny);
     run_ok(&args);
     let model = p("run/last.safetensors");
     assert!(std::path::Path::new(&p("run/loss.png")).is_file());
 
-    let nn: serde_json::Value = serde_json::from_str(&run_ok(&["eval", "--set", &pairs, "--method", "nn", "-o", &p("rep_nn"), "--json"])).unwrap();
+    let nn: serde_json::Value =
+        serde_json::from_str(&run_ok(&["eval", "--set", &pairs, "--method", "nn", "-o", &p("rep_nn"), "--json"])).unwrap();
     for key in ["method", "pairs", "mean_geodesic_error", "chamfer", "max_eu", "mean_eu", "seconds_per_pair", "refine_steps"] {
         assert!(nn.get(key).is_some(), "{key} missing from {nn}");
     }
@@ -135,7 +202,19 @@ fn whole_workflow_on_procedural_bodies() {
 
     // `match --gt` gives eval's per-pair geodesic error exactly.
     let per_pair: serde_json::Value = serde_json::from_slice(&std::fs::read(p("rep_tm/pairs.json")).unwrap()).unwrap();
-    let m: serde_json::Value = serde_json::from_str(&run_ok(&["match", &p("pairs/001/A.off"), &p("pairs/001/B.off"), "-o", &p("map.txt"), "--gt", &p("pairs/001/gt_matching_A_to_B.txt"), "--model", &model, "--json"])).unwrap();
+    let m: serde_json::Value = serde_json::from_str(&run_ok(&[
+        "match",
+        &p("pairs/001/A.off"),
+        &p("pairs/001/B.off"),
+        "-o",
+        &p("map.txt"),
+        "--gt",
+        &p("pairs/001/gt_matching_A_to_B.txt"),
+        "--model",
+        &model,
+        "--json",
+    ]))
+    .unwrap();
     assert_eq!(m["mean_geodesic_error"].as_f64().unwrap() as f32, per_pair[1]["mean_geodesic_error"].as_f64().unwrap() as f32);
 
     // Template fitting keeps the template's faces and colours.
@@ -148,20 +227,65 @@ fn whole_workflow_on_procedural_bodies() {
     assert_eq!(fitted.colors, template.colors);
     run_ok(&["transfer", &p("template.ply"), &p("pairs/002/A.off"), "-o", &p("transfer.ply"), "--model", &model]);
     assert_eq!(tm_geom::io::read_shape(&tmp.path().join("transfer.ply")).unwrap().colors.unwrap().len(), 150);
-    run_ok(&["interpolate", &p("pairs/000/A.off"), &p("pairs/001/A.off"), &p("pairs/002/A.off"), "--steps", "3", "-o", &p("interp"), "--keep", "0", "--model", &model]);
+    run_ok(&[
+        "interpolate",
+        &p("pairs/000/A.off"),
+        &p("pairs/001/A.off"),
+        &p("pairs/002/A.off"),
+        "--steps",
+        "3",
+        "-o",
+        &p("interp"),
+        "--keep",
+        "0",
+        "--model",
+        &model,
+    ]);
     assert!(tmp.path().join("interp/strip.png").is_file() && tmp.path().join("interp/step_02.off").is_file());
     run_ok(&["attention", &p("pairs/000/A.off"), &p("pairs/000/B.off"), "-o", &p("att"), "--layer", "first", "--model", &model]);
     assert!(tmp.path().join("att/latent_03.ply").is_file() && tmp.path().join("att/attention.png").is_file());
-    run_ok(&["render", &p("pairs/000/A.off"), "-o", &p("r.png"), "--colors-from", &p("rep_tm/maps/000.txt"), "--reference", &p("pairs/000/B.off")]);
+    run_ok(&[
+        "render",
+        &p("pairs/000/A.off"),
+        "-o",
+        &p("r.png"),
+        "--colors-from",
+        &p("rep_tm/maps/000.txt"),
+        "--reference",
+        &p("pairs/000/B.off"),
+    ]);
     run_ok(&["demo", "-o", &p("demo"), "--model", &model]);
     assert!(tmp.path().join("demo/demo.png").is_file() && tmp.path().join("demo/metrics.json").is_file());
 
     // Bad inputs: one sentence, exit 1, no panic.
-    fails_with(&["transfer", &p("pairs/000/A.off"), &p("pairs/001/A.off"), "-o", &p("x.ply"), "--model", &model], 1, "no per-vertex colours");
+    fails_with(
+        &["transfer", &p("pairs/000/A.off"), &p("pairs/001/A.off"), "-o", &p("x.ply"), "--model", &model],
+        1,
+        "no per-vertex colours",
+    );
     fails_with(&["eval", "--set", &p("nothing"), "--method", "nn", "-o", &p("rep_x")], 1, "nothing");
     fails_with(&["data", "generate", "--out", &p("mh"), "--count", "2"], 1, "fetch-assets");
-    fails_with(&["attention", &p("pairs/000/A.off"), &p("pairs/000/B.off"), "-o", &p("att2"), "--layer", "7", "--model", &model], 1, "decoder layers");
-    fails_with(&["interpolate", &p("pairs/000/A.off"), &p("pairs/001/A.off"), &p("pairs/002/A.off"), "-o", &p("i2"), "--keep", "99", "--model", &model], 1, "latents");
+    fails_with(
+        &["attention", &p("pairs/000/A.off"), &p("pairs/000/B.off"), "-o", &p("att2"), "--layer", "7", "--model", &model],
+        1,
+        "decoder layers",
+    );
+    fails_with(
+        &[
+            "interpolate",
+            &p("pairs/000/A.off"),
+            &p("pairs/001/A.off"),
+            &p("pairs/002/A.off"),
+            "-o",
+            &p("i2"),
+            "--keep",
+            "99",
+            "--model",
+            &model,
+        ],
+        1,
+        "latents",
+    );
     std::fs::write(tmp.path().join("bad.toml"), "stepz = 3\n").unwrap();
     fails_with(&["train", "--config", &p("bad.toml")], 1, "stepz");
     let mut again = vec!["train", "--data", &train, "--run-dir", &run];

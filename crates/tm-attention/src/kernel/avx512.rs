@@ -68,7 +68,7 @@ fn exp2(x: __m512) -> __m512 {
     let live = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x, splat(EXP2_FLOOR));
     let n = _mm512_roundscale_ps::<0x08>(x); // nearest integer, no exceptions
     let f = _mm512_sub_ps(x, n); // [-0.5, 0.5]
-    // Taylor coefficients of 2^f = e^(f ln 2): ln2^k / k!.
+                                 // Taylor coefficients of 2^f = e^(f ln 2): ln2^k / k!.
     let mut p = splat(1.540_353_1e-4);
     p = _mm512_fmadd_ps(p, f, splat(1.333_355_8e-3));
     p = _mm512_fmadd_ps(p, f, splat(9.618_129e-3));
@@ -149,8 +149,18 @@ unsafe fn score_tile(a: &[f32], r0: usize, bt: &[f32], n_pad: usize, t: usize, i
 /// The CPU must support AVX-512F; `s.d_head == 16`.
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn forward(s: AttentionShape, q: &[f32], k: &[f32], v: &[f32], log_areas: Option<&[f32]>, scale: f32, out: &SharedMut, stats: Option<&SharedMut>) {
-    let packed: Vec<PackedKeys> = (0..s.batch * s.heads).into_par_iter().map(|bh| PackedKeys::new(&s, k, v, log_areas, bh / s.heads, bh % s.heads, false)).collect();
+pub(super) unsafe fn forward(
+    s: AttentionShape,
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    log_areas: Option<&[f32]>,
+    scale: f32,
+    out: &SharedMut,
+    stats: Option<&SharedMut>,
+) {
+    let packed: Vec<PackedKeys> =
+        (0..s.batch * s.heads).into_par_iter().map(|bh| PackedKeys::new(&s, k, v, log_areas, bh / s.heads, bh % s.heads, false)).collect();
     let blocks = s.n_query.div_ceil(QUERY_BLOCK);
     (0..s.batch * s.heads * blocks).into_par_iter().for_each(|job| {
         let (bh, block) = (job / blocks, job % blocks);
@@ -163,7 +173,17 @@ pub(super) unsafe fn forward(s: AttentionShape, q: &[f32], k: &[f32], v: &[f32],
 /// One forward job: query rows `block · 64 ..` of head `h` of problem `b` against all keys.
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn forward_block(s: &AttentionShape, q: &[f32], keys: &PackedKeys, b: usize, h: usize, block: usize, scale: f32, out: &SharedMut, stats: Option<&SharedMut>) {
+unsafe fn forward_block(
+    s: &AttentionShape,
+    q: &[f32],
+    keys: &PackedKeys,
+    b: usize,
+    h: usize,
+    block: usize,
+    scale: f32,
+    out: &SharedMut,
+    stats: Option<&SharedMut>,
+) {
     let i0 = block * QUERY_BLOCK;
     let rows = QUERY_BLOCK.min(s.n_query - i0);
     let groups = rows.div_ceil(ROWS);

@@ -109,7 +109,16 @@ pub const STATS_PER_ROW: usize = 2;
 /// # Panics
 /// When a slice length does not match `shape` (a caller bug, not an input error).
 #[allow(clippy::too_many_arguments)]
-pub fn forward(shape: AttentionShape, q: &[f32], k: &[f32], v: &[f32], log_areas: Option<&[f32]>, scale: f32, out: &mut [f32], stats: Option<&mut [f32]>) {
+pub fn forward(
+    shape: AttentionShape,
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    log_areas: Option<&[f32]>,
+    scale: f32,
+    out: &mut [f32],
+    stats: Option<&mut [f32]>,
+) {
     shape.check(q, k, v, log_areas);
     assert_eq!(out.len(), q.len(), "surface attention: output length");
     if let Some(st) = &stats {
@@ -141,7 +150,17 @@ pub fn forward(shape: AttentionShape, q: &[f32], k: &[f32], v: &[f32], log_areas
 /// # Panics
 /// When a slice length does not match `shape`.
 #[allow(clippy::too_many_arguments)]
-pub fn backward(shape: AttentionShape, q: &[f32], k: &[f32], v: &[f32], log_areas: Option<&[f32]>, scale: f32, out: &[f32], stats: &[f32], d_out: &[f32]) -> AttentionGradients {
+pub fn backward(
+    shape: AttentionShape,
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    log_areas: Option<&[f32]>,
+    scale: f32,
+    out: &[f32],
+    stats: &[f32],
+    d_out: &[f32],
+) -> AttentionGradients {
     shape.check(q, k, v, log_areas);
     assert_eq!(out.len(), q.len(), "surface attention: output length");
     assert_eq!(d_out.len(), q.len(), "surface attention: output-gradient length");

@@ -17,7 +17,16 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// See [`super::forward`]. Jobs are (problem, head, query block); each writes its own rows'
 /// head columns of `out` and its own `stats` entries (max, 1 / sum), natural units.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn forward(s: AttentionShape, q: &[f32], k: &[f32], v: &[f32], log_areas: Option<&[f32]>, scale: f32, out: &SharedMut, stats: Option<&SharedMut>) {
+pub(super) fn forward(
+    s: AttentionShape,
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    log_areas: Option<&[f32]>,
+    scale: f32,
+    out: &SharedMut,
+    stats: Option<&SharedMut>,
+) {
     let d = s.d_head;
     let blocks = s.n_query.div_ceil(QUERY_BLOCK);
     (0..s.batch * s.heads * blocks).into_par_iter().for_each(|job| {

@@ -54,7 +54,10 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
     let n = dims[0];
     let data = &bytes[start + header_len..];
     if n.checked_mul(3 * size).is_none_or(|need| data.len() < need) {
-        return Err(IoError::invalid(path, format!("truncated: shape [{n}, 3] needs {} bytes, {} present", n.saturating_mul(3 * size), data.len())));
+        return Err(IoError::invalid(
+            path,
+            format!("truncated: shape [{n}, 3] needs {} bytes, {} present", n.saturating_mul(3 * size), data.len()),
+        ));
     }
     let value = |k: usize| -> f32 {
         let b = &data[k * size..(k + 1) * size];
@@ -63,17 +66,15 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
             (if big { f64::from_be_bytes(a) } else { f64::from_le_bytes(a) }) as f32
         } else {
             let a: [u8; 4] = b.try_into().expect("4-byte slice");
-            if big { f32::from_be_bytes(a) } else { f32::from_le_bytes(a) }
+            if big {
+                f32::from_be_bytes(a)
+            } else {
+                f32::from_le_bytes(a)
+            }
         }
     };
     let points: Vec<Point> = (0..n)
-        .map(|i| {
-            if fortran {
-                [value(i), value(n + i), value(2 * n + i)]
-            } else {
-                [value(3 * i), value(3 * i + 1), value(3 * i + 2)]
-            }
-        })
+        .map(|i| if fortran { [value(i), value(n + i), value(2 * n + i)] } else { [value(3 * i), value(3 * i + 1), value(3 * i + 2)] })
         .collect();
     if let Err(crate::GeomError::NonFinite { index }) = crate::mesh::check_finite(&points) {
         return Err(IoError::invalid(path, format!("point {index} has a NaN or infinite coordinate")));

@@ -35,7 +35,11 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
     let nf: usize = number(ct.next(), path, counts_line, "face count")?;
     // Each record needs at least a few bytes: refuse counts the file cannot hold.
     if nv.saturating_add(nf) > bytes.len() / 2 + 1 {
-        return Err(IoError::parse(path, counts_line, format!("truncated: header declares {nv} vertices and {nf} faces, more than the file can hold")));
+        return Err(IoError::parse(
+            path,
+            counts_line,
+            format!("truncated: header declares {nv} vertices and {nf} faces, more than the file can hold"),
+        ));
     }
     let mut mesh = Mesh { points: Vec::with_capacity(nv), ..Default::default() };
     let mut colors = Vec::new();

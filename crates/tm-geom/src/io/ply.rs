@@ -148,9 +148,7 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, IoError> {
             return Err(IoError::parse(path, line_no + 1, "header ends before end_header"));
         };
         line_no += 1;
-        let line = std::str::from_utf8(&rest[..end])
-            .map_err(|_| IoError::parse(path, line_no, "header is not text"))?
-            .trim();
+        let line = std::str::from_utf8(&rest[..end]).map_err(|_| IoError::parse(path, line_no, "header is not text"))?.trim();
         pos += end + 1;
         let mut tok = line.split_whitespace();
         let key = tok.next().unwrap_or("");
@@ -167,9 +165,7 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, IoError> {
                     Some("ascii") => Encoding::Ascii,
                     Some("binary_little_endian") => Encoding::BinaryLittleEndian,
                     Some("binary_big_endian") => Encoding::BinaryBigEndian,
-                    other => {
-                        return Err(IoError::parse(path, line_no, format!("unknown format {other:?}")))
-                    }
+                    other => return Err(IoError::parse(path, line_no, format!("unknown format {other:?}"))),
                 });
             }
             "element" => {
@@ -181,9 +177,7 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, IoError> {
                 elements.push(Element { name: name.to_string(), count, properties: Vec::new() });
             }
             "property" => {
-                let el = elements
-                    .last_mut()
-                    .ok_or_else(|| IoError::parse(path, line_no, "property before any element"))?;
+                let el = elements.last_mut().ok_or_else(|| IoError::parse(path, line_no, "property before any element"))?;
                 let bad = || IoError::parse(path, line_no, format!("bad property line {line:?}"));
                 let t = tok.next().ok_or_else(bad)?;
                 let prop = if t == "list" {
@@ -200,9 +194,7 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, IoError> {
                 el.properties.push(prop);
             }
             "end_header" => break,
-            other => {
-                return Err(IoError::parse(path, line_no, format!("unexpected header keyword {other:?}")))
-            }
+            other => return Err(IoError::parse(path, line_no, format!("unexpected header keyword {other:?}"))),
         }
     }
     let encoding = encoding.ok_or_else(|| IoError::parse(path, line_no, "header has no format line"))?;
@@ -263,11 +255,7 @@ impl Sink {
 /// Malformed header or body, truncation, out-of-range face indices, non-finite coordinates.
 pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
     let header = parse_header(bytes, path)?;
-    let vertex_el = header
-        .elements
-        .iter()
-        .position(|e| e.name == "vertex")
-        .ok_or_else(|| IoError::invalid(path, "no vertex element"))?;
+    let vertex_el = header.elements.iter().position(|e| e.name == "vertex").ok_or_else(|| IoError::invalid(path, "no vertex element"))?;
     let layout = VertexLayout::new(&header.elements[vertex_el]);
     if layout.xyz.iter().any(Option::is_none) {
         return Err(IoError::invalid(path, "vertex element lacks x, y or z"));
@@ -285,9 +273,7 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
 }
 
 fn face_list_index(el: &Element) -> Option<usize> {
-    el.properties.iter().position(
-        |p| matches!(p, Property::List { name, .. } if name == "vertex_indices" || name == "vertex_index"),
-    )
+    el.properties.iter().position(|p| matches!(p, Property::List { name, .. } if name == "vertex_indices" || name == "vertex_index"))
 }
 
 fn parse_binary(bytes: &[u8], h: &Header, layout: &VertexLayout, big: bool, path: &Path) -> Result<Mesh, IoError> {
@@ -349,8 +335,7 @@ fn parse_binary(bytes: &[u8], h: &Header, layout: &VertexLayout, big: bool, path
                 for (v, &(o, ty)) in values.iter_mut().zip(&offsets) {
                     *v = ty.read(&rec[o..], big);
                 }
-                sink.push_vertex(&values, el, layout)
-                    .map_err(|r| IoError::invalid(path, format!("vertex {i}: {r}")))?;
+                sink.push_vertex(&values, el, layout).map_err(|r| IoError::invalid(path, format!("vertex {i}: {r}")))?;
             }
             pos += el.count * size;
             continue;
@@ -392,8 +377,7 @@ fn parse_binary(bytes: &[u8], h: &Header, layout: &VertexLayout, big: bool, path
                 }
             }
             if is_vertex {
-                sink.push_vertex(&values, el, layout)
-                    .map_err(|r| IoError::invalid(path, format!("vertex {i}: {r}")))?;
+                sink.push_vertex(&values, el, layout).map_err(|r| IoError::invalid(path, format!("vertex {i}: {r}")))?;
             }
         }
     }
@@ -436,9 +420,9 @@ fn parse_ascii(bytes: &[u8], h: &Header, layout: &VertexLayout, path: &Path) -> 
             sink.begin_vertices(el, layout, el.count);
         }
         for i in 0..el.count {
-            let (line_no, line) = lines.next().ok_or_else(|| {
-                IoError::invalid(path, format!("truncated: expected {} {} records, found {i}", el.count, el.name))
-            })?;
+            let (line_no, line) = lines
+                .next()
+                .ok_or_else(|| IoError::invalid(path, format!("truncated: expected {} {} records, found {i}", el.count, el.name)))?;
             let mut tok = line.split_whitespace();
             values.clear();
             for (pi, p) in el.properties.iter().enumerate() {
@@ -482,7 +466,9 @@ pub fn encode(mesh: &Mesh, encoding: Encoding) -> Vec<u8> {
         Encoding::BinaryLittleEndian => "binary_little_endian",
         Encoding::BinaryBigEndian => "binary_big_endian",
     };
-    let mut head = format!("ply\nformat {fmt} 1.0\ncomment written by transmatch\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\n");
+    let mut head = format!(
+        "ply\nformat {fmt} 1.0\ncomment written by transmatch\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
+    );
     if mesh.normals.is_some() {
         head += "property float nx\nproperty float ny\nproperty float nz\n";
     }

@@ -180,7 +180,12 @@ fn fuzz_readers_never_panic() {
     let mut r = rand::rngs::StdRng::seed_from_u64(7);
     let seeds: Vec<(Format, Vec<u8>)> = {
         let tet = crate::fixtures::tetrahedron();
-        let colored = Mesh { colors: Some(vec![[1, 2, 3]; 4]), uvs: Some(vec![[0.5, 0.5]; 4]), normals: Some(vec![[0.0, 0.0, 1.0]; 4]), ..tet.clone() };
+        let colored = Mesh {
+            colors: Some(vec![[1, 2, 3]; 4]),
+            uvs: Some(vec![[0.5, 0.5]; 4]),
+            normals: Some(vec![[0.0, 0.0, 1.0]; 4]),
+            ..tet.clone()
+        };
         vec![
             (Format::Ply, ply::encode(&colored, ply::Encoding::Ascii)),
             (Format::Ply, ply::encode(&colored, ply::Encoding::BinaryLittleEndian)),

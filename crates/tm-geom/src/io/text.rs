@@ -4,10 +4,7 @@ use std::path::Path;
 use crate::error::IoError;
 
 /// Non-empty, non-comment lines with their 1-based numbers; `comment` starts a comment.
-pub(crate) fn content_lines<'a>(
-    text: &'a str,
-    comment: u8,
-) -> impl Iterator<Item = (usize, &'a str)> + 'a {
+pub(crate) fn content_lines<'a>(text: &'a str, comment: u8) -> impl Iterator<Item = (usize, &'a str)> + 'a {
     text.lines().enumerate().filter_map(move |(i, line)| {
         let line = match line.as_bytes().iter().position(|&b| b == comment) {
             Some(p) => &line[..p],
@@ -24,24 +21,13 @@ pub(crate) fn as_text(bytes: &[u8]) -> std::borrow::Cow<'_, str> {
 }
 
 /// Parses one number token; `what` names it in the error.
-pub(crate) fn number<T: std::str::FromStr>(
-    token: Option<&str>,
-    path: &Path,
-    line: usize,
-    what: &str,
-) -> Result<T, IoError> {
+pub(crate) fn number<T: std::str::FromStr>(token: Option<&str>, path: &Path, line: usize, what: &str) -> Result<T, IoError> {
     let token = token.ok_or_else(|| IoError::parse(path, line, format!("missing {what}")))?;
-    token
-        .parse::<T>()
-        .map_err(|_| IoError::parse(path, line, format!("cannot read {what} from {token:?}")))
+    token.parse::<T>().map_err(|_| IoError::parse(path, line, format!("cannot read {what} from {token:?}")))
 }
 
 /// Parses three coordinates and checks they are finite.
-pub(crate) fn point<'a>(
-    tokens: &mut impl Iterator<Item = &'a str>,
-    path: &Path,
-    line: usize,
-) -> Result<[f32; 3], IoError> {
+pub(crate) fn point<'a>(tokens: &mut impl Iterator<Item = &'a str>, path: &Path, line: usize) -> Result<[f32; 3], IoError> {
     let mut p = [0f32; 3];
     for (k, c) in p.iter_mut().enumerate() {
         *c = number(tokens.next(), path, line, ["x", "y", "z"][k])?;
@@ -65,22 +51,12 @@ pub(crate) fn color_channel(token: Option<&str>, path: &Path, line: usize) -> Re
 }
 
 /// Fan-triangulates a polygon, checking indices against `n_vertices`.
-pub(crate) fn push_polygon(
-    faces: &mut Vec<[u32; 3]>,
-    polygon: &[u32],
-    n_vertices: usize,
-    path: &Path,
-    line: usize,
-) -> Result<(), IoError> {
+pub(crate) fn push_polygon(faces: &mut Vec<[u32; 3]>, polygon: &[u32], n_vertices: usize, path: &Path, line: usize) -> Result<(), IoError> {
     if polygon.len() < 3 {
         return Err(IoError::parse(path, line, format!("face has {} vertices, need 3", polygon.len())));
     }
     if let Some(&bad) = polygon.iter().find(|&&v| v as usize >= n_vertices) {
-        return Err(IoError::parse(
-            path,
-            line,
-            format!("face index {bad} out of range ({n_vertices} vertices)"),
-        ));
+        return Err(IoError::parse(path, line, format!("face index {bad} out of range ({n_vertices} vertices)")));
     }
     for k in 1..polygon.len() - 1 {
         faces.push([polygon[0], polygon[k], polygon[k + 1]]);

@@ -41,15 +41,28 @@ pub fn fit(scan: &Path, output: &Path, template: Option<&Path>, args: &ModelArgs
     let regions = template_regions(&template_path, tmpl.len())?;
     let reg = r.register(&tmpl.points, &scan_mesh.points).map_err(|e| describe(e, &template_path, scan))?;
     // The fit's Chamfer per body region of the template, in the scan's units.
-    let by_region = regions.map(|labels| tm_geom::chamfer::chamfer_by_label(&reg.registered, &labels, &scan_mesh.points)).unwrap_or_default();
+    let by_region =
+        regions.map(|labels| tm_geom::chamfer::chamfer_by_label(&reg.registered, &labels, &scan_mesh.points)).unwrap_or_default();
     let mut out = tmpl.clone();
     out.points = reg.registered;
     out.normals = None;
     write_shape(output, &out).with_context(|| format!("writing {}", output.display()))?;
     if args.json {
-        println!("{}", serde_json::json!({"chamfer": reg.chamfer, "regions": by_region, "seconds": start.elapsed().as_secs_f64(), "points_template": tmpl.len(), "points_scan": scan_mesh.len()}));
+        println!(
+            "{}",
+            serde_json::json!({"chamfer": reg.chamfer, "regions": by_region, "seconds": start.elapsed().as_secs_f64(), "points_template": tmpl.len(), "points_scan": scan_mesh.len()})
+        );
     } else {
-        eprintln!("fitted {} ({} vertices, {} faces) onto {} in {:.2} s, chamfer {:.5} -> {}", template_path.display(), tmpl.len(), tmpl.faces.len(), scan.display(), start.elapsed().as_secs_f64(), reg.chamfer, output.display());
+        eprintln!(
+            "fitted {} ({} vertices, {} faces) onto {} in {:.2} s, chamfer {:.5} -> {}",
+            template_path.display(),
+            tmpl.len(),
+            tmpl.faces.len(),
+            scan.display(),
+            start.elapsed().as_secs_f64(),
+            reg.chamfer,
+            output.display()
+        );
         if !by_region.is_empty() {
             let parts: Vec<String> = by_region.iter().map(|(r, c)| format!("{r} {c:.5}")).collect();
             eprintln!("chamfer per region: {}", parts.join(", "));
@@ -110,7 +123,16 @@ pub fn transfer(source: &Path, target: &Path, output: &Path, attribute: &str, ar
 
 /// `interpolate SOURCE T1 T2 --steps K -o DIR [--keep …]`.
 #[allow(clippy::too_many_arguments)]
-pub fn interpolate(source: &Path, t1: &Path, t2: &Path, steps: usize, output: &Path, keep: &[usize], args: &ModelArgs, seed: u64) -> anyhow::Result<()> {
+pub fn interpolate(
+    source: &Path,
+    t1: &Path,
+    t2: &Path,
+    steps: usize,
+    output: &Path,
+    keep: &[usize],
+    args: &ModelArgs,
+    seed: u64,
+) -> anyhow::Result<()> {
     if steps < 2 {
         bail!("--steps {steps}: at least 2 shapes (T1 and T2 ends)");
     }
@@ -133,7 +155,8 @@ pub fn interpolate(source: &Path, t1: &Path, t2: &Path, steps: usize, output: &P
     }
     let mask = burn::tensor::Tensor::<3>::from_data(burn::tensor::TensorData::new(mask, [1, l, 1]), &device);
     std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
-    let ext = source.extension().and_then(|e| e.to_str()).filter(|e| Format::from_path(Path::new(&format!("x.{e}"))).is_ok()).unwrap_or("ply");
+    let ext =
+        source.extension().and_then(|e| e.to_str()).filter(|e| Format::from_path(Path::new(&format!("x.{e}"))).is_ok()).unwrap_or("ply");
     let mut shapes = Vec::new();
     for k in 0..steps {
         let t = k as f32 / (steps - 1) as f32;
@@ -153,7 +176,11 @@ pub fn interpolate(source: &Path, t1: &Path, t2: &Path, steps: usize, output: &P
     }
     let refs: Vec<(&Mesh, Option<&[[u8; 3]]>, String)> = shapes.iter().map(|(m, t)| (m, None, t.clone())).collect();
     Sheet { panels: panels(&refs, Camera::Front), columns: steps }.save(&output.join("strip.png"))?;
-    eprintln!("{steps} shapes{} -> {}", if keep.is_empty() { String::new() } else { format!(" (latents {keep:?} kept at T1)") }, output.display());
+    eprintln!(
+        "{steps} shapes{} -> {}",
+        if keep.is_empty() { String::new() } else { format!(" (latents {keep:?} kept at T1)") },
+        output.display()
+    );
     Ok(())
 }
 

@@ -70,7 +70,13 @@ fn torus_mesh(nu: usize, nv: usize) -> Mesh {
 /// the fused kernel's forward and backward at 6 890 points, with GFLOP/s against this machine's
 /// measured FMA peak, and fused against Burn's composite attention (forward + backward, autodiff)
 /// at 1 000 and 6 890 points.
-fn attention_rows(wanted: &dyn Fn(&str) -> bool, reps: usize, timings: &mut BTreeMap<String, f64>, notes: &mut BTreeMap<String, String>, record: &mut dyn FnMut(&str, f64, &mut BTreeMap<String, f64>)) {
+fn attention_rows(
+    wanted: &dyn Fn(&str) -> bool,
+    reps: usize,
+    timings: &mut BTreeMap<String, f64>,
+    notes: &mut BTreeMap<String, String>,
+    record: &mut dyn FnMut(&str, f64, &mut BTreeMap<String, f64>),
+) {
     use burn::prelude::*;
     use tm_attention::kernel::{self, AttentionShape, STATS_PER_ROW};
     let peak = kernel::fma_peak_gflops();
@@ -92,7 +98,14 @@ fn attention_rows(wanted: &dyn Fn(&str) -> bool, reps: usize, timings: &mut BTre
         record(&format!("{name}_backward"), bwd, timings);
         let (gf, gb) = (s.forward_flops() / fwd / 1e9, s.backward_flops() / bwd / 1e9);
         let of_peak = |g: f64| peak.map_or(String::new(), |p| format!(" ({:.0} % of peak)", 100.0 * g / p));
-        notes.insert(name.into(), format!("fused kernel ({path:?}), 1 × 4 heads × {n}² × d 16: forward {gf:.1} GFLOP/s{}, backward {gb:.1} GFLOP/s{}", of_peak(gf), of_peak(gb)));
+        notes.insert(
+            name.into(),
+            format!(
+                "fused kernel ({path:?}), 1 × 4 heads × {n}² × d 16: forward {gf:.1} GFLOP/s{}, backward {gb:.1} GFLOP/s{}",
+                of_peak(gf),
+                of_peak(gb)
+            ),
+        );
         // Fused against composite, the way training and refinement call it (autodiff on).
         let device = Device::flex().autodiff();
         let t = |x: &[f32]| Tensor::<3>::from_data(TensorData::new(x.to_vec(), [1, n, w]), &device).require_grad();
@@ -111,7 +124,10 @@ fn attention_rows(wanted: &dyn Fn(&str) -> bool, reps: usize, timings: &mut BTre
         notes.insert(format!("{name}_train"), format!("forward + backward through Burn autodiff: fused {fused:.4} s, composite (Burn attention, autodiff fallback) {composite:.4} s, {:.1}× faster", composite / fused));
     }
     if let Some(p) = peak {
-        notes.insert("fma_peak".into(), format!("measured f32 FMA throughput of this machine: {p:.0} GFLOP/s ({} threads, AVX-512)", rayon::current_num_threads()));
+        notes.insert(
+            "fma_peak".into(),
+            format!("measured f32 FMA throughput of this machine: {p:.0} GFLOP/s ({} threads, AVX-512)", rayon::current_num_threads()),
+        );
     }
 }
 
@@ -183,7 +199,12 @@ pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, se
         let (model, device) = (&model, &device);
         move || {
             let (sa, ta) = (estimate_areas(&source, AREA_RADIUS), estimate_areas(&target, AREA_RADIUS));
-            let out = model.register(points_to_tensor(&source, device), Some(log_areas_to_tensor(&sa, device)), points_to_tensor(&target, device), Some(log_areas_to_tensor(&ta, device)));
+            let out = model.register(
+                points_to_tensor(&source, device),
+                Some(log_areas_to_tensor(&sa, device)),
+                points_to_tensor(&target, device),
+                Some(log_areas_to_tensor(&ta, device)),
+            );
             let _ = out.into_data();
         }
     };
@@ -194,11 +215,24 @@ pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, se
                 f(); // warm-up
             }
             reset_peak_rss();
-            let t = median(if n > 10_000 { 1 } else if n > 5000 { 3 } else { reps }, || (), |_| f());
+            let t = median(
+                if n > 10_000 {
+                    1
+                } else if n > 5000 {
+                    3
+                } else {
+                    reps
+                },
+                || (),
+                |_| f(),
+            );
             record(name, t, &mut timings);
         }
     }
-    notes.insert("forward".into(), "paper configuration, random weights, batch 1, areas included, exact surface attention (no chunking)".into());
+    notes.insert(
+        "forward".into(),
+        "paper configuration, random weights, batch 1, areas included, exact surface attention (no chunking)".into(),
+    );
     if wanted("refine_1k") {
         let source = body_like(1000, seed);
         let target = body_like(1000, seed + 1);
@@ -208,7 +242,11 @@ pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, se
         let steps = if quick { 10 } else { 100 };
         let options = tm_pipeline::RefineOptions { steps, seed, ..Default::default() };
         reset_peak_rss();
-        let t = median(if quick { 1 } else { 3 }, || latents.clone(), |l| drop(tm_pipeline::refine_latents(&model, &source, Some(&areas), &target, l, &options, &mut |_, _| {})));
+        let t = median(
+            if quick { 1 } else { 3 },
+            || latents.clone(),
+            |l| drop(tm_pipeline::refine_latents(&model, &source, Some(&areas), &target, l, &options, &mut |_, _| {})),
+        );
         let t = t * 100.0 / steps as f64;
         record("refine_1k", t, &mut timings);
         notes.insert("refine_1k".into(), if quick { "10 steps timed, scaled to 100".into() } else { "100 steps".into() });
@@ -236,14 +274,14 @@ pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, se
         reset_peak_rss();
         let t = median(if quick { 1 } else { 3 }, || (), |_| step());
         record("train_step", t, &mut timings);
-        notes.insert("train_step".into(), format!("paper configuration, batch 16 (8 pairs) × 1000 points, supervised loss, Adam: {:.2} pairs/s", 8.0 / t));
+        notes.insert(
+            "train_step".into(),
+            format!("paper configuration, batch 16 (8 pairs) × 1000 points, supervised loss, Adam: {:.2} pairs/s", 8.0 / t),
+        );
     }
     use tm_pipeline::Decoding;
-    let large = [
-        ("forward_200k", Decoding::default()),
-        ("forward_200k_chunked", Decoding::Chunked),
-        ("forward_200k_exact", Decoding::Exact),
-    ];
+    let large =
+        [("forward_200k", Decoding::default()), ("forward_200k_chunked", Decoding::Chunked), ("forward_200k_exact", Decoding::Exact)];
     if !quick && large.iter().any(|(name, _)| wanted(name)) {
         let n = 200_000;
         let source = body_like(n, seed);
@@ -252,14 +290,23 @@ pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, se
             if !wanted(name) {
                 continue;
             }
-            let registrar = tm_pipeline::Registrar::new(model.clone(), device.clone(), tm_pipeline::RegistrarOptions { normalize: false, seed, decoding, ..Default::default() });
+            let registrar = tm_pipeline::Registrar::new(
+                model.clone(),
+                device.clone(),
+                tm_pipeline::RegistrarOptions { normalize: false, seed, decoding, ..Default::default() },
+            );
             reset_peak_rss();
             let t = median(1, || (), |_| drop(registrar.register(&source, &target).expect("bench clouds are valid")));
             record(name, t, &mut timings);
             let how = match decoding {
                 Decoding::Exact => "exact: every source point attends to all 200 000 (fused streaming kernel)".to_string(),
-                Decoding::Chunked => format!("chunked: random source chunks of at most {} points share the latents (the authors' method)", tm_pipeline::registrar::DEFAULT_CHUNK),
-                Decoding::Anchored { anchors } => format!("anchored (the default): every source point attends to {anchors} random source points"),
+                Decoding::Chunked => format!(
+                    "chunked: random source chunks of at most {} points share the latents (the authors' method)",
+                    tm_pipeline::registrar::DEFAULT_CHUNK
+                ),
+                Decoding::Anchored { anchors } => {
+                    format!("anchored (the default): every source point attends to {anchors} random source points")
+                }
             };
             notes.insert(name.into(), format!("{how}; areas, encoder over the 200 000 target points and Chamfer included"));
         }

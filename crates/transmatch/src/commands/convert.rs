@@ -24,7 +24,8 @@ pub fn run(input: &Path, output: &Path, points: Option<usize>, up: Option<Axis>,
             rotate_all(n, &rot);
         }
     }
-    let bytes = if format == Format::Ply && ascii { ply::encode(&mesh, ply::Encoding::Ascii) } else { io::encode_shape(&mesh, format, output)? };
+    let bytes =
+        if format == Format::Ply && ascii { ply::encode(&mesh, ply::Encoding::Ascii) } else { io::encode_shape(&mesh, format, output)? };
     io::write_atomic(output, &bytes).with_context(|| format!("writing {}", output.display()))?;
     eprintln!("{}: {} points, {} faces -> {}", input.display(), mesh.len(), mesh.faces.len(), output.display());
     Ok(())

@@ -55,7 +55,25 @@ pub fn run(action: DataAction, seed: u64) -> CmdResult {
             println!("{n} asset files verified in {}", dir.display());
             Ok(())
         }
-        DataAction::Generate { out, count, points, kind, pool, noise, outliers, partial, resample, identities, poses, max_yaw, generator, bodies, scenario, uniform_pool, assets } => {
+        DataAction::Generate {
+            out,
+            count,
+            points,
+            kind,
+            pool,
+            noise,
+            outliers,
+            partial,
+            resample,
+            identities,
+            poses,
+            max_yaw,
+            generator,
+            bodies,
+            scenario,
+            uniform_pool,
+            assets,
+        } => {
             if !(0.0..1.0).contains(&outliers) || !noise.is_finite() || noise < 0.0 {
                 return Err(anyhow::anyhow!("--outliers must be in [0, 1) and --noise a non-negative number").into());
             }
@@ -65,7 +83,9 @@ pub fn run(action: DataAction, seed: u64) -> CmdResult {
             match kind {
                 DataKind::Train => {
                     if points == 0 {
-                        return Err(anyhow::anyhow!("--points 0 (full resolution) is for pair sets; a training set needs a point count").into());
+                        return Err(
+                            anyhow::anyhow!("--points 0 (full resolution) is for pair sets; a training set needs a point count").into()
+                        );
                     }
                     let opts = TrainOptions {
                         count,
@@ -77,7 +97,11 @@ pub fn run(action: DataAction, seed: u64) -> CmdResult {
                     };
                     let p = generate_train(gen.as_ref(), &out, &opts, &progress)?;
                     eprintln!();
-                    println!("{count} training bodies ({p} shared points each) in {} [{:.1} s]", out.display(), started.elapsed().as_secs_f64());
+                    println!(
+                        "{count} training bodies ({p} shared points each) in {} [{:.1} s]",
+                        out.display(),
+                        started.elapsed().as_secs_f64()
+                    );
                 }
                 DataKind::Pairs => {
                     let opts = PairOptions {
@@ -108,14 +132,22 @@ pub fn run(action: DataAction, seed: u64) -> CmdResult {
             let colors = tm_viz::colors::reference_colors(&body.vertices);
             // Cylindrical UVs about the vertical axis: u = angle, v = height.
             let (lo, hi) = body.vertices.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p[1]), b.max(p[1])));
-            let uvs = body.vertices.iter().map(|p| [0.5 + p[0].atan2(p[2]) / std::f32::consts::TAU, (p[1] - lo) / (hi - lo).max(1e-6)]).collect();
-            let mesh = tm_geom::Mesh { points: body.vertices, faces: gen.faces().to_vec(), normals: None, colors: Some(colors), uvs: Some(uvs) };
+            let uvs =
+                body.vertices.iter().map(|p| [0.5 + p[0].atan2(p[2]) / std::f32::consts::TAU, (p[1] - lo) / (hi - lo).max(1e-6)]).collect();
+            let mesh =
+                tm_geom::Mesh { points: body.vertices, faces: gen.faces().to_vec(), normals: None, colors: Some(colors), uvs: Some(uvs) };
             tm_geom::io::write_shape(&output, &mesh)?;
             let stem = output.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
             let regions_path = output.with_file_name(format!("{stem}_regions.txt"));
             let labels: String = gen.regions().iter().map(|r| format!("{r}\n")).collect();
             tm_geom::io::write_atomic(&regions_path, labels.as_bytes())?;
-            println!("template with {} vertices, {} triangles -> {} (body regions: {})", mesh.len(), mesh.faces.len(), output.display(), regions_path.display());
+            println!(
+                "template with {} vertices, {} triangles -> {} (body regions: {})",
+                mesh.len(),
+                mesh.faces.len(),
+                output.display(),
+                regions_path.display()
+            );
             Ok(())
         }
     }
@@ -125,7 +157,8 @@ pub fn run(action: DataAction, seed: u64) -> CmdResult {
 fn preview_shapes(dir: &Path, count: usize, assets_dir: Option<&Path>) -> anyhow::Result<Vec<(String, tm_geom::Mesh)>> {
     let meta_path = dir.join("meta.json");
     if meta_path.exists() {
-        let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(&meta_path)?).with_context(|| format!("{}: not JSON", meta_path.display()))?;
+        let meta: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&meta_path)?).with_context(|| format!("{}: not JSON", meta_path.display()))?;
         let kind = if meta["generator"] == "procedural" { GeneratorKind::Procedural } else { GeneratorKind::Makehuman };
         let gen = load_generator(kind, assets_dir)?;
         let max_yaw = meta["max_yaw"].as_f64().unwrap_or(0.0);
@@ -143,7 +176,11 @@ fn preview_shapes(dir: &Path, count: usize, assets_dir: Option<&Path>) -> anyhow
         }
         return Ok(out);
     }
-    let mut subdirs: Vec<PathBuf> = std::fs::read_dir(dir).with_context(|| format!("{}: cannot list", dir.display()))?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join("A.off").exists()).collect();
+    let mut subdirs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("{}: cannot list", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("A.off").exists())
+        .collect();
     subdirs.sort();
     if subdirs.is_empty() {
         bail!("{}: neither a training set (meta.json) nor a pair set (NNN/A.off)", dir.display());

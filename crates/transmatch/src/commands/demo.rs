@@ -69,8 +69,16 @@ pub fn run(output: &Path, args: &ModelArgs, seed: u64) -> anyhow::Result<()> {
     if args.json {
         println!("{json}");
     } else {
-        println!("transmatch demo: matched {} points of body A to {} points of body B (different person and pose) in {:.2} s", pair.a.len(), pair.b.len(), seconds);
-        println!("mean geodesic error {:.4} (nearest neighbour: {:.4}), chamfer {:.4}", metrics.mean_geodesic_error, nn_metrics.mean_geodesic_error, metrics.chamfer);
+        println!(
+            "transmatch demo: matched {} points of body A to {} points of body B (different person and pose) in {:.2} s",
+            pair.a.len(),
+            pair.b.len(),
+            seconds
+        );
+        println!(
+            "mean geodesic error {:.4} (nearest neighbour: {:.4}), chamfer {:.4}",
+            metrics.mean_geodesic_error, nn_metrics.mean_geodesic_error, metrics.chamfer
+        );
         println!("wrote registration.ply, matching.txt, demo.png, errors.png, metrics.json to {}", output.display());
     }
     Ok(())

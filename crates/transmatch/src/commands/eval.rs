@@ -47,13 +47,18 @@ pub fn run(args: EvalArgs) -> CmdResult {
     let name = args.method.name();
     std::fs::create_dir_all(args.output).with_context(|| format!("creating {}", args.output.display()))?;
     let n_pairs = tm_eval::pairs::list_pairs(args.set)?.len().min(args.limit.map_or(usize::MAX, |l| l.max(1)));
-    let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) { indicatif::ProgressBar::new(n_pairs as u64) } else { indicatif::ProgressBar::hidden() };
+    let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        indicatif::ProgressBar::new(n_pairs as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     let mut k = 0;
     let refine_steps = if args.method == MethodKind::TransMatch { args.model.refine } else { 0 };
     let opts = EvalOptions { set: args.set, limit: args.limit, up: args.model.up, refine_steps, output: Some(args.output) };
     let evaluation = evaluate(&method, &opts, &mut |o| {
         if k < args.renders {
-            render_pair(o.pair, o.map, o.errors, &args.output.join(format!("pair_{}.png", o.pair.name)), name).map_err(|e| tm_eval::pairs::EvalError::Invalid { path: args.output.to_path_buf(), reason: e.to_string() })?;
+            render_pair(o.pair, o.map, o.errors, &args.output.join(format!("pair_{}.png", o.pair.name)), name)
+                .map_err(|e| tm_eval::pairs::EvalError::Invalid { path: args.output.to_path_buf(), reason: e.to_string() })?;
         }
         k += 1;
         bar.inc(1);
@@ -61,7 +66,8 @@ pub fn run(args: EvalArgs) -> CmdResult {
     })?;
     bar.finish_and_clear();
     write_report(args.output, &evaluation)?;
-    let curve = plot(&[Series { label: name.to_string(), errors: evaluation.errors.clone() }], 0.25, &format!("{name}: cumulative geodesic error"));
+    let curve =
+        plot(&[Series { label: name.to_string(), errors: evaluation.errors.clone() }], 0.25, &format!("{name}: cumulative geodesic error"));
     tm_viz::sheet::save_png(&curve, &args.output.join("curve.png"))?;
     let agg = &evaluation.aggregate;
     if args.model.json {
@@ -70,7 +76,14 @@ pub fn run(args: EvalArgs) -> CmdResult {
         let regions: Vec<String> = agg.regions.iter().map(|(r, e)| format!("{r} {e:.4}")).collect();
         eprintln!(
             "{}: {} pairs, mean geodesic error {:.4} (area-weighted {:.4}), chamfer {:.4}, {:.2} s/pair (+{:.1} s evaluation) -> {}",
-            agg.method, agg.pairs, agg.mean_geodesic_error, agg.area_weighted_geodesic_error, agg.chamfer, agg.seconds_per_pair, agg.overhead_seconds, args.output.display()
+            agg.method,
+            agg.pairs,
+            agg.mean_geodesic_error,
+            agg.area_weighted_geodesic_error,
+            agg.chamfer,
+            agg.seconds_per_pair,
+            agg.overhead_seconds,
+            args.output.display()
         );
         if !regions.is_empty() {
             eprintln!("per region: {}", regions.join(", "));
@@ -112,7 +125,11 @@ fn registration_distance(first: &Path, other: &Path) -> Option<f32> {
     let entries = std::fs::read_dir(first.join("registered")).ok()?;
     let (mut total, mut count) = (0.0f64, 0usize);
     for entry in entries.flatten() {
-        let (Ok(a), Ok(b)) = (tm_geom::io::read_shape(&entry.path()), tm_geom::io::read_shape(&other.join("registered").join(entry.file_name()))) else { continue };
+        let (Ok(a), Ok(b)) =
+            (tm_geom::io::read_shape(&entry.path()), tm_geom::io::read_shape(&other.join("registered").join(entry.file_name())))
+        else {
+            continue;
+        };
         if a.points.len() != b.points.len() {
             continue;
         }
@@ -133,8 +150,10 @@ pub fn compare(reports: &[PathBuf], output: &Path, json: bool) -> CmdResult {
     let mut aggs: Vec<Aggregate> = Vec::new();
     for r in reports {
         let path = r.join("metrics.json");
-        let agg: Aggregate = serde_json::from_slice(&std::fs::read(&path).with_context(|| format!("{}: not an eval report", r.display()))?).with_context(|| format!("{}: malformed", path.display()))?;
-        let errors: Vec<f32> = std::fs::read_to_string(r.join("errors.txt")).unwrap_or_default().lines().filter_map(|l| l.parse().ok()).collect();
+        let agg: Aggregate = serde_json::from_slice(&std::fs::read(&path).with_context(|| format!("{}: not an eval report", r.display()))?)
+            .with_context(|| format!("{}: malformed", path.display()))?;
+        let errors: Vec<f32> =
+            std::fs::read_to_string(r.join("errors.txt")).unwrap_or_default().lines().filter_map(|l| l.parse().ok()).collect();
         let label = format!("{} {}", agg.method, r.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
         // Against the first report (itself the reference: dashes).
         let (delta, distance) = match aggs.first() {
@@ -144,12 +163,31 @@ pub fn compare(reports: &[PathBuf], output: &Path, json: bool) -> CmdResult {
                 registration_distance(&reports[0], r).map_or("n/a".to_string(), |d| format!("{d:.4}")),
             ),
         };
-        table.push_str(&format!("| {} | {} | {} | {} | {} | {:.4} | {:.4} | {} | {} | {:.4} | {:.4} | {:.4} | {:.3} |\n", r.display(), agg.method, agg.set, agg.pairs, agg.refine_steps, agg.mean_geodesic_error, agg.area_weighted_geodesic_error, delta, distance, agg.chamfer, agg.max_eu, agg.mean_eu, agg.seconds_per_pair));
+        table.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {:.4} | {:.4} | {} | {} | {:.4} | {:.4} | {:.4} | {:.3} |\n",
+            r.display(),
+            agg.method,
+            agg.set,
+            agg.pairs,
+            agg.refine_steps,
+            agg.mean_geodesic_error,
+            agg.area_weighted_geodesic_error,
+            delta,
+            distance,
+            agg.chamfer,
+            agg.max_eu,
+            agg.mean_eu,
+            agg.seconds_per_pair
+        ));
         series.push(Series { label, errors });
         aggs.push(agg);
     }
     // Per-region errors of the reports whose sets label regions.
-    let regions: Vec<String> = ["head", "torso", "upper-arms", "forearms", "hands", "legs", "feet"].iter().filter(|r| aggs.iter().any(|a| a.regions.contains_key(**r))).map(|r| r.to_string()).collect();
+    let regions: Vec<String> = ["head", "torso", "upper-arms", "forearms", "hands", "legs", "feet"]
+        .iter()
+        .filter(|r| aggs.iter().any(|a| a.regions.contains_key(**r)))
+        .map(|r| r.to_string())
+        .collect();
     if !regions.is_empty() {
         table.push_str(&format!("\n| report | {} |\n|---|{}\n", regions.join(" | "), "---|".repeat(regions.len())));
         for (r, agg) in reports.iter().zip(&aggs) {

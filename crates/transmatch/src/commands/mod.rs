@@ -8,8 +8,8 @@ mod convert;
 mod data;
 mod demo;
 mod eval;
-mod pictures;
 mod model;
+mod pictures;
 mod register;
 mod render;
 mod train;
@@ -23,11 +23,21 @@ pub fn run(cli: Cli) -> CmdResult {
         Command::Match { a, b, output, one_way, gt, model } => register::match_cmd(&a, &b, &output, one_way, gt.as_deref(), &model, seed),
         Command::Bench { quick, json, only, device } => bench::run(quick, json, &only, device, seed),
         Command::Fit { scan, output, template, model } => Ok(apps::fit(&scan, &output, template.as_deref(), &model, seed)?),
-        Command::Transfer { source, target, output, attribute, model } => Ok(apps::transfer(&source, &target, &output, &attribute, &model, seed)?),
-        Command::Interpolate { source, t1, t2, steps, output, keep, model } => Ok(apps::interpolate(&source, &t1, &t2, steps, &output, &keep, &model, seed)?),
-        Command::Attention { source, target, output, layer, model } => Ok(apps::attention(&source, &target, &output, &layer, &model, seed)?),
-        Command::Render { shapes, output, colors_from, reference, errors, views } => Ok(render::run(&shapes, &output, colors_from.as_deref(), reference.as_deref(), errors.as_deref(), &views)?),
-        Command::Eval { set, output, method, limit, renders, model } => eval::run(eval::EvalArgs { set: &set, output: &output, method: method.into(), model: &model, limit, renders, seed }),
+        Command::Transfer { source, target, output, attribute, model } => {
+            Ok(apps::transfer(&source, &target, &output, &attribute, &model, seed)?)
+        }
+        Command::Interpolate { source, t1, t2, steps, output, keep, model } => {
+            Ok(apps::interpolate(&source, &t1, &t2, steps, &output, &keep, &model, seed)?)
+        }
+        Command::Attention { source, target, output, layer, model } => {
+            Ok(apps::attention(&source, &target, &output, &layer, &model, seed)?)
+        }
+        Command::Render { shapes, output, colors_from, reference, errors, views } => {
+            Ok(render::run(&shapes, &output, colors_from.as_deref(), reference.as_deref(), errors.as_deref(), &views)?)
+        }
+        Command::Eval { set, output, method, limit, renders, model } => {
+            eval::run(eval::EvalArgs { set: &set, output: &output, method: method.into(), model: &model, limit, renders, seed })
+        }
         Command::Compare { reports, output, json } => eval::compare(&reports, &output, json),
         Command::Data { action } => data::run(action, seed),
         Command::Train(args) => train::run(args, seed),

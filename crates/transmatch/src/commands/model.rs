@@ -37,7 +37,8 @@ pub fn load(args: &ModelArgs) -> anyhow::Result<(tm_model::TransMatch, Device)> 
     if args.model.is_none() && !path.is_file() {
         anyhow::bail!("no shipped model found at {} (set {MODEL_ENV} or pass --model PATH)", path.display());
     }
-    let (model, _config) = tm_model::load_checkpoint(Path::new(&path), None, &device).with_context(|| format!("loading model {}", path.display()))?;
+    let (model, _config) =
+        tm_model::load_checkpoint(Path::new(&path), None, &device).with_context(|| format!("loading model {}", path.display()))?;
     Ok((model, device))
 }
 

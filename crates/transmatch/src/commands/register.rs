@@ -41,7 +41,15 @@ pub fn register(source: &Path, target: &Path, output: &Path, args: &ModelArgs, s
         let j = serde_json::json!({"chamfer": reg.chamfer, "seconds": seconds, "points_source": source_mesh.len(), "points_target": target_mesh.len(), "refine_steps": args.refine});
         writeln!(std::io::stdout(), "{j}")?;
     } else {
-        eprintln!("registered {} ({} points) onto {} ({} points) in {seconds:.2} s, chamfer {:.5} -> {}", source.display(), source_mesh.len(), target.display(), target_mesh.len(), reg.chamfer, output.display());
+        eprintln!(
+            "registered {} ({} points) onto {} ({} points) in {seconds:.2} s, chamfer {:.5} -> {}",
+            source.display(),
+            source_mesh.len(),
+            target.display(),
+            target_mesh.len(),
+            reg.chamfer,
+            output.display()
+        );
     }
     Ok(())
 }
@@ -86,7 +94,14 @@ pub fn match_cmd(a: &Path, b: &Path, output: &Path, one_way: bool, gt: Option<&P
         let j = serde_json::json!({"chamfer": result.chamfer, "seconds": seconds, "points_a": a_mesh.len(), "points_b": b_mesh.len(), "direction": if result.used_b_onto_a { "B onto A" } else { "A onto B" }, "mean_geodesic_error": geodesic});
         writeln!(std::io::stdout(), "{j}")?;
     } else {
-        eprintln!("matched {} -> {} in {seconds:.2} s (registration {}, chamfer {:.5}) -> {}", a.display(), b.display(), if result.used_b_onto_a { "B onto A" } else { "A onto B" }, result.chamfer, output.display());
+        eprintln!(
+            "matched {} -> {} in {seconds:.2} s (registration {}, chamfer {:.5}) -> {}",
+            a.display(),
+            b.display(),
+            if result.used_b_onto_a { "B onto A" } else { "A onto B" },
+            result.chamfer,
+            output.display()
+        );
         if let Some(g) = geodesic {
             eprintln!("mean geodesic error {g:.6}");
         }

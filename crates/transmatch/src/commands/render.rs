@@ -8,18 +8,31 @@ use tm_viz::Sheet;
 
 use crate::commands::pictures::panels;
 
-
 /// Reads one integer or number per line.
 fn read_column<T: std::str::FromStr>(path: &Path, what: &str) -> anyhow::Result<Vec<T>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| l.trim().split_whitespace().next().unwrap_or("").parse::<T>().map_err(|_| anyhow::anyhow!("{}: line {}: `{}` is not {what}", path.display(), i + 1, l.trim())))
+        .map(|(i, l)| {
+            l.trim()
+                .split_whitespace()
+                .next()
+                .unwrap_or("")
+                .parse::<T>()
+                .map_err(|_| anyhow::anyhow!("{}: line {}: `{}` is not {what}", path.display(), i + 1, l.trim()))
+        })
         .collect()
 }
 
-pub fn run(shapes: &[std::path::PathBuf], output: &Path, colors_from: Option<&Path>, reference: Option<&Path>, errors: Option<&Path>, views: &[String]) -> anyhow::Result<()> {
+pub fn run(
+    shapes: &[std::path::PathBuf],
+    output: &Path,
+    colors_from: Option<&Path>,
+    reference: Option<&Path>,
+    errors: Option<&Path>,
+    views: &[String],
+) -> anyhow::Result<()> {
     let meshes: Vec<tm_geom::Mesh> = shapes.iter().map(|p| read_shape(p)).collect::<Result<_, _>>()?;
     let cameras: Vec<Camera> = views
         .iter()
