@@ -118,8 +118,11 @@ fn bad(dir: &Path, rel: &str, reason: impl Into<String>) -> DataError {
     DataError::Asset { path: dir.join(rel), reason: reason.into() }
 }
 
+/// Vertex sets of the `joint-*` groups of `base.obj`, by group name.
+type JointCubes = HashMap<String, Vec<u32>>;
+
 /// The parsed `base.obj`: vertices (frame N, dm) and the vertex sets of the `joint-*` groups.
-fn parse_base(dir: &Path, rel: &str) -> Result<(Vec<V3>, HashMap<String, Vec<u32>>), DataError> {
+fn parse_base(dir: &Path, rel: &str) -> Result<(Vec<V3>, JointCubes), DataError> {
     let text = String::from_utf8(read(dir, rel)?).map_err(|_| bad(dir, rel, "not UTF-8"))?;
     let mut verts = Vec::with_capacity(BASE_VERTICES);
     let mut groups: HashMap<String, Vec<u32>> = HashMap::new();

@@ -114,7 +114,7 @@ impl BodyGenerator for BodyModel {
             (_, Bodies::Classic) => ShapeParams::random_adult(&mut id_rng),
             (_, Bodies::Wide) => ShapeParams::random_adult_wide(draw.build, &mut id_rng),
         };
-        let mut rng = ChaCha8Rng::seed_from_u64(pose ^ 0x5eed_0f_9053);
+        let mut rng = ChaCha8Rng::seed_from_u64(pose ^ 0x5e_ed0f_9053);
         let pose_params = match (pose, draw.bodies, draw.poses) {
             (0, ..) => PoseParams::sample(PoseFamily::Rest, 0.0, &mut rng),
             (_, Bodies::Classic, None) => PoseParams::sample_mixture(draw.max_yaw, &mut rng),
@@ -233,7 +233,7 @@ pub fn generate_train(
             let s = generator.body(item_seed(opts.seed, 2 * i as u64), item_seed(opts.seed, 2 * i as u64 + 1), &draw)?;
             let flat: Vec<f32> = ids.iter().flat_map(|&v| s.vertices[v as usize]).collect();
             let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            if n % 100 == 0 || n == opts.count {
+            if n.is_multiple_of(100) || n == opts.count {
                 progress(n);
             }
             Ok((flat, s.params.to_string()))
@@ -546,11 +546,9 @@ pub fn generate_pairs(
                 let mut bv = String::with_capacity(b_pts.len() * 6);
                 // Outliers appended to B have no surface vertex: map them to their nearest.
                 let full_index = (b_pts.len() > b_vertex.len()).then(|| tm_geom::spatial::PointIndex::new(&sb.vertices));
-                for i in 0..b_pts.len() {
-                    let v = b_vertex
-                        .get(i)
-                        .copied()
-                        .unwrap_or_else(|| full_index.as_ref().expect("built for outliers").nearest(&b_pts[i]).0 as u32);
+                for (i, q) in b_pts.iter().enumerate() {
+                    let v =
+                        b_vertex.get(i).copied().unwrap_or_else(|| full_index.as_ref().expect("built for outliers").nearest(q).0 as u32);
                     let _ = writeln!(bv, "{v}");
                 }
                 files.push(("B_vertex.txt", bv.into_bytes()));

@@ -8,9 +8,12 @@ use serde::{Deserialize, Serialize};
 use crate::body::{BodyModel, PoseAngles};
 use crate::linalg::{self, V3};
 
+/// An angle range `(min, max)`, radians.
+pub type Range = (f64, f64);
+
 /// Joint limits of the left and centre bones: `(bone, (x min, x max), y ±, (z min, z max))`.
 /// A right bone (`*.R`) uses the same X range and the Y and Z ranges negated and swapped.
-pub const LIMITS: [(&str, (f64, f64), f64, (f64, f64)); 29] = [
+pub const LIMITS: [(&str, Range, f64, Range); 29] = [
     ("spine05", (-0.10, 0.25), 0.10, (-0.10, 0.10)),
     ("spine04", (-0.10, 0.25), 0.10, (-0.10, 0.10)),
     ("spine03", (-0.10, 0.25), 0.10, (-0.10, 0.10)),
@@ -149,7 +152,7 @@ pub struct PoseParams {
 }
 
 /// Limits of any bone: `None` for bones that are never posed.
-pub fn limits(bone: &str) -> Option<((f64, f64), (f64, f64), (f64, f64))> {
+pub fn limits(bone: &str) -> Option<(Range, Range, Range)> {
     let (left, mirrored) = match bone.strip_suffix(".R") {
         Some(stem) => (format!("{stem}.L"), true),
         None => (bone.to_string(), false),
@@ -194,8 +197,8 @@ struct Builder {
 impl Builder {
     fn add(&mut self, bone: &str, e: [f64; 3]) {
         if let Some(j) = self.joints.iter_mut().find(|j| j.0 == bone) {
-            for k in 0..3 {
-                j.1[k] += e[k];
+            for (a, b) in j.1.iter_mut().zip(e) {
+                *a += b;
             }
         } else {
             self.joints.push((bone.to_string(), e));

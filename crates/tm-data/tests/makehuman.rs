@@ -84,7 +84,7 @@ fn makehuman_body_matches_the_reference_vectors() {
 
     // A few random bodies: plausible statures, bit-for-bit repeatable.
     let out = tempfile::tempdir().unwrap();
-    let opts = TrainOptions { count: 6, pool: 500, max_yaw: 3.14, seed: 5, ..Default::default() };
+    let opts = TrainOptions { count: 6, pool: 500, max_yaw: std::f64::consts::PI, seed: 5, ..Default::default() };
     generate_train(&model, out.path(), &opts, &|_| {}).unwrap();
     let first = std::fs::read(out.path().join("points.npy")).unwrap();
     generate_train(&model, out.path(), &opts, &|_| {}).unwrap();

@@ -19,7 +19,7 @@ pub struct BaselineResult {
 fn common_frame(a: &[Point], b: &[Point], up: Axis) -> Result<(Vec<Point>, Frame, Vec<Point>), GeomError> {
     let fb = Frame::fit(b, up, ScaleMode::Height(MODEL_HEIGHT))?;
     let fa = Frame::fit(a, up, ScaleMode::Fixed(fb.scale))?;
-    Ok((fa.to_model(a), fb.clone(), fb.to_model(b)))
+    Ok((fa.to_model(a), fb, fb.to_model(b)))
 }
 
 /// Nearest neighbour after normalisation.

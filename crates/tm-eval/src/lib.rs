@@ -84,7 +84,7 @@ mod tests {
         let e = metric.errors(&rev, &gt).unwrap();
         assert!(e.iter().all(|&x| (0.0..=1.0).contains(&x)));
         // Diameter of the unit sphere's edge graph is a bit above π.
-        assert!(metric.diameter > 3.14 && metric.diameter < 3.6, "{}", metric.diameter);
+        assert!(metric.diameter > std::f32::consts::PI && metric.diameter < 3.6, "{}", metric.diameter);
         assert!(metric.errors(&[n], &[0]).is_err());
     }
 

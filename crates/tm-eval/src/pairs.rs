@@ -57,8 +57,16 @@ pub struct Pair {
 /// An unreadable directory or one without any pair.
 pub fn list_pairs(set: &Path) -> Result<Vec<PathBuf>, EvalError> {
     let entries = std::fs::read_dir(set).map_err(|e| IoError::Io { path: set.to_path_buf(), cause: e })?;
-    let mut dirs: Vec<PathBuf> =
-        entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join("A.off").is_file() || p.join("A.ply").is_file()).collect();
+    let has = |p: &Path, stem: &str| ["off", "ply", "obj"].iter().any(|e| p.join(format!("{stem}.{e}")).is_file());
+    let mut dirs = Vec::new();
+    for p in entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()) {
+        if has(&p, "A") {
+            dirs.push(p);
+        } else if has(&p, "B") || p.join("gt_matching_A_to_B.txt").is_file() {
+            // Half a pair is an error, not a pair to skip without a word.
+            return Err(EvalError::Invalid { path: p, reason: "a pair directory without A (A.off, A.ply or A.obj)".into() });
+        }
+    }
     dirs.sort();
     if dirs.is_empty() {
         return Err(EvalError::Invalid {
@@ -78,7 +86,11 @@ fn read_indices(path: &Path, bound: usize, allow_negative: bool) -> Result<Vec<O
             continue;
         }
         let bad = |reason: String| EvalError::Invalid { path: path.to_path_buf(), reason: format!("line {}: {reason}", k + 1) };
-        let v: i64 = t.split_whitespace().next().unwrap_or("").parse::<f64>().map_err(|_| bad(format!("`{t}` is not an index")))? as i64;
+        // Integers only: `nan`, `-0.5` or `1.7` are errors, not silently index 0 or 1.
+        let v: i64 = t.split_whitespace().next().unwrap_or("").parse::<i64>().map_err(|_| {
+            let shown: String = t.chars().take(40).collect();
+            bad(format!("`{shown}` is not an integer index"))
+        })?;
         if v < 0 {
             if !allow_negative {
                 return Err(bad(format!("negative index {v}")));
@@ -141,6 +153,12 @@ impl Pair {
             return Err(EvalError::Invalid {
                 path: gt_path.to_path_buf(),
                 reason: format!("{} rows, but A has {} points", gt.len(), a.len()),
+            });
+        }
+        if gt.iter().all(Option::is_none) {
+            return Err(EvalError::Invalid {
+                path: gt_path.to_path_buf(),
+                reason: "no point of A has a counterpart (every row is negative): nothing to score".into(),
             });
         }
         let full = ["B_full.off", "B_full.ply"].iter().map(|f| dir.join(f)).find(|p| p.is_file()).unwrap_or_else(|| dir.join("B_full.off"));

@@ -263,7 +263,10 @@ pub fn evaluate(
 ) -> Result<Evaluation, EvalError> {
     let mut dirs: Vec<PathBuf> = list_pairs(opts.set)?;
     if let Some(l) = opts.limit {
-        dirs.truncate(l.max(1));
+        if l == 0 {
+            return Err(EvalError::Invalid { path: opts.set.to_path_buf(), reason: "--limit 0 evaluates nothing: give at least 1".into() });
+        }
+        dirs.truncate(l);
     }
     if let Some(out) = opts.output {
         for sub in ["maps", "registered"] {
@@ -432,5 +435,35 @@ mod tests {
             ),
         });
         assert!(md.contains("| hands |") && md.find("| torso |") < md.find("| hands |"), "{md}");
+    }
+
+    #[test]
+    fn sets_that_cannot_be_scored_honestly_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let pair = dir.path().join("000");
+        std::fs::create_dir_all(&pair).unwrap();
+        let off = "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+        std::fs::write(pair.join("A.off"), off).unwrap();
+        std::fs::write(pair.join("B.off"), off).unwrap();
+        let opts = |limit| EvalOptions { set: dir.path(), limit, up: Axis::Y, refine_steps: 0, output: None };
+        let run = |limit| evaluate(&Method::Nn, &opts(limit), &mut |_| Ok(())).err().map(|e| e.to_string());
+        // Every row "no counterpart": not a perfect 0.
+        std::fs::write(pair.join("gt_matching_A_to_B.txt"), "-1\n-1\n-1\n").unwrap();
+        let e = run(None).unwrap();
+        assert!(e.contains("no point of A has a counterpart"), "{e}");
+        // Non-integer rows are errors, not index 0.
+        for bad in ["nan", "-0.5", "1.7"] {
+            std::fs::write(pair.join("gt_matching_A_to_B.txt"), format!("0\n{bad}\n2\n")).unwrap();
+            let e = run(None).unwrap();
+            assert!(e.contains("line 2") && e.contains("not an integer"), "{bad}: {e}");
+        }
+        std::fs::write(pair.join("gt_matching_A_to_B.txt"), "0\n1\n-1\n").unwrap();
+        assert!(run(None).is_none(), "a good pair evaluates");
+        assert!(run(Some(0)).unwrap().contains("--limit 0"));
+        // Half a pair is reported, not skipped.
+        let half = dir.path().join("001");
+        std::fs::create_dir_all(&half).unwrap();
+        std::fs::write(half.join("B.off"), off).unwrap();
+        assert!(run(None).unwrap().contains("without A"));
     }
 }

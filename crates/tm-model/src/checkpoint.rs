@@ -132,6 +132,11 @@ fn convert_authors(bytes: &[u8], path: &Path) -> Result<Vec<u8>, CheckpointError
     safetensors::serialize(views, None).map_err(|e| format_err(path, e))
 }
 
+/// Tensor name → shape.
+type TensorShapes = BTreeMap<String, Vec<usize>>;
+/// A safetensors header's `__metadata__`.
+type Metadata = HashMap<String, String>;
+
 /// Infers a config from tensor shapes (our naming), for files that carry none.
 fn infer_config(shapes: &BTreeMap<String, Vec<usize>>) -> Option<TransMatchConfig> {
     let tokens = shapes.get("tokens")?;
@@ -147,9 +152,18 @@ fn infer_config(shapes: &BTreeMap<String, Vec<usize>>) -> Option<TransMatchConfi
     )
 }
 
-fn shapes_of(bytes: &[u8], path: &Path) -> Result<(BTreeMap<String, Vec<usize>>, Option<HashMap<String, String>>), CheckpointError> {
+fn shapes_of(bytes: &[u8], path: &Path) -> Result<(TensorShapes, Option<Metadata>), CheckpointError> {
     let (_, meta) = SafeTensors::read_metadata(bytes).map_err(|e| format_err(path, e))?;
-    let shapes = meta.tensors().into_iter().map(|(k, info)| (k, info.shape.clone())).collect();
+    let tensors = meta.tensors();
+    // The network is f32: an F16, BF16 or F64 file is refused here, before anything is built.
+    if let Some((name, info)) = tensors.iter().find(|(_, info)| info.dtype != Dtype::F32) {
+        let shown: String = name.chars().take(60).collect();
+        return Err(CheckpointError::Mismatch {
+            path: path.into(),
+            reason: format!("tensor {shown} is {:?}; checkpoints must be F32", info.dtype),
+        });
+    }
+    let shapes = tensors.into_iter().map(|(k, info)| (k, info.shape.clone())).collect();
     Ok((shapes, meta.metadata().clone()))
 }
 

@@ -4,7 +4,7 @@ use burn::prelude::*;
 /// Largest sizes a configuration may ask for (a checkpoint's metadata or a training flag):
 /// far above any useful network, far below an allocation that would abort the process.
 pub const LIMITS: SizeLimits =
-    SizeLimits { d_model: 4096, layers: 128, heads: 256, d_ff: 65_536, latents_or_rows: 65_536, parameters: 500_000_000 };
+    SizeLimits { d_model: 4096, layers: 128, heads: 256, d_ff: 65_536, latents_or_rows: 65_536, parameters: 100_000_000 };
 
 /// See [`LIMITS`].
 #[derive(Debug, Clone, Copy)]
@@ -82,7 +82,7 @@ impl TransMatchConfig {
     /// # Errors
     /// A sentence naming the first inconsistent field.
     pub fn check(&self) -> Result<(), String> {
-        if self.n_heads == 0 || self.d_model % self.n_heads != 0 {
+        if self.n_heads == 0 || !self.d_model.is_multiple_of(self.n_heads) {
             return Err(format!("d_model {} is not a multiple of n_heads {}", self.d_model, self.n_heads));
         }
         if self.n_latents == 0 || self.n_latents > self.max_seq_len {

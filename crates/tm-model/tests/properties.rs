@@ -210,3 +210,29 @@ fn anchored_decoding_with_every_point_as_anchor_is_exact() {
     assert_eq!(anchored.len(), 60);
     assert!(max_diff(&exact, &anchored) > 1e-4);
 }
+
+#[test]
+fn checkpoints_of_other_dtypes_or_absurd_sizes_are_refused_before_building() {
+    use safetensors::tensor::{Dtype, TensorView};
+    let dir = tempfile::tempdir().unwrap();
+    let device = Device::flex();
+    for (dtype, bytes) in [(Dtype::F16, 2usize), (Dtype::F64, 8)] {
+        let data = vec![0u8; 4 * 32 * bytes];
+        let view = TensorView::new(dtype, vec![4, 32], &data).unwrap();
+        let path = dir.path().join(format!("{dtype:?}.safetensors"));
+        std::fs::write(&path, safetensors::serialize([("tokens", view)], None).unwrap()).unwrap();
+        let e = load_checkpoint(&path, None, &device).expect_err("refused").to_string();
+        assert!(e.contains(&format!("{dtype:?}")) && e.contains("F32"), "{e}");
+    }
+    // A config asking for a 1e6-wide network fails its check instead of allocating.
+    let data = vec![0u8; 4 * 32 * 4];
+    let view = TensorView::new(Dtype::F32, vec![4, 32], &data).unwrap();
+    let path = dir.path().join("huge.safetensors");
+    let meta = std::collections::HashMap::from([(
+        tm_model::checkpoint::CONFIG_METADATA_KEY.to_string(),
+        serde_json::to_string(&TransMatchConfig::new().with_d_model(1_000_000)).unwrap(),
+    )]);
+    std::fs::write(&path, safetensors::serialize([("tokens", view)], Some(meta)).unwrap()).unwrap();
+    let e = load_checkpoint(&path, None, &device).expect_err("refused").to_string();
+    assert!(e.contains("d_model 1000000"), "{e}");
+}

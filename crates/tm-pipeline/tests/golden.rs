@@ -144,8 +144,8 @@ fn golden_training_gradients() {
     let (ta, sa) = (areas(&t_clouds), areas(&s_clouds));
     let ta_refs: Vec<&[f32]> = ta.iter().map(Vec::as_slice).collect();
     let sa_refs: Vec<&[f32]> = sa.iter().map(Vec::as_slice).collect();
-    let (t_refs, s_refs): (Vec<&[[f32; 3]]>, Vec<&[[f32; 3]]>) =
-        (t_clouds.iter().map(Vec::as_slice).collect(), s_clouds.iter().map(Vec::as_slice).collect());
+    let t_refs: Vec<&[[f32; 3]]> = t_clouds.iter().map(Vec::as_slice).collect();
+    let s_refs: Vec<&[[f32; 3]]> = s_clouds.iter().map(Vec::as_slice).collect();
     let target = tm_model::bridge::batch_to_tensor(&t_refs, &device);
     let source = tm_model::bridge::batch_to_tensor(&s_refs, &device);
     assert_eq!(target.dims(), [2, 1000, 3]);

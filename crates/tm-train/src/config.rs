@@ -205,7 +205,7 @@ impl TrainConfig {
     /// The first problem found.
     pub fn check(&self) -> Result<(), TrainError> {
         let bad = |m: String| Err(TrainError::Config(m));
-        if self.batch_size < 2 || self.batch_size % 2 != 0 {
+        if self.batch_size < 2 || !self.batch_size.is_multiple_of(2) {
             return bad(format!("batch_size {} must be even and ≥ 2 (half targets, half sources)", self.batch_size));
         }
         if self.points < 16 {
@@ -219,6 +219,27 @@ impl TrainConfig {
         }
         if self.steps == 0 {
             return bad("steps must be at least 1".into());
+        }
+        for (key, v, ok) in [
+            ("beta1", self.beta1 as f64, (0.0..1.0).contains(&self.beta1)),
+            ("beta2", self.beta2 as f64, (0.0..1.0).contains(&self.beta2)),
+            ("eps", self.eps as f64, self.eps > 0.0 && self.eps.is_finite()),
+            ("chamfer_weight", self.chamfer_weight as f64, self.chamfer_weight >= 0.0 && self.chamfer_weight.is_finite()),
+            ("rotation_degrees", self.rotation_degrees as f64, (0.0..=180.0).contains(&self.rotation_degrees)),
+            ("checkpoint_minutes", self.checkpoint_minutes, self.checkpoint_minutes > 0.0 && self.checkpoint_minutes <= 1e6),
+            ("init_gain", self.init_gain as f64, self.init_gain > 0.0 && self.init_gain.is_finite()),
+            ("residual_gain", self.residual_gain as f64, self.residual_gain >= 0.0 && self.residual_gain.is_finite()),
+        ] {
+            if !ok {
+                return bad(format!(
+                    "{key} = {v} is out of range (beta1/beta2 in [0, 1), eps > 0, rotation_degrees in [0, 180], checkpoint_minutes > 0)"
+                ));
+            }
+        }
+        if let Some(c) = self.clip {
+            if !(c > 0.0 && c.is_finite()) {
+                return bad(format!("clip = {c} must be a positive number (leave it out for no clipping)"));
+            }
         }
         self.model_config().check().map_err(TrainError::Config)
     }
@@ -254,6 +275,22 @@ mod tests {
         std::fs::write(&p, "stepz = 5\n").unwrap();
         let e = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(e.contains("stepz"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_settings_are_refused_by_name() {
+        for (key, cfg) in [
+            ("checkpoint_minutes", TrainConfig { checkpoint_minutes: -1.0, ..Default::default() }),
+            ("checkpoint_minutes", TrainConfig { checkpoint_minutes: f64::NAN, ..Default::default() }),
+            ("rotation_degrees", TrainConfig { rotation_degrees: f32::NAN, ..Default::default() }),
+            ("beta1", TrainConfig { beta1: 2.0, ..Default::default() }),
+            ("clip", TrainConfig { clip: Some(-1.0), ..Default::default() }),
+            ("d_model", TrainConfig { width: 1_000_000, ..Default::default() }),
+        ] {
+            let e = cfg.check().unwrap_err().to_string();
+            assert!(e.contains(key), "{key}: {e}");
+        }
+        assert!(TrainConfig::default().check().is_ok());
     }
 
     #[test]

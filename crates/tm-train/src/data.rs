@@ -96,7 +96,12 @@ impl Shapes {
             if offset % 4 != 0 {
                 return Err(TrainError::Data(format!("{}: data not 4-byte aligned", npy.display())));
             }
-            return Ok(Shapes::Generated { map, offset, count, pool });
+            let shapes = Shapes::Generated { map, offset, count, pool };
+            // Every shape is checked once here, so a batch never meets a bad one.
+            if let Some((i, e)) = (0..count).into_par_iter().find_map_first(|i| check_shape(&shapes.points(i)).err().map(|e| (i, e))) {
+                return Err(TrainError::Data(format!("{}: shape {i} {e}", npy.display())));
+            }
+            return Ok(shapes);
         }
         if !path.is_dir() {
             return Err(TrainError::Data(format!("{}: not a training set (points.npy) nor a folder of shapes", path.display())));
@@ -111,7 +116,7 @@ impl Shapes {
             .par_iter()
             .map(|f| {
                 let m = tm_geom::io::read_shape(f)?;
-                tm_geom::mesh::check_finite(&m.points).map_err(|e| TrainError::Data(format!("{}: {e}", f.display())))?;
+                check_shape(&m.points).map_err(|e| TrainError::Data(format!("{}: {e}", f.display())))?;
                 Ok(m.points)
             })
             .collect::<Result<_, TrainError>>()?;
@@ -187,8 +192,15 @@ pub fn normalise_pair(target: &[Point], source: &[Point], truth: Option<&[Point]
     })
 }
 
+/// Draws of a pair before a batch gives up on shapes that cannot be normalised.
+const MAX_DRAWS: usize = 64;
+
 /// Draws and prepares the pairs of one batch: pairs `k` of step `step` use their own RNG, so
 /// the batch does not depend on anything but `(seed, step)`.
+///
+/// # Errors
+/// When [`MAX_DRAWS`] draws in a row give shapes that cannot be normalised (zero height,
+/// non-finite points); [`Shapes::open`] refuses such sets, so this only guards other callers.
 pub fn make_batch(
     shapes: &Shapes,
     train_ids: &[usize],
@@ -197,18 +209,20 @@ pub fn make_batch(
     rotation_deg: f32,
     seed: u64,
     step: usize,
-) -> Vec<PreparedPair> {
+) -> Result<Vec<PreparedPair>, TrainError> {
     let max_angle = rotation_deg.clamp(0.0, 180.0).to_radians();
     (0..n_pairs)
         .into_par_iter()
         .map(|k| {
             let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(seed, (step as u64) << 8 | k as u64));
-            loop {
+            let mut last = (0, 0);
+            for _ in 0..MAX_DRAWS {
                 let t = train_ids[rng.random_range(0..train_ids.len())];
                 let mut s = train_ids[rng.random_range(0..train_ids.len())];
                 if s == t && train_ids.len() > 1 {
                     s = train_ids[(train_ids.iter().position(|&x| x == t).unwrap_or(0) + 1) % train_ids.len()];
                 }
+                last = (t, s);
                 let (tp, sp) = (shapes.points(t), shapes.points(s));
                 let ids_t = tm_geom::sampling::random_subset(tp.len(), points, &mut rng);
                 let ids_s = tm_geom::sampling::random_subset(sp.len(), points, &mut rng);
@@ -226,9 +240,47 @@ pub fn make_batch(
                 }
                 // A degenerate shape (zero height) is skipped: draw again.
                 if let Ok(p) = normalise_pair(&target, &source, truth.as_deref()) {
-                    return p;
+                    return Ok(p);
                 }
             }
+            Err(TrainError::Data(format!("{MAX_DRAWS} draws in a row gave shapes that cannot be normalised (last: shapes {} and {}); check the data for degenerate shapes", last.0, last.1)))
         })
         .collect()
+}
+
+/// Checks that a shape can be trained on: finite coordinates and a positive height (Y extent).
+fn check_shape(points: &[Point]) -> Result<(), String> {
+    tm_geom::mesh::check_finite(points).map_err(|e| e.to_string())?;
+    if !(tm_geom::frame::extent(points, 1) > 0.0) {
+        return Err("has zero height along the up (Y) axis".into());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write_set(dir: &Path, values: &[f32], count: usize, pool: usize) {
+        std::fs::write(dir.join("points.npy"), tm_geom::io::npy::encode_f32(values, &[count, pool, 3])).unwrap();
+    }
+
+    #[test]
+    fn sets_with_nan_or_flat_shapes_are_refused_at_open() {
+        let dir = tempfile::tempdir().unwrap();
+        let (count, pool) = (3, 32);
+        let mut values: Vec<f32> = (0..count * pool * 3).map(|i| (i % 97) as f32 * 0.01).collect();
+        write_set(dir.path(), &values, count, pool);
+        let shapes = Shapes::open(dir.path()).unwrap();
+        assert!(make_batch(&shapes, &[0, 1, 2], 2, 16, 0.0, 1, 0).is_ok());
+        values[pool * 3 + 4] = f32::NAN;
+        write_set(dir.path(), &values, count, pool);
+        let e = Shapes::open(dir.path()).err().expect("NaN refused").to_string();
+        assert!(e.contains("shape 1") && e.contains("points.npy"), "{e}");
+        // Every shape flat in Y: refused instead of redrawn for ever.
+        let flat: Vec<f32> = (0..count * pool * 3).map(|i| if i % 3 == 1 { 0.5 } else { (i % 89) as f32 * 0.01 }).collect();
+        write_set(dir.path(), &flat, count, pool);
+        let e = Shapes::open(dir.path()).err().expect("flat refused").to_string();
+        assert!(e.contains("zero height"), "{e}");
+    }
 }

@@ -131,8 +131,8 @@ pub fn batch_loss(model: &TransMatch, batch: &[PreparedPair], kind: LossKind, ch
     let chamfer = || {
         let mut total: Option<Tensor<1>> = None;
         for (b, p) in batch.iter().enumerate() {
-            let y = out.clone().slice([b..b + 1]);
-            let tb = t.clone().slice([b..b + 1]);
+            let y = out.clone().slice(b..b + 1);
+            let tb = t.clone().slice(b..b + 1);
             let index = PointIndex::new(&p.target);
             let l = tm_pipeline::loss::chamfer_loss(y, &tb, &p.target, &index) / 2.0;
             total = Some(match total {
@@ -179,6 +179,49 @@ fn validate(model: &TransMatch, device: &Device, pairs: &[ValPair], seed: u64) -
         all.extend(vp.geo.errors(&vp.pair, &m.a_to_b)?);
     }
     Ok(tm_eval::mean(&all))
+}
+
+/// One trainer per run directory: `run/.lock` holds the owner's process id, created
+/// exclusively; a lock whose process is gone is taken over. Removed when dropped.
+struct RunLock(PathBuf);
+
+impl RunLock {
+    fn take(run: &Path) -> Result<RunLock, TrainError> {
+        let path = run.join(".lock");
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(mut f) => {
+                    use std::io::Write as _;
+                    let _ = write!(f, "{}", std::process::id());
+                    return Ok(RunLock(path));
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let owner = std::fs::read_to_string(&path).unwrap_or_default();
+                    // Where /proc is missing, a lock is taken as held.
+                    let alive = owner
+                        .trim()
+                        .parse::<u32>()
+                        .is_ok_and(|pid| Path::new(&format!("/proc/{pid}")).exists() || !Path::new("/proc/self").exists());
+                    if alive {
+                        return Err(TrainError::Checkpoint(format!(
+                            "{}: another trainer (process {}) is using this run directory",
+                            run.display(),
+                            owner.trim()
+                        )));
+                    }
+                    let _ = std::fs::remove_file(&path);
+                }
+                Err(e) => return Err(TrainError::io(&path, e)),
+            }
+        }
+        Err(TrainError::Checkpoint(format!("{}: cannot take the run lock", path.display())))
+    }
+}
+
+impl Drop for RunLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
 }
 
 fn checkpoint_dir(run: &Path) -> PathBuf {
@@ -289,12 +332,27 @@ pub fn train(
     }
     let run = &cfg.run_dir;
     std::fs::create_dir_all(run).map_err(|e| TrainError::io(run, e))?;
+    let _lock = RunLock::take(run)?;
     let has_checkpoint = checkpoint_dir(run).join("latest").exists();
     if has_checkpoint && !resume {
         return Err(TrainError::Checkpoint(format!(
             "{} already holds a run; pass --resume to continue it, or choose another run_dir",
             run.display()
         )));
+    }
+    if resume && !has_checkpoint {
+        return Err(TrainError::Checkpoint(format!(
+            "{}: no checkpoint to resume from (no checkpoints/latest); nothing was changed",
+            run.display()
+        )));
+    }
+    if !has_checkpoint {
+        if let Some(f) = ["best.safetensors", "last.safetensors", "log.jsonl"].iter().find(|f| run.join(f).exists()) {
+            return Err(TrainError::Checkpoint(format!(
+                "{} holds {f} of an earlier run but no checkpoint; move it away or choose another run_dir (nothing was overwritten)",
+                run.display()
+            )));
+        }
     }
     tm_geom::io::write_atomic(&run.join("config.toml"), toml::to_string(cfg).map_err(|e| TrainError::Config(e.to_string()))?.as_bytes())?;
 
@@ -342,13 +400,13 @@ pub fn train(
         if hold_ids.len() < 2 {
             return None;
         }
-        let batch = make_batch(&shapes, &hold_ids, n_pairs.min(8), points, cfg.rotation(), cfg.seed ^ 0x7a1, 0);
+        let batch = make_batch(&shapes, &hold_ids, n_pairs.min(8), points, cfg.rotation(), cfg.seed ^ 0x7a1, 0).ok()?;
         let m = model.valid();
         Some(batch_loss(&m, &batch, cfg.loss, cfg.chamfer_weight, device).into_scalar::<f32>())
     };
 
     // Background batch preparation: batch k+1 is made while step k runs.
-    let (tx, rx) = mpsc::sync_channel::<(usize, Vec<PreparedPair>)>(2);
+    let (tx, rx) = mpsc::sync_channel::<(usize, Result<Vec<PreparedPair>, TrainError>)>(2);
     let mut last_val = None;
     let mut train_time = 0.0f64;
     let mut trained_pairs = 0usize;
@@ -368,6 +426,7 @@ pub fn train(
         let mut window = (Instant::now(), 0usize);
         while start < cfg.steps {
             let (step, batch) = rx.recv().map_err(|_| TrainError::Data("batch preparation stopped".into()))?;
+            let batch = batch?;
             debug_assert_eq!(step, start);
             let t0 = Instant::now();
             let lr = cfg.lr_at(step);

@@ -80,6 +80,33 @@ fn interrupted_run_resumes_exactly() {
 }
 
 #[test]
+fn earlier_outputs_are_never_overwritten() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    dataset(&data);
+    let device = Device::flex();
+    let cfg = tiny(&data, &tmp.path().join("run"));
+    // --resume with nothing to resume from: an error, and the folder stays as it was.
+    std::fs::create_dir_all(&cfg.run_dir).unwrap();
+    std::fs::write(cfg.run_dir.join("best.safetensors"), b"earlier weights").unwrap();
+    let e = train(&cfg, &device, true, &mut Quiet, &|_| false).unwrap_err().to_string();
+    assert!(e.contains("no checkpoint to resume from"), "{e}");
+    // A plain run in a folder holding an earlier run's weights is refused too.
+    let e = train(&cfg, &device, false, &mut Quiet, &|_| false).unwrap_err().to_string();
+    assert!(e.contains("best.safetensors") && e.contains("nothing was overwritten"), "{e}");
+    assert_eq!(std::fs::read(cfg.run_dir.join("best.safetensors")).unwrap(), b"earlier weights");
+    // A live trainer's lock keeps a second one out; a stale lock is taken over.
+    std::fs::remove_file(cfg.run_dir.join("best.safetensors")).unwrap();
+    std::fs::write(cfg.run_dir.join(".lock"), std::process::id().to_string()).unwrap();
+    let e = train(&cfg, &device, false, &mut Quiet, &|_| false).unwrap_err().to_string();
+    assert!(e.contains("another trainer"), "{e}");
+    std::fs::write(cfg.run_dir.join(".lock"), "4000000000").unwrap();
+    train(&cfg, &device, false, &mut Quiet, &|step| step >= 1).unwrap();
+    assert!(!cfg.run_dir.join(".lock").exists(), "the lock is released");
+}
+
+#[test]
 fn corrupt_or_mismatched_checkpoints_are_refused() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();

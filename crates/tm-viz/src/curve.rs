@@ -80,23 +80,6 @@ pub fn plot(series: &[Series], x_max: f32, title: &str) -> RgbImage {
     img
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn cumulative_fractions() {
-        let e = [0.0, 0.1, 0.2, f32::NAN];
-        assert_eq!(cumulative(&e, &[0.0, 0.1, 0.15, 1.0]), vec![0.25, 0.5, 0.5, 0.75]);
-    }
-
-    #[test]
-    fn plot_draws_coloured_curves() {
-        let img = plot(&[Series { label: "a".into(), errors: vec![0.01, 0.05, 0.1] }], 0.25, "t");
-        assert!(img.pixels().any(|p| p.0 == [31, 119, 180]));
-    }
-}
-
 /// Line plot of `(x, y)` series: `left` series on a log-scaled left axis (losses), `right`
 /// series on a linear right axis (validation errors), 640×440 pixels.
 pub fn plot_lines(left: &[(String, Vec<(f32, f32)>)], right: &[(String, Vec<(f32, f32)>)], title: &str) -> RgbImage {
@@ -157,4 +140,21 @@ pub fn plot_lines(left: &[(String, Vec<(f32, f32)>)], right: &[(String, Vec<(f32
         draw_text(&mut img, label, w - 226, y, 1, [0, 0, 0]);
     }
     img
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cumulative_fractions() {
+        let e = [0.0, 0.1, 0.2, f32::NAN];
+        assert_eq!(cumulative(&e, &[0.0, 0.1, 0.15, 1.0]), vec![0.25, 0.5, 0.5, 0.75]);
+    }
+
+    #[test]
+    fn plot_draws_coloured_curves() {
+        let img = plot(&[Series { label: "a".into(), errors: vec![0.01, 0.05, 0.1] }], 0.25, "t");
+        assert!(img.pixels().any(|p| p.0 == [31, 119, 180]));
+    }
 }

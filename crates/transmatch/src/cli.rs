@@ -245,7 +245,7 @@ pub enum Command {
         action: DataAction,
     },
     /// Train the network from a TOML config (flags override its keys).
-    Train(TrainArgs),
+    Train(Box<TrainArgs>),
     /// Register two shipped sample bodies with the shipped model and write pictures and metrics.
     Demo {
         /// Output directory.

@@ -265,6 +265,19 @@ fn whole_workflow_on_procedural_bodies() {
     );
     fails_with(&["eval", "--set", &p("nothing"), "--method", "nn", "-o", &p("rep_x")], 1, "nothing");
     fails_with(&["data", "generate", "--out", &p("mh"), "--count", "2"], 1, "fetch-assets");
+    // Nothing existing is overwritten unasked: an input as the output, an older set.
+    let a_copy = p("a_copy.off");
+    std::fs::copy(tmp.path().join("pairs/000/A.off"), &a_copy).unwrap();
+    let before = std::fs::read(&a_copy).unwrap();
+    fails_with(&["register", &a_copy, &p("pairs/000/B.off"), "-o", &a_copy, "--model", &model], 1, "is also an input");
+    fails_with(&["convert", &a_copy, &a_copy], 1, "is also an input");
+    assert_eq!(std::fs::read(&a_copy).unwrap(), before);
+    fails_with(&["register", &a_copy, &p("pairs/000/B.off"), "-o", &p("missing_dir/out.ply"), "--model", &model], 1, "does not exist");
+    fails_with(
+        &["data", "generate", "--generator", "procedural", "--kind", "pairs", "--count", "2", "--out", &p("pairs")],
+        1,
+        "already holds files",
+    );
     fails_with(
         &["attention", &p("pairs/000/A.off"), &p("pairs/000/B.off"), "-o", &p("att2"), "--layer", "7", "--model", &model],
         1,

@@ -38,9 +38,7 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
                 mesh.points.push(point(&mut tok, path, line_no)?);
                 let rest: Vec<&str> = tok.collect();
                 if rest.len() >= 3 {
-                    let mut it = rest.iter().copied();
-                    let mut ch = || super::text::color_channel(it.next(), path, line_no);
-                    colors.push([ch()?, ch()?, ch()?]);
+                    colors.push(super::text::color(&mut rest.iter().copied(), path, line_no, true)?);
                 } else if !colors.is_empty() {
                     return Err(IoError::parse(path, line_no, "vertex without colour among coloured vertices"));
                 }

@@ -2,7 +2,7 @@
 //! may sit on the header line; zero faces are allowed (the authors' point-cloud sets).
 use std::path::Path;
 
-use super::text::{as_text, color_channel, content_lines, number, point, push_f32, push_polygon};
+use super::text::{as_text, content_lines, number, point, push_f32, push_polygon};
 use crate::error::IoError;
 use crate::mesh::Mesh;
 
@@ -52,7 +52,7 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
             normals.push(point(&mut tok, path, l)?);
         }
         if color {
-            colors.push([color_channel(tok.next(), path, l)?, color_channel(tok.next(), path, l)?, color_channel(tok.next(), path, l)?]);
+            colors.push(super::text::color(&mut tok, path, l, false)?);
         }
     }
     let mut polygon = Vec::new();

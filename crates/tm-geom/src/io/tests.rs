@@ -106,6 +106,24 @@ fn csv_with_header_and_extra_columns() {
 }
 
 #[test]
+fn a_non_finite_first_point_is_refused_not_taken_for_a_header() {
+    for first in ["nan 0 0", "inf inf inf", "-Infinity 1 2", "NaN,1,2"] {
+        let text = format!("{first}\n1 2 3\n4 5 6\n");
+        let e = parse_shape(text.as_bytes(), Format::Xyz, Path::new("a.xyz")).unwrap_err().to_string();
+        assert!(e.contains("a.xyz") && e.contains("line 1"), "{first}: {e}");
+    }
+    let m = parse_shape(b"X Y Z\n1 2 3\n", Format::Xyz, Path::new("a.xyz")).unwrap();
+    assert_eq!(m.points.len(), 1);
+}
+
+#[test]
+fn obj_vertex_colours_are_judged_as_one_colour() {
+    let m = parse_shape(b"v 0 0 0 1 0.5 0\nv 1 0 0 1 1 1\nv 0 1 0 0 0 0\nv 0 0 1 255 128 0\n", Format::Obj, Path::new("c.obj")).unwrap();
+    assert_eq!(m.colors.unwrap(), vec![[255, 128, 0], [255, 255, 255], [0, 0, 0], [255, 128, 0]]);
+    assert!(parse_shape(b"v 0 0 0 1.5 0 0\n", Format::Obj, Path::new("c.obj")).is_err());
+}
+
+#[test]
 fn npy_f64_and_fortran_order() {
     let mut header = "{'descr': '<f8', 'fortran_order': True, 'shape': (2, 3), }".to_string();
     header.push('\n');

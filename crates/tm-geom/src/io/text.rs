@@ -38,16 +38,30 @@ pub(crate) fn point<'a>(tokens: &mut impl Iterator<Item = &'a str>, path: &Path,
     Ok(p)
 }
 
-/// Colour channel: integers 0..=255 or floats in [0, 1].
-pub(crate) fn color_channel(token: Option<&str>, path: &Path, line: usize) -> Result<u8, IoError> {
-    let v: f64 = number(token, path, line, "colour channel")?;
-    if token.is_some_and(|t| t.contains('.')) && (0.0..=1.0).contains(&v) {
-        Ok((v * 255.0).round() as u8)
-    } else if (0.0..=255.0).contains(&v) {
-        Ok(v.round() as u8)
-    } else {
-        Err(IoError::parse(path, line, format!("colour channel {v} out of range")))
+/// An RGB colour of three channels, judged together: floats in [0, 1] when any channel is
+/// written as a float (`0.5`, `1e-1`) or, with `unit_scale` (OBJ's convention), when all three
+/// are at most 1; integers 0..=255 otherwise.
+pub(crate) fn color<'a>(
+    tokens: &mut impl Iterator<Item = &'a str>,
+    path: &Path,
+    line: usize,
+    unit_scale: bool,
+) -> Result<[u8; 3], IoError> {
+    let mut raw = [("", 0f64); 3];
+    for r in raw.iter_mut() {
+        let t = tokens.next();
+        *r = (t.unwrap_or(""), number(t, path, line, "colour channel")?);
     }
+    let floats = raw.iter().any(|(t, _)| t.contains(['.', 'e', 'E'])) || (unit_scale && raw.iter().all(|&(_, v)| v <= 1.0));
+    let (max, scale) = if floats { (1.0, 255.0) } else { (255.0, 1.0) };
+    let mut out = [0u8; 3];
+    for (o, &(_, v)) in out.iter_mut().zip(&raw) {
+        if !(0.0..=max).contains(&v) {
+            return Err(IoError::parse(path, line, format!("colour channel {v} out of range (0..={max})")));
+        }
+        *o = (v * scale).round() as u8;
+    }
+    Ok(out)
 }
 
 /// Fan-triangulates a polygon, checking indices against `n_vertices`.

@@ -1,6 +1,6 @@
 //! Plain point lists (`.xyz`, `.txt`, `.csv`): one point a line, separated by whitespace,
 //! commas or semicolons; columns after the third are ignored; `#` starts a comment; a first
-//! line that is not numeric is taken as a column header.
+//! line whose first field is not a number is taken as a column header.
 use std::path::Path;
 
 use super::text::{as_text, content_lines, point, push_f32};
@@ -16,7 +16,14 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
     let mut points = Vec::new();
     for (k, (line_no, line)) in content_lines(&text, b'#').enumerate() {
         let mut tok = line.split(|c: char| c.is_whitespace() || c == ',' || c == ';').filter(|t| !t.is_empty());
-        if k == 0 && line.chars().any(|c| c.is_ascii_alphabetic() && !matches!(c, 'e' | 'E')) {
+        // A header is a first line whose first field is not a number (`nan` and `inf` are
+        // numbers: such a point is refused below as non-finite, not dropped as a header).
+        if k == 0
+            && line
+                .split(|c: char| c.is_whitespace() || c == ',' || c == ';')
+                .find(|t| !t.is_empty())
+                .is_some_and(|t| t.parse::<f64>().is_err())
+        {
             continue;
         }
         points.push(point(&mut tok, path, line_no)?);

@@ -4,13 +4,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use tm_geom::io::{read_shape, write_shape, Format};
-use tm_geom::{Mesh, Point};
+use tm_geom::Point;
 use tm_viz::render::Camera;
 use tm_viz::Sheet;
 
 use crate::cli::ModelArgs;
 use crate::commands::model::registrar;
-use crate::commands::pictures::panels;
+use crate::commands::pictures::{panels, Shown};
 
 /// Environment variable naming the default template.
 pub const TEMPLATE_ENV: &str = "TRANSMATCH_TEMPLATE";
@@ -174,7 +174,7 @@ pub fn interpolate(
         write_shape(&path, &mesh).with_context(|| format!("writing {}", path.display()))?;
         shapes.push((mesh, format!("t = {t:.2}")));
     }
-    let refs: Vec<(&Mesh, Option<&[[u8; 3]]>, String)> = shapes.iter().map(|(m, t)| (m, None, t.clone())).collect();
+    let refs: Vec<Shown> = shapes.iter().map(|(m, t)| (m, None, t.clone())).collect();
     Sheet { panels: panels(&refs, Camera::Front), columns: steps }.save(&output.join("strip.png"))?;
     eprintln!(
         "{steps} shapes{} -> {}",
@@ -214,7 +214,7 @@ pub fn attention(source: &Path, target: &Path, output: &Path, layer: &str, args:
         write_shape(&path, &mesh).with_context(|| format!("writing {}", path.display()))?;
         meshes.push((mesh, format!("latent {j}")));
     }
-    let refs: Vec<(&Mesh, Option<&[[u8; 3]]>, String)> = meshes.iter().map(|(m, t)| (m, m.colors.as_deref(), t.clone())).collect();
+    let refs: Vec<Shown> = meshes.iter().map(|(m, t)| (m, m.colors.as_deref(), t.clone())).collect();
     let mut ps = panels(&refs, Camera::Front);
     for p in ps.iter_mut() {
         p.image = image::imageops::resize(&p.image, 130, 160, image::imageops::FilterType::Triangle);

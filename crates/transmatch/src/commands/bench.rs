@@ -66,6 +66,9 @@ fn torus_mesh(nu: usize, nv: usize) -> Mesh {
     Mesh { points, faces, ..Default::default() }
 }
 
+/// Records one timing row (name, seconds) into the table.
+type Record<'a> = dyn FnMut(&str, f64, &mut BTreeMap<String, f64>) + 'a;
+
 /// The surface-attention operation alone, 4 heads of 16 (the paper's decoder self-attention):
 /// the fused kernel's forward and backward at 6 890 points, with GFLOP/s against this machine's
 /// measured FMA peak, and fused against Burn's composite attention (forward + backward, autodiff)
@@ -75,7 +78,7 @@ fn attention_rows(
     reps: usize,
     timings: &mut BTreeMap<String, f64>,
     notes: &mut BTreeMap<String, String>,
-    record: &mut dyn FnMut(&str, f64, &mut BTreeMap<String, f64>),
+    record: &mut Record<'_>,
 ) {
     use burn::prelude::*;
     use tm_attention::kernel::{self, AttentionShape, STATS_PER_ROW};

@@ -77,6 +77,14 @@ pub fn run(action: DataAction, seed: u64) -> CmdResult {
             if !(0.0..1.0).contains(&outliers) || !noise.is_finite() || noise < 0.0 {
                 return Err(anyhow::anyhow!("--outliers must be in [0, 1) and --noise a non-negative number").into());
             }
+            // A set is written whole into a new or empty folder, never mixed with an older one.
+            if std::fs::read_dir(&out).is_ok_and(|mut d| d.next().is_some()) {
+                return Err(anyhow::anyhow!(
+                    "{}: already holds files; generate into a new or empty folder (an older set is never partly overwritten)",
+                    out.display()
+                )
+                .into());
+            }
             let gen = load_generator(generator, assets.as_deref())?;
             let started = Instant::now();
             let progress = |n: usize| eprint!("\r{n} done");

@@ -9,6 +9,7 @@ mod data;
 mod demo;
 mod eval;
 mod model;
+mod output;
 mod pictures;
 mod register;
 mod render;
@@ -18,12 +19,25 @@ mod train;
 pub fn run(cli: Cli) -> CmdResult {
     let seed = cli.seed;
     match cli.command {
-        Command::Convert { input, output, points, up, ascii } => convert::run(&input, &output, points, up, ascii),
-        Command::Register { source, target, output, model } => register::register(&source, &target, &output, &model, seed),
-        Command::Match { a, b, output, one_way, gt, model } => register::match_cmd(&a, &b, &output, one_way, gt.as_deref(), &model, seed),
+        Command::Convert { input, output, points, up, ascii } => {
+            output::check(&output, &[&input])?;
+            convert::run(&input, &output, points, up, ascii)
+        }
+        Command::Register { source, target, output, model } => {
+            output::check(&output, &[&source, &target])?;
+            register::register(&source, &target, &output, &model, seed)
+        }
+        Command::Match { a, b, output, one_way, gt, model } => {
+            output::check(&output, &[&a, &b])?;
+            register::match_cmd(&a, &b, &output, one_way, gt.as_deref(), &model, seed)
+        }
         Command::Bench { quick, json, only, device } => bench::run(quick, json, &only, device, seed),
-        Command::Fit { scan, output, template, model } => Ok(apps::fit(&scan, &output, template.as_deref(), &model, seed)?),
+        Command::Fit { scan, output, template, model } => {
+            output::check(&output, &[&scan])?;
+            Ok(apps::fit(&scan, &output, template.as_deref(), &model, seed)?)
+        }
         Command::Transfer { source, target, output, attribute, model } => {
+            output::check(&output, &[&source, &target])?;
             Ok(apps::transfer(&source, &target, &output, &attribute, &model, seed)?)
         }
         Command::Interpolate { source, t1, t2, steps, output, keep, model } => {
@@ -40,7 +54,7 @@ pub fn run(cli: Cli) -> CmdResult {
         }
         Command::Compare { reports, output, json } => eval::compare(&reports, &output, json),
         Command::Data { action } => data::run(action, seed),
-        Command::Train(args) => train::run(args, seed),
+        Command::Train(args) => train::run(*args, seed),
         Command::Demo { output, model } => Ok(demo::run(&output, &model, seed)?),
     }
 }

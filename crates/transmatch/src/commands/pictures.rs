@@ -8,7 +8,10 @@ use tm_viz::Panel;
 pub const PANEL: (u32, u32) = (260, 320);
 
 /// Renders `shapes` (mesh, colours, title) from `camera`, all at one scale.
-pub fn panels(shapes: &[(&Mesh, Option<&[[u8; 3]]>, String)], camera: Camera) -> Vec<Panel> {
+/// A shape to draw: the mesh, its optional per-point colours and a title.
+pub type Shown<'a> = (&'a Mesh, Option<&'a [[u8; 3]]>, String);
+
+pub fn panels(shapes: &[Shown], camera: Camera) -> Vec<Panel> {
     let clouds: Vec<&[Point]> = shapes.iter().map(|s| s.0.points.as_slice()).collect();
     // Shapes sit side by side, each framed on its own centre but at a common scale.
     let half = clouds.iter().map(|c| fit_frame(&[c]).1).fold(0.0f32, f32::max);

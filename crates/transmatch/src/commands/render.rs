@@ -15,8 +15,7 @@ fn read_column<T: std::str::FromStr>(path: &Path, what: &str) -> anyhow::Result<
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            l.trim()
-                .split_whitespace()
+            l.split_whitespace()
                 .next()
                 .unwrap_or("")
                 .parse::<T>()
@@ -24,6 +23,9 @@ fn read_column<T: std::str::FromStr>(path: &Path, what: &str) -> anyhow::Result<
         })
         .collect()
 }
+
+/// A shape with owned colours and a title.
+type Owned = (tm_geom::Mesh, Option<Vec<[u8; 3]>>, String);
 
 pub fn run(
     shapes: &[std::path::PathBuf],
@@ -43,7 +45,7 @@ pub fn run(
             other => Err(anyhow::anyhow!("--views: unknown view `{other}` (front, side, back)")),
         })
         .collect::<Result<_, _>>()?;
-    let mut colored: Vec<(tm_geom::Mesh, Option<Vec<[u8; 3]>>, String)> = Vec::new();
+    let mut colored: Vec<Owned> = Vec::new();
     let name = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let mut colors: Vec<Option<Vec<[u8; 3]>>> = meshes.iter().map(|m| m.colors.clone()).collect();
     if let (Some(map_path), Some(ref_path)) = (colors_from, reference) {
@@ -71,7 +73,7 @@ pub fn run(
     for ((m, c), p) in meshes.into_iter().zip(colors).zip(shapes) {
         colored.push((m, c, name(p)));
     }
-    let refs: Vec<(&tm_geom::Mesh, Option<&[[u8; 3]]>, String)> = colored.iter().map(|(m, c, t)| (m, c.as_deref(), t.clone())).collect();
+    let refs: Vec<crate::commands::pictures::Shown> = colored.iter().map(|(m, c, t)| (m, c.as_deref(), t.clone())).collect();
     let mut all = Vec::new();
     for &cam in &cameras {
         all.extend(panels(&refs, cam));

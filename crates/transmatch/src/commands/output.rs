@@ -1,0 +1,55 @@
+//! Checks on an output path made before any work: its folder exists, it is not one of the
+//! inputs, and it is not a link, a FIFO or a folder that writing would replace.
+use std::path::Path;
+
+use anyhow::bail;
+
+/// Refuses an output that cannot or must not be written.
+///
+/// # Errors
+/// A missing parent folder, an output that is also an input, or an existing output that is
+/// not a regular file.
+pub fn check(output: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
+    let parent = output.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        bail!("{}: the folder {} does not exist", output.display(), parent.display());
+    }
+    if let Ok(meta) = std::fs::symlink_metadata(output) {
+        if !meta.file_type().is_file() {
+            let what = if meta.file_type().is_symlink() {
+                "a symbolic link"
+            } else if meta.is_dir() {
+                "a folder"
+            } else {
+                "not a regular file"
+            };
+            bail!("{}: is {what}; refusing to replace it (write to a regular file path)", output.display());
+        }
+        let out = std::fs::canonicalize(output)?;
+        for input in inputs {
+            if std::fs::canonicalize(input).is_ok_and(|i| i == out) {
+                bail!("{}: is also an input; writing it would replace {} (choose another output)", output.display(), input.display());
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inputs_links_and_missing_folders_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = dir.path().join("a.ply");
+        std::fs::write(&a, b"x").unwrap();
+        assert!(check(&a, &[&a]).unwrap_err().to_string().contains("is also an input"));
+        let link = dir.path().join("l.ply");
+        std::os::unix::fs::symlink(&a, &link).unwrap();
+        assert!(check(&link, &[]).unwrap_err().to_string().contains("symbolic link"));
+        assert!(check(&dir.path().join("no/out.ply"), &[]).unwrap_err().to_string().contains("does not exist"));
+        assert!(check(&dir.path().join("new.ply"), &[&a]).is_ok());
+        assert!(check(&a, &[&dir.path().join("other.ply")]).is_ok());
+    }
+}
