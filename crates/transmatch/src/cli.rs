@@ -18,9 +18,9 @@ pub struct Cli {
     /// Cap on CPU threads (default: all cores).
     #[arg(long, global = true, value_parser = clap::value_parser!(u16).range(1..))]
     pub threads: Option<u16>,
-    /// Seed for every random choice.
-    #[arg(long, global = true, default_value_t = 0)]
-    pub seed: u64,
+    /// Seed for every random choice (default 0; for `train`, the config's seed).
+    #[arg(long, global = true)]
+    pub seed: Option<u64>,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -28,7 +28,8 @@ pub struct Cli {
 /// Options shared by the commands that run the network.
 #[derive(Args, Debug, Clone)]
 pub struct ModelArgs {
-    /// Checkpoint (our safetensors, or the authors' PyTorch names); default: the shipped model.
+    /// Checkpoint (our safetensors, or the authors' PyTorch names), or a shipped model by name:
+    /// `small` (the default) or `paper` (8 + 8 layers, trained on the wide body distribution).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Feed coordinates to the network exactly as given (no centring, scaling or up-axis turn).
@@ -146,9 +147,9 @@ pub enum Command {
         /// Output (TARGET with the attribute).
         #[arg(short, long)]
         output: PathBuf,
-        /// Which attribute: colors or uv.
-        #[arg(long, default_value = "colors")]
-        attribute: String,
+        /// Which attribute.
+        #[arg(long, value_enum, default_value = "colors")]
+        attribute: Attribute,
         #[command(flatten)]
         model: ModelArgs,
     },
@@ -204,9 +205,9 @@ pub enum Command {
         /// Per-point errors (one number a line) shown as a heat map on the first shape.
         #[arg(long)]
         errors: Option<PathBuf>,
-        /// Views: any of front, side, back (comma separated).
-        #[arg(long, value_delimiter = ',', default_value = "front,side")]
-        views: Vec<String>,
+        /// Views (comma separated).
+        #[arg(long, value_enum, value_delimiter = ',', default_value = "front,side")]
+        views: Vec<ViewArg>,
     },
     /// Run a method over a pair set in the authors' layout and write a report.
     Eval {
@@ -285,8 +286,8 @@ pub enum DataAction {
     },
     /// Generate a training set or an evaluation pair set.
     Generate {
-        /// Output directory.
-        #[arg(long, short)]
+        /// Output directory (new or empty).
+        #[arg(long = "output", short, alias = "out")]
         out: PathBuf,
         /// Bodies (train) or ordered pairs (pairs).
         #[arg(long)]
@@ -373,6 +374,48 @@ pub enum DataKind {
     Train,
     /// Evaluation pairs in the authors' layout.
     Pairs,
+}
+
+/// Per-vertex attribute of `transfer`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Attribute {
+    /// Vertex colours.
+    #[value(alias = "colours")]
+    Colors,
+    /// Texture coordinates.
+    #[value(alias = "uvs")]
+    Uv,
+}
+
+/// A camera of `render`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ViewArg {
+    /// From the front (+Z).
+    Front,
+    /// From the side.
+    Side,
+    /// From the back.
+    Back,
+}
+
+/// Training loss of `train --loss` (see `tm_train::config::LossKind`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LossArg {
+    /// Squared distance to the ground-truth correspondences.
+    Supervised,
+    /// Symmetric Chamfer distance to the target (no correspondences needed).
+    Chamfer,
+    /// Both, Chamfer weighted by `chamfer_weight`.
+    Mixed,
+}
+
+/// Learning-rate schedule of `train --schedule`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScheduleArg {
+    /// Constant after the warm-up.
+    Constant,
+    /// Cosine decay to 1 % after the warm-up.
+    Cosine,
 }
 
 /// Method of `eval` (see `tm_eval::report::MethodKind`).
@@ -462,9 +505,9 @@ pub struct TrainArgs {
     /// Learning rate.
     #[arg(long)]
     pub lr: Option<f64>,
-    /// supervised, chamfer or mixed.
-    #[arg(long)]
-    pub loss: Option<String>,
+    /// Training loss.
+    #[arg(long, value_enum)]
+    pub loss: Option<LossArg>,
     /// Latent probes.
     #[arg(long)]
     pub latents: Option<usize>,
@@ -489,9 +532,9 @@ pub struct TrainArgs {
     /// Warm-up steps.
     #[arg(long)]
     pub warmup: Option<usize>,
-    /// constant or cosine.
-    #[arg(long)]
-    pub schedule: Option<String>,
+    /// Learning-rate schedule after the warm-up.
+    #[arg(long, value_enum)]
+    pub schedule: Option<ScheduleArg>,
     /// Gradient-norm clip.
     #[arg(long)]
     pub clip: Option<f32>,

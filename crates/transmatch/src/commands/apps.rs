@@ -8,7 +8,7 @@ use tm_geom::Point;
 use tm_viz::render::Camera;
 use tm_viz::Sheet;
 
-use crate::cli::ModelArgs;
+use crate::cli::{Attribute, ModelArgs};
 use crate::commands::model::registrar;
 use crate::commands::pictures::{panels, Shown};
 
@@ -89,27 +89,26 @@ fn template_regions(template: &Path, n: usize) -> anyhow::Result<Option<Vec<Stri
 
 /// `transfer SOURCE TARGET -o OUT --attribute colors|uv`: each TARGET point takes the attribute
 /// of its matching SOURCE point.
-pub fn transfer(source: &Path, target: &Path, output: &Path, attribute: &str, args: &ModelArgs, seed: u64) -> anyhow::Result<()> {
+pub fn transfer(source: &Path, target: &Path, output: &Path, attribute: Attribute, args: &ModelArgs, seed: u64) -> anyhow::Result<()> {
     let format = Format::from_path(output)?;
     let src = read_shape(source)?;
     let tgt = read_shape(target)?;
     match attribute {
-        "colors" | "colours" if src.colors.is_none() => bail!("{}: has no per-vertex colours to transfer", source.display()),
-        "uv" | "uvs" if src.uvs.is_none() => bail!("{}: has no texture coordinates to transfer", source.display()),
-        "colors" | "colours" | "uv" | "uvs" => {}
-        other => bail!("--attribute {other}: use colors or uv"),
-    }
-    if matches!(attribute, "uv" | "uvs") && !matches!(format, Format::Obj | Format::Ply) {
-        bail!("{}: texture coordinates need an .obj or .ply output", output.display());
-    }
-    if matches!(attribute, "colors" | "colours") && !matches!(format, Format::Ply | Format::Obj | Format::Off) {
-        bail!("{}: colours need a .ply, .obj or .off output", output.display());
+        Attribute::Colors if src.colors.is_none() => bail!("{}: has no per-vertex colours to transfer", source.display()),
+        Attribute::Uv if src.uvs.is_none() => bail!("{}: has no texture coordinates to transfer", source.display()),
+        Attribute::Uv if !matches!(format, Format::Obj | Format::Ply) => {
+            bail!("{}: texture coordinates need an .obj or .ply output", output.display())
+        }
+        Attribute::Colors if !matches!(format, Format::Ply | Format::Obj | Format::Off) => {
+            bail!("{}: colours need a .ply, .obj or .off output", output.display())
+        }
+        _ => {}
     }
     let r = registrar(args, seed)?;
     // A = target, B = source: every target point gets an index in the source.
     let m = r.match_pair(&tgt.points, &src.points, false).map_err(|e| describe(e, target, source))?;
     let mut out = tgt.clone();
-    if matches!(attribute, "colors" | "colours") {
+    if attribute == Attribute::Colors {
         let c = src.colors.as_ref().expect("checked");
         out.colors = Some(m.a_to_b.iter().map(|&j| c[j]).collect());
     } else {
@@ -117,7 +116,7 @@ pub fn transfer(source: &Path, target: &Path, output: &Path, attribute: &str, ar
         out.uvs = Some(m.a_to_b.iter().map(|&j| uv[j]).collect());
     }
     write_shape(output, &out).with_context(|| format!("writing {}", output.display()))?;
-    eprintln!("transferred {attribute} of {} onto {} ({} points) -> {}", source.display(), target.display(), tgt.len(), output.display());
+    eprintln!("transferred {attribute:?} of {} onto {} ({} points) -> {}", source.display(), target.display(), tgt.len(), output.display());
     Ok(())
 }
 

@@ -17,7 +17,7 @@ mod train;
 
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> CmdResult {
-    let seed = cli.seed;
+    let seed = cli.seed.unwrap_or(0);
     match cli.command {
         Command::Convert { input, output, points, up, ascii } => {
             output::check(&output, &[&input])?;
@@ -38,7 +38,7 @@ pub fn run(cli: Cli) -> CmdResult {
         }
         Command::Transfer { source, target, output, attribute, model } => {
             output::check(&output, &[&source, &target])?;
-            Ok(apps::transfer(&source, &target, &output, &attribute, &model, seed)?)
+            Ok(apps::transfer(&source, &target, &output, attribute, &model, seed)?)
         }
         Command::Interpolate { source, t1, t2, steps, output, keep, model } => {
             Ok(apps::interpolate(&source, &t1, &t2, steps, &output, &keep, &model, seed)?)
@@ -54,7 +54,7 @@ pub fn run(cli: Cli) -> CmdResult {
         }
         Command::Compare { reports, output, json } => eval::compare(&reports, &output, json),
         Command::Data { action } => data::run(action, seed),
-        Command::Train(args) => train::run(*args, seed),
+        Command::Train(args) => train::run(*args, cli.seed),
         Command::Demo { output, model } => Ok(demo::run(&output, &model, seed)?),
     }
 }

@@ -17,6 +17,16 @@ pub fn default_model_path() -> PathBuf {
     shipped_file(MODEL_ENV, "models/default.safetensors")
 }
 
+/// `--model NAME` for a shipped model (`small`: the default, 4 + 4 layers; `paper`: the paper
+/// configuration, 8 + 8 layers, `models/paper.safetensors`), else the path as given.
+pub fn resolve_model(arg: &Path) -> PathBuf {
+    match arg.to_str() {
+        Some("small" | "default") if !arg.exists() => default_model_path(),
+        Some("paper") if !arg.exists() => shipped_file("TRANSMATCH_MODEL_PAPER", "models/paper.safetensors"),
+        _ => arg.to_path_buf(),
+    }
+}
+
 /// A file the repository ships: `$env` if set, else `rel` in the working directory, else `rel` in
 /// the repository the binary was built from.
 pub fn shipped_file(env: &str, rel: &str) -> PathBuf {
@@ -33,8 +43,8 @@ pub fn shipped_file(env: &str, rel: &str) -> PathBuf {
 /// Loads the checkpoint named by `--model` (or the default) onto the chosen device.
 pub fn load(args: &ModelArgs) -> anyhow::Result<(tm_model::TransMatch, Device)> {
     let device = select_device(args.device)?;
-    let path = args.model.clone().unwrap_or_else(default_model_path);
-    if args.model.is_none() && !path.is_file() {
+    let path = args.model.as_deref().map_or_else(default_model_path, resolve_model);
+    if (args.model.is_none() || path != args.model.clone().unwrap_or_default()) && !path.is_file() {
         anyhow::bail!("no shipped model found at {} (set {MODEL_ENV} or pass --model PATH)", path.display());
     }
     let (model, _config) =

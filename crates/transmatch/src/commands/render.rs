@@ -33,18 +33,18 @@ pub fn run(
     colors_from: Option<&Path>,
     reference: Option<&Path>,
     errors: Option<&Path>,
-    views: &[String],
+    views: &[crate::cli::ViewArg],
 ) -> anyhow::Result<()> {
     let meshes: Vec<tm_geom::Mesh> = shapes.iter().map(|p| read_shape(p)).collect::<Result<_, _>>()?;
+    use crate::cli::ViewArg;
     let cameras: Vec<Camera> = views
         .iter()
-        .map(|v| match v.as_str() {
-            "front" => Ok(Camera::Front),
-            "side" => Ok(Camera::Side),
-            "back" => Ok(Camera::Back),
-            other => Err(anyhow::anyhow!("--views: unknown view `{other}` (front, side, back)")),
+        .map(|v| match v {
+            ViewArg::Front => Camera::Front,
+            ViewArg::Side => Camera::Side,
+            ViewArg::Back => Camera::Back,
         })
-        .collect::<Result<_, _>>()?;
+        .collect();
     let mut colored: Vec<Owned> = Vec::new();
     let name = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let mut colors: Vec<Option<Vec<[u8; 3]>>> = meshes.iter().map(|m| m.colors.clone()).collect();

@@ -3,7 +3,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use tm_train::config::{LossKind, Schedule};
 use tm_train::{Progress, TrainConfig};
 
-use crate::cli::TrainArgs;
+use crate::cli::{LossArg, ScheduleArg, TrainArgs};
 use crate::device::{select_device, DeviceKind};
 use crate::failure::CmdResult;
 
@@ -20,12 +20,8 @@ impl Progress for Bar {
     }
 }
 
-fn parse_enum<T: serde::de::DeserializeOwned>(what: &str, v: &str) -> anyhow::Result<T> {
-    toml::Value::String(v.to_string()).try_into().map_err(|_| anyhow::anyhow!("--{what} {v}: not a valid value"))
-}
-
 /// The effective configuration: the file (or defaults), then the flags.
-pub fn effective_config(args: &TrainArgs, seed: u64) -> anyhow::Result<TrainConfig> {
+pub fn effective_config(args: &TrainArgs, seed: Option<u64>) -> anyhow::Result<TrainConfig> {
     let mut c = match &args.config {
         Some(p) => TrainConfig::from_file(p)?,
         None => TrainConfig::default(),
@@ -43,22 +39,29 @@ pub fn effective_config(args: &TrainArgs, seed: u64) -> anyhow::Result<TrainConf
     if let Some(v) = args.clip {
         c.clip = Some(v);
     }
-    if let Some(v) = &args.loss {
-        c.loss = parse_enum::<LossKind>("loss", v)?;
+    if let Some(v) = args.loss {
+        c.loss = match v {
+            LossArg::Supervised => LossKind::Supervised,
+            LossArg::Chamfer => LossKind::Chamfer,
+            LossArg::Mixed => LossKind::Mixed,
+        };
     }
-    if let Some(v) = &args.schedule {
-        c.schedule = parse_enum::<Schedule>("schedule", v)?;
+    if let Some(v) = args.schedule {
+        c.schedule = match v {
+            ScheduleArg::Constant => Schedule::Constant,
+            ScheduleArg::Cosine => Schedule::Cosine,
+        };
     }
     if let Some(d) = args.device {
         c.device = crate::device::backend_label(d).to_string();
     }
-    if seed != 0 {
+    if let Some(seed) = seed {
         c.seed = seed;
     }
     Ok(c)
 }
 
-pub fn run(args: TrainArgs, seed: u64) -> CmdResult {
+pub fn run(args: TrainArgs, seed: Option<u64>) -> CmdResult {
     let cfg = effective_config(&args, seed)?;
     let kind: DeviceKind = parse_enum_device(&cfg.device)?;
     let device = select_device(kind)?;
