@@ -36,40 +36,17 @@ pub enum Shapes {
     },
 }
 
-/// Reads the header of a little-endian f32 C-order NPY file: `(shape, data offset)`.
+/// Reads the header of a training set's NPY file: little-endian f32, C order, `(shape, data offset)`.
 fn npy_header(bytes: &[u8], path: &Path) -> Result<(Vec<usize>, usize), TrainError> {
+    let h = tm_geom::io::npy::header(bytes, path)?;
     let bad = |r: &str| TrainError::Data(format!("{}: {r}", path.display()));
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
-        return Err(bad("not an NPY file"));
-    }
-    let (len, start) = if bytes[6] == 1 {
-        (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10)
-    } else if bytes.len() >= 12 {
-        (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12)
-    } else {
-        return Err(bad("truncated header"));
-    };
-    let header = std::str::from_utf8(bytes.get(start..start + len).ok_or_else(|| bad("truncated header"))?)
-        .map_err(|_| bad("header is not text"))?;
-    if !header.contains("'<f4'") {
+    if h.is_f64 || h.big_endian {
         return Err(bad("dtype must be little-endian float32 ('<f4')"));
     }
-    if header.contains("'fortran_order': True") {
+    if h.fortran {
         return Err(bad("Fortran order is not supported for training sets"));
     }
-    let shape_txt = header
-        .split("'shape':")
-        .nth(1)
-        .and_then(|s| s.split('(').nth(1))
-        .and_then(|s| s.split(')').next())
-        .ok_or_else(|| bad("no shape in header"))?;
-    let shape: Vec<usize> = shape_txt
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().map_err(|_| bad("bad shape")))
-        .collect::<Result<_, _>>()?;
-    Ok((shape, start + len))
+    Ok((h.shape, h.data_offset))
 }
 
 impl Shapes {

@@ -6,12 +6,29 @@ use crate::mesh::{Mesh, Point};
 
 const MAGIC: &[u8] = b"\x93NUMPY";
 
-/// Parses an `.npy` array in memory into a point cloud.
+/// The header of an `.npy` array: element type, byte order, layout, shape and where the data
+/// starts.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Header {
+    /// Bytes per element (4 or 8).
+    pub size: usize,
+    /// Big-endian elements.
+    pub big_endian: bool,
+    /// `float64` elements (else `float32`).
+    pub is_f64: bool,
+    /// Fortran (column-major) order.
+    pub fortran: bool,
+    /// The array's shape.
+    pub shape: Vec<usize>,
+    /// Byte offset of the data.
+    pub data_offset: usize,
+}
+
+/// Reads and checks the header of an `.npy` file (float32 or float64 only).
 ///
 /// # Errors
-/// Bad magic or header, a dtype other than f32/f64, a shape other than `[n, 3]`, truncation,
-/// non-finite values.
-pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
+/// Bad magic, version or header text, another dtype.
+pub fn header(bytes: &[u8], path: &Path) -> Result<Header, IoError> {
     let bad = |r: &str| IoError::invalid(path, r.to_string());
     if bytes.len() < 10 || &bytes[..6] != MAGIC {
         return Err(bad("not an .npy file (bad magic)"));
@@ -31,28 +48,41 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
     let descr = field("descr").ok_or_else(|| bad("header has no descr"))?;
     let descr = descr.trim_start_matches(['\'', '"']);
     let descr = &descr[..descr.find(['\'', '"']).ok_or_else(|| bad("bad descr"))?];
-    let (size, big, is_f64) = match descr {
+    let (size, big_endian, is_f64) = match descr {
         "<f4" | "|f4" | "=f4" => (4, false, false),
         ">f4" => (4, true, false),
         "<f8" | "|f8" | "=f8" => (8, false, true),
         ">f8" => (8, true, true),
-        other => return Err(IoError::invalid(path, format!("dtype {other} is not supported (need float32 or float64)"))),
+        other => {
+            let shown: String = other.chars().take(16).collect();
+            return Err(IoError::invalid(path, format!("dtype {shown} is not supported (need float32 or float64)")));
+        }
     };
     let fortran = field("fortran_order").ok_or_else(|| bad("header has no fortran_order"))?.starts_with("True");
     let shape = field("shape").ok_or_else(|| bad("header has no shape"))?;
     let shape = shape.strip_prefix('(').ok_or_else(|| bad("bad shape"))?;
     let shape = &shape[..shape.find(')').ok_or_else(|| bad("bad shape"))?];
-    let dims: Vec<usize> = shape
+    let shape: Vec<usize> = shape
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
         .map(|s| s.parse().map_err(|_| bad("bad shape")))
         .collect::<Result<_, _>>()?;
+    Ok(Header { size, big_endian, is_f64, fortran, shape, data_offset: start + header_len })
+}
+
+/// Parses an `.npy` array in memory into a point cloud.
+///
+/// # Errors
+/// Bad magic or header, a dtype other than f32/f64, a shape other than `[n, 3]`, truncation,
+/// non-finite values.
+pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
+    let Header { size, big_endian: big, is_f64, fortran, shape: dims, data_offset } = header(bytes, path)?;
     if dims.len() != 2 || dims[1] != 3 {
         return Err(IoError::invalid(path, format!("array shape {dims:?} is not [n, 3]")));
     }
     let n = dims[0];
-    let data = &bytes[start + header_len..];
+    let data = &bytes[data_offset..];
     if n.checked_mul(3 * size).is_none_or(|need| data.len() < need) {
         return Err(IoError::invalid(
             path,
