@@ -59,6 +59,11 @@ pub struct ModelArgs {
     /// Anchor points of `--decoding anchored`.
     #[arg(long, default_value_t = tm_pipeline::registrar::DEFAULT_ANCHORS as u32, value_parser = clap::value_parser!(u32).range(16..))]
     pub anchors: u32,
+}
+
+/// `--json`, on the commands that print JSON.
+#[derive(Args, Debug, Clone, Copy)]
+pub struct JsonArg {
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -105,6 +110,8 @@ pub enum Command {
         output: PathBuf,
         #[command(flatten)]
         model: ModelArgs,
+        #[command(flatten)]
+        json: JsonArg,
     },
     /// Correspondence A→B: row i of MAP.txt is the index in B matching point i of A.
     Match {
@@ -124,6 +131,8 @@ pub enum Command {
         gt: Option<PathBuf>,
         #[command(flatten)]
         model: ModelArgs,
+        #[command(flatten)]
+        json: JsonArg,
     },
     /// Template registration: deform the template onto SCAN, keeping its faces, UVs and colours.
     Fit {
@@ -137,6 +146,8 @@ pub enum Command {
         template: Option<PathBuf>,
         #[command(flatten)]
         model: ModelArgs,
+        #[command(flatten)]
+        json: JsonArg,
     },
     /// Transfer per-vertex colours or UVs of SOURCE onto TARGET through the matching.
     Transfer {
@@ -228,6 +239,8 @@ pub enum Command {
         renders: usize,
         #[command(flatten)]
         model: ModelArgs,
+        #[command(flatten)]
+        json: JsonArg,
     },
     /// Several eval reports in one table, their cumulative curves on one plot.
     Compare {
@@ -254,6 +267,8 @@ pub enum Command {
         output: PathBuf,
         #[command(flatten)]
         model: ModelArgs,
+        #[command(flatten)]
+        json: JsonArg,
     },
     /// Timings of the hot paths on this machine (median of several runs, seconds).
     Bench {

@@ -28,7 +28,7 @@ fn describe(e: tm_pipeline::PipelineError, first: &Path, second: &Path) -> anyho
 
 /// `fit SCAN -o OUT [--template T]`: the template deformed onto the scan, keeping its faces,
 /// colours and UVs.
-pub fn fit(scan: &Path, output: &Path, template: Option<&Path>, args: &ModelArgs, seed: u64) -> anyhow::Result<()> {
+pub fn fit(scan: &Path, output: &Path, template: Option<&Path>, args: &ModelArgs, json: bool, seed: u64) -> anyhow::Result<()> {
     Format::from_path(output)?;
     let template_path = template.map(Path::to_path_buf).unwrap_or_else(default_template);
     if template.is_none() && !template_path.is_file() {
@@ -47,7 +47,7 @@ pub fn fit(scan: &Path, output: &Path, template: Option<&Path>, args: &ModelArgs
     out.points = reg.registered;
     out.normals = None;
     write_shape(output, &out).with_context(|| format!("writing {}", output.display()))?;
-    if args.json {
+    if json {
         println!(
             "{}",
             serde_json::json!({"chamfer": reg.chamfer, "regions": by_region, "seconds": start.elapsed().as_secs_f64(), "points_template": tmpl.len(), "points_scan": scan_mesh.len()})

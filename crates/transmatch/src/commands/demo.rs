@@ -22,7 +22,7 @@ pub fn demo_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/demo")
 }
 
-pub fn run(output: &Path, args: &ModelArgs, seed: u64) -> anyhow::Result<()> {
+pub fn run(output: &Path, args: &ModelArgs, print_json: bool, seed: u64) -> anyhow::Result<()> {
     let started = Instant::now();
     let dir = demo_dir();
     if !dir.join("A.ply").is_file() {
@@ -66,7 +66,7 @@ pub fn run(output: &Path, args: &ModelArgs, seed: u64) -> anyhow::Result<()> {
         "total_seconds": started.elapsed().as_secs_f64(),
     });
     tm_geom::io::write_atomic(&output.join("metrics.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
-    if args.json {
+    if print_json {
         println!("{json}");
     } else {
         println!(

@@ -38,6 +38,8 @@ pub struct EvalArgs<'a> {
     pub limit: Option<usize>,
     /// Rendered pairs.
     pub renders: usize,
+    /// Print the aggregate as JSON.
+    pub json: bool,
     /// Seed.
     pub seed: u64,
 }
@@ -70,7 +72,7 @@ pub fn run(args: EvalArgs) -> CmdResult {
         plot(&[Series { label: name.to_string(), errors: evaluation.errors.clone() }], 0.25, &format!("{name}: cumulative geodesic error"));
     tm_viz::sheet::save_png(&curve, &args.output.join("curve.png"))?;
     let agg = &evaluation.aggregate;
-    if args.model.json {
+    if args.json {
         writeln!(std::io::stdout(), "{}", serde_json::to_string(agg)?)?;
     } else {
         let regions: Vec<String> = agg.regions.iter().map(|(r, e)| format!("{r} {e:.4}")).collect();

@@ -23,18 +23,18 @@ pub fn run(cli: Cli) -> CmdResult {
             output::check(&output, &[&input])?;
             convert::run(&input, &output, points, up, ascii)
         }
-        Command::Register { source, target, output, model } => {
+        Command::Register { source, target, output, model, json } => {
             output::check(&output, &[&source, &target])?;
-            register::register(&source, &target, &output, &model, seed)
+            register::register(&source, &target, &output, &model, json.json, seed)
         }
-        Command::Match { a, b, output, one_way, gt, model } => {
+        Command::Match { a, b, output, one_way, gt, model, json } => {
             output::check(&output, &[&a, &b])?;
-            register::match_cmd(&a, &b, &output, one_way, gt.as_deref(), &model, seed)
+            register::match_cmd(&a, &b, &output, one_way, gt.as_deref(), &model, json.json, seed)
         }
         Command::Bench { quick, json, only, device } => bench::run(quick, json, &only, device, seed),
-        Command::Fit { scan, output, template, model } => {
+        Command::Fit { scan, output, template, model, json } => {
             output::check(&output, &[&scan])?;
-            Ok(apps::fit(&scan, &output, template.as_deref(), &model, seed)?)
+            Ok(apps::fit(&scan, &output, template.as_deref(), &model, json.json, seed)?)
         }
         Command::Transfer { source, target, output, attribute, model } => {
             output::check(&output, &[&source, &target])?;
@@ -49,12 +49,19 @@ pub fn run(cli: Cli) -> CmdResult {
         Command::Render { shapes, output, colors_from, reference, errors, views } => {
             Ok(render::run(&shapes, &output, colors_from.as_deref(), reference.as_deref(), errors.as_deref(), &views)?)
         }
-        Command::Eval { set, output, method, limit, renders, model } => {
-            eval::run(eval::EvalArgs { set: &set, output: &output, method: method.into(), model: &model, limit, renders, seed })
-        }
+        Command::Eval { set, output, method, limit, renders, model, json } => eval::run(eval::EvalArgs {
+            set: &set,
+            output: &output,
+            method: method.into(),
+            model: &model,
+            limit,
+            renders,
+            json: json.json,
+            seed,
+        }),
         Command::Compare { reports, output, json } => eval::compare(&reports, &output, json),
         Command::Data { action } => data::run(action, seed),
         Command::Train(args) => train::run(*args, cli.seed),
-        Command::Demo { output, model } => Ok(demo::run(&output, &model, seed)?),
+        Command::Demo { output, model, json } => Ok(demo::run(&output, &model, json.json, seed)?),
     }
 }

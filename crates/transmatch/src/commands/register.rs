@@ -18,7 +18,7 @@ fn progress_bar(steps: usize) -> indicatif::ProgressBar {
     bar
 }
 
-pub fn register(source: &Path, target: &Path, output: &Path, args: &ModelArgs, seed: u64) -> CmdResult {
+pub fn register(source: &Path, target: &Path, output: &Path, args: &ModelArgs, json: bool, seed: u64) -> CmdResult {
     io::Format::from_path(output)?;
     let source_mesh = io::read_shape(source)?;
     let target_mesh = io::read_shape(target)?;
@@ -37,7 +37,7 @@ pub fn register(source: &Path, target: &Path, output: &Path, args: &ModelArgs, s
     out.points = reg.registered;
     out.normals = None;
     io::write_shape(output, &out).with_context(|| format!("writing {}", output.display()))?;
-    if args.json {
+    if json {
         let j = serde_json::json!({"chamfer": reg.chamfer, "seconds": seconds, "points_source": source_mesh.len(), "points_target": target_mesh.len(), "refine_steps": args.refine});
         writeln!(std::io::stdout(), "{j}")?;
     } else {
@@ -61,7 +61,17 @@ fn describe(e: &tm_pipeline::PipelineError, first: &Path, second: &Path) -> Stri
     format!("{}: {error}", path.display())
 }
 
-pub fn match_cmd(a: &Path, b: &Path, output: &Path, one_way: bool, gt: Option<&Path>, args: &ModelArgs, seed: u64) -> CmdResult {
+#[allow(clippy::too_many_arguments)]
+pub fn match_cmd(
+    a: &Path,
+    b: &Path,
+    output: &Path,
+    one_way: bool,
+    gt: Option<&Path>,
+    args: &ModelArgs,
+    json: bool,
+    seed: u64,
+) -> CmdResult {
     let a_mesh = io::read_shape(a)?;
     let b_mesh = io::read_shape(b)?;
     // Load the ground truth first, so a bad file fails before the network runs.
@@ -90,7 +100,7 @@ pub fn match_cmd(a: &Path, b: &Path, output: &Path, one_way: bool, gt: Option<&P
         Some((pair, geo)) => Some(tm_eval::mean(&geo.errors(pair, &result.a_to_b)?)),
         None => None,
     };
-    if args.json {
+    if json {
         let j = serde_json::json!({"chamfer": result.chamfer, "seconds": seconds, "points_a": a_mesh.len(), "points_b": b_mesh.len(), "direction": if result.used_b_onto_a { "B onto A" } else { "A onto B" }, "mean_geodesic_error": geodesic});
         writeln!(std::io::stdout(), "{j}")?;
     } else {
