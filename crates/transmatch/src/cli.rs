@@ -18,6 +18,9 @@ pub struct Cli {
     /// Cap on CPU threads (default: all cores).
     #[arg(long, global = true, value_parser = clap::value_parser!(u16).range(1..))]
     pub threads: Option<u16>,
+    /// Backend to run the network on (default cpu; for `train`, the config's `device`).
+    #[arg(long, global = true, value_enum)]
+    pub device: Option<DeviceKind>,
     /// Seed for every random choice (default 0; for `train`, the config's seed).
     #[arg(long, global = true)]
     pub seed: Option<u64>,
@@ -41,8 +44,8 @@ pub struct ModelArgs {
     /// Latent refinement steps after the forward pass (docs/method.md uses 100).
     #[arg(long, default_value_t = 0)]
     pub refine: usize,
-    /// Backend to run on.
-    #[arg(long, value_enum, default_value = "cpu")]
+    /// Backend to run on: the global `--device` (set by the dispatcher).
+    #[arg(skip = DeviceKind::Cpu)]
     pub device: DeviceKind,
     /// Plain attention instead of surface attention (for comparison).
     #[arg(long)]
@@ -281,9 +284,6 @@ pub enum Command {
         /// Only these figures (names as printed).
         #[arg(long, num_args = 1..)]
         only: Vec<String>,
-        /// Backend for the network figures.
-        #[arg(long, value_enum, default_value = "cpu")]
-        device: DeviceKind,
     },
 }
 
@@ -499,8 +499,8 @@ pub struct TrainArgs {
     /// Stop (with a checkpoint) after this step; for interrupted-run tests.
     #[arg(long, hide = true)]
     pub stop_after: Option<usize>,
-    /// Backend.
-    #[arg(long, value_enum)]
+    /// Backend: the global `--device` (set by the dispatcher).
+    #[arg(skip)]
     pub device: Option<DeviceKind>,
     /// Training data directory.
     #[arg(long)]

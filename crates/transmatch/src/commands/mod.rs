@@ -1,5 +1,6 @@
 //! One module per group of subcommands; `run` dispatches.
 use crate::cli::{Cli, Command};
+use crate::device::DeviceKind;
 use crate::failure::CmdResult;
 
 mod apps;
@@ -18,7 +19,22 @@ mod train;
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> CmdResult {
     let seed = cli.seed.unwrap_or(0);
-    match cli.command {
+    let device = cli.device.unwrap_or(DeviceKind::Cpu);
+    let mut command = cli.command;
+    // The global `--device` reaches every command that runs the network.
+    match &mut command {
+        Command::Register { model, .. }
+        | Command::Match { model, .. }
+        | Command::Fit { model, .. }
+        | Command::Transfer { model, .. }
+        | Command::Interpolate { model, .. }
+        | Command::Attention { model, .. }
+        | Command::Eval { model, .. }
+        | Command::Demo { model, .. } => model.device = device,
+        Command::Train(args) => args.device = cli.device,
+        _ => {}
+    }
+    match command {
         Command::Convert { input, output, points, up, ascii } => {
             output::check(&output, &[&input])?;
             convert::run(&input, &output, points, up, ascii)
@@ -31,7 +47,7 @@ pub fn run(cli: Cli) -> CmdResult {
             output::check(&output, &[&a, &b])?;
             register::match_cmd(&a, &b, &output, one_way, gt.as_deref(), &model, json.json, seed)
         }
-        Command::Bench { quick, json, only, device } => bench::run(quick, json, &only, device, seed),
+        Command::Bench { quick, json, only } => bench::run(quick, json, &only, device, seed),
         Command::Fit { scan, output, template, model, json } => {
             output::check(&output, &[&scan])?;
             Ok(apps::fit(&scan, &output, template.as_deref(), &model, json.json, seed)?)
