@@ -139,8 +139,30 @@ fn body_like(n: usize, seed: u64) -> Vec<Point> {
     fixtures::sphere(n, seed).into_iter().map(|p| [p[0] * 0.25, p[1] * 0.85, p[2] * 0.15]).collect()
 }
 
+/// Every figure `bench` can measure, in the order it runs them.
+pub const FIGURES: [&str; 15] = [
+    "area_200k",
+    "nn_200k",
+    "ply_read_1m",
+    "dijkstra_7k_1k",
+    "attention_1k",
+    "attention_7k",
+    "forward_1k",
+    "forward_7k",
+    "forward_20k",
+    "forward_50k",
+    "refine_1k",
+    "train_step",
+    "forward_200k",
+    "forward_200k_chunked",
+    "forward_200k_exact",
+];
+
 pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, seed: u64) -> CmdResult {
     let device = select_device(device_kind)?;
+    if let Some(bad) = only.iter().find(|o| !FIGURES.contains(&o.as_str())) {
+        return Err(anyhow::anyhow!("--only {bad}: no such figure (figures: {})", FIGURES.join(", ")).into());
+    }
     let wanted = |name: &str| only.is_empty() || only.iter().any(|o| o == name);
     let reps = if quick { 3 } else { 5 };
     let mut timings: BTreeMap<String, f64> = BTreeMap::new();
