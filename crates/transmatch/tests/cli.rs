@@ -272,6 +272,8 @@ fn whole_workflow_on_procedural_bodies() {
     fails_with(&["register", &a_copy, &p("pairs/000/B.off"), "-o", &a_copy, "--model", &model], 1, "is also an input");
     fails_with(&["convert", &a_copy, &a_copy], 1, "is also an input");
     fails_with(&["bench", "--only", "nonsense"], 1, "no such figure");
+    fails_with(&["match", &a_copy, &p("pairs/000/B.off"), "-o", &p("map.ply"), "--model", &model], 1, "text file");
+    fails_with(&["render", &a_copy, "-o", &p("pic.ply")], 1, ".png");
     assert_eq!(std::fs::read(&a_copy).unwrap(), before);
     fails_with(&["register", &a_copy, &p("pairs/000/B.off"), "-o", &p("missing_dir/out.ply"), "--model", &model], 1, "does not exist");
     fails_with(

@@ -154,6 +154,11 @@ pub fn compare(reports: &[PathBuf], output: &Path, json: bool) -> CmdResult {
         let path = r.join("metrics.json");
         let agg: Aggregate = serde_json::from_slice(&std::fs::read(&path).with_context(|| format!("{}: not an eval report", r.display()))?)
             .with_context(|| format!("{}: malformed", path.display()))?;
+        if !(agg.mean_geodesic_error.is_finite() && agg.pairs > 0) {
+            return Err(
+                anyhow::anyhow!("{}: no finite mean geodesic error over at least one pair; not a finished report", path.display()).into()
+            );
+        }
         let errors: Vec<f32> =
             std::fs::read_to_string(r.join("errors.txt")).unwrap_or_default().lines().filter_map(|l| l.parse().ok()).collect();
         let label = format!("{} {}", agg.method, r.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());

@@ -45,6 +45,7 @@ pub fn run(cli: Cli) -> CmdResult {
         }
         Command::Match { a, b, output, one_way, gt, model, json } => {
             output::check(&output, &[&a, &b])?;
+            output::text_only(&output)?;
             register::match_cmd(&a, &b, &output, one_way, gt.as_deref(), &model, json.json, seed)
         }
         Command::Bench { quick, json, only } => bench::run(quick, json, &only, device, seed),

@@ -35,6 +35,19 @@ pub fn check(output: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Refuses a text output (a correspondence file) named like a shape or a picture, so a map is
+/// never written into `out.ply` or `out.png`.
+///
+/// # Errors
+/// An extension of a shape or image format.
+pub fn text_only(output: &Path) -> anyhow::Result<()> {
+    let ext = output.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    if ["ply", "obj", "off", "npy", "xyz", "png", "jpg", "jpeg"].contains(&ext.as_str()) {
+        bail!("{}: a correspondence is a text file, one index a line; name it .txt (not .{ext})", output.display());
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

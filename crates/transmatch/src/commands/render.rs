@@ -35,6 +35,9 @@ pub fn run(
     errors: Option<&Path>,
     views: &[crate::cli::ViewArg],
 ) -> anyhow::Result<()> {
+    if !output.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
+        bail!("{}: render writes PNG pictures; give a .png output", output.display());
+    }
     let meshes: Vec<tm_geom::Mesh> = shapes.iter().map(|p| read_shape(p)).collect::<Result<_, _>>()?;
     use crate::cli::ViewArg;
     let cameras: Vec<Camera> = views
@@ -67,6 +70,9 @@ pub fn run(
         let e: Vec<f32> = read_column(err_path, "a number")?;
         if e.len() != meshes[0].len() {
             bail!("{}: {} values, but {} has {} points", err_path.display(), e.len(), shapes[0].display(), meshes[0].len());
+        }
+        if !e.iter().any(|x| x.is_finite()) {
+            bail!("{}: no finite error value to show", err_path.display());
         }
         colored.push((meshes[0].clone(), Some(tm_viz::error_colors(&e)), format!("{} error", name(&shapes[0]))));
     }
