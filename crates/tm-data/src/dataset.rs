@@ -383,10 +383,7 @@ struct Drawn {
 fn surface_points(vertices: &[Point], faces: &[[u32; 3]], allowed: &[bool], n: usize, rng: &mut impl Rng) -> Drawn {
     let tri_area = |f: &[u32; 3]| {
         let [a, b, c] = f.map(|i| vertices[i as usize]);
-        let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-        let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-        let x = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
-        0.5 * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt()
+        tm_geom::mesh::triangle_area(&a, &b, &c)
     };
     let usable: Vec<&[u32; 3]> = faces.iter().filter(|f| f.iter().all(|&i| allowed[i as usize])).collect();
     let mut cdf = Vec::with_capacity(usable.len());

@@ -157,10 +157,7 @@ pub fn point_areas(pair: &Pair) -> Vec<f32> {
         let mut w = vec![0f32; a.len()];
         for f in &a.faces {
             let [p, q, r] = f.map(|i| a.points[i as usize]);
-            let u = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
-            let v = [r[0] - p[0], r[1] - p[1], r[2] - p[2]];
-            let x = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
-            let area = 0.5 * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt() / 3.0;
+            let area = tm_geom::mesh::triangle_area(&p, &q, &r) / 3.0;
             for &i in f {
                 w[i as usize] += area;
             }

@@ -87,6 +87,14 @@ pub fn check_finite(points: &[Point]) -> Result<(), GeomError> {
     }
 }
 
+/// Area of the triangle `abc`.
+pub fn triangle_area(a: &Point, b: &Point, c: &Point) -> f32 {
+    let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+    let x = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+    0.5 * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt()
+}
+
 /// Squared Euclidean distance.
 #[inline]
 pub fn dist_sq(a: &Point, b: &Point) -> f32 {
