@@ -9,7 +9,8 @@ use tm_geom::{fixtures, Mesh, Point};
 use tm_model::bridge::{log_areas_to_tensor, points_to_tensor};
 use tm_model::TransMatchConfig;
 
-use crate::device::{backend_name, select_device, DeviceKind};
+use crate::cli::Globals;
+use crate::device::{backend_name, select_device};
 use crate::failure::CmdResult;
 
 /// Resets the kernel's peak-RSS counter of this process (Linux), so each figure gets its own.
@@ -158,7 +159,23 @@ pub const FIGURES: [&str; 15] = [
     "forward_200k_exact",
 ];
 
-pub fn run(quick: bool, json: bool, only: &[String], device_kind: DeviceKind, seed: u64) -> CmdResult {
+/// `transmatch bench`.
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// Skip forward_200k and shorten repetitions.
+    #[arg(long)]
+    pub quick: bool,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Only these figures (names as printed).
+    #[arg(long, num_args = 1..)]
+    pub only: Vec<String>,
+}
+
+pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
+    let BenchArgs { quick, json, only } = args;
+    let (device_kind, seed) = (g.device(), g.seed());
     let device = select_device(device_kind)?;
     if let Some(bad) = only.iter().find(|o| !FIGURES.contains(&o.as_str())) {
         return Err(anyhow::anyhow!("--only {bad}: no such figure (figures: {})", FIGURES.join(", ")).into());

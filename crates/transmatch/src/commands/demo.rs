@@ -5,13 +5,18 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use tm_eval::pairs::{Pair, PairGeodesics};
-use tm_eval::report::{pair_metrics, Method, MethodKind};
+use tm_eval::report::{pair_metrics, Method, MethodKind, PairMetrics};
 use tm_viz::render::Camera;
 use tm_viz::Sheet;
 
-use crate::cli::ModelArgs;
+use serde::Serialize;
+
+use crate::cli::Globals;
 use crate::commands::eval::{method, render_pair};
+use crate::commands::model::ModelArgs;
+use crate::commands::output::{print_json, JsonArg};
 use crate::commands::pictures::{colors_through, panels};
+use crate::failure::CmdResult;
 
 /// The shipped sample pair: `models/demo` here or in the repository the binary was built from.
 pub fn demo_dir() -> PathBuf {
@@ -22,7 +27,38 @@ pub fn demo_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/demo")
 }
 
-pub fn run(output: &Path, args: &ModelArgs, print_json: bool, seed: u64) -> anyhow::Result<()> {
+/// `transmatch demo`.
+#[derive(clap::Args, Debug)]
+pub struct DemoArgs {
+    /// Output directory.
+    #[arg(short, long, default_value = "demo-out")]
+    pub output: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+/// What the demo writes to `metrics.json` (and prints with `--json`).
+#[derive(Debug, Serialize)]
+pub struct DemoReport {
+    /// The network's metrics on the sample pair.
+    pub transmatch: PairMetrics,
+    /// Nearest neighbour after normalisation, for reference.
+    pub nearest_neighbour: PairMetrics,
+    /// Points of body A.
+    pub points_a: usize,
+    /// Points of body B.
+    pub points_b: usize,
+    /// Wall time of the whole demo.
+    pub total_seconds: f64,
+}
+
+pub fn run(args: DemoArgs, g: &Globals) -> CmdResult {
+    Ok(demo(&args.output, &args.model, args.json.json, g)?)
+}
+
+fn demo(output: &Path, args: &ModelArgs, json: bool, g: &Globals) -> anyhow::Result<()> {
     let started = Instant::now();
     let dir = demo_dir();
     if !dir.join("A.ply").is_file() {
@@ -30,7 +66,7 @@ pub fn run(output: &Path, args: &ModelArgs, print_json: bool, seed: u64) -> anyh
     }
     let pair = Pair::from_files(&dir.join("A.ply"), &dir.join("B.ply"), &dir.join("gt_matching_A_to_B.txt"))?;
     let geo = PairGeodesics::for_pair(&pair, false)?;
-    let network = method(MethodKind::TransMatch, args, seed)?;
+    let network = method(MethodKind::TransMatch, args, g)?;
     let t0 = Instant::now();
     let out = network.run(&pair.a.points, &pair.b.points, args.up).map_err(anyhow::Error::msg)?;
     let seconds = t0.elapsed().as_secs_f64();
@@ -58,16 +94,17 @@ pub fn run(output: &Path, args: &ModelArgs, print_json: bool, seed: u64) -> anyh
     ps.extend(panels(&shapes, Camera::Side));
     Sheet { panels: ps, columns: 3 }.save(&output.join("demo.png"))?;
     render_pair(&pair, &map, &errors, &output.join("errors.png"), "transmatch")?;
-    let json = serde_json::json!({
-        "transmatch": metrics,
-        "nearest_neighbour": nn_metrics,
-        "points_a": pair.a.len(),
-        "points_b": pair.b.len(),
-        "total_seconds": started.elapsed().as_secs_f64(),
-    });
-    tm_geom::io::write_atomic(&output.join("metrics.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
-    if print_json {
-        println!("{json}");
+    let report = DemoReport {
+        transmatch: metrics,
+        nearest_neighbour: nn_metrics,
+        points_a: pair.a.len(),
+        points_b: pair.b.len(),
+        total_seconds: started.elapsed().as_secs_f64(),
+    };
+    tm_geom::io::write_atomic(&output.join("metrics.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    let (metrics, nn_metrics) = (&report.transmatch, &report.nearest_neighbour);
+    if json {
+        print_json(&report)?;
     } else {
         println!(
             "transmatch demo: matched {} points of body A to {} points of body B (different person and pose) in {:.2} s",

@@ -5,8 +5,59 @@ use anyhow::Context;
 use burn::prelude::Device;
 use tm_pipeline::{Decoding, RefineOptions, Registrar, RegistrarOptions};
 
-use crate::cli::{DecodingKind, ModelArgs};
+use tm_geom::rigid::Axis;
+
+use crate::cli::Globals;
 use crate::device::select_device;
+
+/// Parses `--up x|y|z`.
+pub fn parse_axis(s: &str) -> Result<Axis, String> {
+    s.parse()
+}
+
+/// Options shared by the commands that run the network.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ModelArgs {
+    /// Checkpoint (our safetensors, or the authors' PyTorch names), or a shipped model by name:
+    /// `small` (the default) or `paper` (8 + 8 layers, trained on the wide body distribution).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Feed coordinates to the network exactly as given (no centring, scaling or up-axis turn).
+    #[arg(long)]
+    pub no_normalize: bool,
+    /// Up axis of the inputs.
+    #[arg(long, default_value = "y", value_parser = parse_axis)]
+    pub up: Axis,
+    /// Latent refinement steps after the forward pass (docs/method.md uses 100).
+    #[arg(long, default_value_t = 0)]
+    pub refine: usize,
+    /// Plain attention instead of surface attention (for comparison).
+    #[arg(long)]
+    pub plain_attention: bool,
+    /// Sources up to this many points are decoded exactly (every point attends to every point);
+    /// also the chunk size of `--decoding chunked`.
+    #[arg(long, default_value_t = tm_pipeline::registrar::DEFAULT_CHUNK as u32, value_parser = clap::value_parser!(u32).range(16..))]
+    pub chunk: u32,
+    /// How sources larger than --chunk points are decoded: exact (O(n²) time, O(n) memory),
+    /// chunked (the authors' independent random chunks) or anchored (every point attends to
+    /// --anchors random points of the source).
+    #[arg(long, value_enum, default_value = "anchored")]
+    pub decoding: DecodingKind,
+    /// Anchor points of `--decoding anchored`.
+    #[arg(long, default_value_t = tm_pipeline::registrar::DEFAULT_ANCHORS as u32, value_parser = clap::value_parser!(u32).range(16..))]
+    pub anchors: u32,
+}
+
+/// `--decoding` values (see [`tm_pipeline::Decoding`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DecodingKind {
+    /// Full self-attention over all source points.
+    Exact,
+    /// Independent random chunks of at most --chunk points.
+    Chunked,
+    /// Every point attends to --anchors random source points.
+    Anchored,
+}
 
 /// Environment variable naming the default checkpoint.
 pub const MODEL_ENV: &str = "TRANSMATCH_MODEL";
@@ -41,8 +92,8 @@ pub fn shipped_file(env: &str, rel: &str) -> PathBuf {
 }
 
 /// Loads the checkpoint named by `--model` (or the default) onto the chosen device.
-pub fn load(args: &ModelArgs) -> anyhow::Result<(tm_model::TransMatch, Device)> {
-    let device = select_device(args.device)?;
+pub fn load(args: &ModelArgs, g: &Globals) -> anyhow::Result<(tm_model::TransMatch, Device)> {
+    let device = select_device(g.device())?;
     let path = args.model.as_deref().map_or_else(default_model_path, resolve_model);
     if (args.model.is_none() || path != args.model.clone().unwrap_or_default()) && !path.is_file() {
         anyhow::bail!("no shipped model found at {} (set {MODEL_ENV} or pass --model PATH)", path.display());
@@ -53,8 +104,9 @@ pub fn load(args: &ModelArgs) -> anyhow::Result<(tm_model::TransMatch, Device)> 
 }
 
 /// A registrar configured from the command line.
-pub fn registrar(args: &ModelArgs, seed: u64) -> anyhow::Result<Registrar> {
-    let (model, device) = load(args)?;
+pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
+    let seed = g.seed();
+    let (model, device) = load(args, g)?;
     let refine = (args.refine > 0).then(|| RefineOptions { steps: args.refine, seed, ..RefineOptions::default() });
     let options = RegistrarOptions {
         normalize: !args.no_normalize,
@@ -70,4 +122,11 @@ pub fn registrar(args: &ModelArgs, seed: u64) -> anyhow::Result<Registrar> {
         seed,
     };
     Ok(Registrar::new(model, device, options))
+}
+
+/// Names the file behind a pipeline error ("source: …" → "path: …").
+pub fn describe(e: tm_pipeline::PipelineError, first: &Path, second: &Path) -> anyhow::Error {
+    let tm_pipeline::PipelineError::Input { which, error } = &e;
+    let path = if matches!(*which, "source" | "A") { first } else { second };
+    anyhow::anyhow!("{}: {error}", path.display())
 }

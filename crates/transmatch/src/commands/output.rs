@@ -1,8 +1,26 @@
-//! Checks on an output path made before any work: its folder exists, it is not one of the
+//! `--json` and its printing; checks on an output path made before any work: its folder exists, it is not one of the
 //! inputs, and it is not a link, a FIFO or a folder that writing would replace.
 use std::path::Path;
 
 use anyhow::bail;
+
+/// `--json`, on the commands that print one JSON object on stdout.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub struct JsonArg {
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Prints `value` as one line of JSON on stdout.
+///
+/// # Errors
+/// A closed stdout.
+pub fn print_json<T: serde::Serialize>(value: &T) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    writeln!(std::io::stdout(), "{}", serde_json::to_string(value)?)?;
+    Ok(())
+}
 
 /// Refuses an output that cannot or must not be written.
 ///

@@ -1,5 +1,5 @@
 //! `transmatch render`: shapes side by side, optionally coloured through a map or by errors.
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use tm_geom::io::read_shape;
@@ -7,6 +7,7 @@ use tm_viz::render::Camera;
 use tm_viz::Sheet;
 
 use crate::commands::pictures::panels;
+use crate::failure::CmdResult;
 
 /// Reads one integer or number per line.
 fn read_column<T: std::str::FromStr>(path: &Path, what: &str) -> anyhow::Result<Vec<T>> {
@@ -27,19 +28,56 @@ fn read_column<T: std::str::FromStr>(path: &Path, what: &str) -> anyhow::Result<
 /// A shape with owned colours and a title.
 type Owned = (tm_geom::Mesh, Option<Vec<[u8; 3]>>, String);
 
-pub fn run(
-    shapes: &[std::path::PathBuf],
+/// `transmatch render`.
+#[derive(clap::Args, Debug)]
+pub struct RenderArgs {
+    /// Shapes to draw.
+    #[arg(required = true)]
+    pub shapes: Vec<PathBuf>,
+    /// Output PNG.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Colour the shapes through this correspondence (row i = index in --reference).
+    #[arg(long, requires = "reference")]
+    pub colors_from: Option<PathBuf>,
+    /// Reference shape whose coordinates give the colours.
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+    /// Per-point errors (one number a line) shown as a heat map on the first shape.
+    #[arg(long)]
+    pub errors: Option<PathBuf>,
+    /// Views (comma separated).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "front,side")]
+    pub views: Vec<ViewArg>,
+}
+
+/// A camera of `render`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ViewArg {
+    /// From the front (+Z).
+    Front,
+    /// From the side.
+    Side,
+    /// From the back.
+    Back,
+}
+
+pub fn run(args: RenderArgs) -> CmdResult {
+    Ok(render(&args.shapes, &args.output, args.colors_from.as_deref(), args.reference.as_deref(), args.errors.as_deref(), &args.views)?)
+}
+
+fn render(
+    shapes: &[PathBuf],
     output: &Path,
     colors_from: Option<&Path>,
     reference: Option<&Path>,
     errors: Option<&Path>,
-    views: &[crate::cli::ViewArg],
+    views: &[ViewArg],
 ) -> anyhow::Result<()> {
     if !output.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
         bail!("{}: render writes PNG pictures; give a .png output", output.display());
     }
     let meshes: Vec<tm_geom::Mesh> = shapes.iter().map(|p| read_shape(p)).collect::<Result<_, _>>()?;
-    use crate::cli::ViewArg;
     let cameras: Vec<Camera> = views
         .iter()
         .map(|v| match v {

@@ -1,11 +1,104 @@
 //! `transmatch train`: config file + flag overrides → `tm_train::train`.
+use std::path::PathBuf;
+
 use indicatif::{ProgressBar, ProgressStyle};
 use tm_train::config::{LossKind, Schedule};
 use tm_train::{Progress, TrainConfig};
 
-use crate::cli::{LossArg, ScheduleArg, TrainArgs};
+use crate::cli::Globals;
 use crate::device::{select_device, DeviceKind};
 use crate::failure::CmdResult;
+
+/// `transmatch train`: every config key can be given as a flag.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrainArgs {
+    /// Run configuration (TOML); without it, the defaults plus the flags.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Continue the run in run_dir from its latest checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop (with a checkpoint) after this step; for interrupted-run tests.
+    #[arg(long, hide = true)]
+    pub stop_after: Option<usize>,
+    /// Training data directory.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Run directory.
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Optimiser steps.
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Shapes per batch (half targets, half sources).
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// Points per training cloud.
+    #[arg(long)]
+    pub points: Option<usize>,
+    /// Learning rate.
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Training loss.
+    #[arg(long, value_enum)]
+    pub loss: Option<LossArg>,
+    /// Latent probes.
+    #[arg(long)]
+    pub latents: Option<usize>,
+    /// Width.
+    #[arg(long)]
+    pub width: Option<usize>,
+    /// Encoder and decoder layers.
+    #[arg(long)]
+    pub layers: Option<usize>,
+    /// Heads.
+    #[arg(long)]
+    pub heads: Option<usize>,
+    /// Feed-forward width.
+    #[arg(long)]
+    pub ff: Option<usize>,
+    /// Validate every N steps.
+    #[arg(long)]
+    pub validate_every: Option<usize>,
+    /// Validation pair set.
+    #[arg(long)]
+    pub validation_set: Option<PathBuf>,
+    /// Warm-up steps.
+    #[arg(long)]
+    pub warmup: Option<usize>,
+    /// Learning-rate schedule after the warm-up.
+    #[arg(long, value_enum)]
+    pub schedule: Option<ScheduleArg>,
+    /// Gradient-norm clip.
+    #[arg(long)]
+    pub clip: Option<f32>,
+    /// Minutes between checkpoints.
+    #[arg(long)]
+    pub checkpoint_minutes: Option<f64>,
+    /// Initial weights.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+}
+
+/// Training loss of `train --loss` (see `tm_train::config::LossKind`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LossArg {
+    /// Squared distance to the ground-truth correspondences.
+    Supervised,
+    /// Symmetric Chamfer distance to the target (no correspondences needed).
+    Chamfer,
+    /// Both, Chamfer weighted by `chamfer_weight`.
+    Mixed,
+}
+
+/// Learning-rate schedule of `train --schedule`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScheduleArg {
+    /// Constant after the warm-up.
+    Constant,
+    /// Cosine decay to 1 % after the warm-up.
+    Cosine,
+}
 
 struct Bar(ProgressBar);
 
@@ -21,7 +114,7 @@ impl Progress for Bar {
 }
 
 /// The effective configuration: the file (or defaults), then the flags.
-pub fn effective_config(args: &TrainArgs, seed: Option<u64>) -> anyhow::Result<TrainConfig> {
+pub fn effective_config(args: &TrainArgs, g: &Globals) -> anyhow::Result<TrainConfig> {
     let mut c = match &args.config {
         Some(p) => TrainConfig::from_file(p)?,
         None => TrainConfig::default(),
@@ -52,17 +145,17 @@ pub fn effective_config(args: &TrainArgs, seed: Option<u64>) -> anyhow::Result<T
             ScheduleArg::Cosine => Schedule::Cosine,
         };
     }
-    if let Some(d) = args.device {
+    if let Some(d) = g.device {
         c.device = crate::device::backend_label(d).to_string();
     }
-    if let Some(seed) = seed {
+    if let Some(seed) = g.seed {
         c.seed = seed;
     }
     Ok(c)
 }
 
-pub fn run(args: TrainArgs, seed: Option<u64>) -> CmdResult {
-    let cfg = effective_config(&args, seed)?;
+pub fn run(args: TrainArgs, g: &Globals) -> CmdResult {
+    let cfg = effective_config(&args, g)?;
     let kind: DeviceKind = parse_enum_device(&cfg.device)?;
     let device = select_device(kind)?;
     let bar = ProgressBar::new(cfg.steps as u64);

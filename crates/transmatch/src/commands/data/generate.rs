@@ -1,0 +1,198 @@
+//! `transmatch data generate`: a training set or an evaluation pair set.
+use std::path::PathBuf;
+use std::time::Instant;
+
+use tm_data::dataset::{generate_pairs, generate_train, Bodies, PairOptions, Scenario, TrainOptions, PAIR_MAX_YAW};
+
+use crate::cli::Globals;
+use crate::commands::data::{load_generator, GeneratorKind};
+use crate::failure::CmdResult;
+
+/// `transmatch data generate`.
+#[derive(clap::Args, Debug)]
+pub struct GenerateArgs {
+    /// Output directory (new or empty).
+    #[arg(long = "output", short, alias = "out")]
+    pub out: PathBuf,
+    /// Bodies (train) or ordered pairs (pairs).
+    #[arg(long)]
+    pub count: usize,
+    /// Points per cloud; 0 = full-resolution meshes (pairs).
+    #[arg(long, default_value_t = 1000)]
+    pub points: usize,
+    /// train or pairs.
+    #[arg(long, value_enum, default_value = "train")]
+    pub kind: DataKind,
+    /// Shared vertex IDs stored per training body (the trainer samples --points from them);
+    /// default 2 × points.
+    #[arg(long)]
+    pub pool: Option<usize>,
+    /// Gaussian noise σ in metres (pairs).
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f32,
+    /// Fraction of outlier points appended to each cloud (pairs).
+    #[arg(long, default_value_t = 0.0, num_args = 0..=1, default_missing_value = "0.1")]
+    pub outliers: f32,
+    /// Cut one side of A away (pairs).
+    #[arg(long)]
+    pub partial: bool,
+    /// Different surface samplings and densities for A and B (pairs).
+    #[arg(long)]
+    pub resample: bool,
+    /// Identities in the pair pool (FAUST: 10).
+    #[arg(long, default_value_t = 10)]
+    pub identities: usize,
+    /// Poses per identity (FAUST: 10).
+    #[arg(long, default_value_t = 10)]
+    pub poses: usize,
+    /// Largest root yaw in degrees (default: 180 for train, 23 for pairs).
+    #[arg(long)]
+    pub max_yaw: Option<f64>,
+    /// makehuman (needs fetch-assets) or procedural (no assets; a test stand-in).
+    #[arg(long, value_enum, default_value = "makehuman")]
+    pub generator: GeneratorKind,
+    /// Body distribution: wide (real-population builds, scan poses, hand poses) or classic
+    /// (moderate builds, SURREAL-like poses, rest hands).
+    #[arg(long, value_enum, default_value = "wide")]
+    pub bodies: BodiesArg,
+    /// Pairs that contrast two kinds of body (pairs): heavy-slim, arms-out (vs arms down),
+    /// arms-raised (vs any), open-hands (vs fists); mixed = any two bodies.
+    #[arg(long, value_enum, default_value = "mixed")]
+    pub scenario: ScenarioArg,
+    /// Plain farthest point sampling for the training pool (default: hands, feet, head and
+    /// forearms over-sampled).
+    #[arg(long)]
+    pub uniform_pool: bool,
+    /// Asset directory (default as for fetch-assets).
+    #[arg(long)]
+    pub assets: Option<PathBuf>,
+}
+
+/// What `data generate` writes.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DataKind {
+    /// Bodies in correspondence, `[N, P, 3]`.
+    Train,
+    /// Evaluation pairs in the authors' layout.
+    Pairs,
+}
+
+/// Body distribution of `data generate` (see `tm_data::dataset::Bodies`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BodiesArg {
+    /// Real-population builds, scan poses, hand poses.
+    Wide,
+    /// Moderate builds, SURREAL-like poses, rest hands.
+    Classic,
+}
+
+/// Pair-set contrast of `data generate --kind pairs` (see `tm_data::dataset::Scenario`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScenarioArg {
+    /// Any two bodies.
+    Mixed,
+    /// Heavy against very slim.
+    HeavySlim,
+    /// Arms out against arms down.
+    ArmsOut,
+    /// Arms raised against any pose.
+    ArmsRaised,
+    /// Spread fingers against fists.
+    OpenHands,
+}
+
+impl From<BodiesArg> for Bodies {
+    fn from(b: BodiesArg) -> Bodies {
+        match b {
+            BodiesArg::Wide => Bodies::Wide,
+            BodiesArg::Classic => Bodies::Classic,
+        }
+    }
+}
+
+impl From<ScenarioArg> for Scenario {
+    fn from(s: ScenarioArg) -> Scenario {
+        match s {
+            ScenarioArg::Mixed => Scenario::Mixed,
+            ScenarioArg::HeavySlim => Scenario::HeavySlim,
+            ScenarioArg::ArmsOut => Scenario::ArmsOut,
+            ScenarioArg::ArmsRaised => Scenario::ArmsRaised,
+            ScenarioArg::OpenHands => Scenario::OpenHands,
+        }
+    }
+}
+
+pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
+    let GenerateArgs {
+        out,
+        count,
+        points,
+        kind,
+        pool,
+        noise,
+        outliers,
+        partial,
+        resample,
+        identities,
+        poses,
+        max_yaw,
+        generator,
+        bodies,
+        scenario,
+        uniform_pool,
+        assets,
+    } = args;
+    let seed = g.seed();
+    if !(0.0..1.0).contains(&outliers) || !noise.is_finite() || noise < 0.0 {
+        return Err(anyhow::anyhow!("--outliers must be in [0, 1) and --noise a non-negative number").into());
+    }
+    // A set is written whole into a new or empty folder, never mixed with an older one.
+    if std::fs::read_dir(&out).is_ok_and(|mut d| d.next().is_some()) {
+        return Err(anyhow::anyhow!(
+            "{}: already holds files; generate into a new or empty folder (an older set is never partly overwritten)",
+            out.display()
+        )
+        .into());
+    }
+    let gen = load_generator(generator, assets.as_deref())?;
+    let started = Instant::now();
+    let progress = |n: usize| eprint!("\r{n} done");
+    match kind {
+        DataKind::Train => {
+            if points == 0 {
+                return Err(anyhow::anyhow!("--points 0 (full resolution) is for pair sets; a training set needs a point count").into());
+            }
+            let opts = TrainOptions {
+                count,
+                pool: pool.unwrap_or(2 * points),
+                max_yaw: max_yaw.unwrap_or(180.0).to_radians(),
+                bodies: bodies.into(),
+                weighted_pool: !uniform_pool,
+                seed,
+            };
+            let p = generate_train(gen.as_ref(), &out, &opts, &progress)?;
+            eprintln!();
+            println!("{count} training bodies ({p} shared points each) in {} [{:.1} s]", out.display(), started.elapsed().as_secs_f64());
+        }
+        DataKind::Pairs => {
+            let opts = PairOptions {
+                count,
+                identities,
+                poses,
+                points: (points > 0).then_some(points),
+                noise,
+                outliers,
+                resample,
+                partial,
+                max_yaw: max_yaw.map(f64::to_radians).unwrap_or(PAIR_MAX_YAW),
+                bodies: bodies.into(),
+                scenario: scenario.into(),
+                seed,
+            };
+            let n = generate_pairs(gen.as_ref(), &out, &opts, &progress)?;
+            eprintln!();
+            println!("{n} pairs in {} [{:.1} s]", out.display(), started.elapsed().as_secs_f64());
+        }
+    }
+    Ok(())
+}
