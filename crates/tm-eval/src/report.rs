@@ -277,11 +277,8 @@ pub fn evaluate(
     for dir in &dirs {
         let pair = Pair::load(dir)?;
         let geo = PairGeodesics::for_pair(&pair, true)?;
-        let t0 = Instant::now();
-        let out = method.run(&pair.a.points, &pair.b.points, opts.up).map_err(|reason| EvalError::Invalid { path: dir.clone(), reason })?;
-        let seconds = t0.elapsed().as_secs_f64();
-        method_time += seconds;
-        let (metrics, errors) = pair_metrics(&pair, &geo, &out.a_to_b, &out.registered, seconds)?;
+        let (out, metrics, errors) = evaluate_pair(method, &pair, &geo, opts.up)?;
+        method_time += metrics.seconds;
         if let Some(report) = opts.output {
             let map_text: String = out.a_to_b.iter().map(|i| format!("{i}\n")).collect();
             let map_path = report.join("maps").join(format!("{}.txt", pair.name));
@@ -295,6 +292,63 @@ pub fn evaluate(
     }
     let aggregate = aggregate(method.kind().name(), &rows, opts, method_time, started.elapsed().as_secs_f64() - method_time);
     Ok(Evaluation { rows, errors: all_errors, aggregate })
+}
+
+/// Runs `method` on one pair: its output, metrics and per-point geodesic errors.
+///
+/// # Errors
+/// A method failure (naming the pair's folder) or a malformed map.
+pub fn evaluate_pair(
+    method: &Method,
+    pair: &Pair,
+    geo: &PairGeodesics,
+    up: Axis,
+) -> Result<(MethodOutput, PairMetrics, Vec<f32>), EvalError> {
+    let t0 = Instant::now();
+    let out = method.run(&pair.a.points, &pair.b.points, up).map_err(|reason| EvalError::Invalid { path: pair.dir.clone(), reason })?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let (metrics, errors) = pair_metrics(pair, geo, &out.a_to_b, &out.registered, seconds)?;
+    Ok((out, metrics, errors))
+}
+
+/// A pair with its geodesics, loaded once and evaluated many times (a validation set).
+pub struct LoadedPair {
+    /// The pair.
+    pub pair: Pair,
+    /// Its geodesics.
+    pub geo: PairGeodesics,
+}
+
+/// Loads the first `limit` pairs of a set with their geodesics.
+///
+/// # Errors
+/// An unreadable set or pair.
+pub fn load_pairs(set: &Path, limit: usize) -> Result<Vec<LoadedPair>, EvalError> {
+    list_pairs(set)?
+        .iter()
+        .take(limit)
+        .map(|d| {
+            let pair = Pair::load(d)?;
+            let geo = PairGeodesics::for_pair(&pair, true)?;
+            Ok(LoadedPair { pair, geo })
+        })
+        .collect()
+}
+
+/// The aggregate of `method` over loaded pairs, writing nothing (the trainer's validation: the
+/// same metrics as `eval` on the same pairs).
+///
+/// # Errors
+/// A method failure, naming the pair.
+pub fn evaluate_loaded(method: &Method, set: &Path, pairs: &[LoadedPair], up: Axis) -> Result<Aggregate, EvalError> {
+    let started = Instant::now();
+    let mut rows = Vec::with_capacity(pairs.len());
+    for p in pairs {
+        rows.push(evaluate_pair(method, &p.pair, &p.geo, up)?.1);
+    }
+    let method_time: f64 = rows.iter().map(|r| r.seconds).sum();
+    let opts = EvalOptions { set, limit: None, up, refine_steps: 0, output: None };
+    Ok(aggregate(method.kind().name(), &rows, &opts, method_time, started.elapsed().as_secs_f64() - method_time))
 }
 
 /// The aggregate of per-pair rows.

@@ -247,7 +247,37 @@ pub fn load_checkpoint_bytes(
     }
     let mut store = SafetensorsStore::from_bytes(Some(bytes)).allow_partial(false).validate(true);
     model.load_from(&mut store).map_err(|e| CheckpointError::Mismatch { path: path.into(), reason: e.to_string() })?;
+    if let Some(name) = non_finite_parameter(&model) {
+        return Err(CheckpointError::Mismatch { path: path.into(), reason: format!("tensor {name} holds NaN or infinite values") });
+    }
     Ok((model, config))
+}
+
+/// The path of the first parameter holding a NaN or an infinity (`None` when all are finite).
+pub fn non_finite_parameter(model: &TransMatch) -> Option<String> {
+    struct Check {
+        path: Vec<String>,
+        found: Option<String>,
+    }
+    impl burn::module::ModuleVisitor for Check {
+        fn enter_module(&mut self, name: &str, _container_type: &str) {
+            self.path.push(name.to_string());
+        }
+        fn exit_module(&mut self, _name: &str, _container_type: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<burn::tensor::Tensor<D>>) {
+            if self.found.is_none() {
+                let values = param.val().into_data().convert::<f32>();
+                if values.as_slice::<f32>().is_ok_and(|v| v.iter().any(|x| !x.is_finite())) {
+                    self.found = Some(self.path.join("."));
+                }
+            }
+        }
+    }
+    let mut check = Check { path: Vec::new(), found: None };
+    burn::module::Module::visit(model, &mut check);
+    check.found
 }
 
 /// Names and shapes of the model's tensors, as they are saved.

@@ -18,7 +18,7 @@ mod encoder;
 mod layer;
 pub mod transmatch;
 
-pub use checkpoint::{load_checkpoint, save_checkpoint, CheckpointError};
+pub use checkpoint::{load_checkpoint, non_finite_parameter, save_checkpoint, CheckpointError};
 pub use config::TransMatchConfig;
 pub use layer::SelfKeys;
 pub use tm_attention::{composite_surface_attention, surface_attention};

@@ -160,8 +160,14 @@ fn checkpoint_round_trip_is_bit_identical_and_mismatch_is_named() {
     // Loading with a config that does not fit names the first mismatching tensor.
     let err = load_checkpoint(&path, Some(config.clone().with_d_ff(64)), &device).unwrap_err().to_string();
     assert!(err.contains("m.safetensors") && err.contains("ff.linear_1") && err.contains("shape"), "{err}");
-    let err = load_checkpoint(&path, Some(config.with_n_decoder_layers(2)), &device).unwrap_err().to_string();
+    let err = load_checkpoint(&path, Some(config.clone().with_n_decoder_layers(2)), &device).unwrap_err().to_string();
     assert!(err.contains("decoder.decoder_layer.1") && err.contains("missing"), "{err}");
+    // Weights with a NaN load as a clear refusal naming the tensor, not as NaN results.
+    let poisoned = burn::module::Module::map(config.init(&device), &mut Gain(f32::NAN));
+    let nan_path = dir.path().join("nan.safetensors");
+    save_checkpoint(&poisoned, &config, &nan_path).unwrap();
+    let err = load_checkpoint(&nan_path, None, &device).unwrap_err().to_string();
+    assert!(err.contains("nan.safetensors") && err.contains("NaN") && err.contains("tensor "), "{err}");
 }
 
 #[test]

@@ -6,10 +6,11 @@
 
 pub mod config;
 pub mod data;
+mod run_dir;
 pub mod trainer;
 
 pub use config::TrainConfig;
-pub use trainer::{train, LogLine, Progress, RunSummary};
+pub use trainer::{train, LogLine, Progress, RunSummary, Trainer};
 
 use std::path::{Path, PathBuf};
 
@@ -34,8 +35,10 @@ pub enum TrainError {
     #[error("checkpoint: {0}")]
     Checkpoint(String),
     /// The loss became NaN or infinite.
-    #[error("training diverged at step {step} (loss {loss}); lower lr or set clip")]
+    #[error("{}: training diverged at step {step} (loss {loss}); resume from the last checkpoint with a lower lr or a gradient clip", run.display())]
     Diverged {
+        /// The run directory.
+        run: PathBuf,
         /// Step.
         step: usize,
         /// Loss value.

@@ -1,22 +1,25 @@
-//! The training loop: Adam on the (supervised / Chamfer / mixed) loss, validation by mean
-//! geodesic error, atomic checkpoints with optimiser state, exact resume.
+//! The training loop: a [`Trainer`] (one Adam step on the supervised / Chamfer / mixed loss,
+//! validation with `tm_eval`'s metrics, checkpoints through its [`RunDir`]) driven by [`train`],
+//! which prepares batch k+1 on a second thread while step k runs.
+use std::collections::BTreeMap;
 use std::io::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn_store::{BurnpackStore, ModuleSnapshot};
 use serde::{Deserialize, Serialize};
-use tm_eval::pairs::{list_pairs, Pair, PairGeodesics};
+use tm_eval::report::{evaluate_loaded, load_pairs, LoadedPair, Method};
+use tm_geom::rigid::Axis;
 use tm_geom::spatial::PointIndex;
 use tm_model::bridge::{batch_log_areas, batch_to_tensor};
-use tm_model::{save_checkpoint, TransMatch, TransMatchConfig};
+use tm_model::TransMatch;
 use tm_pipeline::registrar::{Registrar, RegistrarOptions};
 
 use crate::config::{LossKind, TrainConfig};
 use crate::data::{make_batch, PreparedPair, Shapes};
+use crate::run_dir::{RunDir, State};
 use crate::TrainError;
 
 /// Scales the weight matrices (rank-2 parameters) of a fresh model.
@@ -58,9 +61,6 @@ impl burn::module::ModuleMapper for ResidualGain {
     }
 }
 
-/// Checkpoints kept on disk (older ones are removed).
-const KEEP_CHECKPOINTS: usize = 2;
-
 /// One line of `log.jsonl`.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct LogLine {
@@ -78,16 +78,9 @@ pub struct LogLine {
     /// Validation loss on held-out training shapes, when validated.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub val_loss: Option<f32>,
-}
-
-/// What `state.json` of a checkpoint records (the RNG state is implied by seed and step).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct State {
-    step: usize,
-    seed: u64,
-    best_val: Option<f32>,
-    elapsed_s: f64,
-    model_config: TransMatchConfig,
+    /// Validation mean geodesic error per body region, when the validation set labels them.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty", default)]
+    pub val_regions: BTreeMap<String, f32>,
 }
 
 /// Progress callbacks of a run.
@@ -149,164 +142,192 @@ pub fn batch_loss(model: &TransMatch, batch: &[PreparedPair], kind: LossKind, ch
     }
 }
 
-/// A loaded validation pair with its geodesics.
-struct ValPair {
-    pair: Pair,
-    geo: PairGeodesics,
-}
-
-fn load_validation(cfg: &TrainConfig) -> Result<Vec<ValPair>, TrainError> {
-    let Some(set) = &cfg.validation_set else { return Ok(Vec::new()) };
-    let dirs = list_pairs(set)?;
-    dirs.iter()
-        .take(cfg.validation_pairs.max(1))
-        .map(|d| {
-            let pair = Pair::load(d)?;
-            let geo = PairGeodesics::for_pair(&pair, true)?;
-            Ok(ValPair { pair, geo })
-        })
-        .collect()
-}
-
-/// Mean geodesic error of a model on validation pairs (B registered onto A, docs/method.md's map).
-fn validate(model: &TransMatch, device: &Device, pairs: &[ValPair], seed: u64) -> Result<f32, TrainError> {
-    let registrar = Registrar::new(model.clone(), device.clone(), RegistrarOptions { seed, ..Default::default() });
-    let mut all = Vec::new();
-    for vp in pairs {
-        let m = registrar
-            .match_pair(&vp.pair.a.points, &vp.pair.b.points, true)
-            .map_err(|e| TrainError::Data(format!("{}: {e}", vp.pair.dir.display())))?;
-        all.extend(vp.geo.errors(&vp.pair, &m.a_to_b)?);
-    }
-    Ok(tm_eval::mean(&all))
-}
-
-/// One trainer per run directory: `run/.lock` holds the owner's process id, created
-/// exclusively; a lock whose process is gone is taken over. Removed when dropped.
-struct RunLock(PathBuf);
-
-impl RunLock {
-    fn take(run: &Path) -> Result<RunLock, TrainError> {
-        let path = run.join(".lock");
-        for _ in 0..2 {
-            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
-                Ok(mut f) => {
-                    use std::io::Write as _;
-                    let _ = write!(f, "{}", std::process::id());
-                    return Ok(RunLock(path));
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let owner = std::fs::read_to_string(&path).unwrap_or_default();
-                    // Where /proc is missing, a lock is taken as held.
-                    let alive = owner
-                        .trim()
-                        .parse::<u32>()
-                        .is_ok_and(|pid| Path::new(&format!("/proc/{pid}")).exists() || !Path::new("/proc/self").exists());
-                    if alive {
-                        return Err(TrainError::Checkpoint(format!(
-                            "{}: another trainer (process {}) is using this run directory",
-                            run.display(),
-                            owner.trim()
-                        )));
-                    }
-                    let _ = std::fs::remove_file(&path);
-                }
-                Err(e) => return Err(TrainError::io(&path, e)),
-            }
-        }
-        Err(TrainError::Checkpoint(format!("{}: cannot take the run lock", path.display())))
-    }
-}
-
-impl Drop for RunLock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
-    }
-}
-
-fn checkpoint_dir(run: &Path) -> PathBuf {
-    run.join("checkpoints")
-}
-
-fn write_checkpoint(run: &Path, model: &TransMatch, optim: &ModuleOptimizer, state: &State) -> Result<(), TrainError> {
-    let root = checkpoint_dir(run);
-    std::fs::create_dir_all(&root).map_err(|e| TrainError::io(&root, e))?;
-    let name = format!("step-{:08}", state.step);
-    let tmp = root.join(format!(".{name}.tmp"));
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(|e| TrainError::io(&tmp, e))?;
-    let mut store = BurnpackStore::from_file(tmp.join("model.bpk")).overwrite(true);
-    model.save_into(&mut store).map_err(|e| TrainError::Checkpoint(format!("{}: {e}", tmp.display())))?;
-    optim.to_record().save(tmp.join("optim.bpk")).map_err(|e| TrainError::Checkpoint(format!("{}: {e}", tmp.display())))?;
-    let json = serde_json::to_vec_pretty(state).expect("state serialises");
-    std::fs::write(tmp.join("state.json"), json).map_err(|e| TrainError::io(&tmp, e))?;
-    let dest = root.join(&name);
-    let _ = std::fs::remove_dir_all(&dest);
-    std::fs::rename(&tmp, &dest).map_err(|e| TrainError::io(&dest, e))?;
-    tm_geom::io::write_atomic(&root.join("latest"), name.as_bytes())?;
-    // Prune old checkpoints.
-    let mut old: Vec<PathBuf> = std::fs::read_dir(&root)
-        .map_err(|e| TrainError::io(&root, e))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step-")))
-        .collect();
-    old.sort();
-    let n = old.len();
-    for p in old.into_iter().take(n.saturating_sub(KEEP_CHECKPOINTS)) {
-        let _ = std::fs::remove_dir_all(p);
-    }
-    Ok(())
-}
-
-/// Loads the latest checkpoint of a run: model (with its parameter ids), optimiser, state.
-fn read_checkpoint(
-    run: &Path,
-    cfg: &TrainConfig,
-    device: &Device,
+/// A run in progress: the model, its optimiser and where it stands, the validation data, the
+/// run directory it checkpoints into.
+pub struct Trainer<'a> {
+    cfg: &'a TrainConfig,
+    /// The caller's device (validation runs here, without autodiff).
+    device: Device,
+    /// The autodiff device the model trains on.
+    ad: Device,
+    run: RunDir,
+    model: TransMatch,
     optim: ModuleOptimizer,
-) -> Result<(TransMatch, ModuleOptimizer, State), TrainError> {
-    let root = checkpoint_dir(run);
-    let latest = std::fs::read_to_string(root.join("latest"))
-        .map_err(|_| TrainError::Checkpoint(format!("{}: no checkpoint to resume from (no `latest`)", root.display())))?;
-    let dir = root.join(latest.trim());
-    let bad =
-        |r: String| TrainError::Checkpoint(format!("{}: {r}; refusing to resume (delete the run directory to start over)", dir.display()));
-    let state: State = serde_json::from_slice(&std::fs::read(dir.join("state.json")).map_err(|e| bad(format!("state.json: {e}")))?)
-        .map_err(|e| bad(format!("state.json: {e}")))?;
-    let expected = cfg.model_config();
-    if state.model_config != expected {
-        return Err(bad(format!("the checkpoint's network ({:?}) differs from the config's ({:?})", state.model_config, expected)));
+    /// Steps completed.
+    step: usize,
+    best_val: Option<f32>,
+    last_val: Option<f32>,
+    elapsed_before: f64,
+    started: Instant,
+    validation: Vec<LoadedPair>,
+    /// The fixed batch of held-out shapes for the validation loss.
+    holdout: Option<Vec<PreparedPair>>,
+    log: Vec<LogLine>,
+}
+
+impl<'a> Trainer<'a> {
+    /// Opens the run directory (refusing what would overwrite an earlier run), resumes its
+    /// latest checkpoint or builds a fresh model, and loads the validation pairs.
+    ///
+    /// # Errors
+    /// A bad config, an unusable run directory or checkpoint, unreadable validation data.
+    pub fn open(cfg: &'a TrainConfig, shapes: &Shapes, device: &Device, resume: bool) -> Result<Trainer<'a>, TrainError> {
+        let run = RunDir::open(cfg, resume)?;
+        let ad = device.clone().autodiff();
+        let mut adam = AdamConfig::new().with_beta_1(cfg.beta1).with_beta_2(cfg.beta2).with_epsilon(cfg.eps);
+        if let Some(c) = cfg.clip {
+            adam = adam.with_grad_clipping(Some(burn::optim::grad_clipping::GradientClippingConfig::Norm(c)));
+        }
+        let fresh_optim: ModuleOptimizer = adam.init();
+        let (model, optim, step, best_val, elapsed_before) = if run.has_checkpoint {
+            let (m, o, s) = run.read_checkpoint(cfg, &ad, fresh_optim)?;
+            (m, o, s.step, s.best_val, s.elapsed_s)
+        } else {
+            (fresh_model(cfg, &ad)?, fresh_optim, 0, None, 0.0)
+        };
+        let log = run.read_log(step);
+        let validation = match &cfg.validation_set {
+            Some(set) => load_pairs(set, cfg.validation_pairs.max(1))?,
+            None => Vec::new(),
+        };
+        let split = Split::of(cfg, shapes);
+        let holdout = (split.hold.len() >= 2)
+            .then(|| make_batch(shapes, &split.hold, split.n_pairs.min(8), split.points, cfg.rotation(), cfg.seed ^ 0x7a1, 0).ok())
+            .flatten();
+        Ok(Trainer {
+            cfg,
+            device: device.clone(),
+            ad,
+            run,
+            model,
+            optim,
+            step,
+            best_val,
+            last_val: None,
+            elapsed_before,
+            started: Instant::now(),
+            validation,
+            holdout,
+            log,
+        })
     }
-    if state.seed != cfg.seed {
-        return Err(bad(format!("checkpoint seed {} differs from the config's {}", state.seed, cfg.seed)));
+
+    /// Steps completed so far.
+    pub fn steps_done(&self) -> usize {
+        self.step
     }
-    let mut model = expected.init(device);
-    let mut store = BurnpackStore::from_file(dir.join("model.bpk")).allow_partial(false).validate(true);
-    model.load_from(&mut store).map_err(|e| bad(format!("model.bpk: {e}")))?;
-    let record = OptimizerRecord::load(dir.join("optim.bpk")).map_err(|e| bad(format!("optim.bpk: {e}")))?;
-    Ok((model, optim.load_record(record), state))
+
+    /// One optimiser step on `batch`; returns its log line (loss and learning rate).
+    ///
+    /// # Errors
+    /// A loss that is not finite.
+    pub fn step(&mut self, batch: &[PreparedPair]) -> Result<LogLine, TrainError> {
+        let cfg = self.cfg;
+        let lr = cfg.lr_at(self.step);
+        let loss = batch_loss(&self.model, batch, cfg.loss, cfg.chamfer_weight, &self.ad);
+        let value = loss.clone().into_scalar::<f32>();
+        if !value.is_finite() {
+            return Err(TrainError::Diverged { run: self.run.path().to_path_buf(), step: self.step + 1, loss: value });
+        }
+        let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        self.model = self.optim.step(lr, self.model.clone(), grads);
+        self.step += 1;
+        Ok(LogLine { step: self.step, loss: value, lr, pairs_per_s: 0.0, val_geodesic: None, val_loss: None, val_regions: BTreeMap::new() })
+    }
+
+    /// Validates the current model into `line`: the hold-out loss, and the `eval` metrics on the
+    /// validation pairs (saving `best.safetensors` when the mean geodesic error improves).
+    ///
+    /// # Errors
+    /// A validation pair the model fails on; an unwritable `best.safetensors`.
+    pub fn validate(&mut self, line: &mut LogLine) -> Result<(), TrainError> {
+        let cfg = self.cfg;
+        let model = self.model.valid();
+        line.val_loss =
+            self.holdout.as_ref().map(|b| batch_loss(&model, b, cfg.loss, cfg.chamfer_weight, &self.device).into_scalar::<f32>());
+        if self.validation.is_empty() {
+            return Ok(());
+        }
+        let registrar = Registrar::new(model.clone(), self.device.clone(), RegistrarOptions { seed: cfg.seed, ..Default::default() });
+        let set = cfg.validation_set.as_deref().unwrap_or(Path::new(""));
+        let agg = evaluate_loaded(&Method::TransMatch(Box::new(registrar)), set, &self.validation, Axis::Y)?;
+        let v = agg.mean_geodesic_error;
+        line.val_geodesic = Some(v);
+        line.val_regions = agg.regions;
+        self.last_val = Some(v);
+        if self.best_val.is_none_or(|b| v < b) {
+            self.best_val = Some(v);
+            self.run.save_weights("best", &model, &cfg.model_config())?;
+        }
+        Ok(())
+    }
+
+    /// Records a finished step's line (kept for `log.jsonl`).
+    pub fn record(&mut self, line: LogLine) {
+        self.log.push(line);
+    }
+
+    /// Writes the log, then the checkpoint (model, optimiser, state), then `last.safetensors`:
+    /// a resume truncates the log to the checkpoint's step.
+    ///
+    /// # Errors
+    /// I/O failures.
+    pub fn checkpoint(&mut self) -> Result<(), TrainError> {
+        let state = State {
+            step: self.step,
+            seed: self.cfg.seed,
+            best_val: self.best_val,
+            elapsed_s: self.elapsed_before + self.started.elapsed().as_secs_f64(),
+            model_config: self.cfg.model_config(),
+        };
+        self.run.write_log(&self.log)?;
+        self.run.write_checkpoint(&self.model, &self.optim, &state)?;
+        self.run.save_weights("last", &self.model.valid(), &self.cfg.model_config())
+    }
 }
 
-fn read_log(path: &Path, upto: usize) -> Vec<LogLine> {
-    std::fs::read_to_string(path)
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| serde_json::from_str::<LogLine>(l).ok())
-        .filter(|l| l.step <= upto)
-        .collect()
+/// A fresh model: seeded initialisation, the config's gains, or the `init` weights.
+fn fresh_model(cfg: &TrainConfig, ad: &Device) -> Result<TransMatch, TrainError> {
+    ad.seed(cfg.seed);
+    let mut m = cfg.model_config().init(ad);
+    if cfg.init_gain != 1.0 {
+        m = burn::module::Module::map(m, &mut MatrixGain(cfg.init_gain));
+    }
+    if cfg.residual_gain != 1.0 {
+        m = burn::module::Module::map(m, &mut ResidualGain { gain: cfg.residual_gain, path: Vec::new() });
+    }
+    if let Some(init) = &cfg.init {
+        let (loaded, conf) = tm_model::load_checkpoint(init, None, ad)?;
+        if conf != cfg.model_config() {
+            return Err(TrainError::Config(format!("{}: its network {:?} differs from the config's", init.display(), conf)));
+        }
+        m = loaded;
+    }
+    Ok(m.train())
 }
 
-fn write_log(path: &Path, lines: &[LogLine]) -> Result<(), TrainError> {
-    let text: String = lines.iter().map(|l| serde_json::to_string(l).expect("log line") + "\n").collect();
-    Ok(tm_geom::io::write_atomic(path, text.as_bytes())?)
+/// Which shapes train and which are held out (the last ones), and the batch geometry.
+struct Split {
+    train: Vec<usize>,
+    hold: Vec<usize>,
+    /// Points per cloud (the config's, at most the smallest shape's).
+    points: usize,
+    /// Pairs per batch.
+    n_pairs: usize,
 }
 
-/// Draws the loss (and validation) curves into `loss.png`.
-fn plot_curves(run: &Path, log: &[LogLine]) -> Result<(), TrainError> {
-    let loss: Vec<(f32, f32)> = log.iter().map(|l| (l.step as f32, l.loss)).collect();
-    let val: Vec<(f32, f32)> = log.iter().filter_map(|l| l.val_geodesic.map(|v| (l.step as f32, v))).collect();
-    let img = tm_viz::curve::plot_lines(&[("train loss".into(), loss)], &[("val geodesic error".into(), val)], "training");
-    Ok(tm_viz::sheet::save_png(&img, &run.join("loss.png"))?)
+impl Split {
+    fn of(cfg: &TrainConfig, shapes: &Shapes) -> Split {
+        let n = shapes.len();
+        let n_hold = ((n as f64 * cfg.holdout).round() as usize).min(n.saturating_sub(2));
+        let min_len = (0..n.min(64)).map(|i| shapes.points(i).len()).min().unwrap_or(cfg.points);
+        Split {
+            train: (0..n - n_hold).collect(),
+            hold: (n - n_hold..n).collect(),
+            points: cfg.points.min(min_len),
+            n_pairs: cfg.batch_size / 2,
+        }
+    }
 }
 
 /// Runs (or resumes) training. `stop` is polled every step: when it returns true, a checkpoint
@@ -330,154 +351,56 @@ pub fn train(
             cfg.loss
         )));
     }
-    let run = &cfg.run_dir;
-    std::fs::create_dir_all(run).map_err(|e| TrainError::io(run, e))?;
-    let _lock = RunLock::take(run)?;
-    let has_checkpoint = checkpoint_dir(run).join("latest").exists();
-    if has_checkpoint && !resume {
-        return Err(TrainError::Checkpoint(format!(
-            "{} already holds a run; pass --resume to continue it, or choose another run_dir",
-            run.display()
-        )));
+    let mut trainer = Trainer::open(cfg, &shapes, device, resume)?;
+    if trainer.steps_done() > 0 {
+        progress.message(&format!("resuming from step {}", trainer.steps_done()));
     }
-    if resume && !has_checkpoint {
-        return Err(TrainError::Checkpoint(format!(
-            "{}: no checkpoint to resume from (no checkpoints/latest); nothing was changed",
-            run.display()
-        )));
-    }
-    if !has_checkpoint {
-        if let Some(f) = ["best.safetensors", "last.safetensors", "log.jsonl"].iter().find(|f| run.join(f).exists()) {
-            return Err(TrainError::Checkpoint(format!(
-                "{} holds {f} of an earlier run but no checkpoint; move it away or choose another run_dir (nothing was overwritten)",
-                run.display()
-            )));
-        }
-    }
-    tm_geom::io::write_atomic(&run.join("config.toml"), toml::to_string(cfg).map_err(|e| TrainError::Config(e.to_string()))?.as_bytes())?;
-
-    // Train / hold-out split (the last shapes are held out).
-    let n = shapes.len();
-    let n_hold = ((n as f64 * cfg.holdout).round() as usize).min(n.saturating_sub(2));
-    let train_ids: Vec<usize> = (0..n - n_hold).collect();
-    let hold_ids: Vec<usize> = (n - n_hold..n).collect();
-    let min_len = (0..n.min(64)).map(|i| shapes.points(i).len()).min().unwrap_or(cfg.points);
-    let points = cfg.points.min(min_len);
-    let n_pairs = cfg.batch_size / 2;
-
-    let ad = device.clone().autodiff();
-    let mut adam = AdamConfig::new().with_beta_1(cfg.beta1).with_beta_2(cfg.beta2).with_epsilon(cfg.eps);
-    if let Some(c) = cfg.clip {
-        adam = adam.with_grad_clipping(Some(burn::optim::grad_clipping::GradientClippingConfig::Norm(c)));
-    }
-    let fresh_optim: ModuleOptimizer = adam.init();
-    let (mut model, mut optim, mut start, mut best_val, elapsed_before) = if has_checkpoint {
-        let (m, o, s) = read_checkpoint(run, cfg, &ad, fresh_optim)?;
-        progress.message(&format!("resuming from step {}", s.step));
-        (m, o, s.step, s.best_val, s.elapsed_s)
-    } else {
-        ad.seed(cfg.seed);
-        let mut m = cfg.model_config().init(&ad);
-        if cfg.init_gain != 1.0 {
-            m = burn::module::Module::map(m, &mut MatrixGain(cfg.init_gain));
-        }
-        if cfg.residual_gain != 1.0 {
-            m = burn::module::Module::map(m, &mut ResidualGain { gain: cfg.residual_gain, path: Vec::new() });
-        }
-        if let Some(init) = &cfg.init {
-            let (loaded, conf) = tm_model::load_checkpoint(init, None, &ad)?;
-            if conf != cfg.model_config() {
-                return Err(TrainError::Config(format!("{}: its network {:?} differs from the config's", init.display(), conf)));
-            }
-            m = loaded;
-        }
-        (m.train(), fresh_optim, 0, None, 0.0)
-    };
-    let log_path = run.join("log.jsonl");
-    let mut log = read_log(&log_path, start);
-    let validation = load_validation(cfg)?;
-    let val_loss = |model: &TransMatch| -> Option<f32> {
-        if hold_ids.len() < 2 {
-            return None;
-        }
-        let batch = make_batch(&shapes, &hold_ids, n_pairs.min(8), points, cfg.rotation(), cfg.seed ^ 0x7a1, 0).ok()?;
-        let m = model.valid();
-        Some(batch_loss(&m, &batch, cfg.loss, cfg.chamfer_weight, device).into_scalar::<f32>())
-    };
-
+    let split = Split::of(cfg, &shapes);
+    let first = trainer.steps_done();
     // Background batch preparation: batch k+1 is made while step k runs.
     let (tx, rx) = mpsc::sync_channel::<(usize, Result<Vec<PreparedPair>, TrainError>)>(2);
-    let mut last_val = None;
     let mut train_time = 0.0f64;
     let mut trained_pairs = 0usize;
     std::thread::scope(|scope| -> Result<(), TrainError> {
-        let shapes = &shapes;
-        let train_ids = &train_ids;
+        let (shapes, split) = (&shapes, &split);
         scope.spawn(move || {
-            for step in start..cfg.steps {
-                let batch = make_batch(shapes, train_ids, n_pairs, points, cfg.rotation(), cfg.seed, step);
+            for step in first..cfg.steps {
+                let batch = make_batch(shapes, &split.train, split.n_pairs, split.points, cfg.rotation(), cfg.seed, step);
                 if tx.send((step, batch)).is_err() {
                     break;
                 }
             }
         });
         let mut last_ckpt = Instant::now();
-        let run_started = Instant::now();
         let mut window = (Instant::now(), 0usize);
-        while start < cfg.steps {
+        while trainer.steps_done() < cfg.steps {
             let (step, batch) = rx.recv().map_err(|_| TrainError::Data("batch preparation stopped".into()))?;
+            debug_assert_eq!(step, trainer.steps_done());
             let batch = batch?;
-            debug_assert_eq!(step, start);
             let t0 = Instant::now();
-            let lr = cfg.lr_at(step);
-            let loss = batch_loss(&model, &batch, cfg.loss, cfg.chamfer_weight, &ad);
-            let value = loss.clone().into_scalar::<f32>();
-            if !value.is_finite() {
-                return Err(TrainError::Diverged { step: step + 1, loss: value });
-            }
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(lr, model, grads);
+            let mut line = trainer.step(&batch)?;
             train_time += t0.elapsed().as_secs_f64();
-            trained_pairs += n_pairs;
-            start = step + 1;
-            window.1 += n_pairs;
-            let rate = window.1 as f32 / window.0.elapsed().as_secs_f32().max(1e-6);
-            progress.step(start, cfg.steps, value, rate);
-            let mut line = LogLine { step: start, loss: value, lr, pairs_per_s: rate, val_geodesic: None, val_loss: None };
-            let validate_now = cfg.validate_every > 0 && (start % cfg.validate_every == 0 || start == cfg.steps);
+            trained_pairs += split.n_pairs;
+            let done = trainer.steps_done();
+            window.1 += split.n_pairs;
+            line.pairs_per_s = window.1 as f32 / window.0.elapsed().as_secs_f32().max(1e-6);
+            progress.step(done, cfg.steps, line.loss, line.pairs_per_s);
+            let validate_now = cfg.validate_every > 0 && (done % cfg.validate_every == 0 || done == cfg.steps);
             if validate_now {
-                line.val_loss = val_loss(&model);
-                if !validation.is_empty() {
-                    let v = validate(&model.valid(), device, &validation, cfg.seed)?;
-                    line.val_geodesic = Some(v);
-                    last_val = Some(v);
-                    progress.message(&format!("step {start}: validation mean geodesic error {v:.4}"));
-                    if best_val.is_none_or(|b| v < b) {
-                        best_val = Some(v);
-                        save_checkpoint(&model.valid(), &cfg.model_config(), &run.join("best.safetensors"))?;
-                    }
+                trainer.validate(&mut line)?;
+                if let Some(v) = line.val_geodesic {
+                    progress.message(&format!("step {done}: validation mean geodesic error {v:.4}"));
                 }
             }
-            if start % cfg.log_every.max(1) == 0 || validate_now || start == cfg.steps {
+            if done % cfg.log_every.max(1) == 0 || validate_now || done == cfg.steps {
                 window = (Instant::now(), 0);
             }
-            log.push(line);
-            let stopping = stop(start);
+            trainer.record(line);
+            let stopping = stop(done);
             let due = last_ckpt.elapsed() >= Duration::from_secs_f64(cfg.checkpoint_minutes * 60.0)
-                || (cfg.checkpoint_every > 0 && start % cfg.checkpoint_every == 0);
-            if due || stopping || start == cfg.steps {
-                let state = State {
-                    step: start,
-                    seed: cfg.seed,
-                    best_val,
-                    elapsed_s: elapsed_before + run_started.elapsed().as_secs_f64(),
-                    model_config: cfg.model_config(),
-                };
-                // Log first, then the checkpoint: a resume truncates the log to the checkpoint's step.
-                write_log(&log_path, &log)?;
-                write_checkpoint(run, &model, &optim, &state)?;
-                save_checkpoint(&model.valid(), &cfg.model_config(), &run.join("last.safetensors"))?;
-                plot_curves(run, &log)?;
+                || (cfg.checkpoint_every > 0 && done % cfg.checkpoint_every == 0);
+            if due || stopping || done == cfg.steps {
+                trainer.checkpoint()?;
                 last_ckpt = Instant::now();
                 if stopping {
                     break;
@@ -488,12 +411,18 @@ pub fn train(
         Ok(())
     })?;
     let _ = std::io::stderr().flush();
-    Ok(RunSummary { step: start, last_val, best_val, pairs_per_s: (trained_pairs as f64 / train_time.max(1e-9)) as f32 })
+    Ok(RunSummary {
+        step: trainer.steps_done(),
+        last_val: trainer.last_val,
+        best_val: trainer.best_val,
+        pairs_per_s: (trained_pairs as f64 / train_time.max(1e-9)) as f32,
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tm_model::TransMatchConfig;
 
     struct Paths(Vec<String>, Vec<String>);
     impl burn::module::ModuleMapper for Paths {

@@ -122,6 +122,22 @@ fn corrupt_or_mismatched_checkpoints_are_refused() {
     std::fs::write(cfg.run_dir.join("checkpoints").join(latest.trim()).join("model.bpk"), b"garbage").unwrap();
     let e = train(&cfg, &device, true, &mut Quiet, &|_| false).unwrap_err().to_string();
     assert!(e.contains("model.bpk") && e.contains("refusing"), "{e}");
+    // Weights that load but hold NaN are refused by name, not reported as a divergence.
+    struct Poison;
+    impl burn::module::ModuleMapper for Poison {
+        fn map_float<const D: usize>(
+            &mut self,
+            p: burn::module::Param<burn::tensor::Tensor<D>>,
+        ) -> burn::module::Param<burn::tensor::Tensor<D>> {
+            p.map(|t| t.mul_scalar(f32::NAN))
+        }
+    }
+    let poisoned = burn::module::Module::map(cfg.model_config().init(&device.clone().autodiff()), &mut Poison);
+    let mut store =
+        burn_store::BurnpackStore::from_file(cfg.run_dir.join("checkpoints").join(latest.trim()).join("model.bpk")).overwrite(true);
+    burn_store::ModuleSnapshot::save_into(&poisoned, &mut store).unwrap();
+    let e = train(&cfg, &device, true, &mut Quiet, &|_| false).unwrap_err().to_string();
+    assert!(e.contains("model.bpk") && e.contains("NaN") && e.contains("parameter `"), "{e}");
 }
 
 #[test]
