@@ -8,10 +8,15 @@ use std::path::Path;
 use rayon::prelude::*;
 use serde::Deserialize;
 
-use crate::linalg::{self, M3, V3};
 use crate::region::Region;
 use crate::shape::ShapeParams;
 use crate::DataError;
+use tm_geom::linalg;
+
+/// A 3-vector of the rig maths.
+type V3 = linalg::Vec3<f64>;
+/// A 3×3 matrix of the rig maths.
+type M3 = linalg::Mat3<f64>;
 
 /// Vertices of the MakeHuman base mesh (hm08).
 pub const BASE_VERTICES: usize = 19_158;
@@ -223,6 +228,169 @@ fn b_to_o(v: &V3) -> [f32; 3] {
     [v[0] as f32, v[2] as f32, -v[1] as f32]
 }
 
+/// `notoes` vertex i → its `base` twin (4-decimal dm against 6-decimal m), `[OUTPUT_VERTICES]`.
+fn output_map(dir: &Path, base: &[V3], notoes: &[V3]) -> Result<Vec<u32>, DataError> {
+    let key = |v: &V3, s: f64| [(v[0] * s).round() as i64, (v[1] * s).round() as i64, (v[2] * s).round() as i64];
+    let lookup: HashMap<[i64; 3], u32> = base[..BODY_VERTICES].iter().enumerate().map(|(j, v)| (key(v, 1e4), j as u32)).collect();
+    let output_map: Vec<u32> = notoes
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            lookup.get(&key(v, 1e5)).copied().ok_or_else(|| bad(dir, "data/topology/notoes.obj", format!("vertex {i} has no base twin")))
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(output_map)
+}
+
+/// The `notoes` polygons as triangles, each quad split along its shorter diagonal on the rest
+/// mesh, `[OUTPUT_TRIANGLES, 3]`.
+fn triangulate(dir: &Path, notoes: &[V3], polys: &[Vec<u32>]) -> Result<Vec<[u32; 3]>, DataError> {
+    let mut faces = Vec::with_capacity(OUTPUT_TRIANGLES);
+    let d2 = |a: u32, b: u32| {
+        linalg::dot(&linalg::sub(&notoes[a as usize], &notoes[b as usize]), &linalg::sub(&notoes[a as usize], &notoes[b as usize]))
+    };
+    for p in polys {
+        if p.iter().any(|&i| i as usize >= OUTPUT_VERTICES) {
+            return Err(bad(dir, "data/topology/notoes.obj", "face index out of range"));
+        }
+        match p.as_slice() {
+            [a, b, c] => faces.push([*a, *b, *c]),
+            [a, b, c, d] => {
+                if d2(*a, *c) < d2(*b, *d) {
+                    faces.push([*a, *b, *c]);
+                    faces.push([*c, *d, *a]);
+                } else {
+                    faces.push([*a, *b, *d]);
+                    faces.push([*d, *b, *c]);
+                }
+            }
+            _ => return Err(bad(dir, "data/topology/notoes.obj", "face is not a triangle or a quad")),
+        }
+    }
+    Ok(faces)
+}
+
+/// Output vertices whose base twin is not in a cavity (eye sockets, mouth): the ones points
+/// are sampled from.
+fn sample_ids(dir: &Path, output_map: &[u32]) -> Result<Vec<u32>, DataError> {
+    let cav: Cavities = serde_json::from_slice(&read(dir, crate::assets::CAVITIES_JSON)?)
+        .map_err(|e| bad(dir, crate::assets::CAVITIES_JSON, e.to_string()))?;
+    let mut in_cavity = vec![false; BASE_VERTICES];
+    for &v in &cav.vertex_indices {
+        if let Some(f) = in_cavity.get_mut(v as usize) {
+            *f = true;
+        }
+    }
+    let sample_ids: Vec<u32> = (0..OUTPUT_VERTICES as u32).filter(|&i| !in_cavity[output_map[i as usize] as usize]).collect();
+    Ok(sample_ids)
+}
+
+/// The left ↔ right mirror of the output vertices, when the table maps every one.
+fn mirror(dir: &Path, output_map: &[u32]) -> Result<Option<Vec<u32>>, DataError> {
+    let text = String::from_utf8_lossy(&read(dir, "data/mpfb2/mesh_metadata/hm08.mirror")?).into_owned();
+    let mut base_mirror = vec![u32::MAX; BASE_VERTICES];
+    for line in text.lines() {
+        let f: Vec<&str> = line.split_ascii_whitespace().collect();
+        if let [i, j, ..] = f.as_slice() {
+            if let (Ok(i), Ok(j)) = (i.parse::<usize>(), j.parse::<u32>()) {
+                if i < BASE_VERTICES {
+                    base_mirror[i] = j;
+                }
+            }
+        }
+    }
+    let inverse: HashMap<u32, u32> = output_map.iter().enumerate().map(|(i, &b)| (b, i as u32)).collect();
+    let mirror = output_map.iter().map(|&b| inverse.get(&base_mirror[b as usize]).copied()).collect::<Option<Vec<u32>>>();
+    Ok(mirror)
+}
+
+/// Every macro target and the local groups, parsed in parallel.
+fn load_targets(dir: &Path) -> Result<HashMap<String, Target>, DataError> {
+    let targets_dir = dir.join("data/mpfb2/targets");
+    let mut files = Vec::new();
+    collect_targets(&targets_dir, &targets_dir, &mut files)?;
+    let targets: HashMap<String, Target> = files
+        .par_iter()
+        .map(|(name, path)| {
+            let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+            Ok((name.clone(), parse_target(&bytes, path)?))
+        })
+        .collect::<Result<_, DataError>>()?;
+    Ok(targets)
+}
+
+/// The skeleton, parents first (depth-first from `root`), with each bone's index by name.
+fn load_skeleton(dir: &Path, cubes: &JointCubes) -> Result<(Vec<Bone>, HashMap<String, usize>), DataError> {
+    let rig_rel = "data/mpfb2/rigs/standard/rig.default.json";
+    let rig: HashMap<String, RigBone> = serde_json::from_slice(&read(dir, rig_rel)?).map_err(|e| bad(dir, rig_rel, e.to_string()))?;
+    let regressor = |end: &RigEnd| -> Result<Vec<u32>, DataError> {
+        let ids = match end.strategy.as_str() {
+            "CUBE" => end.cube_name.as_ref().and_then(|c| cubes.get(c)).cloned(),
+            "VERTEX" => end.vertex_index.map(|v| vec![v]),
+            "MEAN" => end.vertex_indices.clone(),
+            _ => None,
+        };
+        match ids {
+            Some(ids) if !ids.is_empty() && ids.iter().all(|&v| (v as usize) < BASE_VERTICES) => Ok(ids),
+            _ => Err(bad(dir, rig_rel, format!("unusable joint regressor ({})", end.strategy))),
+        }
+    };
+    let mut children: HashMap<&str, Vec<&str>> = HashMap::new();
+    for (name, b) in &rig {
+        children.entry(b.parent.as_str()).or_default().push(name.as_str());
+    }
+    for c in children.values_mut() {
+        c.sort_unstable();
+    }
+    let mut bones = Vec::with_capacity(rig.len());
+    let mut bone_index = HashMap::new();
+    let mut stack: Vec<(&str, Option<usize>)> = children.get("").into_iter().flatten().map(|&r| (r, None)).collect();
+    while let Some((name, parent)) = stack.pop() {
+        let b = &rig[name];
+        let idx = bones.len();
+        bones.push(Bone { name: name.to_string(), parent, roll: b.roll, head: regressor(&b.head)?, tail: regressor(&b.tail)? });
+        bone_index.insert(name.to_string(), idx);
+        for &c in children.get(name).into_iter().flatten().rev() {
+            stack.push((c, Some(idx)));
+        }
+    }
+    if bones.len() != rig.len() || bones.first().map(|b| b.name.as_str()) != Some("root") {
+        return Err(bad(dir, rig_rel, "the bones do not form one tree rooted at `root`"));
+    }
+    Ok((bones, bone_index))
+}
+
+/// `(bone, weight)` skinning entries.
+type Skin = Vec<(u16, f64)>;
+
+/// Skinning weights of the output vertices, renormalised: CSR offsets `[OUTPUT_VERTICES + 1]`
+/// into `(bone, weight)` entries.
+fn load_skinning(dir: &Path, bone_index: &HashMap<String, usize>, output_map: &[u32]) -> Result<(Vec<u32>, Skin), DataError> {
+    let w_rel = "data/mpfb2/rigs/standard/weights.default.json";
+    let weights: Weights = serde_json::from_slice(&read(dir, w_rel)?).map_err(|e| bad(dir, w_rel, e.to_string()))?;
+    let mut per_base: Vec<Vec<(u16, f64)>> = vec![Vec::new(); BASE_VERTICES];
+    for (bone, list) in &weights.weights {
+        let Some(&b) = bone_index.get(bone) else { return Err(bad(dir, w_rel, format!("unknown bone {bone}"))) };
+        for &(v, w) in list {
+            if (v as usize) < BASE_VERTICES && w > 0.0 {
+                per_base[v as usize].push((b as u16, w));
+            }
+        }
+    }
+    let mut skin_offsets = vec![0u32];
+    let mut skin = Vec::new();
+    for (i, &b) in output_map.iter().enumerate() {
+        let list = &per_base[b as usize];
+        let total: f64 = list.iter().map(|x| x.1).sum();
+        if total <= 0.0 {
+            return Err(bad(dir, w_rel, format!("output vertex {i} has no skinning weight")));
+        }
+        skin.extend(list.iter().map(|&(bone, w)| (bone, w / total)));
+        skin_offsets.push(skin.len() as u32);
+    }
+    Ok((skin_offsets, skin))
+}
+
 impl BodyModel {
     /// Loads the model from a verified asset directory (see [`crate::assets`]).
     ///
@@ -232,148 +400,13 @@ impl BodyModel {
         crate::assets::verify(dir)?;
         let (base, cubes) = parse_base(dir, "data/mpfb2/3dobjs/base.obj")?;
         let (notoes, polys) = parse_notoes(dir, "data/topology/notoes.obj")?;
-
-        // notoes → base map: 4-decimal dm against 6-decimal m.
-        let key = |v: &V3, s: f64| [(v[0] * s).round() as i64, (v[1] * s).round() as i64, (v[2] * s).round() as i64];
-        let lookup: HashMap<[i64; 3], u32> = base[..BODY_VERTICES].iter().enumerate().map(|(j, v)| (key(v, 1e4), j as u32)).collect();
-        let output_map: Vec<u32> = notoes
-            .iter()
-            .enumerate()
-            .map(|(i, v)| {
-                lookup
-                    .get(&key(v, 1e5))
-                    .copied()
-                    .ok_or_else(|| bad(dir, "data/topology/notoes.obj", format!("vertex {i} has no base twin")))
-            })
-            .collect::<Result<_, _>>()?;
-
-        // Triangulate each quad along its shorter diagonal, measured on the rest mesh.
-        let mut faces = Vec::with_capacity(OUTPUT_TRIANGLES);
-        let d2 = |a: u32, b: u32| {
-            linalg::dot(&linalg::sub(&notoes[a as usize], &notoes[b as usize]), &linalg::sub(&notoes[a as usize], &notoes[b as usize]))
-        };
-        for p in &polys {
-            if p.iter().any(|&i| i as usize >= OUTPUT_VERTICES) {
-                return Err(bad(dir, "data/topology/notoes.obj", "face index out of range"));
-            }
-            match p.as_slice() {
-                [a, b, c] => faces.push([*a, *b, *c]),
-                [a, b, c, d] => {
-                    if d2(*a, *c) < d2(*b, *d) {
-                        faces.push([*a, *b, *c]);
-                        faces.push([*c, *d, *a]);
-                    } else {
-                        faces.push([*a, *b, *d]);
-                        faces.push([*d, *b, *c]);
-                    }
-                }
-                _ => return Err(bad(dir, "data/topology/notoes.obj", "face is not a triangle or a quad")),
-            }
-        }
-
-        // Sampling vertices: output vertices whose base twin is not in a cavity.
-        let cav: Cavities = serde_json::from_slice(&read(dir, crate::assets::CAVITIES_JSON)?)
-            .map_err(|e| bad(dir, crate::assets::CAVITIES_JSON, e.to_string()))?;
-        let mut in_cavity = vec![false; BASE_VERTICES];
-        for &v in &cav.vertex_indices {
-            if let Some(f) = in_cavity.get_mut(v as usize) {
-                *f = true;
-            }
-        }
-        let sample_ids: Vec<u32> = (0..OUTPUT_VERTICES as u32).filter(|&i| !in_cavity[output_map[i as usize] as usize]).collect();
-
-        // Mirror table, carried to output indices.
-        let mirror = {
-            let text = String::from_utf8_lossy(&read(dir, "data/mpfb2/mesh_metadata/hm08.mirror")?).into_owned();
-            let mut base_mirror = vec![u32::MAX; BASE_VERTICES];
-            for line in text.lines() {
-                let f: Vec<&str> = line.split_ascii_whitespace().collect();
-                if let [i, j, ..] = f.as_slice() {
-                    if let (Ok(i), Ok(j)) = (i.parse::<usize>(), j.parse::<u32>()) {
-                        if i < BASE_VERTICES {
-                            base_mirror[i] = j;
-                        }
-                    }
-                }
-            }
-            let inverse: HashMap<u32, u32> = output_map.iter().enumerate().map(|(i, &b)| (b, i as u32)).collect();
-            output_map.iter().map(|&b| inverse.get(&base_mirror[b as usize]).copied()).collect::<Option<Vec<u32>>>()
-        };
-
-        // Targets: every macro target and the local groups, parsed in parallel.
-        let targets_dir = dir.join("data/mpfb2/targets");
-        let mut files = Vec::new();
-        collect_targets(&targets_dir, &targets_dir, &mut files)?;
-        let targets: HashMap<String, Target> = files
-            .par_iter()
-            .map(|(name, path)| {
-                let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-                Ok((name.clone(), parse_target(&bytes, path)?))
-            })
-            .collect::<Result<_, DataError>>()?;
-
-        // Skeleton, parents first (DFS from the root).
-        let rig_rel = "data/mpfb2/rigs/standard/rig.default.json";
-        let rig: HashMap<String, RigBone> = serde_json::from_slice(&read(dir, rig_rel)?).map_err(|e| bad(dir, rig_rel, e.to_string()))?;
-        let regressor = |end: &RigEnd| -> Result<Vec<u32>, DataError> {
-            let ids = match end.strategy.as_str() {
-                "CUBE" => end.cube_name.as_ref().and_then(|c| cubes.get(c)).cloned(),
-                "VERTEX" => end.vertex_index.map(|v| vec![v]),
-                "MEAN" => end.vertex_indices.clone(),
-                _ => None,
-            };
-            match ids {
-                Some(ids) if !ids.is_empty() && ids.iter().all(|&v| (v as usize) < BASE_VERTICES) => Ok(ids),
-                _ => Err(bad(dir, rig_rel, format!("unusable joint regressor ({})", end.strategy))),
-            }
-        };
-        let mut children: HashMap<&str, Vec<&str>> = HashMap::new();
-        for (name, b) in &rig {
-            children.entry(b.parent.as_str()).or_default().push(name.as_str());
-        }
-        for c in children.values_mut() {
-            c.sort_unstable();
-        }
-        let mut bones = Vec::with_capacity(rig.len());
-        let mut bone_index = HashMap::new();
-        let mut stack: Vec<(&str, Option<usize>)> = children.get("").into_iter().flatten().map(|&r| (r, None)).collect();
-        while let Some((name, parent)) = stack.pop() {
-            let b = &rig[name];
-            let idx = bones.len();
-            bones.push(Bone { name: name.to_string(), parent, roll: b.roll, head: regressor(&b.head)?, tail: regressor(&b.tail)? });
-            bone_index.insert(name.to_string(), idx);
-            for &c in children.get(name).into_iter().flatten().rev() {
-                stack.push((c, Some(idx)));
-            }
-        }
-        if bones.len() != rig.len() || bones.first().map(|b| b.name.as_str()) != Some("root") {
-            return Err(bad(dir, rig_rel, "the bones do not form one tree rooted at `root`"));
-        }
-
-        // Skinning weights of the output vertices, renormalised.
-        let w_rel = "data/mpfb2/rigs/standard/weights.default.json";
-        let weights: Weights = serde_json::from_slice(&read(dir, w_rel)?).map_err(|e| bad(dir, w_rel, e.to_string()))?;
-        let mut per_base: Vec<Vec<(u16, f64)>> = vec![Vec::new(); BASE_VERTICES];
-        for (bone, list) in &weights.weights {
-            let Some(&b) = bone_index.get(bone) else { return Err(bad(dir, w_rel, format!("unknown bone {bone}"))) };
-            for &(v, w) in list {
-                if (v as usize) < BASE_VERTICES && w > 0.0 {
-                    per_base[v as usize].push((b as u16, w));
-                }
-            }
-        }
-        let mut skin_offsets = vec![0u32];
-        let mut skin = Vec::new();
-        for (i, &b) in output_map.iter().enumerate() {
-            let list = &per_base[b as usize];
-            let total: f64 = list.iter().map(|x| x.1).sum();
-            if total <= 0.0 {
-                return Err(bad(dir, w_rel, format!("output vertex {i} has no skinning weight")));
-            }
-            skin.extend(list.iter().map(|&(bone, w)| (bone, w / total)));
-            skin_offsets.push(skin.len() as u32);
-        }
-
+        let output_map = output_map(dir, &base, &notoes)?;
+        let faces = triangulate(dir, &notoes, &polys)?;
+        let sample_ids = sample_ids(dir, &output_map)?;
+        let mirror = mirror(dir, &output_map)?;
+        let targets = load_targets(dir)?;
+        let (bones, bone_index) = load_skeleton(dir, &cubes)?;
+        let (skin_offsets, skin) = load_skinning(dir, &bone_index, &output_map)?;
         Ok(BodyModel { base, output_map, faces, sample_ids, mirror, targets, bones, bone_index, skin_offsets, skin })
     }
 
@@ -435,7 +468,7 @@ impl BodyModel {
             let t = mean(&b.tail);
             heads.push(h);
             if i == 0 {
-                frames.push(linalg::I3);
+                frames.push(linalg::identity());
                 continue;
             }
             let d = linalg::sub(&t, &h);
@@ -446,7 +479,7 @@ impl BodyModel {
             let s = linalg::norm(&c);
             let a = if s < 1e-9 {
                 if linalg::dot(&up, &y) > 0.0 {
-                    linalg::I3
+                    linalg::identity()
                 } else {
                     [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
                 }
@@ -470,7 +503,7 @@ impl BodyModel {
         let (heads, frames) = self.rest_frames(&rest);
         // Forward kinematics, parents first.
         let n = self.bones.len();
-        let mut wr = vec![linalg::I3; n];
+        let mut wr = vec![linalg::identity(); n];
         let mut wt = vec![[0.0; 3]; n];
         for (c, b) in self.bones.iter().enumerate() {
             let d = linalg::euler_xyz(&pose.euler[c]);

@@ -425,145 +425,26 @@ pub fn generate_pairs(
     opts: &PairOptions,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<usize, DataError> {
-    if opts.count == 0 || opts.identities == 0 || opts.poses == 0 {
-        return Err(DataError::Invalid("--count, identities and poses must be at least 1".into()));
-    }
-    let n_bodies = opts.identities * opts.poses;
-    if n_bodies < 2 {
-        return Err(DataError::Invalid("a pair set needs at least two bodies".into()));
-    }
-    if let Some(p) = opts.points {
-        if p < 16 {
-            return Err(DataError::Invalid(format!("--points {p}: at least 16 points per cloud")));
-        }
-    }
+    check_pair_options(opts)?;
     std::fs::create_dir_all(out).map_err(|e| DataError::io(out, e))?;
-    let mut rng = ChaCha8Rng::seed_from_u64(item_seed(opts.seed, 0xface));
-    let id_seeds: Vec<u64> = (0..opts.identities).map(|i| item_seed(opts.seed ^ 0x1d, i as u64)).collect();
-    let pose_seeds: Vec<u64> = (0..n_bodies).map(|i| item_seed(opts.seed ^ 0x905e, i as u64)).collect();
-    let contrast = opts.scenario != Scenario::Mixed;
-    if contrast && (opts.identities < 2 && opts.scenario == Scenario::HeavySlim || opts.poses < 2 && opts.scenario != Scenario::HeavySlim) {
-        return Err(DataError::Invalid(format!("scenario {:?} needs at least 2 identities and 2 poses per identity", opts.scenario)));
-    }
-    let mut pairs = Vec::with_capacity(opts.count);
-    while pairs.len() < opts.count {
-        let a = rng.random_range(0..n_bodies);
-        let b = rng.random_range(0..n_bodies);
-        let sides_ok = !contrast || opts.scenario.side(a, opts.poses) != opts.scenario.side(b, opts.poses);
-        if a != b && sides_ok {
-            pairs.push((a, b, rng.random::<u64>()));
-        }
-    }
+    let draws = PairDraws::new(opts);
     let base_draw = Draw::new(opts.bodies, opts.max_yaw);
-    let regions = generator.regions();
-    let faces = generator.faces();
-    let reference = generator.body(0, 0, &base_draw)?.vertices;
-    let sample_ids = generator.sample_ids();
-    let n_vertices = reference.len();
-    let mut allowed = vec![false; n_vertices];
-    for &i in &sample_ids {
-        allowed[i as usize] = true;
-    }
+    let layout = PairLayout::new(generator, &base_draw)?;
     let done = std::sync::atomic::AtomicUsize::new(0);
-    pairs.par_iter().enumerate().try_for_each(|(k, &(ia, ib, pair_seed))| -> Result<(), DataError> {
+    draws.pairs.par_iter().enumerate().try_for_each(|(k, &(ia, ib, pair_seed))| -> Result<(), DataError> {
         let mut rng = ChaCha8Rng::seed_from_u64(pair_seed);
         let body = |i: usize| {
-            generator.body(id_seeds[i / opts.poses], pose_seeds[i], &opts.scenario.draw(opts.scenario.side(i, opts.poses), base_draw))
+            generator.body(draws.identity(i, opts), draws.pose(i), &opts.scenario.draw(opts.scenario.side(i, opts.poses), base_draw))
         };
         let (sa, sb) = (body(ia)?, body(ib)?);
         let dir = out.join(format!("{k:03}"));
         std::fs::create_dir_all(&dir).map_err(|e| DataError::io(&dir, e))?;
-        let mut files: Vec<(&str, Vec<u8>)> = Vec::new();
-        let (mut a_pts, mut b_pts, mut gt): (Vec<Point>, Vec<Point>, Vec<i64>);
-        // Each A point's vertex on the topology (`NO_VERTEX` for outliers), for its region.
-        let mut a_vertex: Vec<u32>;
-        match opts.points {
-            None if !opts.resample => {
-                // Full resolution: B's vertices shuffled so the matching is not the identity.
-                let mut perm: Vec<u32> = (0..n_vertices as u32).collect();
-                perm.shuffle(&mut rng);
-                let mut inv = vec![0u32; n_vertices];
-                for (new, &old) in perm.iter().enumerate() {
-                    inv[old as usize] = new as u32;
-                }
-                a_pts = sa.vertices.clone();
-                b_pts = perm.iter().map(|&o| sb.vertices[o as usize]).collect();
-                let b_faces: Vec<[u32; 3]> = faces.iter().map(|f| f.map(|v| inv[v as usize])).collect();
-                gt = (0..n_vertices).map(|v| inv[v] as i64).collect();
-                a_vertex = (0..n_vertices as u32).collect();
-                files.push(("A.off", off_bytes(&a_pts, faces, &dir.join("A.off"))?));
-                if opts.noise > 0.0 || opts.outliers > 0.0 || opts.partial {
-                    perturb(&mut a_pts, &mut b_pts, &mut gt, &mut a_vertex, opts, &mut rng);
-                    files[0] =
-                        ("A.off", off_bytes(&a_pts, if opts.partial || opts.outliers > 0.0 { &[] } else { faces }, &dir.join("A.off"))?);
-                }
-                files.push(("B.off", off_bytes(&b_pts, if opts.outliers > 0.0 { &[] } else { &b_faces }, &dir.join("B.off"))?));
-                if opts.outliers > 0.0 {
-                    files.push((
-                        "B_full.off",
-                        off_bytes(&perm.iter().map(|&o| sb.vertices[o as usize]).collect::<Vec<_>>(), &b_faces, &dir.join("B_full.off"))?,
-                    ));
-                    files.push((
-                        "B_vertex.txt",
-                        (0..b_pts.len()).map(|i| format!("{}\n", i.min(n_vertices - 1))).collect::<String>().into_bytes(),
-                    ));
-                }
-            }
-            _ => {
-                let target = opts.points.unwrap_or(n_vertices / 2);
-                let (da, db) = if opts.resample {
-                    // Different densities and different surface points for A and B.
-                    let na = rng.random_range(target * 7 / 10..=target * 13 / 10).max(16);
-                    let nb = rng.random_range(target * 7 / 10..=target * 13 / 10).max(16);
-                    (
-                        surface_points(&sa.vertices, faces, &allowed, na, &mut rng),
-                        surface_points(&sb.vertices, faces, &allowed, nb, &mut rng),
-                    )
-                } else {
-                    let fps = |s: &Sample, rng: &mut ChaCha8Rng| {
-                        let pts: Vec<Point> = sample_ids.iter().map(|&i| s.vertices[i as usize]).collect();
-                        let chosen = tm_geom::sampling::farthest_point_sampling(&pts, target, rng.random_range(0..pts.len()));
-                        let vertex: Vec<u32> = chosen.iter().map(|&c| sample_ids[c]).collect();
-                        Drawn { points: vertex.iter().map(|&v| s.vertices[v as usize]).collect(), vertex }
-                    };
-                    (fps(&sa, &mut rng), fps(&sb, &mut rng))
-                };
-                // Ground truth by nearest vertex on the reference body: A's vertex → B's point.
-                let b_on_ref: Vec<Point> = db.vertex.iter().map(|&v| reference[v as usize]).collect();
-                let b_index = tm_geom::spatial::PointIndex::new(&b_on_ref);
-                gt = da.vertex.iter().map(|&v| b_index.nearest(&reference[v as usize]).0 as i64).collect();
-                a_pts = da.points;
-                a_vertex = da.vertex;
-                b_pts = db.points;
-                let b_vertex = db.vertex;
-                perturb(&mut a_pts, &mut b_pts, &mut gt, &mut a_vertex, opts, &mut rng);
-                files.push(("A.off", off_bytes(&a_pts, &[], &dir.join("A.off"))?));
-                files.push(("B.off", off_bytes(&b_pts, &[], &dir.join("B.off"))?));
-                files.push(("B_full.off", off_bytes(&sb.vertices, faces, &dir.join("B_full.off"))?));
-                let mut bv = String::with_capacity(b_pts.len() * 6);
-                // Outliers appended to B have no surface vertex: map them to their nearest.
-                let full_index = (b_pts.len() > b_vertex.len()).then(|| tm_geom::spatial::PointIndex::new(&sb.vertices));
-                for (i, q) in b_pts.iter().enumerate() {
-                    let v =
-                        b_vertex.get(i).copied().unwrap_or_else(|| full_index.as_ref().expect("built for outliers").nearest(q).0 as u32);
-                    let _ = writeln!(bv, "{v}");
-                }
-                files.push(("B_vertex.txt", bv.into_bytes()));
-            }
-        }
-        let mut text = String::with_capacity(gt.len() * 6);
-        for g in &gt {
-            let _ = writeln!(text, "{g}");
-        }
-        files.push(("gt_matching_A_to_B.txt", text.into_bytes()));
-        let mut region_text = String::with_capacity(a_vertex.len() * 6);
-        for &v in &a_vertex {
-            let _ = writeln!(region_text, "{}", if v == NO_VERTEX { "-" } else { regions[v as usize].name() });
-        }
-        files.push(("A_region.txt", region_text.into_bytes()));
-        let meta = serde_json::json!({ "A": sa.params, "B": sb.params, "body_a": ia, "body_b": ib });
-        files.push(("pair.json", serde_json::to_vec_pretty(&meta).expect("json")));
-        for (name, bytes) in files {
+        let mut pair = match opts.points {
+            None if !opts.resample => layout.full_resolution(&sa, &sb, &dir, opts, &mut rng)?,
+            _ => layout.sampled(&sa, &sb, &dir, opts, &mut rng)?,
+        };
+        pair.label_files(&layout.regions, &sa, &sb, ia, ib);
+        for (name, bytes) in pair.files {
             write_atomic(&dir.join(name), &bytes)?;
         }
         let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
@@ -571,7 +452,202 @@ pub fn generate_pairs(
         Ok(())
     })?;
     write_atomic(&out.join("README.md"), pair_readme(generator.name(), opts).as_bytes())?;
-    Ok(pairs.len())
+    Ok(draws.pairs.len())
+}
+
+/// Refuses pair-set options that cannot make a set.
+fn check_pair_options(opts: &PairOptions) -> Result<(), DataError> {
+    if opts.count == 0 || opts.identities == 0 || opts.poses == 0 {
+        return Err(DataError::Invalid("--count, identities and poses must be at least 1".into()));
+    }
+    if opts.identities * opts.poses < 2 {
+        return Err(DataError::Invalid("a pair set needs at least two bodies".into()));
+    }
+    if let Some(p) = opts.points {
+        if p < 16 {
+            return Err(DataError::Invalid(format!("--points {p}: at least 16 points per cloud")));
+        }
+    }
+    let contrast = opts.scenario != Scenario::Mixed;
+    if contrast && (opts.identities < 2 && opts.scenario == Scenario::HeavySlim || opts.poses < 2 && opts.scenario != Scenario::HeavySlim) {
+        return Err(DataError::Invalid(format!("scenario {:?} needs at least 2 identities and 2 poses per identity", opts.scenario)));
+    }
+    Ok(())
+}
+
+/// The random choices of a pair set, all from its seed: identity and pose seeds of the
+/// `identities × poses` bodies, and the ordered pairs `(body A, body B, pair seed)`.
+struct PairDraws {
+    id_seeds: Vec<u64>,
+    pose_seeds: Vec<u64>,
+    pairs: Vec<(usize, usize, u64)>,
+}
+
+impl PairDraws {
+    fn new(opts: &PairOptions) -> PairDraws {
+        let n_bodies = opts.identities * opts.poses;
+        let mut rng = ChaCha8Rng::seed_from_u64(item_seed(opts.seed, 0xface));
+        let id_seeds: Vec<u64> = (0..opts.identities).map(|i| item_seed(opts.seed ^ 0x1d, i as u64)).collect();
+        let pose_seeds: Vec<u64> = (0..n_bodies).map(|i| item_seed(opts.seed ^ 0x905e, i as u64)).collect();
+        let contrast = opts.scenario != Scenario::Mixed;
+        let mut pairs = Vec::with_capacity(opts.count);
+        while pairs.len() < opts.count {
+            let a = rng.random_range(0..n_bodies);
+            let b = rng.random_range(0..n_bodies);
+            let sides_ok = !contrast || opts.scenario.side(a, opts.poses) != opts.scenario.side(b, opts.poses);
+            if a != b && sides_ok {
+                pairs.push((a, b, rng.random::<u64>()));
+            }
+        }
+        PairDraws { id_seeds, pose_seeds, pairs }
+    }
+
+    fn identity(&self, body: usize, opts: &PairOptions) -> u64 {
+        self.id_seeds[body / opts.poses]
+    }
+
+    fn pose(&self, body: usize) -> u64 {
+        self.pose_seeds[body]
+    }
+}
+
+/// What every pair of a set shares: the topology, the reference body the ground truth is
+/// measured on, the vertices points may be sampled from, their regions.
+struct PairLayout<'a> {
+    faces: &'a [[u32; 3]],
+    regions: Vec<Region>,
+    reference: Vec<Point>,
+    sample_ids: Vec<u32>,
+    /// `allowed[v]`: vertex v may carry a sampled point, `[n_vertices]`.
+    allowed: Vec<bool>,
+    n_vertices: usize,
+}
+
+/// One pair's files in the making, with A's points, the ground truth and A's vertices
+/// (`NO_VERTEX` for outliers, for the regions).
+struct PairFiles {
+    files: Vec<(&'static str, Vec<u8>)>,
+    gt: Vec<i64>,
+    a_vertex: Vec<u32>,
+}
+
+impl PairFiles {
+    /// Adds the ground truth, A's regions and the bodies' parameters.
+    fn label_files(&mut self, regions: &[Region], sa: &Sample, sb: &Sample, ia: usize, ib: usize) {
+        let mut text = String::with_capacity(self.gt.len() * 6);
+        for g in &self.gt {
+            let _ = writeln!(text, "{g}");
+        }
+        self.files.push(("gt_matching_A_to_B.txt", text.into_bytes()));
+        let mut region_text = String::with_capacity(self.a_vertex.len() * 6);
+        for &v in &self.a_vertex {
+            let _ = writeln!(region_text, "{}", if v == NO_VERTEX { "-" } else { regions[v as usize].name() });
+        }
+        self.files.push(("A_region.txt", region_text.into_bytes()));
+        let meta = serde_json::json!({ "A": sa.params, "B": sb.params, "body_a": ia, "body_b": ib });
+        self.files.push(("pair.json", serde_json::to_vec_pretty(&meta).expect("json")));
+    }
+}
+
+impl<'a> PairLayout<'a> {
+    fn new(generator: &'a dyn BodyGenerator, base_draw: &Draw) -> Result<PairLayout<'a>, DataError> {
+        let reference = generator.body(0, 0, base_draw)?.vertices;
+        let sample_ids = generator.sample_ids();
+        let n_vertices = reference.len();
+        let mut allowed = vec![false; n_vertices];
+        for &i in &sample_ids {
+            allowed[i as usize] = true;
+        }
+        Ok(PairLayout { faces: generator.faces(), regions: generator.regions(), reference, sample_ids, allowed, n_vertices })
+    }
+
+    /// Full-resolution meshes: B's vertices shuffled so that the matching is not the identity.
+    fn full_resolution(
+        &self,
+        sa: &Sample,
+        sb: &Sample,
+        dir: &Path,
+        opts: &PairOptions,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<PairFiles, DataError> {
+        let mut files: Vec<(&'static str, Vec<u8>)> = Vec::new();
+        let (mut a_pts, mut b_pts, mut gt, mut a_vertex): (Vec<Point>, Vec<Point>, Vec<i64>, Vec<u32>);
+        let mut perm: Vec<u32> = (0..self.n_vertices as u32).collect();
+        perm.shuffle(rng);
+        let mut inv = vec![0u32; self.n_vertices];
+        for (new, &old) in perm.iter().enumerate() {
+            inv[old as usize] = new as u32;
+        }
+        a_pts = sa.vertices.clone();
+        b_pts = perm.iter().map(|&o| sb.vertices[o as usize]).collect();
+        let b_faces: Vec<[u32; 3]> = self.faces.iter().map(|f| f.map(|v| inv[v as usize])).collect();
+        gt = (0..self.n_vertices).map(|v| inv[v] as i64).collect();
+        a_vertex = (0..self.n_vertices as u32).collect();
+        files.push(("A.off", off_bytes(&a_pts, self.faces, &dir.join("A.off"))?));
+        if opts.noise > 0.0 || opts.outliers > 0.0 || opts.partial {
+            perturb(&mut a_pts, &mut b_pts, &mut gt, &mut a_vertex, opts, rng);
+            files[0] =
+                ("A.off", off_bytes(&a_pts, if opts.partial || opts.outliers > 0.0 { &[] } else { self.faces }, &dir.join("A.off"))?);
+        }
+        files.push(("B.off", off_bytes(&b_pts, if opts.outliers > 0.0 { &[] } else { &b_faces }, &dir.join("B.off"))?));
+        if opts.outliers > 0.0 {
+            files.push((
+                "B_full.off",
+                off_bytes(&perm.iter().map(|&o| sb.vertices[o as usize]).collect::<Vec<_>>(), &b_faces, &dir.join("B_full.off"))?,
+            ));
+            files.push((
+                "B_vertex.txt",
+                (0..b_pts.len()).map(|i| format!("{}\n", i.min(self.n_vertices - 1))).collect::<String>().into_bytes(),
+            ));
+        }
+        Ok(PairFiles { files, gt, a_vertex })
+    }
+
+    /// Point clouds: farthest-point samples of the vertices, or (`resample`) different surface
+    /// samplings and densities for A and B; ground truth by nearest vertex on the reference body.
+    fn sampled(&self, sa: &Sample, sb: &Sample, dir: &Path, opts: &PairOptions, rng: &mut ChaCha8Rng) -> Result<PairFiles, DataError> {
+        let mut files: Vec<(&'static str, Vec<u8>)> = Vec::new();
+        let (mut a_pts, mut b_pts, mut gt, mut a_vertex): (Vec<Point>, Vec<Point>, Vec<i64>, Vec<u32>);
+        let target = opts.points.unwrap_or(self.n_vertices / 2);
+        let (da, db) = if opts.resample {
+            // Different densities and different surface points for A and B.
+            let na = rng.random_range(target * 7 / 10..=target * 13 / 10).max(16);
+            let nb = rng.random_range(target * 7 / 10..=target * 13 / 10).max(16);
+            (
+                surface_points(&sa.vertices, self.faces, &self.allowed, na, rng),
+                surface_points(&sb.vertices, self.faces, &self.allowed, nb, rng),
+            )
+        } else {
+            let fps = |s: &Sample, rng: &mut ChaCha8Rng| {
+                let pts: Vec<Point> = self.sample_ids.iter().map(|&i| s.vertices[i as usize]).collect();
+                let chosen = tm_geom::sampling::farthest_point_sampling(&pts, target, rng.random_range(0..pts.len()));
+                let vertex: Vec<u32> = chosen.iter().map(|&c| self.sample_ids[c]).collect();
+                Drawn { points: vertex.iter().map(|&v| s.vertices[v as usize]).collect(), vertex }
+            };
+            (fps(sa, rng), fps(sb, rng))
+        };
+        // Ground truth by nearest vertex on the reference body: A's vertex → B's point.
+        let b_on_ref: Vec<Point> = db.vertex.iter().map(|&v| self.reference[v as usize]).collect();
+        let b_index = tm_geom::spatial::PointIndex::new(&b_on_ref);
+        gt = da.vertex.iter().map(|&v| b_index.nearest(&self.reference[v as usize]).0 as i64).collect();
+        a_pts = da.points;
+        a_vertex = da.vertex;
+        b_pts = db.points;
+        let b_vertex = db.vertex;
+        perturb(&mut a_pts, &mut b_pts, &mut gt, &mut a_vertex, opts, rng);
+        files.push(("A.off", off_bytes(&a_pts, &[], &dir.join("A.off"))?));
+        files.push(("B.off", off_bytes(&b_pts, &[], &dir.join("B.off"))?));
+        files.push(("B_full.off", off_bytes(&sb.vertices, self.faces, &dir.join("B_full.off"))?));
+        let mut bv = String::with_capacity(b_pts.len() * 6);
+        // Outliers appended to B have no surface vertex: map them to their nearest.
+        let full_index = (b_pts.len() > b_vertex.len()).then(|| tm_geom::spatial::PointIndex::new(&sb.vertices));
+        for (i, q) in b_pts.iter().enumerate() {
+            let v = b_vertex.get(i).copied().unwrap_or_else(|| full_index.as_ref().expect("built for outliers").nearest(q).0 as u32);
+            let _ = writeln!(bv, "{v}");
+        }
+        files.push(("B_vertex.txt", bv.into_bytes()));
+        Ok(PairFiles { files, gt, a_vertex })
+    }
 }
 
 /// The vertex of an outlier point (none).

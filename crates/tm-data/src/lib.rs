@@ -15,7 +15,6 @@
 pub mod assets;
 pub mod body;
 pub mod dataset;
-pub mod linalg;
 pub mod pose;
 pub mod procedural;
 pub mod region;

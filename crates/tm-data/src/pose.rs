@@ -6,7 +6,10 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use crate::body::{BodyModel, PoseAngles};
-use crate::linalg::{self, V3};
+use tm_geom::linalg;
+
+/// A 3-vector of the rig maths.
+type V3 = linalg::Vec3<f64>;
 
 /// An angle range `(min, max)`, radians.
 pub type Range = (f64, f64);

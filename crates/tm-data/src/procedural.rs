@@ -7,8 +7,13 @@ use rand_chacha::ChaCha8Rng;
 
 use tm_geom::Point;
 
-use crate::linalg::{self, M3, V3};
 use crate::region::Region;
+use tm_geom::linalg;
+
+/// A 3-vector of the rig maths.
+type V3 = linalg::Vec3<f64>;
+/// A 3×3 matrix of the rig maths.
+type M3 = linalg::Mat3<f64>;
 
 /// Subdivision level of the icosphere (2 562 vertices at 4).
 pub const LEVEL: usize = 4;
@@ -120,7 +125,7 @@ impl ProceduralBody {
             .iter()
             .map(|(_, axis)| {
                 if pose_seed == 0 {
-                    return (linalg::I3, linalg::I3);
+                    return (linalg::identity(), linalg::identity());
                 }
                 let side = linalg::cross(axis, &[0.0, 0.0, 1.0]);
                 let side = if linalg::norm(&side) < 1e-6 { [1.0, 0.0, 0.0] } else { side };

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use tm_data::body::{BodyModel, PoseAngles, OUTPUT_TRIANGLES, OUTPUT_VERTICES};
 use tm_data::dataset::{generate_train, Bodies, BodyGenerator, Draw, TrainOptions};
-use tm_data::linalg;
+use tm_geom::linalg;
 use tm_data::shape::ShapeParams;
 
 fn assets() -> PathBuf {
@@ -58,7 +58,7 @@ fn makehuman_body_matches_the_reference_vectors() {
             euler[i] = [a[0], a[1], a[2]];
         }
     }
-    let body = model.generate(&ShapeParams::default(), &PoseAngles { euler, root: linalg::I3 }).unwrap();
+    let body = model.generate(&ShapeParams::default(), &PoseAngles { euler, root: linalg::identity() }).unwrap();
     assert!(close(posed_b(&model, &body.vertices, 8787), [0.83318, -0.04358, 0.49240], 2e-5));
 
     // A shaped and posed body (§10).

@@ -1,4 +1,4 @@
-//! Rotations about a coordinate axis and applying 3×3 matrices.
+//! Coordinate axes and rotations about them (the matrix vocabulary is [`crate::linalg`]).
 use crate::mesh::Point;
 
 /// A coordinate axis.
@@ -35,32 +35,18 @@ impl std::str::FromStr for Axis {
     }
 }
 
-/// A row-major 3×3 matrix.
-pub type Mat3 = [[f32; 3]; 3];
+pub use crate::linalg::{apply, transpose};
+
+/// A row-major 3×3 matrix of `f32`.
+pub type Mat3 = crate::linalg::Mat3<f32>;
 
 /// Right-handed rotation by `angle_rad` about `axis`.
 pub fn rotation(axis: Axis, angle_rad: f32) -> Mat3 {
-    let (s, c) = angle_rad.sin_cos();
     match axis {
-        Axis::X => [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]],
-        Axis::Y => [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]],
-        Axis::Z => [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]],
+        Axis::X => crate::linalg::rx(angle_rad),
+        Axis::Y => crate::linalg::ry(angle_rad),
+        Axis::Z => crate::linalg::rz(angle_rad),
     }
-}
-
-/// `m · p`.
-#[inline]
-pub fn apply(m: &Mat3, p: &Point) -> Point {
-    [
-        m[0][0] * p[0] + m[0][1] * p[1] + m[0][2] * p[2],
-        m[1][0] * p[0] + m[1][1] * p[1] + m[1][2] * p[2],
-        m[2][0] * p[0] + m[2][1] * p[1] + m[2][2] * p[2],
-    ]
-}
-
-/// `mᵀ`, the inverse of a rotation.
-pub fn transpose(m: &Mat3) -> Mat3 {
-    [[m[0][0], m[1][0], m[2][0]], [m[0][1], m[1][1], m[2][1]], [m[0][2], m[1][2], m[2][2]]]
 }
 
 /// Rotates every point in place.

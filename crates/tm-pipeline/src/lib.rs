@@ -36,6 +36,8 @@
 //! ```
 #![warn(missing_docs)]
 
+mod cache;
+mod decoding;
 pub mod loss;
 pub mod refine;
 pub mod registrar;

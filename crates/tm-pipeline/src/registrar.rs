@@ -13,47 +13,22 @@
 //! # Ok(()) }
 //! ```
 use burn::prelude::*;
-use rand::SeedableRng;
 use tm_geom::area::{estimate_areas, AREA_RADIUS};
 use tm_geom::frame::{extent, Frame, ScaleMode, MODEL_HEIGHT};
 use tm_geom::rigid::Axis;
 use tm_geom::spatial::PointIndex;
 use tm_geom::{chamfer::chamfer_distance, GeomError, Point};
-use tm_model::bridge::{log_areas_to_tensor, points_to_tensor, tensor_to_points};
-use tm_model::{SelfKeys, TransMatch};
+use tm_model::bridge::{log_areas_to_tensor, points_to_tensor};
+use tm_model::TransMatch;
 
+pub use crate::cache::TARGET_CACHE_SIZE;
+use crate::cache::{cached, cloud_key, sequence_key, TargetCache};
+use crate::decoding::Decoder;
+pub use crate::decoding::{Decoding, DEFAULT_ANCHORS, DEFAULT_CHUNK};
 use crate::refine::{refine_latents, RefineOptions};
 
 /// Fewest points a shape may have: below this the area estimate and attention are meaningless.
 pub const MIN_POINTS: usize = 16;
-/// Sources up to this many points are always decoded exactly; larger ones as
-/// [`RegistrarOptions::decoding`] says (docs/method.md, "Large clouds").
-pub const DEFAULT_CHUNK: usize = 10_000;
-/// Anchor points of [`Decoding::Anchored`] by default.
-pub const DEFAULT_ANCHORS: usize = 4096;
-
-/// How a source of more than [`RegistrarOptions::chunk`] points is decoded (smaller sources
-/// are always decoded exactly).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Decoding {
-    /// Self-attention over every source point: the fused kernel keeps memory O(n), time is O(n²).
-    Exact,
-    /// The authors' method: random chunks of at most `chunk` points decoded independently,
-    /// sharing the latents.
-    Chunked,
-    /// Every source point attends to the same `anchors` random source points, whose areas are
-    /// estimated on the anchors alone: O(n · m) time.
-    Anchored {
-        /// Number of anchor points m.
-        anchors: usize,
-    },
-}
-
-impl Default for Decoding {
-    fn default() -> Self {
-        Decoding::Anchored { anchors: DEFAULT_ANCHORS }
-    }
-}
 /// When two shapes' up-axis extents differ by more than this factor they are taken to be in
 /// different units, and each is scaled to the model height on its own.
 pub const UNIT_MISMATCH_RATIO: f32 = 4.0;
@@ -128,7 +103,6 @@ pub struct MatchResult {
     pub a_on_b: Option<Vec<Point>>,
 }
 
-/// One shape prepared for the network: model-frame points and areas.
 /// A shape in the model frame: points, their area estimate and the frame that maps back.
 #[derive(Debug, Clone)]
 pub struct Prepared {
@@ -138,61 +112,6 @@ pub struct Prepared {
     pub areas: Vec<f32>,
     /// The similarity transform from user coordinates.
     pub frame: Frame,
-}
-
-/// Targets whose frame, areas and latents a [`Registrar`] keeps, most recent first.
-pub const TARGET_CACHE_SIZE: usize = 4;
-
-/// What a target costs to prepare, kept for the next source that meets it: its frame and area
-/// estimate (keyed by its raw points, in order) and its latents (keyed by its model-frame points
-/// and areas, in any order: the encoder does not see the order, so a shuffled copy hits too).
-#[derive(Default)]
-struct TargetCache {
-    fits: std::collections::VecDeque<(u64, (Frame, Vec<f32>))>,
-    latents: std::collections::VecDeque<(u64, Tensor<3>)>,
-    hits: usize,
-}
-
-/// A hash of a point sequence.
-fn sequence_key(points: &[Point]) -> u64 {
-    use std::hash::{Hash, Hasher};
-    let mut h = std::collections::hash_map::DefaultHasher::new();
-    for p in points {
-        p.map(f32::to_bits).hash(&mut h);
-    }
-    h.finish()
-}
-
-/// An order-independent hash of points (and optional per-point values): the wrapping sum of
-/// each point's own hash, with the count.
-fn cloud_key(points: &[Point], values: Option<&[f32]>) -> u64 {
-    use std::hash::{Hash, Hasher};
-    let sum = points.iter().enumerate().fold(0u64, |acc, (i, p)| {
-        let mut h = std::collections::hash_map::DefaultHasher::new();
-        p.map(f32::to_bits).hash(&mut h);
-        values.map(|v| v[i].to_bits()).hash(&mut h);
-        acc.wrapping_add(h.finish())
-    });
-    sum ^ (points.len() as u64).rotate_left(32)
-}
-
-/// The entry under `key`, moved to the front, or `make()`'s value stored there.
-fn cached<T: Clone, E>(
-    list: &mut std::collections::VecDeque<(u64, T)>,
-    key: u64,
-    hits: &mut usize,
-    make: impl FnOnce() -> Result<T, E>,
-) -> Result<T, E> {
-    if let Some(pos) = list.iter().position(|(k, _)| *k == key) {
-        *hits += 1;
-        let entry = list.remove(pos).expect("position is in range");
-        list.push_front(entry.clone());
-        return Ok(entry.1);
-    }
-    let value = make()?;
-    list.push_front((key, value.clone()));
-    list.truncate(TARGET_CACHE_SIZE);
-    Ok(value)
 }
 
 /// Registers and matches shapes with one network on one device.
@@ -293,49 +212,9 @@ impl Registrar {
     /// Decodes a model-frame source with `latents`: exactly up to `chunk` points, larger sources
     /// as [`RegistrarOptions::decoding`] says.
     pub fn decode_model_frame(&self, source: &[Point], areas: &[f32], latents: &Tensor<3>) -> Vec<Point> {
-        let n = source.len();
-        let decoding = match self.options.decoding {
-            _ if n <= self.options.chunk => Decoding::Exact,
-            Decoding::Anchored { anchors } if anchors >= n => Decoding::Exact,
-            other => other,
-        };
-        let mut rng = rand::rngs::StdRng::seed_from_u64(self.options.seed ^ 0x9e37_79b9);
-        match decoding {
-            Decoding::Exact => {
-                tensor_to_points(self.model.decode(points_to_tensor(source, &self.device), self.log_areas(areas), latents.clone()), 0)
-            }
-            Decoding::Anchored { anchors } => self.decode_anchored(source, anchors, latents, &mut rng),
-            Decoding::Chunked => self.decode_chunked(source, areas, latents, &mut rng),
-        }
-    }
-
-    /// Every source point attends to `anchors` random source points, areas estimated on them.
-    fn decode_anchored(&self, source: &[Point], anchors: usize, latents: &Tensor<3>, rng: &mut rand::rngs::StdRng) -> Vec<Point> {
-        let mut index = tm_geom::sampling::random_subset(source.len(), anchors.max(1), rng);
-        index.sort_unstable();
-        let anchor_points: Vec<Point> = index.iter().map(|&i| source[i]).collect();
-        let anchor_areas = estimate_areas(&anchor_points, AREA_RADIUS);
-        let index: Vec<i64> = index.iter().map(|&i| i as i64).collect();
-        let m = index.len();
-        let keys = SelfKeys::anchors(Tensor::from_data(TensorData::new(index, [m]), &self.device), self.log_areas(&anchor_areas));
-        tensor_to_points(self.model.decode_with_keys(points_to_tensor(source, &self.device), &keys, latents.clone()), 0)
-    }
-
-    fn decode_chunked(&self, source: &[Point], areas: &[f32], latents: &Tensor<3>, rng: &mut rand::rngs::StdRng) -> Vec<Point> {
-        let n = source.len();
-        let order = tm_geom::sampling::random_subset(n, n, rng);
-        let n_chunks = n.div_ceil(self.options.chunk);
-        let size = n.div_ceil(n_chunks);
-        let mut result = vec![[0f32; 3]; n];
-        for chunk in order.chunks(size) {
-            let pts: Vec<Point> = chunk.iter().map(|&i| source[i]).collect();
-            let ars: Vec<f32> = chunk.iter().map(|&i| areas[i]).collect();
-            let out = self.model.decode(points_to_tensor(&pts, &self.device), self.log_areas(&ars), latents.clone());
-            for (&i, p) in chunk.iter().zip(tensor_to_points(out, 0)) {
-                result[i] = p;
-            }
-        }
-        result
+        let o = &self.options;
+        let decoder = Decoder { model: &self.model, device: &self.device, surface_attention: o.surface_attention };
+        decoder.decode(source, areas, latents, o.decoding.effective(source.len(), o.chunk), o.chunk, o.seed)
     }
 
     fn register_prepared(&self, source: &Prepared, target: &Prepared, progress: &mut dyn FnMut(usize, f32)) -> (Vec<Point>, Vec<f32>) {

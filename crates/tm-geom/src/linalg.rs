@@ -1,16 +1,23 @@
-//! 3×3 rotation helpers in `f64` for the rig maths (row-major `[[f64; 3]; 3]`).
+//! The small linear algebra of the project: 3-vectors `[T; 3]` and row-major 3×3 matrices
+//! `[[T; 3]; 3]`, for `f32` (points, frames) and `f64` (the body rig). Plain arrays keep points
+//! as the readers give them; each formula is written once, in one summation order, so the
+//! `f64` rig maths (and the bodies it generates) are bit-for-bit reproducible.
+use num_traits::Float;
 
 /// A 3-vector.
-pub type V3 = [f64; 3];
+pub type Vec3<T> = [T; 3];
 /// A row-major 3×3 matrix.
-pub type M3 = [[f64; 3]; 3];
+pub type Mat3<T> = [[T; 3]; 3];
 
 /// The identity.
-pub const I3: M3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+pub fn identity<T: Float>() -> Mat3<T> {
+    let (o, l) = (T::zero(), T::one());
+    [[l, o, o], [o, l, o], [o, o, l]]
+}
 
 /// `a · b`.
-pub fn mul(a: &M3, b: &M3) -> M3 {
-    let mut c = [[0.0; 3]; 3];
+pub fn mul<T: Float>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
+    let mut c = [[T::zero(); 3]; 3];
     for i in 0..3 {
         for j in 0..3 {
             c[i][j] = a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j];
@@ -20,12 +27,12 @@ pub fn mul(a: &M3, b: &M3) -> M3 {
 }
 
 /// `aᵀ`.
-pub fn transpose(a: &M3) -> M3 {
+pub fn transpose<T: Copy>(a: &Mat3<T>) -> Mat3<T> {
     [[a[0][0], a[1][0], a[2][0]], [a[0][1], a[1][1], a[2][1]], [a[0][2], a[1][2], a[2][2]]]
 }
 
 /// `a · v`.
-pub fn apply(a: &M3, v: &V3) -> V3 {
+pub fn apply<T: Float>(a: &Mat3<T>, v: &Vec3<T>) -> Vec3<T> {
     [
         a[0][0] * v[0] + a[0][1] * v[1] + a[0][2] * v[2],
         a[1][0] * v[0] + a[1][1] * v[1] + a[1][2] * v[2],
@@ -34,34 +41,34 @@ pub fn apply(a: &M3, v: &V3) -> V3 {
 }
 
 /// `a − b`.
-pub fn sub(a: &V3, b: &V3) -> V3 {
+pub fn sub<T: Float>(a: &Vec3<T>, b: &Vec3<T>) -> Vec3<T> {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
 /// `a + b`.
-pub fn add(a: &V3, b: &V3) -> V3 {
+pub fn add<T: Float>(a: &Vec3<T>, b: &Vec3<T>) -> Vec3<T> {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
 /// Cross product.
-pub fn cross(a: &V3, b: &V3) -> V3 {
+pub fn cross<T: Float>(a: &Vec3<T>, b: &Vec3<T>) -> Vec3<T> {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
 /// Dot product.
-pub fn dot(a: &V3, b: &V3) -> f64 {
+pub fn dot<T: Float>(a: &Vec3<T>, b: &Vec3<T>) -> T {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// Euclidean norm.
-pub fn norm(a: &V3) -> f64 {
+pub fn norm<T: Float>(a: &Vec3<T>) -> T {
     dot(a, a).sqrt()
 }
 
 /// Rotation by `angle` about the unit `axis` (Rodrigues).
-pub fn axis_angle(axis: &V3, angle: f64) -> M3 {
+pub fn axis_angle<T: Float>(axis: &Vec3<T>, angle: T) -> Mat3<T> {
     let (s, c) = angle.sin_cos();
-    let t = 1.0 - c;
+    let t = T::one() - c;
     let [x, y, z] = *axis;
     [
         [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
@@ -71,25 +78,28 @@ pub fn axis_angle(axis: &V3, angle: f64) -> M3 {
 }
 
 /// Rotation about X.
-pub fn rx(a: f64) -> M3 {
+pub fn rx<T: Float>(a: T) -> Mat3<T> {
     let (s, c) = a.sin_cos();
-    [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]
+    let (o, l) = (T::zero(), T::one());
+    [[l, o, o], [o, c, -s], [o, s, c]]
 }
 
 /// Rotation about Y.
-pub fn ry(a: f64) -> M3 {
+pub fn ry<T: Float>(a: T) -> Mat3<T> {
     let (s, c) = a.sin_cos();
-    [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]
+    let (o, l) = (T::zero(), T::one());
+    [[c, o, s], [o, l, o], [-s, o, c]]
 }
 
 /// Rotation about Z.
-pub fn rz(a: f64) -> M3 {
+pub fn rz<T: Float>(a: T) -> Mat3<T> {
     let (s, c) = a.sin_cos();
-    [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    let (o, l) = (T::zero(), T::one());
+    [[c, -s, o], [s, c, o], [o, o, l]]
 }
 
 /// Blender's "XYZ" Euler: `Rz(z) · Ry(y) · Rx(x)` (X applied first).
-pub fn euler_xyz(e: &V3) -> M3 {
+pub fn euler_xyz<T: Float>(e: &Vec3<T>) -> Mat3<T> {
     mul(&rz(e[2]), &mul(&ry(e[1]), &rx(e[0])))
 }
 
@@ -98,6 +108,7 @@ mod tests {
     use super::*;
 
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn axis_angle_agrees_with_elementary_rotations() {
         for a in [-2.0, -0.3, 0.0, 0.7, 3.0] {
             let pairs = [
@@ -113,11 +124,18 @@ mod tests {
                 }
             }
         }
+        // f32 and f64 agree to f32 precision.
+        let (r32, r64) = (euler_xyz(&[0.3f32, -0.2, 0.9]), euler_xyz(&[0.3f64, -0.2, 0.9]));
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((r32[i][j] as f64 - r64[i][j]).abs() < 1e-6);
+            }
+        }
         let r = euler_xyz(&[0.3, -0.2, 0.9]);
         let p = mul(&r, &transpose(&r));
         for i in 0..3 {
             for j in 0..3 {
-                assert!((p[i][j] - I3[i][j]).abs() < 1e-12);
+                assert!((p[i][j] - identity::<f64>()[i][j]).abs() < 1e-12);
             }
         }
     }
