@@ -38,12 +38,31 @@ pub enum IoError {
     },
 }
 
+/// Longest reason an error carries; longer ones (a quoted megabyte token) are cut.
+pub const MAX_REASON_CHARS: usize = 200;
+
+/// `text` when it has at most `max` characters, else its first `max` and a count of the rest.
+pub fn clip(text: &str, max: usize) -> String {
+    match text.char_indices().nth(max) {
+        None => text.to_string(),
+        Some((cut, _)) => format!("{}… ({} more characters)", &text[..cut], text[cut..].chars().count()),
+    }
+}
+
+/// A token of a file quoted for an error message: at most 40 characters.
+pub fn quote(token: &str) -> String {
+    match token.char_indices().nth(40) {
+        None => format!("{token:?}"),
+        Some((cut, _)) => format!("{:?}… ({} characters)", &token[..cut], token.chars().count()),
+    }
+}
+
 impl IoError {
     pub(crate) fn parse(path: &std::path::Path, line: usize, reason: impl Into<String>) -> Self {
-        IoError::Parse { path: path.to_path_buf(), line, reason: reason.into() }
+        IoError::Parse { path: path.to_path_buf(), line, reason: clip(&reason.into(), MAX_REASON_CHARS) }
     }
     pub(crate) fn invalid(path: &std::path::Path, reason: impl Into<String>) -> Self {
-        IoError::Invalid { path: path.to_path_buf(), reason: reason.into() }
+        IoError::Invalid { path: path.to_path_buf(), reason: clip(&reason.into(), MAX_REASON_CHARS) }
     }
     pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
         IoError::Io { path: path.to_path_buf(), cause: source }

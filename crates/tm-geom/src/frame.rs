@@ -49,11 +49,53 @@ pub fn extent(points: &[Point], axis: usize) -> f32 {
     hi - lo
 }
 
+/// How far outside the bulk of a shape a point must lie to be a far outlier, in shape sizes
+/// (see [`far_outliers`]).
+pub const OUTLIER_FENCE: f32 = 1.0;
+
+/// Far outliers of a shape, `[n]` (`None` when there are none): points outside the box that
+/// spans, on each axis, the 1st to 99th percentile widened by [`OUTLIER_FENCE`] times the shape's
+/// size `S` (its largest 1–99 % spread). Stray scan points a body-length away are caught; any
+/// point within one body size of the bulk (a raised hand, a long stick) is kept. At most a few
+/// per cent of the points can be flagged, whatever the input.
+pub fn far_outliers(points: &[Point]) -> Option<Vec<bool>> {
+    let n = points.len();
+    if n < 16 {
+        return None;
+    }
+    let (lo_rank, hi_rank) = ((n - 1) / 100, n - 1 - (n - 1) / 100);
+    let mut column = vec![0f32; n];
+    let mut bounds = [(0f32, 0f32); 3];
+    for (k, b) in bounds.iter_mut().enumerate() {
+        column.iter_mut().zip(points).for_each(|(c, p)| *c = p[k]);
+        let lo = *column.select_nth_unstable_by(lo_rank, f32::total_cmp).1;
+        let hi = *column.select_nth_unstable_by(hi_rank, f32::total_cmp).1;
+        *b = (lo, hi);
+    }
+    let size = bounds.iter().map(|(lo, hi)| hi - lo).fold(0f32, f32::max);
+    if !(size > 0.0 && size.is_finite()) {
+        return None;
+    }
+    let fence = OUTLIER_FENCE * size;
+    let far: Vec<bool> =
+        points.iter().map(|p| (0..3).any(|k| p[k] < bounds[k].0 - fence || p[k] > bounds[k].1 + fence)).collect();
+    far.contains(&true).then_some(far)
+}
+
+/// The points that are not far outliers (all of them when there are none).
+pub fn without_far_outliers(points: &[Point]) -> std::borrow::Cow<'_, [Point]> {
+    match far_outliers(points) {
+        None => std::borrow::Cow::Borrowed(points),
+        Some(far) => std::borrow::Cow::Owned(points.iter().zip(&far).filter(|(_, &f)| !f).map(|(p, _)| *p).collect()),
+    }
+}
+
 impl Frame {
     /// The frame of one shape: centred at its area-weighted mean, scaled per `mode`.
     ///
     /// Areas are estimated at a radius of [`AREA_RADIUS`] measured *after* scaling, so the
-    /// centre is the one the network would compute in its own frame.
+    /// centre is the one the network would compute in its own frame. [`far_outliers`] take no
+    /// part in the extent or the centre, so a few stray points do not move or shrink the frame.
     ///
     /// # Errors
     /// Empty or non-finite input, or zero extent along the up axis with `ScaleMode::Height`.
@@ -73,10 +115,15 @@ impl Frame {
         }
         check_finite(points)?;
         let rotation = up_rotation(up);
+        let far = far_outliers(points);
+        let inliers: std::borrow::Cow<[Point]> = match &far {
+            None => std::borrow::Cow::Borrowed(points),
+            Some(f) => std::borrow::Cow::Owned(points.iter().zip(f).filter(|(_, &o)| !o).map(|(p, _)| *p).collect()),
+        };
         let scale = match mode {
             ScaleMode::Fixed(s) => s,
             ScaleMode::Height(h) => {
-                let e = extent(points, up.index());
+                let e = extent(&inliers, up.index());
                 if !(e > 0.0) {
                     return Err(GeomError::Degenerate);
                 }
@@ -88,7 +135,13 @@ impl Frame {
         }
         let scaled: Vec<Point> = points.iter().map(|p| p.map(|c| c * scale)).collect();
         let areas = estimate_areas(&scaled, AREA_RADIUS);
-        let center = weighted_centroid(points, &areas);
+        let center = match &far {
+            None => weighted_centroid(points, &areas),
+            Some(f) => {
+                let kept: Vec<f32> = areas.iter().zip(f).filter(|(_, &o)| !o).map(|(a, _)| *a).collect();
+                weighted_centroid(&inliers, &kept)
+            }
+        };
         Ok((Frame { center, scale, rotation }, areas))
     }
 
@@ -133,6 +186,39 @@ mod tests {
                     prop_assert!((a[k] - b[k]).abs() <= 1e-5 * scale.max(1.0) * 4.0, "{a:?} vs {b:?}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_few_far_points_do_not_move_or_shrink_the_frame() {
+        // A body-sized stick figure: a trunk and one arm raised well above the head.
+        let mut body: Vec<Point> = crate::fixtures::random_cube(2000, 4).iter().map(|p| [p[0] * 0.4, p[1] * 1.7, p[2] * 0.25]).collect();
+        body.extend((0..60).map(|i| [0.1, 1.7 + 0.5 * i as f32 / 60.0, 0.0]));
+        assert!(far_outliers(&body).is_none(), "a raised arm is part of the body");
+        assert!(far_outliers(&crate::fixtures::grid_plane(40, 0.01)).is_none(), "a flat shape has no outliers");
+        let clean = Frame::fit(&body, Axis::Y, ScaleMode::Height(MODEL_HEIGHT)).unwrap();
+        for stray in [[0.0, 1e30, 0.0], [5.0, 0.0, 0.0], [-3.0, -3.0, 9.0]] {
+            let mut noisy = body.clone();
+            noisy.insert(700, stray);
+            noisy.push([stray[0] * 0.9, stray[1] * 0.9, stray[2] * 0.9]);
+            let far = far_outliers(&noisy).expect("the stray points are far");
+            assert_eq!(far.iter().filter(|&&f| f).count(), 2, "{stray:?}");
+            assert!(far[700]);
+            let f = Frame::fit(&noisy, Axis::Y, ScaleMode::Height(MODEL_HEIGHT)).unwrap();
+            assert_eq!(f.scale, clean.scale, "{stray:?}");
+            let shift = (0..3).map(|k| (f.center[k] - clean.center[k]).abs()).fold(0f32, f32::max);
+            assert!(shift < 1e-4, "{stray:?}: centre moved by {shift}");
+            assert_eq!(without_far_outliers(&noisy).len(), body.len());
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn far_outliers_are_a_few_per_cent_at_most(seed in 0u64..500, n in 16usize..400) {
+            // Heavy-tailed clouds: whatever the input, the fence flags only the tails.
+            let cloud: Vec<Point> = crate::fixtures::random_cube(n, seed).iter().map(|p| p.map(|c| (c - 0.5).powi(7) * 1e4)).collect();
+            let flagged = far_outliers(&cloud).map_or(0, |f| f.iter().filter(|&&x| x).count());
+            prop_assert!(flagged <= 6 * ((n - 1) / 100) + 6, "{flagged} of {n}");
         }
     }
 

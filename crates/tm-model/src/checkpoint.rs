@@ -33,7 +33,7 @@ pub enum CheckpointError {
         cause: std::io::Error,
     },
     /// Not a valid safetensors file.
-    #[error("{path}: not a safetensors checkpoint: {reason}")]
+    #[error("{path}: not a safetensors checkpoint: {}", tm_geom::error::clip(reason, tm_geom::error::MAX_REASON_CHARS))]
     Format {
         /// File concerned.
         path: PathBuf,
@@ -41,7 +41,7 @@ pub enum CheckpointError {
         reason: String,
     },
     /// The tensors do not fit the configuration.
-    #[error("{path}: {reason}")]
+    #[error("{path}: {}", tm_geom::error::clip(reason, tm_geom::error::MAX_REASON_CHARS))]
     Mismatch {
         /// File concerned.
         path: PathBuf,

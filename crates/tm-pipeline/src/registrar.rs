@@ -14,7 +14,7 @@
 //! ```
 use burn::prelude::*;
 use tm_geom::area::{estimate_areas, AREA_RADIUS};
-use tm_geom::frame::{extent, Frame, ScaleMode, MODEL_HEIGHT};
+use tm_geom::frame::{extent, without_far_outliers, Frame, ScaleMode, MODEL_HEIGHT};
 use tm_geom::rigid::Axis;
 use tm_geom::spatial::PointIndex;
 use tm_geom::{chamfer::chamfer_distance, GeomError, Point};
@@ -44,6 +44,22 @@ pub enum PipelineError {
         /// What is wrong.
         error: GeomError,
     },
+    /// The network's output is not a usable result (NaN or infinite positions); nothing should
+    /// be written from it.
+    #[error("the network produced NaN or infinite positions for the {what}; no result was written (check the model file and the inputs' units)")]
+    Broken {
+        /// Which registration.
+        what: &'static str,
+    },
+}
+
+/// Refuses a registration with a NaN or infinite position.
+fn usable(points: &[Point], what: &'static str) -> Result<(), PipelineError> {
+    if points.iter().flatten().all(|c| c.is_finite()) {
+        Ok(())
+    } else {
+        Err(PipelineError::Broken { what })
+    }
 }
 
 /// How the [`Registrar`] treats inputs.
@@ -84,10 +100,13 @@ impl Default for RegistrarOptions {
 pub struct Registration {
     /// Source points moved onto the target, in the caller's frame, source order.
     pub registered: Vec<Point>,
-    /// Chamfer distance (docs/method.md, halved sum) between `registered` and the target, caller's units.
+    /// Chamfer distance (docs/method.md, halved sum) between `registered` and the target's
+    /// points that are not far outliers, caller's units.
     pub chamfer: f32,
     /// Refinement losses (empty without refinement).
     pub refine_losses: Vec<f32>,
+    /// Far outliers of the source and of the target, set aside (see [`Prepared::far`]).
+    pub far_outliers: (usize, usize),
 }
 
 /// A dense correspondence A → B.
@@ -101,6 +120,8 @@ pub struct MatchResult {
     pub used_b_onto_a: bool,
     /// A registered onto B, in B's coordinates (bidirectional matching only).
     pub a_on_b: Option<Vec<Point>>,
+    /// Far outliers of A and of B, set aside (see [`Prepared::far`]).
+    pub far_outliers: (usize, usize),
 }
 
 /// A shape in the model frame: points, their area estimate and the frame that maps back.
@@ -112,6 +133,44 @@ pub struct Prepared {
     pub areas: Vec<f32>,
     /// The similarity transform from user coordinates.
     pub frame: Frame,
+    /// Far outliers of the input (`tm_geom::frame::far_outliers`), `[n]`, empty when there are
+    /// none: the network sees each at its nearest inlier, so a stray point neither drags the
+    /// target's latents nor escapes the source's registration.
+    pub far: Vec<bool>,
+}
+
+impl Prepared {
+    /// A shape in the model frame; far outliers are moved onto their nearest inlier and the
+    /// areas re-estimated, so every point the network sees lies on the shape.
+    fn new(raw: &[Point], points: Vec<Point>, areas: Vec<f32>, frame: Frame) -> Prepared {
+        let Some(far) = tm_geom::frame::far_outliers(raw) else { return Prepared { points, areas, frame, far: Vec::new() } };
+        let inliers: Vec<Point> = points.iter().zip(&far).filter(|(_, &f)| !f).map(|(p, _)| *p).collect();
+        let (lo, hi) = inliers.iter().fold(([f32::MAX; 3], [f32::MIN; 3]), |(lo, hi), p| {
+            ([0, 1, 2].map(|k| lo[k].min(p[k])), [0, 1, 2].map(|k| hi[k].max(p[k])))
+        });
+        let index = PointIndex::new(&inliers);
+        let mut points = points;
+        for (p, _) in points.iter_mut().zip(&far).filter(|(_, &f)| f) {
+            // Clamped into the inliers' box first, so the search never meets an overflowing distance.
+            let q = [0, 1, 2].map(|k| p[k].clamp(lo[k], hi[k]));
+            *p = inliers[index.nearest(&q).0];
+        }
+        let areas = estimate_areas(&points, AREA_RADIUS);
+        Prepared { points, areas, frame, far }
+    }
+
+    /// Number of far outliers.
+    pub fn far_outliers(&self) -> usize {
+        self.far.iter().filter(|&&f| f).count()
+    }
+
+    /// The points that are not far outliers, `[n_inliers, 3]`.
+    pub fn inliers(&self) -> std::borrow::Cow<'_, [Point]> {
+        if self.far.is_empty() {
+            return std::borrow::Cow::Borrowed(&self.points);
+        }
+        std::borrow::Cow::Owned(self.points.iter().zip(&self.far).filter(|(_, &f)| !f).map(|(p, _)| *p).collect())
+    }
 }
 
 /// Registers and matches shapes with one network on one device.
@@ -173,10 +232,10 @@ impl Registrar {
         let fit = |pts: &[Point], which, mode| {
             Frame::fit_with_areas(pts, up, mode).map_err(|source| PipelineError::Input { which, error: source })
         };
-        let prep = |pts: &[Point], (frame, areas): (Frame, Vec<f32>)| Prepared { points: frame.to_model(pts), areas, frame };
+        let prep = |pts: &[Point], (frame, areas): (Frame, Vec<f32>)| Prepared::new(pts, frame.to_model(pts), areas, frame);
         if !self.options.normalize {
             let identity = Frame { center: [0.0; 3], scale: 1.0, rotation: tm_geom::frame::up_rotation(Axis::Y) };
-            let raw = |pts: &[Point]| Prepared { points: pts.to_vec(), areas: estimate_areas(pts, AREA_RADIUS), frame: identity };
+            let raw = |pts: &[Point]| Prepared::new(pts, pts.to_vec(), estimate_areas(pts, AREA_RADIUS), identity);
             return Ok((raw(source), raw(target)));
         }
         // The target's frame depends on the target alone: computed once per target.
@@ -186,7 +245,7 @@ impl Registrar {
             let TargetCache { fits, hits, .. } = &mut *cache;
             cached(fits, key, hits, || fit(target, "target", ScaleMode::Height(MODEL_HEIGHT)))?
         };
-        let (es, et) = (extent(source, up.index()), extent(target, up.index()));
+        let (es, et) = (extent(&without_far_outliers(source), up.index()), extent(&without_far_outliers(target), up.index()));
         let ratio = if es > 0.0 && et > 0.0 { (es / et).max(et / es) } else { f32::INFINITY };
         let mode = if ratio > UNIT_MISMATCH_RATIO { ScaleMode::Height(MODEL_HEIGHT) } else { ScaleMode::Fixed(target_fit.0.scale) };
         let source_fit = fit(source, "source", mode)?;
@@ -252,8 +311,10 @@ impl Registrar {
         let (s, t) = self.prepare_pair(source, target)?;
         let (registered_model, refine_losses) = self.register_prepared(&s, &t, progress);
         let registered = t.frame.from_model(&registered_model);
-        let chamfer = chamfer_distance(&registered, target);
-        Ok(Registration { registered, chamfer, refine_losses })
+        usable(&registered, "source registered onto the target")?;
+        // Measured in the model frame, so a target in huge units does not overflow.
+        let chamfer = chamfer_distance(&registered_model, &t.inliers()) / t.frame.scale;
+        Ok(Registration { registered, chamfer, refine_losses, far_outliers: (s.far_outliers(), t.far_outliers()) })
     }
 
     /// The decoder's cross-attention of each latent over the source points at decoder `layer`
@@ -297,17 +358,26 @@ impl Registrar {
         // B onto A: every point of A takes the index of the nearest registered B point (T→S).
         let (sb, ta) = self.prepare_pair(b, a)?;
         let (b_on_a, _) = self.register_prepared(&sb, &ta, &mut |_, _| {});
-        let chamfer_ba = chamfer_distance(&b_on_a, &ta.points);
+        usable(&b_on_a, "B registered onto A")?;
+        let far_outliers = (ta.far_outliers(), sb.far_outliers());
+        let chamfer_ba = chamfer_distance(&b_on_a, &ta.inliers());
         let from_b_onto_a = || PointIndex::new(&b_on_a).nearest_map(&ta.points);
         if one_way {
-            return Ok(MatchResult { a_to_b: from_b_onto_a(), chamfer: chamfer_ba / ta.frame.scale, used_b_onto_a: true, a_on_b: None });
+            return Ok(MatchResult {
+                a_to_b: from_b_onto_a(),
+                chamfer: chamfer_ba / ta.frame.scale,
+                used_b_onto_a: true,
+                a_on_b: None,
+                far_outliers,
+            });
         }
         let (sa, tb) = self.prepare_pair(a, b)?;
         let (a_on_b, _) = self.register_prepared(&sa, &tb, &mut |_, _| {});
-        let chamfer_ab = chamfer_distance(&a_on_b, &tb.points);
+        usable(&a_on_b, "A registered onto B")?;
+        let chamfer_ab = chamfer_distance(&a_on_b, &tb.inliers());
         let a_on_b_user = Some(tb.frame.from_model(&a_on_b));
         Ok(if chamfer_ba <= chamfer_ab {
-            MatchResult { a_to_b: from_b_onto_a(), chamfer: chamfer_ba / ta.frame.scale, used_b_onto_a: true, a_on_b: a_on_b_user }
+            MatchResult { a_to_b: from_b_onto_a(), chamfer: chamfer_ba / ta.frame.scale, used_b_onto_a: true, a_on_b: a_on_b_user, far_outliers }
         } else {
             // Registered A lies on B: each A point takes its nearest B point (S→T).
             MatchResult {
@@ -315,6 +385,7 @@ impl Registrar {
                 chamfer: chamfer_ab / tb.frame.scale,
                 used_b_onto_a: false,
                 a_on_b: a_on_b_user,
+                far_outliers,
             }
         })
     }

@@ -72,3 +72,34 @@ fn large_source_decodings() {
         assert!(d > 0.0 && d < 0.5, "approximation off by {d}");
     }
 }
+
+#[test]
+fn far_outliers_neither_move_the_result_nor_escape_it() {
+    let net = model();
+    let r = registrar(&net, RegistrarOptions::default());
+    let (s, t) = (body(600, 1), body(700, 2));
+    let clean = r.register(&s, &t).unwrap();
+    assert_eq!(clean.far_outliers, (0, 0));
+    // Stray scan points: one at 1e30, one a few body sizes away; the source has one too.
+    let mut t2 = t.clone();
+    t2.push([0.0, 1e30, 0.0]);
+    t2.insert(10, [40.0, -3.0, 2.0]);
+    let mut s2 = s.clone();
+    s2.push([1e30, 0.0, 0.0]);
+    let noisy = r.register(&s2, &t2).unwrap();
+    assert_eq!(noisy.far_outliers, (1, 2));
+    assert!(noisy.chamfer.is_finite() && (noisy.chamfer - clean.chamfer).abs() <= 0.05 * clean.chamfer, "{} vs {}", noisy.chamfer, clean.chamfer);
+    let height = tm_geom::frame::extent(&t, 1);
+    let moved = max_diff(&clean.registered, &noisy.registered[..600]);
+    assert!(moved < 0.02 * height, "the result moved by {moved}");
+    // The stray source point is carried onto the registered body.
+    let stray = noisy.registered[600];
+    assert!(clean.registered.iter().any(|p| (0..3).all(|k| (p[k] - stray[k]).abs() < 0.05 * height)), "{stray:?}");
+    let m = r.match_pair(&s2, &t2, false).unwrap();
+    assert_eq!(m.a_to_b.len(), s2.len());
+    assert!(m.a_to_b.iter().all(|&j| j < t2.len()) && m.chamfer.is_finite());
+    // A registration in enormous units keeps a finite Chamfer distance, in those units.
+    let huge: Vec<Point> = t.iter().map(|p| p.map(|c| c * 1e37)).collect();
+    let h = r.register(&s, &huge).unwrap();
+    assert!(h.chamfer.is_finite() && h.chamfer > 1e34, "{}", h.chamfer);
+}

@@ -21,7 +21,7 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
         "COFF" => (true, false),
         "NOFF" => (false, true),
         "CNOFF" | "NCOFF" => (true, true),
-        _ => return Err(IoError::parse(path, head_line, format!("not an OFF file (header {magic:?})"))),
+        _ => return Err(IoError::parse(path, head_line, format!("not an OFF file (header {})", crate::error::quote(magic)))),
     };
     let mut counts: Vec<&str> = tok.collect();
     let mut counts_line = head_line;

@@ -165,7 +165,7 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, IoError> {
                     Some("ascii") => Encoding::Ascii,
                     Some("binary_little_endian") => Encoding::BinaryLittleEndian,
                     Some("binary_big_endian") => Encoding::BinaryBigEndian,
-                    other => return Err(IoError::parse(path, line_no, format!("unknown format {other:?}"))),
+                    other => return Err(IoError::parse(path, line_no, format!("unknown format {}", other.map_or("(none)".into(), crate::error::quote)))),
                 });
             }
             "element" => {
@@ -178,7 +178,7 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, IoError> {
             }
             "property" => {
                 let el = elements.last_mut().ok_or_else(|| IoError::parse(path, line_no, "property before any element"))?;
-                let bad = || IoError::parse(path, line_no, format!("bad property line {line:?}"));
+                let bad = || IoError::parse(path, line_no, format!("bad property line {}", crate::error::quote(line)));
                 let t = tok.next().ok_or_else(bad)?;
                 let prop = if t == "list" {
                     let count = tok.next().and_then(Scalar::parse).ok_or_else(bad)?;
@@ -194,7 +194,7 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, IoError> {
                 el.properties.push(prop);
             }
             "end_header" => break,
-            other => return Err(IoError::parse(path, line_no, format!("unexpected header keyword {other:?}"))),
+            other => return Err(IoError::parse(path, line_no, format!("unexpected header keyword {}", crate::error::quote(other)))),
         }
     }
     let encoding = encoding.ok_or_else(|| IoError::parse(path, line_no, "header has no format line"))?;

@@ -23,7 +23,7 @@ pub(crate) fn as_text(bytes: &[u8]) -> std::borrow::Cow<'_, str> {
 /// Parses one number token; `what` names it in the error.
 pub(crate) fn number<T: std::str::FromStr>(token: Option<&str>, path: &Path, line: usize, what: &str) -> Result<T, IoError> {
     let token = token.ok_or_else(|| IoError::parse(path, line, format!("missing {what}")))?;
-    token.parse::<T>().map_err(|_| IoError::parse(path, line, format!("cannot read {what} from {token:?}")))
+    token.parse::<T>().map_err(|_| IoError::parse(path, line, format!("cannot read {what} from {}", crate::error::quote(token))))
 }
 
 /// Parses three coordinates and checks they are finite.

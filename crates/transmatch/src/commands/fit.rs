@@ -92,6 +92,7 @@ pub fn run(args: FitArgs, g: &Globals) -> CmdResult {
             reg.chamfer,
             output.display()
         );
+        crate::commands::register::note_outliers(reg.far_outliers, &template_path, scan);
         if !by_region.is_empty() {
             let parts: Vec<String> = by_region.iter().map(|(r, c)| format!("{r} {c:.5}")).collect();
             eprintln!("chamfer per region: {}", parts.join(", "));

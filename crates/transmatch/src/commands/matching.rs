@@ -49,6 +49,8 @@ pub struct MatchReport {
     pub direction: &'static str,
     /// Mean geodesic error against `--gt`, when given.
     pub mean_geodesic_error: Option<f32>,
+    /// Far outlier points of A and of B, set aside (stray scan points).
+    pub far_outliers: [usize; 2],
 }
 
 pub fn run(args: MatchArgs, g: &Globals) -> CmdResult {
@@ -92,6 +94,7 @@ pub fn run(args: MatchArgs, g: &Globals) -> CmdResult {
             points_b: b_mesh.len(),
             direction,
             mean_geodesic_error: geodesic,
+            far_outliers: [result.far_outliers.0, result.far_outliers.1],
         })?;
     } else {
         eprintln!(
@@ -104,6 +107,7 @@ pub fn run(args: MatchArgs, g: &Globals) -> CmdResult {
         if let Some(g) = geodesic {
             eprintln!("mean geodesic error {g:.6}");
         }
+        crate::commands::register::note_outliers(result.far_outliers, a, b);
     }
     Ok(())
 }

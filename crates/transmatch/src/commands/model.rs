@@ -126,7 +126,11 @@ pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
 
 /// Names the file behind a pipeline error ("source: …" → "path: …").
 pub fn describe(e: tm_pipeline::PipelineError, first: &Path, second: &Path) -> anyhow::Error {
-    let tm_pipeline::PipelineError::Input { which, error } = &e;
-    let path = if matches!(*which, "source" | "A") { first } else { second };
-    anyhow::anyhow!("{}: {error}", path.display())
+    match &e {
+        tm_pipeline::PipelineError::Input { which, error } => {
+            let path = if matches!(*which, "source" | "A") { first } else { second };
+            anyhow::anyhow!("{}: {error}", path.display())
+        }
+        tm_pipeline::PipelineError::Broken { .. } => anyhow::anyhow!("{} and {}: {e}", first.display(), second.display()),
+    }
 }

@@ -41,6 +41,8 @@ pub struct RegisterReport {
     pub points_target: usize,
     /// Latent refinement steps run.
     pub refine_steps: usize,
+    /// Far outlier points of the source and of the target, set aside (stray scan points).
+    pub far_outliers: [usize; 2],
 }
 
 /// A progress bar over refinement steps (hidden when stderr is not a terminal).
@@ -81,6 +83,7 @@ pub fn run(args: RegisterArgs, g: &Globals) -> CmdResult {
             points_source: source_mesh.len(),
             points_target: target_mesh.len(),
             refine_steps: args.model.refine,
+            far_outliers: [reg.far_outliers.0, reg.far_outliers.1],
         })?;
     } else {
         eprintln!(
@@ -92,6 +95,16 @@ pub fn run(args: RegisterArgs, g: &Globals) -> CmdResult {
             reg.chamfer,
             output.display()
         );
+        note_outliers(reg.far_outliers, source, target);
     }
     Ok(())
+}
+
+/// Says how many far outlier points of each input were set aside, when there were any.
+pub fn note_outliers((first, second): (usize, usize), a: &std::path::Path, b: &std::path::Path) {
+    for (n, path) in [(first, a), (second, b)] {
+        if n > 0 {
+            eprintln!("{}: {n} far outlier point(s) set aside (more than a shape size from the rest; they follow their nearest point)", path.display());
+        }
+    }
 }
