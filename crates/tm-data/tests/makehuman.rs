@@ -5,8 +5,8 @@ use std::path::PathBuf;
 
 use tm_data::body::{BodyModel, PoseAngles, OUTPUT_TRIANGLES, OUTPUT_VERTICES};
 use tm_data::dataset::{generate_train, Bodies, BodyGenerator, Draw, TrainOptions};
-use tm_geom::linalg;
 use tm_data::shape::ShapeParams;
+use tm_geom::linalg;
 
 fn assets() -> PathBuf {
     let dir = std::env::var_os(tm_data::assets::ASSETS_ENV)

@@ -89,6 +89,12 @@ pub enum GeomError {
     /// All points coincide (zero extent), so no scale can be defined.
     #[error("all points coincide: the shape has zero extent")]
     Degenerate,
+    /// The points have no extent along the up axis (a flat or planar shape lying in it).
+    #[error("the shape is flat along the up axis ({axis}): it has no height to scale to a body's; give --up with the axis the shape stands along")]
+    Flat {
+        /// The up axis, `x`, `y` or `z`.
+        axis: char,
+    },
     /// A face refers to a vertex that does not exist.
     #[error("face {face} refers to vertex {vertex}, but there are only {n_vertices} vertices")]
     FaceOutOfRange {

@@ -77,8 +77,7 @@ pub fn far_outliers(points: &[Point]) -> Option<Vec<bool>> {
         return None;
     }
     let fence = OUTLIER_FENCE * size;
-    let far: Vec<bool> =
-        points.iter().map(|p| (0..3).any(|k| p[k] < bounds[k].0 - fence || p[k] > bounds[k].1 + fence)).collect();
+    let far: Vec<bool> = points.iter().map(|p| (0..3).any(|k| p[k] < bounds[k].0 - fence || p[k] > bounds[k].1 + fence)).collect();
     far.contains(&true).then_some(far)
 }
 
@@ -125,7 +124,8 @@ impl Frame {
             ScaleMode::Height(h) => {
                 let e = extent(&inliers, up.index());
                 if !(e > 0.0) {
-                    return Err(GeomError::Degenerate);
+                    let spread = (0..3).map(|k| extent(&inliers, k)).fold(0f32, f32::max);
+                    return Err(if spread > 0.0 { GeomError::Flat { axis: ['x', 'y', 'z'][up.index()] } } else { GeomError::Degenerate });
                 }
                 h / e
             }
@@ -235,6 +235,10 @@ mod tests {
     fn degenerate_inputs_are_errors() {
         assert_eq!(Frame::fit(&[], Axis::Y, ScaleMode::Height(1.7)), Err(GeomError::TooFewPoints { needed: 1, got: 0 }));
         assert_eq!(Frame::fit(&[[1.0, 2.0, 3.0]; 5], Axis::Y, ScaleMode::Height(1.7)), Err(GeomError::Degenerate));
+        // A flat shape lying in the up axis is named as such, not as coinciding points.
+        let flat = crate::fixtures::grid_plane(10, 0.1);
+        assert_eq!(Frame::fit(&flat, Axis::Y, ScaleMode::Height(1.7)), Err(GeomError::Flat { axis: 'y' }));
+        assert!(Frame::fit(&flat, Axis::Z, ScaleMode::Height(1.7)).is_ok());
         assert_eq!(Frame::fit(&[[f32::NAN, 0.0, 0.0]], Axis::Y, ScaleMode::Fixed(1.0)), Err(GeomError::NonFinite { index: 0 }));
     }
 

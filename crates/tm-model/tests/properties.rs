@@ -222,13 +222,14 @@ fn checkpoints_of_other_dtypes_or_absurd_sizes_are_refused_before_building() {
     use safetensors::tensor::{Dtype, TensorView};
     let dir = tempfile::tempdir().unwrap();
     let device = Device::flex();
-    for (dtype, bytes) in [(Dtype::F16, 2usize), (Dtype::F64, 8)] {
+    for (dtype, bytes) in [(Dtype::F16, 2usize), (Dtype::F64, 8), (Dtype::I32, 4)] {
         let data = vec![0u8; 4 * 32 * bytes];
         let view = TensorView::new(dtype, vec![4, 32], &data).unwrap();
         let path = dir.path().join(format!("{dtype:?}.safetensors"));
         std::fs::write(&path, safetensors::serialize([("tokens", view)], None).unwrap()).unwrap();
         let e = load_checkpoint(&path, None, &device).expect_err("refused").to_string();
         assert!(e.contains(&format!("{dtype:?}")) && e.contains("F32"), "{e}");
+        assert!(e.len() < 400, "a {}-byte message: {e}", e.len());
     }
     // A config asking for a 1e6-wide network fails its check instead of allocating.
     let data = vec![0u8; 4 * 32 * 4];

@@ -46,7 +46,9 @@ pub enum PipelineError {
     },
     /// The network's output is not a usable result (NaN or infinite positions); nothing should
     /// be written from it.
-    #[error("the network produced NaN or infinite positions for the {what}; no result was written (check the model file and the inputs' units)")]
+    #[error(
+        "the network produced NaN or infinite positions for the {what}; no result was written (check the model file and the inputs' units)"
+    )]
     Broken {
         /// Which registration.
         what: &'static str,
@@ -145,9 +147,9 @@ impl Prepared {
     fn new(raw: &[Point], points: Vec<Point>, areas: Vec<f32>, frame: Frame) -> Prepared {
         let Some(far) = tm_geom::frame::far_outliers(raw) else { return Prepared { points, areas, frame, far: Vec::new() } };
         let inliers: Vec<Point> = points.iter().zip(&far).filter(|(_, &f)| !f).map(|(p, _)| *p).collect();
-        let (lo, hi) = inliers.iter().fold(([f32::MAX; 3], [f32::MIN; 3]), |(lo, hi), p| {
-            ([0, 1, 2].map(|k| lo[k].min(p[k])), [0, 1, 2].map(|k| hi[k].max(p[k])))
-        });
+        let (lo, hi) = inliers
+            .iter()
+            .fold(([f32::MAX; 3], [f32::MIN; 3]), |(lo, hi), p| ([0, 1, 2].map(|k| lo[k].min(p[k])), [0, 1, 2].map(|k| hi[k].max(p[k]))));
         let index = PointIndex::new(&inliers);
         let mut points = points;
         for (p, _) in points.iter_mut().zip(&far).filter(|(_, &f)| f) {
@@ -377,7 +379,13 @@ impl Registrar {
         let chamfer_ab = chamfer_distance(&a_on_b, &tb.inliers());
         let a_on_b_user = Some(tb.frame.from_model(&a_on_b));
         Ok(if chamfer_ba <= chamfer_ab {
-            MatchResult { a_to_b: from_b_onto_a(), chamfer: chamfer_ba / ta.frame.scale, used_b_onto_a: true, a_on_b: a_on_b_user, far_outliers }
+            MatchResult {
+                a_to_b: from_b_onto_a(),
+                chamfer: chamfer_ba / ta.frame.scale,
+                used_b_onto_a: true,
+                a_on_b: a_on_b_user,
+                far_outliers,
+            }
         } else {
             // Registered A lies on B: each A point takes its nearest B point (S→T).
             MatchResult {

@@ -88,7 +88,12 @@ fn far_outliers_neither_move_the_result_nor_escape_it() {
     s2.push([1e30, 0.0, 0.0]);
     let noisy = r.register(&s2, &t2).unwrap();
     assert_eq!(noisy.far_outliers, (1, 2));
-    assert!(noisy.chamfer.is_finite() && (noisy.chamfer - clean.chamfer).abs() <= 0.05 * clean.chamfer, "{} vs {}", noisy.chamfer, clean.chamfer);
+    assert!(
+        noisy.chamfer.is_finite() && (noisy.chamfer - clean.chamfer).abs() <= 0.05 * clean.chamfer,
+        "{} vs {}",
+        noisy.chamfer,
+        clean.chamfer
+    );
     let height = tm_geom::frame::extent(&t, 1);
     let moved = max_diff(&clean.registered, &noisy.registered[..600]);
     assert!(moved < 0.02 * height, "the result moved by {moved}");

@@ -165,7 +165,13 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, IoError> {
                     Some("ascii") => Encoding::Ascii,
                     Some("binary_little_endian") => Encoding::BinaryLittleEndian,
                     Some("binary_big_endian") => Encoding::BinaryBigEndian,
-                    other => return Err(IoError::parse(path, line_no, format!("unknown format {}", other.map_or("(none)".into(), crate::error::quote)))),
+                    other => {
+                        return Err(IoError::parse(
+                            path,
+                            line_no,
+                            format!("unknown format {}", other.map_or("(none)".into(), crate::error::quote)),
+                        ))
+                    }
                 });
             }
             "element" => {

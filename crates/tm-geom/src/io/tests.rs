@@ -262,3 +262,21 @@ fn write_is_atomic_and_unknown_extension_fails() {
     assert!(matches!(write_shape(&dir.path().join("a.stl"), &bad), Err(IoError::UnknownFormat { .. })));
     assert!(read_shape(&dir.path().join("missing.ply")).unwrap_err().to_string().contains("missing.ply"));
 }
+
+#[test]
+fn temporaries_of_killed_writers_are_cleaned_up() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("out.ply");
+    // A writer killed between write and rename (process 4 000 000 000 is gone), and one alive.
+    let stale = dir.path().join(".out.ply.4000000000.tmp");
+    let alive = dir.path().join(format!(".out.ply.{}.tmp", std::os::unix::process::parent_id()));
+    let other = dir.path().join(".other.ply.4000000000.tmp");
+    for f in [&stale, &alive, &other] {
+        std::fs::write(f, b"partial").unwrap();
+    }
+    write_shape(&path, &crate::fixtures::tetrahedron()).unwrap();
+    if std::path::Path::new("/proc/self").exists() {
+        assert!(!stale.exists(), "the dead writer's temporary is removed");
+    }
+    assert!(alive.exists() && other.exists(), "a live writer's and another file's temporaries stay");
+}

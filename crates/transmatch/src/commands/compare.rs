@@ -51,7 +51,6 @@ fn compare(reports: &[PathBuf], output: &Path, json: bool) -> CmdResult {
     if reports.is_empty() {
         return Err(anyhow::anyhow!("give at least one report directory").into());
     }
-    std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
     let mut series = Vec::new();
     let mut table = String::from("| report | method | set | pairs | refine | mean geodesic | area-weighted | Δ geodesic vs first | distance to first | Chamfer | Max EU | Mean EU | s/pair |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     let mut aggs: Vec<Aggregate> = Vec::new();
@@ -107,6 +106,8 @@ fn compare(reports: &[PathBuf], output: &Path, json: bool) -> CmdResult {
             table.push_str(&format!("| {} | {} |\n", r.display(), cells.join(" | ")));
         }
     }
+    // Created only once every report has been read, so a bad report leaves no empty folder.
+    std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
     tm_geom::io::write_atomic(&output.join("compare.md"), format!("# Comparison\n\n{table}\n![curves](curves.png)\n").as_bytes())?;
     tm_viz::sheet::save_png(&plot(&series, 0.25, "cumulative geodesic error"), &output.join("curves.png"))?;
     if json {

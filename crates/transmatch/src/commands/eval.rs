@@ -74,26 +74,43 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
     let method = method(kind, &args.model, g)?;
     let name = kind.name();
     let (set, output, limit) = (args.set.as_path(), args.output.as_path(), args.limit);
-    std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
     let n_pairs = tm_eval::pairs::list_pairs(set)?.len().min(limit.unwrap_or(usize::MAX));
-    let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
-        indicatif::ProgressBar::new(n_pairs as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    let mut k = 0;
-    let refine_steps = if kind == MethodKind::TransMatch { args.model.refine } else { 0 };
-    let opts = EvalOptions { set, limit, up: args.model.up, refine_steps, output: Some(output) };
-    let evaluation = evaluate(&method, &opts, &mut |o| {
-        if k < args.renders {
-            render_pair(o.pair, o.map, o.errors, &output.join(format!("pair_{}.png", o.pair.name)), name)
-                .map_err(|e| tm_eval::pairs::EvalError::Invalid { path: output.to_path_buf(), reason: e.to_string() })?;
+    // Maps, registrations and pictures go to a staging folder moved into place only when every
+    // pair is done: a failed run leaves an earlier report whole and no half-written one.
+    let created = !output.exists();
+    std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
+    let stage = output.join(format!(".eval-{}.tmp", std::process::id()));
+    let _ = std::fs::remove_dir_all(&stage);
+    std::fs::create_dir_all(&stage).with_context(|| format!("creating {}", stage.display()))?;
+    let staged = (|| -> anyhow::Result<tm_eval::report::Evaluation> {
+        let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+            indicatif::ProgressBar::new(n_pairs as u64)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        let mut k = 0;
+        let refine_steps = if kind == MethodKind::TransMatch { args.model.refine } else { 0 };
+        let opts = EvalOptions { set, limit, up: args.model.up, refine_steps, output: Some(&stage) };
+        let evaluation = evaluate(&method, &opts, &mut |o| {
+            if k < args.renders {
+                render_pair(o.pair, o.map, o.errors, &stage.join(format!("pair_{}.png", o.pair.name)), name)
+                    .map_err(|e| tm_eval::pairs::EvalError::Invalid { path: output.to_path_buf(), reason: e.to_string() })?;
+            }
+            k += 1;
+            bar.inc(1);
+            Ok(())
+        })?;
+        bar.finish_and_clear();
+        Ok(evaluation)
+    })();
+    let evaluation = match staged {
+        Ok(e) => e,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(if created { output } else { &stage });
+            return Err(e.into());
         }
-        k += 1;
-        bar.inc(1);
-        Ok(())
-    })?;
-    bar.finish_and_clear();
+    };
+    publish(&stage, output)?;
     write_report(output, &evaluation)?;
     let curve =
         plot(&[Series { label: name.to_string(), errors: evaluation.errors.clone() }], 0.25, &format!("{name}: cumulative geodesic error"));
@@ -118,6 +135,21 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
             eprintln!("per region: {}", regions.join(", "));
         }
     }
+    Ok(())
+}
+
+/// Moves everything in `stage` into `output` (replacing entries of the same name), then
+/// removes `stage`.
+fn publish(stage: &Path, output: &Path) -> anyhow::Result<()> {
+    for entry in std::fs::read_dir(stage).with_context(|| format!("listing {}", stage.display()))? {
+        let entry = entry?;
+        let dest = output.join(entry.file_name());
+        if dest.is_dir() {
+            std::fs::remove_dir_all(&dest).with_context(|| format!("replacing {}", dest.display()))?;
+        }
+        std::fs::rename(entry.path(), &dest).with_context(|| format!("writing {}", dest.display()))?;
+    }
+    std::fs::remove_dir(stage).with_context(|| format!("removing {}", stage.display()))?;
     Ok(())
 }
 

@@ -104,7 +104,10 @@ pub fn run(args: RegisterArgs, g: &Globals) -> CmdResult {
 pub fn note_outliers((first, second): (usize, usize), a: &std::path::Path, b: &std::path::Path) {
     for (n, path) in [(first, a), (second, b)] {
         if n > 0 {
-            eprintln!("{}: {n} far outlier point(s) set aside (more than a shape size from the rest; they follow their nearest point)", path.display());
+            eprintln!(
+                "{}: {n} far outlier point(s) set aside (more than a shape size from the rest; they follow their nearest point)",
+                path.display()
+            );
         }
     }
 }
