@@ -1,6 +1,5 @@
 //! `transmatch bench`: timings of the hot paths (docs/cli.md names), median of several runs.
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::time::Instant;
 
 use tm_geom::area::{estimate_areas, AREA_RADIUS};
@@ -158,6 +157,25 @@ pub const FIGURES: [&str; 15] = [
     "forward_200k_chunked",
     "forward_200k_exact",
 ];
+
+/// What `bench --json` prints.
+#[derive(Debug, serde::Serialize)]
+pub struct BenchReport {
+    /// Cores of the machine.
+    pub cores: usize,
+    /// Threads used.
+    pub threads: usize,
+    /// The backend (`--device`).
+    pub backend: &'static str,
+    /// The CPU model.
+    pub machine: String,
+    /// Median seconds per figure.
+    pub timings: BTreeMap<String, f64>,
+    /// Peak resident memory per figure, where the OS reports it.
+    pub peak_rss_bytes: BTreeMap<String, u64>,
+    /// What each figure measures.
+    pub notes: BTreeMap<String, String>,
+}
 
 /// `transmatch bench`.
 #[derive(clap::Args, Debug)]
@@ -356,8 +374,15 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let threads = rayon::current_num_threads();
     if json {
-        let j = serde_json::json!({"cores": cores, "threads": threads, "backend": backend_name(device_kind), "machine": cpu_model(), "timings": timings, "peak_rss_bytes": rss, "notes": notes});
-        writeln!(std::io::stdout(), "{j}")?;
+        crate::commands::output::print_json(&BenchReport {
+            cores,
+            threads,
+            backend: backend_name(device_kind),
+            machine: cpu_model(),
+            timings,
+            peak_rss_bytes: rss,
+            notes,
+        })?;
     } else {
         eprintln!("{} cores, {threads} threads, backend {}, {}", cores, backend_name(device_kind), cpu_model());
     }
