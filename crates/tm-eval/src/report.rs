@@ -13,6 +13,8 @@ use tm_geom::io::write_atomic;
 use tm_geom::rigid::Axis;
 use tm_geom::{IoError, Point};
 
+use tm_spectral::ZoomOutOptions;
+
 use crate::baselines;
 use crate::cpd::CpdOptions;
 use crate::pairs::{list_pairs, EvalError, Pair, PairGeodesics};
@@ -66,6 +68,9 @@ pub struct Aggregate {
     pub seconds_per_pair: f64,
     /// Refinement steps (transmatch).
     pub refine_steps: usize,
+    /// Eigenfunctions of the ZoomOut refinement of each map (none: the method's map as is).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zoomout: Option<usize>,
     /// The set evaluated, as given.
     pub set: String,
     /// Evaluation time excluding the method (geodesics, metrics, files), seconds.
@@ -241,6 +246,8 @@ pub struct EvalOptions<'a> {
     pub up: Axis,
     /// Refinement steps the method runs (reported).
     pub refine_steps: usize,
+    /// Refine each map with ZoomOut (on the pair's meshes, or clouds) before it is scored.
+    pub zoomout: Option<ZoomOutOptions>,
     /// Report directory: maps and registrations are written there per pair; `None` writes nothing.
     pub output: Option<&'a Path>,
 }
@@ -277,7 +284,7 @@ pub fn evaluate(
     for dir in &dirs {
         let pair = Pair::load(dir)?;
         let geo = PairGeodesics::for_pair(&pair, true)?;
-        let (out, metrics, errors) = evaluate_pair(method, &pair, &geo, opts.up)?;
+        let (out, metrics, errors) = evaluate_pair(method, &pair, &geo, opts.up, opts.zoomout.as_ref())?;
         method_time += metrics.seconds;
         if let Some(report) = opts.output {
             let map_text: String = out.a_to_b.iter().map(|i| format!("{i}\n")).collect();
@@ -303,9 +310,14 @@ pub fn evaluate_pair(
     pair: &Pair,
     geo: &PairGeodesics,
     up: Axis,
+    zoomout: Option<&ZoomOutOptions>,
 ) -> Result<(MethodOutput, PairMetrics, Vec<f32>), EvalError> {
     let t0 = Instant::now();
-    let out = method.run(&pair.a.points, &pair.b.points, up).map_err(|reason| EvalError::Invalid { path: pair.dir.clone(), reason })?;
+    let mut out = method.run(&pair.a.points, &pair.b.points, up).map_err(|reason| EvalError::Invalid { path: pair.dir.clone(), reason })?;
+    if let Some(z) = zoomout {
+        out.a_to_b = tm_spectral::refine_map(&pair.a, &pair.b, &out.a_to_b, z)
+            .map_err(|e| EvalError::Invalid { path: pair.dir.clone(), reason: format!("ZoomOut: {e}") })?;
+    }
     let seconds = t0.elapsed().as_secs_f64();
     let (metrics, errors) = pair_metrics(pair, geo, &out.a_to_b, &out.registered, seconds)?;
     Ok((out, metrics, errors))
@@ -344,10 +356,10 @@ pub fn evaluate_loaded(method: &Method, set: &Path, pairs: &[LoadedPair], up: Ax
     let started = Instant::now();
     let mut rows = Vec::with_capacity(pairs.len());
     for p in pairs {
-        rows.push(evaluate_pair(method, &p.pair, &p.geo, up)?.1);
+        rows.push(evaluate_pair(method, &p.pair, &p.geo, up, None)?.1);
     }
     let method_time: f64 = rows.iter().map(|r| r.seconds).sum();
-    let opts = EvalOptions { set, limit: None, up, refine_steps: 0, output: None };
+    let opts = EvalOptions { set, limit: None, up, refine_steps: 0, zoomout: None, output: None };
     Ok(aggregate(method.kind().name(), &rows, &opts, method_time, started.elapsed().as_secs_f64() - method_time))
 }
 
@@ -374,6 +386,7 @@ fn aggregate(method: &str, rows: &[PairMetrics], opts: &EvalOptions, method_time
         mean_eu: avg(|r| r.mean_eu),
         seconds_per_pair: method_time / rows.len().max(1) as f64,
         refine_steps: opts.refine_steps,
+        zoomout: opts.zoomout.map(|z| z.k_end),
         set: opts.set.display().to_string(),
         overhead_seconds: overhead,
     }
@@ -480,7 +493,7 @@ mod tests {
             aggregate: aggregate(
                 "nn",
                 &[m],
-                &EvalOptions { set: Path::new("s"), limit: None, up: Axis::Y, refine_steps: 0, output: None },
+                &EvalOptions { set: Path::new("s"), limit: None, up: Axis::Y, refine_steps: 0, zoomout: None, output: None },
                 0.0,
                 0.0,
             ),
@@ -496,7 +509,7 @@ mod tests {
         let off = "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
         std::fs::write(pair.join("A.off"), off).unwrap();
         std::fs::write(pair.join("B.off"), off).unwrap();
-        let opts = |limit| EvalOptions { set: dir.path(), limit, up: Axis::Y, refine_steps: 0, output: None };
+        let opts = |limit| EvalOptions { set: dir.path(), limit, up: Axis::Y, refine_steps: 0, zoomout: None, output: None };
         let run = |limit| evaluate(&Method::Nn, &opts(limit), &mut |_| Ok(())).err().map(|e| e.to_string());
         // Every row "no counterpart": not a perfect 0.
         std::fs::write(pair.join("gt_matching_A_to_B.txt"), "-1\n-1\n-1\n").unwrap();

@@ -14,6 +14,7 @@ pub mod fixtures;
 pub mod frame;
 pub mod geodesic;
 pub mod io;
+pub mod laplacian;
 pub mod linalg;
 pub mod mesh;
 pub mod rigid;

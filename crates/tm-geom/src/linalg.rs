@@ -103,9 +103,67 @@ pub fn euler_xyz<T: Float>(e: &Vec3<T>) -> Mat3<T> {
     mul(&rz(e[2]), &mul(&ry(e[1]), &rx(e[0])))
 }
 
+/// Eigen-decomposition of a symmetric 3×3 matrix by cyclic Jacobi rotations: eigenvalues in
+/// ascending order and the matching unit eigenvectors (as rows).
+pub fn symmetric_eigen<T: Float>(a: &Mat3<T>) -> (Vec3<T>, Mat3<T>) {
+    let mut m = *a;
+    let mut v = identity::<T>();
+    let two = T::one() + T::one();
+    for _ in 0..50 {
+        let off = m[0][1] * m[0][1] + m[0][2] * m[0][2] + m[1][2] * m[1][2];
+        if off <= T::epsilon() * T::epsilon() * (m[0][0] * m[0][0] + m[1][1] * m[1][1] + m[2][2] * m[2][2]) {
+            break;
+        }
+        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
+            if m[p][q] == T::zero() {
+                continue;
+            }
+            let theta = (m[q][q] - m[p][p]) / (two * m[p][q]);
+            let t = theta.signum() / (theta.abs() + (theta * theta + T::one()).sqrt());
+            let c = T::one() / (t * t + T::one()).sqrt();
+            let s = t * c;
+            // m ← Jᵀ m J, v ← v J, with J the rotation in the (p, q) plane.
+            for row in m.iter_mut() {
+                let (mkp, mkq) = (row[p], row[q]);
+                row[p] = c * mkp - s * mkq;
+                row[q] = s * mkp + c * mkq;
+            }
+            let (row_p, row_q) = (m[p], m[q]);
+            for k in 0..3 {
+                m[p][k] = c * row_p[k] - s * row_q[k];
+                m[q][k] = s * row_p[k] + c * row_q[k];
+            }
+            for row in v.iter_mut() {
+                let (vp, vq) = (row[p], row[q]);
+                row[p] = c * vp - s * vq;
+                row[q] = s * vp + c * vq;
+            }
+        }
+    }
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&i, &j| m[i][i].partial_cmp(&m[j][j]).unwrap_or(std::cmp::Ordering::Equal));
+    let values = order.map(|i| m[i][i]);
+    let vectors = order.map(|i| [v[0][i], v[1][i], v[2][i]]);
+    (values, vectors)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn symmetric_eigen_reconstructs_the_matrix() {
+        let a = [[4.0, 1.0, -2.0], [1.0, 3.0, 0.5], [-2.0, 0.5, 1.0f64]];
+        let (values, vectors) = symmetric_eigen(&a);
+        assert!(values[0] <= values[1] && values[1] <= values[2]);
+        for (lambda, v) in values.iter().zip(&vectors) {
+            let av = apply(&a, v);
+            assert!((0..3).all(|k| (av[k] - lambda * v[k]).abs() < 1e-10), "{av:?} vs {lambda} {v:?}");
+            assert!((norm(v) - 1.0).abs() < 1e-12);
+        }
+        let (d, _) = symmetric_eigen(&identity::<f64>());
+        assert_eq!(d, [1.0; 3]);
+    }
 
     #[test]
     #[allow(clippy::needless_range_loop)]

@@ -308,3 +308,41 @@ fn whole_workflow_on_procedural_bodies() {
     again.extend(tiny);
     fails_with(&again, 1, "--resume");
 }
+
+#[test]
+fn zoomout_refines_match_and_register_and_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = dir.path().join("map.txt");
+    let model = golden("weights_authors_naming.safetensors");
+    let a = tm()
+        .arg("match")
+        .arg(golden("source_b.ply"))
+        .arg(golden("target_b.ply"))
+        .arg("-o")
+        .arg(&map)
+        .arg("--model")
+        .arg(&model)
+        .args(["--zoomout", "30", "--json"])
+        .assert()
+        .code(0);
+    let j: serde_json::Value = serde_json::from_slice(&a.get_output().stdout).unwrap();
+    assert!(j["chamfer"].as_f64().unwrap().is_finite());
+    let rows = std::fs::read_to_string(&map).unwrap().lines().count();
+    assert_eq!(rows, tm_geom::io::read_shape(&golden("source_b.ply")).unwrap().len());
+    let out = dir.path().join("reg.ply");
+    tm().arg("register")
+        .arg(golden("source.ply"))
+        .arg(golden("target.ply"))
+        .arg("-o")
+        .arg(&out)
+        .arg("--model")
+        .arg(&model)
+        .args(["--zoomout", "30"])
+        .assert()
+        .code(0);
+    // Every registered point lies on a target point.
+    let target = tm_geom::io::read_shape(&golden("target.ply")).unwrap();
+    let reg = tm_geom::io::read_shape(&out).unwrap();
+    assert!(reg.points.iter().all(|p| target.points.contains(p)));
+    tm().arg("match").arg(golden("source_b.ply")).arg(golden("target_b.ply")).arg("-o").arg(&map).args(["--zoomout", "0"]).assert().code(1);
+}

@@ -140,11 +140,14 @@ fn body_like(n: usize, seed: u64) -> Vec<Point> {
 }
 
 /// Every figure `bench` can measure, in the order it runs them.
-pub const FIGURES: [&str; 15] = [
+pub const FIGURES: [&str; 18] = [
     "area_200k",
     "nn_200k",
     "ply_read_1m",
     "dijkstra_7k_1k",
+    "eigen_7k_100",
+    "zoomout_7k",
+    "eigen_100k_100",
     "attention_1k",
     "attention_7k",
     "forward_1k",
@@ -246,6 +249,37 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
         let t = median(reps, || (), |_| drop(graph.distances_from(&sources)));
         record("dijkstra_7k_1k", t, &mut timings);
         notes.insert("dijkstra_7k_1k".into(), "7 000-vertex torus mesh (stand-in for a body mesh), 1 000 sources".into());
+    }
+    if wanted("eigen_7k_100") || wanted("zoomout_7k") {
+        let mesh = torus_mesh(100, 70);
+        let lap = tm_geom::laplacian::cotan_laplacian(&mesh.points, &mesh.faces)?;
+        reset_peak_rss();
+        let t = median(reps.min(3), || (), |_| drop(tm_spectral::eigenbasis(&lap, 100)));
+        if wanted("eigen_7k_100") {
+            record("eigen_7k_100", t, &mut timings);
+            notes.insert("eigen_7k_100".into(), "first 100 eigenpairs of the cotangent Laplacian, 7 000-vertex torus".into());
+        }
+        if wanted("zoomout_7k") {
+            // A map off by a few rings, refined 20 → 100 eigenfunctions in steps of 5 (bases included).
+            let index = tm_geom::spatial::PointIndex::new(&mesh.points);
+            let start: Vec<usize> = mesh.points.iter().enumerate().map(|(i, p)| index.k_nearest(p, 8)[i % 8].0).collect();
+            reset_peak_rss();
+            let t = median(
+                reps.min(3),
+                || (),
+                |_| drop(tm_spectral::refine_map(&mesh, &mesh, &start, &tm_spectral::ZoomOutOptions::default())),
+            );
+            record("zoomout_7k", t, &mut timings);
+            notes.insert("zoomout_7k".into(), "ZoomOut 20 → 100 (step 5) on a 7 000-vertex torus pair, both eigenbases included".into());
+        }
+    }
+    if wanted("eigen_100k_100") {
+        let mesh = torus_mesh(400, 250);
+        let lap = tm_geom::laplacian::cotan_laplacian(&mesh.points, &mesh.faces)?;
+        reset_peak_rss();
+        let t = median(1, || (), |_| drop(tm_spectral::eigenbasis(&lap, 100)));
+        record("eigen_100k_100", t, &mut timings);
+        notes.insert("eigen_100k_100".into(), "first 100 eigenpairs of the cotangent Laplacian, 100 000-vertex torus".into());
     }
     if wanted("attention_7k") || wanted("attention_1k") {
         attention_rows(&wanted, reps, &mut timings, &mut notes, &mut |name, t, timings| record(name, t, timings));

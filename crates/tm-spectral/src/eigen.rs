@@ -1,0 +1,211 @@
+//! The first eigenpairs of `L φ = λ M φ` (a [`Laplacian`]): shift-invert Lanczos in the
+//! `M`-inner product on a sparse Cholesky factor of `L + εM` (faer's, with its fill-reducing
+//! ordering): a block Krylov basis (blocks of 8, so eigenvalues of multiplicity up to 8 come out
+//! together), fully reorthogonalised, then Rayleigh–Ritz of `L` on it.
+use faer::linalg::solvers::Solve;
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{Mat, Side};
+use rand::{Rng, SeedableRng};
+use tm_geom::laplacian::Laplacian;
+
+use crate::SpectralError;
+
+/// The first eigenfunctions of a shape.
+#[derive(Debug, Clone)]
+pub struct Eigenbasis {
+    /// Eigenvalues, ascending, `[k]` (the first is 0 up to rounding).
+    pub values: Vec<f64>,
+    /// Eigenfunctions as columns, `[n, k]`, orthonormal in the mass inner product
+    /// (`Φᵀ M Φ = I`).
+    pub vectors: Mat<f64>,
+    /// The lumped mass of each point, `[n]`.
+    pub mass: Vec<f64>,
+}
+
+impl Eigenbasis {
+    /// Number of points.
+    pub fn n(&self) -> usize {
+        self.vectors.nrows()
+    }
+
+    /// Number of eigenfunctions.
+    pub fn k(&self) -> usize {
+        self.vectors.ncols()
+    }
+}
+
+fn m_dot(mass: &[f64], a: &[f64], b: &[f64]) -> f64 {
+    mass.iter().zip(a).zip(b).map(|((m, x), y)| m * x * y).sum()
+}
+
+/// The first `k` eigenpairs of `lap` (fewer when the shape has fewer points).
+///
+/// # Errors
+/// Fewer than 3 points, or an operator that cannot be factorised.
+pub fn eigenbasis(lap: &Laplacian, k: usize) -> Result<Eigenbasis, SpectralError> {
+    let n = lap.n;
+    if n < 3 {
+        return Err(SpectralError::Invalid(format!("{n} points: too few for a Laplacian eigenbasis")));
+    }
+    let k = k.clamp(1, n - 1);
+    // Shift: a tiny multiple of the operator's typical eigenvalue, so that L + εM is definite
+    // while the lowest modes keep their order and their accuracy.
+    let diag: f64 = lap.stiffness.iter().filter(|(i, j, _)| i == j).map(|t| t.2).sum();
+    let eps = 1e-8 * (diag / lap.area()).max(1e-12);
+    let mut triplets: Vec<Triplet<usize, usize, f64>> =
+        lap.stiffness.iter().filter(|(i, j, _)| i >= j).map(|&(i, j, v)| Triplet::new(i as usize, j as usize, v)).collect();
+    triplets.extend(lap.mass.iter().enumerate().map(|(i, &m)| Triplet::new(i, i, eps * m)));
+    let a =
+        SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &triplets).map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
+    let all: Vec<Triplet<usize, usize, f64>> = lap.stiffness.iter().map(|&(i, j, v)| Triplet::new(i as usize, j as usize, v)).collect();
+    let l_full =
+        SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &all).map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
+    let llt = a.sp_cholesky(Side::Lower).map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
+    let mass = &lap.mass;
+    let op = |x: &[f64]| -> Vec<f64> {
+        let mut rhs = Mat::<f64>::from_fn(n, 1, |i, _| mass[i] * x[i]);
+        llt.solve_in_place(rhs.as_mut());
+        rhs.col_as_slice(0).to_vec()
+    };
+
+    let mut size = (3 * k + 32).min(n);
+    loop {
+        let (values, vectors, converged) = block_lanczos(&op, lap, &l_full, size, k);
+        if converged || size == n {
+            return Ok(Eigenbasis { values, vectors, mass: mass.clone() });
+        }
+        size = (size * 3 / 2).min(n);
+    }
+}
+
+/// Columns per Lanczos block: eigenvalues of multiplicity up to this are found together.
+const BLOCK: usize = 8;
+
+/// `M`-orthonormalises column `c` of `q` against columns `0..c` (twice) and itself; `false`
+/// when nothing is left of it.
+fn orthonormalise(q: &mut Mat<f64>, c: usize, mass: &[f64]) -> bool {
+    let before = m_dot(mass, q.col_as_slice(c), q.col_as_slice(c)).sqrt();
+    for _ in 0..2 {
+        let mw: Vec<f64> = q.col_as_slice(c).iter().zip(mass).map(|(x, m)| x * m).collect();
+        let basis = q.as_ref().subcols(0, c);
+        let h = basis.transpose() * faer::ColRef::from_slice(&mw);
+        let correction = basis * &h;
+        q.col_as_slice_mut(c).iter_mut().zip(correction.iter()).for_each(|(x, y)| *x -= y);
+    }
+    let norm = m_dot(mass, q.col_as_slice(c), q.col_as_slice(c)).sqrt();
+    if !(norm > 1e-10 * before.max(1e-300)) {
+        return false;
+    }
+    q.col_as_slice_mut(c).iter_mut().for_each(|x| *x /= norm);
+    true
+}
+
+/// A block Krylov basis of `op` (shift-invert, self-adjoint in the `M`-inner product) of about
+/// `size` vectors, `M`-orthonormal; then Rayleigh–Ritz of `L` on it. Returns the `k` lowest Ritz
+/// pairs and whether each residual `‖Lφ − λMφ‖` is small.
+fn block_lanczos(
+    op: &dyn Fn(&[f64]) -> Vec<f64>,
+    lap: &Laplacian,
+    l_full: &SparseColMat<usize, f64>,
+    size: usize,
+    k: usize,
+) -> (Vec<f64>, Mat<f64>, bool) {
+    let (n, mass) = (lap.n, &lap.mass);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x1a2c);
+    let mut q = Mat::<f64>::zeros(n, size);
+    let mut filled = 0;
+    // The first block: random vectors; each later one: op applied to the previous block.
+    let mut source = 0;
+    while filled < size {
+        let fresh: Vec<f64> = if filled < BLOCK || source >= filled {
+            (0..n).map(|_| rng.random_range(-1.0..1.0)).collect()
+        } else {
+            let v = op(q.col_as_slice(source));
+            source += 1;
+            v
+        };
+        q.col_as_slice_mut(filled).copy_from_slice(&fresh);
+        if orthonormalise(&mut q, filled, mass) {
+            filled += 1;
+        }
+    }
+    // Rayleigh–Ritz: (Qᵀ L Q) y = λ y, since Qᵀ M Q = I.
+    let lq = l_full * &q;
+    let small = q.transpose() * &lq;
+    let small = Mat::<f64>::from_fn(size, size, |r, c| 0.5 * (small[(r, c)] + small[(c, r)]));
+    let evd = small.self_adjoint_eigen(Side::Lower).expect("a symmetric matrix has an eigen-decomposition");
+    let (lambda, y) = (evd.S().column_vector(), evd.U());
+    let kk = k.min(size);
+    let vectors = &q * y.subcols(0, kk);
+    let lv = &lq * y.subcols(0, kk);
+    let mut converged = true;
+    let values: Vec<f64> = (0..kk).map(|i| lambda[i]).collect();
+    let scale = values.last().copied().unwrap_or(1.0).abs().max(1e-12);
+    for (i, &l) in values.iter().enumerate() {
+        // ‖Lφ − λMφ‖ in the M⁻¹ norm (φ has unit M-norm), relative to the largest λ kept.
+        let r: f64 = (0..n).map(|p| (lv[(p, i)] - l * mass[p] * vectors[(p, i)]).powi(2) / mass[p]).sum::<f64>().sqrt();
+        if r > 1e-5 * scale {
+            converged = false;
+        }
+    }
+    (values, vectors, converged)
+}
+
+#[cfg(test)]
+#[allow(clippy::needless_range_loop)]
+mod tests {
+    use super::*;
+    use tm_geom::laplacian::{cotan_laplacian, point_cloud_laplacian};
+
+    fn check_orthonormal(b: &Eigenbasis) {
+        for i in 0..b.k() {
+            for j in 0..b.k() {
+                let d = m_dot(&b.mass, b.vectors.col_as_slice(i), b.vectors.col_as_slice(j));
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((d - want).abs() < 1e-6, "<φ{i}, φ{j}>_M = {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn sphere_spectrum_is_l_times_l_plus_one() {
+        // Unit sphere: λ = l(l + 1) with multiplicity 2l + 1: 0, 2 ×3, 6 ×5, 12 ×7.
+        let sphere = tm_geom::fixtures::icosphere(4);
+        let expected: Vec<f64> = (0..4).flat_map(|l| std::iter::repeat_n((l * (l + 1)) as f64, 2 * l + 1)).collect();
+        let mesh = eigenbasis(&cotan_laplacian(&sphere.points, &sphere.faces).unwrap(), 16).unwrap();
+        for (i, (&got, &want)) in mesh.values.iter().zip(&expected).enumerate() {
+            assert!((got - want).abs() <= 0.03 * want.max(0.1), "mesh λ{i} = {got}, expected {want}");
+        }
+        check_orthonormal(&mesh);
+        let cloud = eigenbasis(&point_cloud_laplacian(&sphere.points).unwrap(), 16).unwrap();
+        for (i, (&got, &want)) in cloud.values.iter().zip(&expected).enumerate() {
+            assert!((got - want).abs() <= 0.08 * want.max(0.1), "cloud λ{i} = {got}, expected {want}");
+        }
+        check_orthonormal(&cloud);
+    }
+
+    #[test]
+    fn agrees_with_a_dense_solver_and_is_invariant_to_rigid_motion() {
+        let sphere = tm_geom::fixtures::icosphere(2);
+        // Squash it so that the spectrum has no multiplicities.
+        let pts: Vec<[f32; 3]> = sphere.points.iter().map(|p| [p[0] * 1.3, p[1] * 0.8, p[2]]).collect();
+        let lap = cotan_laplacian(&pts, &sphere.faces).unwrap();
+        let basis = eigenbasis(&lap, 10).unwrap();
+        // Dense: M^{-1/2} L M^{-1/2} is symmetric with the same eigenvalues.
+        let n = lap.n;
+        let mut dense = Mat::<f64>::zeros(n, n);
+        for &(i, j, v) in &lap.stiffness {
+            dense[(i as usize, j as usize)] += v / (lap.mass[i as usize] * lap.mass[j as usize]).sqrt();
+        }
+        let want = dense.self_adjoint_eigenvalues(Side::Lower).unwrap();
+        for i in 0..10 {
+            assert!((basis.values[i] - want[i]).abs() < 1e-6 * want[i].abs().max(1.0), "λ{i}: {} vs {}", basis.values[i], want[i]);
+        }
+        let rot = tm_geom::rigid::rotation(tm_geom::rigid::Axis::Z, 0.7);
+        let moved: Vec<[f32; 3]> = pts.iter().map(|p| tm_geom::rigid::apply(&rot, p).map(|c| c + 5.0)).collect();
+        let again = eigenbasis(&cotan_laplacian(&moved, &sphere.faces).unwrap(), 10).unwrap();
+        for i in 0..10 {
+            assert!((basis.values[i] - again.values[i]).abs() < 1e-4 * basis.values[i].max(1.0));
+        }
+    }
+}

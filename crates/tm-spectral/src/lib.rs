@@ -1,0 +1,24 @@
+//! Spectral refinement of correspondences (docs/method.md, "Spectral refinement"): the first
+//! eigenpairs of a shape's Laplace–Beltrami operator ([`eigen`]) and ZoomOut, which sharpens a
+//! point map by alternating between it and a functional map in growing eigenbases ([`zoomout`]).
+#![warn(missing_docs)]
+
+pub mod eigen;
+pub mod zoomout;
+
+pub use eigen::{eigenbasis, Eigenbasis};
+pub use zoomout::{refine_map, zoomout, ZoomOutOptions};
+
+/// Errors of the spectral tools.
+#[derive(Debug, thiserror::Error)]
+pub enum SpectralError {
+    /// The shape cannot give a Laplacian.
+    #[error(transparent)]
+    Geometry(#[from] tm_geom::GeomError),
+    /// The operator could not be factorised (a shape without a surface).
+    #[error("the Laplacian could not be factorised ({0}); the shape may have no surface to speak of")]
+    Factorisation(String),
+    /// Fewer points than eigenfunctions asked for, or a map of the wrong size.
+    #[error("{0}")]
+    Invalid(String),
+}

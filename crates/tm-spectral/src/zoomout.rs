@@ -1,0 +1,169 @@
+//! ZoomOut (Melzi et al. 2019): a point map A → B sharpened by alternating, in eigenbases of
+//! growing size k, between the functional map it induces and the point map that functional
+//! map induces.
+//!
+//! With `Φ_A` `[n_A, k]` (mass-orthonormal) and `Φ_B` `[n_B, k]`, a point map `T` gives the
+//! functional map `C = Φ_Aᵀ M_A Φ_B[T]` (`[k, k]`, functions on B to functions on A); `C`
+//! gives back `T(a) = argmin_b ‖(Φ_A C)_a − (Φ_B)_b‖`. Each round recovers `T` at size k and
+//! recomputes `C` at size k + step.
+use faer::{Accum, Mat, MatRef, Par};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use tm_geom::{Mesh, Point};
+
+use crate::eigen::{eigenbasis, Eigenbasis};
+use crate::SpectralError;
+
+/// Sizes of a ZoomOut run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ZoomOutOptions {
+    /// Eigenfunctions the first functional map uses.
+    pub k_start: usize,
+    /// Eigenfunctions of the last round.
+    pub k_end: usize,
+    /// Eigenfunctions added per round.
+    pub step: usize,
+}
+
+impl Default for ZoomOutOptions {
+    fn default() -> Self {
+        ZoomOutOptions { k_start: 20, k_end: 100, step: 5 }
+    }
+}
+
+impl ZoomOutOptions {
+    /// `k_end` eigenfunctions, starting from 20 (or fewer when `k_end` is small).
+    pub fn up_to(k_end: usize) -> ZoomOutOptions {
+        let k_end = k_end.max(2);
+        ZoomOutOptions { k_start: 20.min(k_end), k_end, step: 5 }
+    }
+}
+
+/// The first `k` columns of an eigenbasis, `[n, k]`.
+fn first(b: &Eigenbasis, k: usize) -> MatRef<'_, f64> {
+    b.vectors.as_ref().subcols(0, k.min(b.k()))
+}
+
+/// `C = Φ_Aᵀ M_A Φ_B[T]`, `[k, k]`.
+fn functional_map(a: &Eigenbasis, b: &Eigenbasis, map: &[usize], k: usize) -> Mat<f64> {
+    let (pa, pb) = (first(a, k), first(b, k));
+    let pulled = Mat::<f64>::from_fn(a.n(), pb.ncols(), |i, c| a.mass[i] * pb[(map[i], c)]);
+    pa.transpose() * &pulled
+}
+
+/// For every row of `x` `[n_x, k]`, the index of the nearest row of `y` `[n_y, k]` (brute force
+/// in blocks through single-precision matrix products: `‖x − y‖² = ‖y‖² − 2 x·y + ‖x‖²`).
+pub fn nearest_rows(x: MatRef<'_, f64>, y: MatRef<'_, f64>) -> Vec<usize> {
+    const ROWS: usize = 256;
+    let x32 = Mat::<f32>::from_fn(x.nrows(), x.ncols(), |i, c| x[(i, c)] as f32);
+    let yt = Mat::<f32>::from_fn(y.ncols(), y.nrows(), |c, j| y[(j, c)] as f32);
+    let y_sq: Vec<f32> = (0..yt.ncols()).map(|j| yt.col_as_slice(j).iter().map(|v| v * v).sum()).collect();
+    let blocks: Vec<usize> = (0..x.nrows()).step_by(ROWS).collect();
+    blocks
+        .par_iter()
+        .flat_map_iter(|&start| {
+            let rows = ROWS.min(x32.nrows() - start);
+            let xb = x32.as_ref().subrows(start, rows);
+            // Transposed product, `[n_y, rows]`: each column holds one x row's dots, contiguous.
+            let mut dots = Mat::<f32>::zeros(yt.ncols(), rows);
+            faer::linalg::matmul::matmul(dots.as_mut(), Accum::Replace, yt.transpose(), xb.transpose(), 1.0, Par::Seq);
+            (0..rows)
+                .map(|r| {
+                    let col = dots.col_as_slice(r);
+                    let mut best = (f32::INFINITY, 0usize);
+                    for (j, (&ys, &d)) in y_sq.iter().zip(col).enumerate() {
+                        let dist = ys - 2.0 * d;
+                        if dist < best.0 {
+                            best = (dist, j);
+                        }
+                    }
+                    best.1
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// Refines a point map `map` (A → B, one index in B per point of A) with ZoomOut.
+///
+/// # Errors
+/// A map of the wrong length or with an index outside B.
+pub fn zoomout(a: &Eigenbasis, b: &Eigenbasis, map: &[usize], opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
+    if map.len() != a.n() {
+        return Err(SpectralError::Invalid(format!("a map of {} rows for a shape of {} points", map.len(), a.n())));
+    }
+    if let Some(&bad) = map.iter().find(|&&j| j >= b.n()) {
+        return Err(SpectralError::Invalid(format!("map index {bad} outside a shape of {} points", b.n())));
+    }
+    let k_max = opts.k_end.min(a.k()).min(b.k());
+    let mut k = opts.k_start.clamp(1, k_max);
+    let step = opts.step.max(1);
+    let mut map = map.to_vec();
+    loop {
+        let c = functional_map(a, b, &map, k);
+        let embedded = first(a, k) * &c;
+        map = nearest_rows(embedded.as_ref(), first(b, k));
+        if k >= k_max {
+            return Ok(map);
+        }
+        k = (k + step).min(k_max);
+    }
+}
+
+/// A shape's eigenbasis: of its cotangent Laplacian when it has faces, of a point-cloud
+/// Laplacian otherwise.
+///
+/// # Errors
+/// As [`tm_geom::laplacian::laplacian`] and [`eigenbasis`].
+pub fn shape_basis(points: &[Point], faces: &[[u32; 3]], k: usize) -> Result<Eigenbasis, SpectralError> {
+    eigenbasis(&tm_geom::laplacian::laplacian(points, faces)?, k)
+}
+
+/// ZoomOut of a map between two shapes (meshes or clouds), eigenbases computed here.
+///
+/// # Errors
+/// As [`shape_basis`] and [`zoomout`].
+pub fn refine_map(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
+    let (ba, bb) = rayon::join(|| shape_basis(&a.points, &a.faces, opts.k_end), || shape_basis(&b.points, &b.faces, opts.k_end));
+    zoomout(&ba?, &bb?, map, opts)
+}
+
+#[cfg(test)]
+#[allow(clippy::needless_range_loop)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nearest_rows_agrees_with_a_plain_search() {
+        let x = Mat::<f64>::from_fn(700, 6, |i, c| ((i * 31 + c * 7) as f64 * 0.37).sin());
+        let y = Mat::<f64>::from_fn(900, 6, |i, c| ((i * 17 + c * 11) as f64 * 0.53).cos());
+        let got = nearest_rows(x.as_ref(), y.as_ref());
+        for i in (0..700).step_by(37) {
+            let d = |j: usize| (0..6).map(|c| (x[(i, c)] - y[(j, c)]).powi(2)).sum::<f64>();
+            let best = (0..900).min_by(|&p, &q| d(p).total_cmp(&d(q))).unwrap();
+            assert!((d(got[i]) - d(best)).abs() < 1e-5, "row {i}");
+        }
+    }
+
+    #[test]
+    fn a_scrambled_map_between_a_shape_and_itself_is_repaired() {
+        // A squashed sphere (no symmetric eigenfunctions) against a rotated copy of itself, with
+        // a map that is right only up to a few rings: ZoomOut brings most points home.
+        let sphere = tm_geom::fixtures::icosphere(3);
+        let pts: Vec<Point> = sphere.points.iter().map(|p| [p[0] * 1.4, p[1] * 0.9, p[2] * 0.6]).collect();
+        let rot = tm_geom::rigid::rotation(tm_geom::rigid::Axis::Y, 1.1);
+        let moved = Mesh {
+            points: pts.iter().map(|p| tm_geom::rigid::apply(&rot, p)).collect(),
+            faces: sphere.faces.clone(),
+            ..Default::default()
+        };
+        let a = Mesh { points: pts.clone(), faces: sphere.faces.clone(), ..Default::default() };
+        let index = tm_geom::spatial::PointIndex::new(&pts);
+        // Noisy start: each point mapped to a random one of its 12 nearest neighbours.
+        let start: Vec<usize> = pts.iter().enumerate().map(|(i, p)| index.k_nearest(p, 12)[(i * 7) % 12].0).collect();
+        let right = |m: &[usize]| m.iter().enumerate().filter(|(i, &j)| *i == j).count() as f64 / m.len() as f64;
+        let refined = refine_map(&a, &moved, &start, &ZoomOutOptions { k_start: 10, k_end: 40, step: 2 }).unwrap();
+        assert!(right(&start) < 0.2, "{}", right(&start));
+        assert!(right(&refined) > 0.8, "{} of the points mapped home after ZoomOut", right(&refined));
+    }
+}
