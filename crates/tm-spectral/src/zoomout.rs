@@ -27,15 +27,15 @@ pub struct ZoomOutOptions {
 
 impl Default for ZoomOutOptions {
     fn default() -> Self {
-        ZoomOutOptions { k_start: 20, k_end: 100, step: 5 }
+        ZoomOutOptions { k_start: 40, k_end: 100, step: 5 }
     }
 }
 
 impl ZoomOutOptions {
-    /// `k_end` eigenfunctions, starting from 20 (or fewer when `k_end` is small).
+    /// `k_end` eigenfunctions, starting from 40 (or fewer when `k_end` is small).
     pub fn up_to(k_end: usize) -> ZoomOutOptions {
         let k_end = k_end.max(2);
-        ZoomOutOptions { k_start: 20.min(k_end), k_end, step: 5 }
+        ZoomOutOptions { k_start: 40.min(k_end), k_end, step: 5 }
     }
 }
 

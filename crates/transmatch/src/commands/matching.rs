@@ -33,7 +33,7 @@ pub struct MatchArgs {
     #[arg(long, value_name = "K", num_args = 0..=1, default_missing_value = "100", value_parser = crate::cli::at_least_one)]
     pub zoomout: Option<usize>,
     /// Eigenfunctions of ZoomOut's first round.
-    #[arg(long, value_name = "K0", default_value_t = 20, value_parser = crate::cli::at_least_one, requires = "zoomout")]
+    #[arg(long, value_name = "K0", default_value_t = 40, value_parser = crate::cli::at_least_one, requires = "zoomout")]
     pub zoomout_from: usize,
     /// Eigenfunctions added per ZoomOut round.
     #[arg(long, value_name = "S", default_value_t = 5, value_parser = crate::cli::at_least_one, requires = "zoomout")]
