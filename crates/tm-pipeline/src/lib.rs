@@ -7,7 +7,7 @@
 //! use burn::prelude::Device;
 //! use tm_pipeline::{RefineOptions, Registrar, RegistrarOptions};
 //!
-//! // A trained network would come from `tm_model::load_checkpoint("models/default.safetensors", None, &device)`;
+//! // A trained network would come from `tm_model::load_checkpoint("models/paper.safetensors", None, &device)`;
 //! // a small random one keeps this example self-contained.
 //! let device = Device::flex();
 //! let config = tm_model::TransMatchConfig::new().with_d_model(16).with_n_heads(2).with_d_ff(32)

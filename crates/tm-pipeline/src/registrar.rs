@@ -4,7 +4,7 @@
 //! use tm_pipeline::{Registrar, RegistrarOptions};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let device = burn::prelude::Device::default();
-//! let (model, _config) = tm_model::load_checkpoint("models/default.safetensors".as_ref(), None, &device)?;
+//! let (model, _config) = tm_model::load_checkpoint("models/paper.safetensors".as_ref(), None, &device)?;
 //! let registrar = Registrar::new(model, device, RegistrarOptions::default());
 //! let source = tm_geom::io::read_shape("source.ply".as_ref())?;
 //! let target = tm_geom::io::read_shape("target.ply".as_ref())?;

@@ -19,7 +19,8 @@ pub fn parse_axis(s: &str) -> Result<Axis, String> {
 #[derive(clap::Args, Debug, Clone)]
 pub struct ModelArgs {
     /// Checkpoint (our safetensors, or the authors' PyTorch names), or a shipped model by name:
-    /// `small` (the default) or `paper` (8 + 8 layers, trained on the wide body distribution).
+    /// `paper` (the default: 8 + 8 layers, trained on the wide body distribution) or `small`
+    /// (4 + 4 layers, trained on the classic one).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Feed coordinates to the network exactly as given (no centring, scaling or up-axis turn).
@@ -62,18 +63,19 @@ pub enum DecodingKind {
 /// Environment variable naming the default checkpoint.
 pub const MODEL_ENV: &str = "TRANSMATCH_MODEL";
 
-/// Where the shipped model lives: `$TRANSMATCH_MODEL`, `models/default.safetensors` in the
+/// Where the shipped default model lives: `$TRANSMATCH_MODEL`, `models/paper.safetensors` in the
 /// working directory, or in the repository the binary was built from.
 pub fn default_model_path() -> PathBuf {
-    shipped_file(MODEL_ENV, "models/default.safetensors")
+    shipped_file(MODEL_ENV, "models/paper.safetensors")
 }
 
-/// `--model NAME` for a shipped model (`small`: the default, 4 + 4 layers; `paper`: the paper
-/// configuration, 8 + 8 layers, `models/paper.safetensors`), else the path as given.
+/// `--model NAME` for a shipped model (`paper`, also `default`: the paper configuration, 8 + 8
+/// layers, trained on the wide body distribution; `small`: 4 + 4 layers, trained on the classic
+/// one, `models/small.safetensors`), else the path as given.
 pub fn resolve_model(arg: &Path) -> PathBuf {
     match arg.to_str() {
-        Some("small" | "default") if !arg.exists() => default_model_path(),
-        Some("paper") if !arg.exists() => shipped_file("TRANSMATCH_MODEL_PAPER", "models/paper.safetensors"),
+        Some("paper" | "default") if !arg.exists() => default_model_path(),
+        Some("small") if !arg.exists() => shipped_file("TRANSMATCH_MODEL_SMALL", "models/small.safetensors"),
         _ => arg.to_path_buf(),
     }
 }
