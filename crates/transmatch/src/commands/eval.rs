@@ -42,16 +42,8 @@ pub struct EvalArgs {
     /// Pairs rendered as pictures.
     #[arg(long, default_value_t = 5)]
     pub renders: usize,
-    /// Refine each map with ZoomOut up to K eigenfunctions (default K = 100; on the pair's
-    /// meshes, or point-cloud Laplacians for clouds) before it is scored.
-    #[arg(long, value_name = "K", num_args = 0..=1, default_missing_value = "100", value_parser = crate::cli::at_least_one)]
-    pub zoomout: Option<usize>,
-    /// Eigenfunctions of ZoomOut's first round.
-    #[arg(long, value_name = "K0", default_value_t = 40, value_parser = crate::cli::at_least_one, requires = "zoomout")]
-    pub zoomout_from: usize,
-    /// Eigenfunctions added per ZoomOut round.
-    #[arg(long, value_name = "S", default_value_t = 5, value_parser = crate::cli::at_least_one, requires = "zoomout")]
-    pub zoomout_step: usize,
+    #[command(flatten)]
+    pub zoomout: crate::commands::zoomout::ZoomOutArgs,
     #[command(flatten)]
     pub model: ModelArgs,
     #[command(flatten)]
@@ -100,18 +92,7 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
         };
         let mut k = 0;
         let refine_steps = if kind == MethodKind::TransMatch { args.model.refine } else { 0 };
-        let opts = EvalOptions {
-            set,
-            limit,
-            up: args.model.up,
-            refine_steps,
-            zoomout: args.zoomout.map(|k| tm_spectral::ZoomOutOptions {
-                k_start: args.zoomout_from.min(k),
-                k_end: k,
-                step: args.zoomout_step,
-            }),
-            output: Some(&stage),
-        };
+        let opts = EvalOptions { set, limit, up: args.model.up, refine_steps, zoomout: args.zoomout.options(), output: Some(&stage) };
         let evaluation = evaluate(&method, &opts, &mut |o| {
             if k < args.renders {
                 render_pair(o.pair, o.map, o.errors, &stage.join(format!("pair_{}.png", o.pair.name)), name)

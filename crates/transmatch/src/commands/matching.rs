@@ -28,16 +28,8 @@ pub struct MatchArgs {
     /// (geodesics on B, or on `B_full.off` beside B when present).
     #[arg(long)]
     pub gt: Option<PathBuf>,
-    /// Refine the map with ZoomOut up to K eigenfunctions (default 100): the shapes' cotangent
-    /// Laplacians when they are meshes, point-cloud Laplacians otherwise.
-    #[arg(long, value_name = "K", num_args = 0..=1, default_missing_value = "100", value_parser = crate::cli::at_least_one)]
-    pub zoomout: Option<usize>,
-    /// Eigenfunctions of ZoomOut's first round.
-    #[arg(long, value_name = "K0", default_value_t = 40, value_parser = crate::cli::at_least_one, requires = "zoomout")]
-    pub zoomout_from: usize,
-    /// Eigenfunctions added per ZoomOut round.
-    #[arg(long, value_name = "S", default_value_t = 5, value_parser = crate::cli::at_least_one, requires = "zoomout")]
-    pub zoomout_step: usize,
+    #[command(flatten)]
+    pub zoomout: crate::commands::zoomout::ZoomOutArgs,
     #[command(flatten)]
     pub model: ModelArgs,
     #[command(flatten)]
@@ -84,8 +76,7 @@ pub fn run(args: MatchArgs, g: &Globals) -> CmdResult {
     }
     let start = Instant::now();
     let mut result = registrar.match_pair(&a_mesh.points, &b_mesh.points, args.one_way).map_err(|e| describe(e, a, b))?;
-    if let Some(k) = args.zoomout {
-        let opts = tm_spectral::ZoomOutOptions { k_start: args.zoomout_from.min(k), k_end: k, step: args.zoomout_step };
+    if let Some(opts) = args.zoomout.options() {
         result.a_to_b = tm_spectral::refine_map(&a_mesh, &b_mesh, &result.a_to_b, &opts)
             .map_err(|e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", a.display(), b.display()))?;
     }

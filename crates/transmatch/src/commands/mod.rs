@@ -19,6 +19,7 @@ pub mod register;
 pub mod render;
 pub mod train;
 pub mod transfer;
+pub mod zoomout;
 
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> CmdResult {

@@ -22,16 +22,8 @@ pub struct RegisterArgs {
     /// Output shape.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Refine with ZoomOut up to K eigenfunctions (default 100): the registration's nearest-point
-    /// map is sharpened spectrally and each source point moved to its matched target point.
-    #[arg(long, value_name = "K", num_args = 0..=1, default_missing_value = "100", value_parser = crate::cli::at_least_one)]
-    pub zoomout: Option<usize>,
-    /// Eigenfunctions of ZoomOut's first round.
-    #[arg(long, value_name = "K0", default_value_t = 40, value_parser = crate::cli::at_least_one, requires = "zoomout")]
-    pub zoomout_from: usize,
-    /// Eigenfunctions added per ZoomOut round.
-    #[arg(long, value_name = "S", default_value_t = 5, value_parser = crate::cli::at_least_one, requires = "zoomout")]
-    pub zoomout_step: usize,
+    #[command(flatten)]
+    pub zoomout: crate::commands::zoomout::ZoomOutArgs,
     #[command(flatten)]
     pub model: ModelArgs,
     #[command(flatten)]
@@ -82,17 +74,12 @@ pub fn run(args: RegisterArgs, g: &Globals) -> CmdResult {
         .map_err(|e| describe(e, source, target))?;
     bar.finish_and_clear();
     let mut reg = reg;
-    if let Some(k) = args.zoomout {
+    if let Some(opts) = args.zoomout.options() {
         // The registration read as a map (each source point to its nearest target point),
         // sharpened, and turned back into positions on the target.
         let map = tm_geom::spatial::PointIndex::new(&target_mesh.points).nearest_map(&reg.registered);
-        let map = tm_spectral::refine_map(
-            &source_mesh,
-            &target_mesh,
-            &map,
-            &tm_spectral::ZoomOutOptions { k_start: args.zoomout_from.min(k), k_end: k, step: args.zoomout_step },
-        )
-        .map_err(|e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", source.display(), target.display()))?;
+        let map = tm_spectral::refine_map(&source_mesh, &target_mesh, &map, &opts)
+            .map_err(|e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", source.display(), target.display()))?;
         reg.registered = map.iter().map(|&j| target_mesh.points[j]).collect();
         reg.chamfer = tm_geom::chamfer::chamfer_distance(&reg.registered, &target_mesh.points);
     }

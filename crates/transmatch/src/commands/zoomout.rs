@@ -1,0 +1,25 @@
+//! `--zoomout [K]`, shared by `register`, `match` and `eval`: spectral refinement of a map
+//! (docs/method.md, "Spectral refinement").
+use tm_spectral::ZoomOutOptions;
+
+/// ZoomOut options of a command.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub struct ZoomOutArgs {
+    /// Refine the map with ZoomOut up to K eigenfunctions (default 100): the shapes' cotangent
+    /// Laplacians when they are meshes, point-cloud Laplacians otherwise.
+    #[arg(long, value_name = "K", num_args = 0..=1, default_missing_value = "100", value_parser = crate::cli::at_least_one)]
+    pub zoomout: Option<usize>,
+    /// Eigenfunctions of ZoomOut's first round.
+    #[arg(long, value_name = "K0", default_value_t = 40, value_parser = crate::cli::at_least_one, requires = "zoomout")]
+    pub zoomout_from: usize,
+    /// Eigenfunctions added per ZoomOut round.
+    #[arg(long, value_name = "S", default_value_t = 5, value_parser = crate::cli::at_least_one, requires = "zoomout")]
+    pub zoomout_step: usize,
+}
+
+impl ZoomOutArgs {
+    /// The schedule asked for, `None` without `--zoomout`.
+    pub fn options(&self) -> Option<ZoomOutOptions> {
+        self.zoomout.map(|k| ZoomOutOptions { k_start: self.zoomout_from.min(k), k_end: k, step: self.zoomout_step })
+    }
+}
