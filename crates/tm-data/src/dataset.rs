@@ -21,6 +21,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use tm_geom::io::{encode_shape, write_atomic, Format};
+use tm_geom::shard::Shard;
 use tm_geom::{Mesh, Point};
 
 use crate::body::BodyModel;
@@ -415,23 +416,34 @@ fn off_bytes(points: &[Point], faces: &[[u32; 3]], path: &Path) -> Result<Vec<u8
     Ok(encode_shape(&mesh, Format::Off, path)?)
 }
 
-/// Writes a pair set into `out` in the authors' layout. Returns the number of pairs.
+/// Writes a pair set into `out` in the authors' layout: all of it, or the pairs of one `shard`
+/// (the shards of a set write into the same folder, each its own pairs; together they are the
+/// unsharded set, file for file). Returns the number of pairs written.
 ///
 /// # Errors
-/// Bad options, generator failures or unwritable output.
+/// Bad options, a folder that holds a different set, generator failures or unwritable output.
 pub fn generate_pairs(
     generator: &dyn BodyGenerator,
     out: &Path,
     opts: &PairOptions,
+    shard: Shard,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<usize, DataError> {
     check_pair_options(opts)?;
+    let readme = pair_readme(generator.name(), opts);
+    if std::fs::read(out.join("README.md")).is_ok_and(|old| old != readme.as_bytes()) {
+        return Err(DataError::Invalid(format!(
+            "{} holds a pair set made with other options (its README.md differs); give each set its own folder",
+            out.display()
+        )));
+    }
     std::fs::create_dir_all(out).map_err(|e| DataError::io(out, e))?;
     let draws = PairDraws::new(opts);
     let base_draw = Draw::new(opts.bodies, opts.max_yaw);
     let layout = PairLayout::new(generator, &base_draw)?;
     let done = std::sync::atomic::AtomicUsize::new(0);
-    draws.pairs.par_iter().enumerate().try_for_each(|(k, &(ia, ib, pair_seed))| -> Result<(), DataError> {
+    let mine: Vec<(usize, (usize, usize, u64))> = draws.pairs.iter().copied().enumerate().filter(|(k, _)| shard.takes(*k)).collect();
+    mine.par_iter().try_for_each(|&(k, (ia, ib, pair_seed))| -> Result<(), DataError> {
         let mut rng = ChaCha8Rng::seed_from_u64(pair_seed);
         let body = |i: usize| {
             generator.body(draws.identity(i, opts), draws.pose(i), &opts.scenario.draw(opts.scenario.side(i, opts.poses), base_draw))
@@ -451,8 +463,8 @@ pub fn generate_pairs(
         progress(n);
         Ok(())
     })?;
-    write_atomic(&out.join("README.md"), pair_readme(generator.name(), opts).as_bytes())?;
-    Ok(draws.pairs.len())
+    write_atomic(&out.join("README.md"), readme.as_bytes())?;
+    Ok(mine.len())
 }
 
 /// Refuses pair-set options that cannot make a set.

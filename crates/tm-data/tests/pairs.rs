@@ -11,7 +11,7 @@ fn full_resolution_pairs_have_a_permutation_as_ground_truth() {
     let gen = ProceduralBody::new();
     let dir = tempfile::tempdir().unwrap();
     let opts = PairOptions { count: 3, identities: 2, poses: 2, seed: 1, ..Default::default() };
-    assert_eq!(generate_pairs(&gen, dir.path(), &opts, &|_| {}).unwrap(), 3);
+    assert_eq!(generate_pairs(&gen, dir.path(), &opts, tm_geom::shard::Shard::ALL, &|_| {}).unwrap(), 3);
     let p = dir.path().join("000");
     let a = tm_geom::io::read_shape(&p.join("A.off")).unwrap();
     let b = tm_geom::io::read_shape(&p.join("B.off")).unwrap();
@@ -44,7 +44,7 @@ fn subsampled_noisy_partial_and_outlier_variants() {
             seed: 3,
             ..Default::default()
         };
-        generate_pairs(&gen, dir.path(), &opts, &|_| {}).unwrap();
+        generate_pairs(&gen, dir.path(), &opts, tm_geom::shard::Shard::ALL, &|_| {}).unwrap();
         let p = dir.path().join("001");
         let a = tm_geom::io::read_shape(&p.join("A.off")).unwrap();
         let b = tm_geom::io::read_shape(&p.join("B.off")).unwrap();

@@ -67,7 +67,8 @@ pub fn list_pairs(set: &Path) -> Result<Vec<PathBuf>, EvalError> {
             return Err(EvalError::Invalid { path: p, reason: "a pair directory without A (A.off, A.ply or A.obj)".into() });
         }
     }
-    dirs.sort();
+    // Numeric order of names (`1000` after `999`, not before `101`).
+    alphanumeric_sort::sort_path_slice(&mut dirs);
     if dirs.is_empty() {
         return Err(EvalError::Invalid {
             path: set.to_path_buf(),
@@ -274,13 +275,17 @@ impl PairGeodesics {
             }
         });
         let diameter = d.iter().copied().filter(|x| x.is_finite()).fold(0.0f32, f32::max).max(f32::MIN_POSITIVE);
-        // Unreachable pairs (a disconnected k-NN graph) count as the diameter.
-        d.iter_mut().for_each(|x| *x = if x.is_finite() { *x / diameter } else { 1.0 });
+        // Unreachable pairs (a disconnected k-NN graph) count as the diameter. Stored in 16 bits
+        // (1.5e-5 of the diameter) and used as stored, so that a run scores the same with or
+        // without the cache.
+        let quantised: Vec<u16> =
+            d.iter().map(|&x| ((if x.is_finite() { x / diameter } else { 1.0 }).clamp(0.0, 1.0) * 65535.0).round() as u16).collect();
+        let d: Vec<f32> = quantised.iter().map(|&q| q as f32 / 65535.0).collect();
         if use_cache {
             let mut bytes = Vec::with_capacity(64 + 2 * n * n);
             bytes.extend_from_slice(key.as_bytes());
-            for &x in &d {
-                bytes.extend_from_slice(&((x.clamp(0.0, 1.0) * 65535.0).round() as u16).to_le_bytes());
+            for &q in &quantised {
+                bytes.extend_from_slice(&q.to_le_bytes());
             }
             // A read-only set still evaluates; the cache is an optimisation.
             let _ = write_atomic(&cache, &bytes);

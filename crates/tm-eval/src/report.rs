@@ -11,6 +11,7 @@ use tm_geom::chamfer::chamfer_distance;
 use tm_geom::frame::{Frame, ScaleMode, MODEL_HEIGHT};
 use tm_geom::io::write_atomic;
 use tm_geom::rigid::Axis;
+use tm_geom::shard::Shard;
 use tm_geom::{IoError, Point};
 
 use tm_spectral::ZoomOutOptions;
@@ -41,6 +42,9 @@ pub struct PairMetrics {
     pub mean_eu: f32,
     /// Method time for the pair, seconds.
     pub seconds: f64,
+    /// Points of A with a counterpart: this pair's run of lines in `errors.txt`.
+    #[serde(default)]
+    pub points: usize,
 }
 
 /// The aggregate (`metrics.json`, `--json`).
@@ -210,6 +214,7 @@ pub fn pair_metrics(
         max_eu: d.iter().copied().fold(0.0, f32::max),
         mean_eu: crate::mean(&d),
         seconds,
+        points: errors.len(),
     };
     Ok((m, errors))
 }
@@ -250,6 +255,8 @@ pub struct EvalOptions<'a> {
     pub zoomout: Option<ZoomOutOptions>,
     /// Report directory: maps and registrations are written there per pair; `None` writes nothing.
     pub output: Option<&'a Path>,
+    /// The pairs of the (limited) set this process evaluates ([`merge`] joins the shards).
+    pub shard: Shard,
 }
 
 fn io(path: &Path, cause: std::io::Error) -> EvalError {
@@ -271,6 +278,10 @@ pub fn evaluate(
             return Err(EvalError::Invalid { path: opts.set.to_path_buf(), reason: "--limit 0 evaluates nothing: give at least 1".into() });
         }
         dirs.truncate(l);
+    }
+    let dirs: Vec<PathBuf> = dirs.into_iter().enumerate().filter(|(i, _)| opts.shard.takes(*i)).map(|(_, d)| d).collect();
+    if dirs.is_empty() {
+        return Err(EvalError::Invalid { path: opts.set.to_path_buf(), reason: format!("shard {} has no pairs", opts.shard) });
     }
     if let Some(out) = opts.output {
         for sub in ["maps", "registered"] {
@@ -359,7 +370,7 @@ pub fn evaluate_loaded(method: &Method, set: &Path, pairs: &[LoadedPair], up: Ax
         rows.push(evaluate_pair(method, &p.pair, &p.geo, up, None)?.1);
     }
     let method_time: f64 = rows.iter().map(|r| r.seconds).sum();
-    let opts = EvalOptions { set, limit: None, up, refine_steps: 0, zoomout: None, output: None };
+    let opts = EvalOptions { set, limit: None, up, refine_steps: 0, zoomout: None, output: None, shard: Shard::ALL };
     Ok(aggregate(method.kind().name(), &rows, &opts, method_time, started.elapsed().as_secs_f64() - method_time))
 }
 
@@ -449,6 +460,72 @@ pub fn write_report(dir: &Path, e: &Evaluation) -> Result<(), EvalError> {
     Ok(())
 }
 
+/// Joins the reports of the shards of one run (`eval --shard I/N`) into the report of the whole
+/// run: the pairs in numeric order of their names, their errors in the same order, the aggregate
+/// recomputed from the rows (method time: the rows' own; evaluation overhead: the shards' sum).
+///
+/// # Errors
+/// An unreadable report, reports of different runs (method, set, refinement, ZoomOut), a pair
+/// present in two reports, or an `errors.txt` that does not match its rows.
+pub fn merge(reports: &[&Path]) -> Result<Evaluation, EvalError> {
+    let read = |path: PathBuf| std::fs::read_to_string(&path).map_err(|e| io(&path, e));
+    let bad = |path: &Path, reason: String| EvalError::Invalid { path: path.to_path_buf(), reason };
+    let mut first: Option<Aggregate> = None;
+    let mut overhead = 0.0;
+    let mut rows: Vec<(PairMetrics, Vec<f32>)> = Vec::new();
+    for &dir in reports {
+        let agg: Aggregate =
+            serde_json::from_str(&read(dir.join("metrics.json"))?).map_err(|e| bad(&dir.join("metrics.json"), e.to_string()))?;
+        let pairs: Vec<PairMetrics> =
+            serde_json::from_str(&read(dir.join("pairs.json"))?).map_err(|e| bad(&dir.join("pairs.json"), e.to_string()))?;
+        let errors_path = dir.join("errors.txt");
+        let errors: Vec<f32> = read(errors_path.clone())?
+            .lines()
+            .map(|l| l.trim().parse::<f32>().map_err(|_| bad(&errors_path, format!("{l:?} is not a number"))))
+            .collect::<Result<_, _>>()?;
+        if pairs.iter().map(|r| r.points).sum::<usize>() != errors.len() {
+            return Err(bad(
+                &errors_path,
+                format!("{} errors for rows that count {}", errors.len(), pairs.iter().map(|r| r.points).sum::<usize>()),
+            ));
+        }
+        if let Some(f) = &first {
+            let same = f.method == agg.method && f.set == agg.set && f.refine_steps == agg.refine_steps && f.zoomout == agg.zoomout;
+            if !same {
+                return Err(bad(
+                    dir,
+                    format!("not the same run as {} (method, set, refinement and ZoomOut must agree)", reports[0].display()),
+                ));
+            }
+        }
+        overhead += agg.overhead_seconds;
+        first.get_or_insert(agg);
+        let mut at = 0;
+        for row in pairs {
+            let run = errors[at..at + row.points].to_vec();
+            at += row.points;
+            rows.push((row, run));
+        }
+    }
+    let Some(first) = first else { return Err(EvalError::Invalid { path: PathBuf::from("."), reason: "no reports to merge".into() }) };
+    rows.sort_by(|a, b| alphanumeric_sort::compare_str(&a.0.pair, &b.0.pair));
+    if let Some(w) = rows.windows(2).find(|w| w[0].0.pair == w[1].0.pair) {
+        return Err(EvalError::Invalid {
+            path: PathBuf::from(&first.set),
+            reason: format!("pair {} is in two of the reports", w[0].0.pair),
+        });
+    }
+    let errors: Vec<f32> = rows.iter().flat_map(|r| r.1.iter().copied()).collect();
+    let rows: Vec<PairMetrics> = rows.into_iter().map(|r| r.0).collect();
+    let method_time: f64 = rows.iter().map(|r| r.seconds).sum();
+    let set = PathBuf::from(&first.set);
+    let zoomout = first.zoomout.map(ZoomOutOptions::up_to);
+    let opts =
+        EvalOptions { set: &set, limit: None, up: Axis::Y, refine_steps: first.refine_steps, zoomout, output: None, shard: Shard::ALL };
+    let aggregate = aggregate(&first.method, &rows, &opts, method_time, overhead);
+    Ok(Evaluation { rows, errors, aggregate })
+}
+
 /// Pretty JSON of a report value (plain data: serialising cannot fail).
 fn pretty<T: Serialize>(v: &T) -> String {
     serde_json::to_string_pretty(v).expect("report values serialise")
@@ -493,7 +570,15 @@ mod tests {
             aggregate: aggregate(
                 "nn",
                 &[m],
-                &EvalOptions { set: Path::new("s"), limit: None, up: Axis::Y, refine_steps: 0, zoomout: None, output: None },
+                &EvalOptions {
+                    set: Path::new("s"),
+                    limit: None,
+                    up: Axis::Y,
+                    refine_steps: 0,
+                    zoomout: None,
+                    output: None,
+                    shard: Shard::ALL,
+                },
                 0.0,
                 0.0,
             ),
@@ -509,7 +594,8 @@ mod tests {
         let off = "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
         std::fs::write(pair.join("A.off"), off).unwrap();
         std::fs::write(pair.join("B.off"), off).unwrap();
-        let opts = |limit| EvalOptions { set: dir.path(), limit, up: Axis::Y, refine_steps: 0, zoomout: None, output: None };
+        let opts =
+            |limit| EvalOptions { set: dir.path(), limit, up: Axis::Y, refine_steps: 0, zoomout: None, output: None, shard: Shard::ALL };
         let run = |limit| evaluate(&Method::Nn, &opts(limit), &mut |_| Ok(())).err().map(|e| e.to_string());
         // Every row "no counterpart": not a perfect 0.
         std::fs::write(pair.join("gt_matching_A_to_B.txt"), "-1\n-1\n-1\n").unwrap();

@@ -19,6 +19,7 @@ pub mod linalg;
 pub mod mesh;
 pub mod rigid;
 pub mod sampling;
+pub mod shard;
 pub mod spatial;
 
 pub use error::{GeomError, IoError};

@@ -31,12 +31,59 @@ pub struct RefineOptions {
     pub eps: f32,
     /// Seed of the subset draws.
     pub seed: u64,
+    /// The tear guard: every [`GUARD_EVERY`] steps the registration's distortion
+    /// ([`distortion`], on a fixed subset of the source) is checked against this multiple of the
+    /// unrefined registration's, and refinement returns the latents of the last check that
+    /// passed. Chamfer alone cannot tell a better fit from points slid along the target or a
+    /// part pulled onto another (arms in contact swapping hands); those stretch the source's
+    /// neighbourhoods, a better fit does not. `None`: the paper's plain refinement.
+    pub tear_guard: Option<f32>,
 }
+
+/// docs/method.md: the tear guard's default bound (distortion may grow by half, no more).
+pub const TEAR_GUARD: f32 = 1.5;
+
+/// Steps between two checks of the tear guard (and one after the last step).
+pub const GUARD_EVERY: usize = 10;
+
+/// Source neighbours per point in [`distortion`].
+pub const DISTORTION_NEIGHBOURS: usize = 6;
 
 impl Default for RefineOptions {
     fn default() -> Self {
-        RefineOptions { steps: REFINE_STEPS, lr: REFINE_LR, subset: REFINE_SUBSET, betas: (0.9, 0.999), eps: 1e-8, seed: 0 }
+        RefineOptions {
+            steps: REFINE_STEPS,
+            lr: REFINE_LR,
+            subset: REFINE_SUBSET,
+            betas: (0.9, 0.999),
+            eps: 1e-8,
+            seed: 0,
+            tear_guard: Some(TEAR_GUARD),
+        }
     }
+}
+
+/// How much a deformation `source → moved` (same order) stretches or squeezes neighbourhoods:
+/// the 95th percentile over the edges from each source point to its
+/// [`DISTORTION_NEIGHBOURS`] nearest of `|‖y_i − y_j‖ / ‖x_i − x_j‖ − 1|`. About 0.8–0.9 for the
+/// network's registrations of bodies in other poses and builds; a part torn away and pulled
+/// elsewhere makes it several times that.
+pub fn distortion(source: &[Point], moved: &[Point]) -> f32 {
+    let index = PointIndex::new(source);
+    let mut ratios = Vec::with_capacity(source.len() * DISTORTION_NEIGHBOURS);
+    for (i, p) in source.iter().enumerate() {
+        for (j, d2) in index.k_nearest(p, DISTORTION_NEIGHBOURS + 1) {
+            if j != i && d2 > 0.0 {
+                let moved_len = tm_geom::mesh::dist_sq(&moved[i], &moved[j]).sqrt();
+                ratios.push((moved_len / d2.sqrt() - 1.0).abs());
+            }
+        }
+    }
+    if ratios.is_empty() {
+        return 0.0;
+    }
+    let k = (ratios.len() * 95 / 100).min(ratios.len() - 1);
+    *ratios.select_nth_unstable_by(k, f32::total_cmp).1
 }
 
 /// The refined latents and the loss before each step.
@@ -44,8 +91,11 @@ impl Default for RefineOptions {
 pub struct RefineOutcome {
     /// `[1, n_latents, d_model]`, on the caller's (non-autodiff) device.
     pub latents: Tensor<3>,
-    /// Chamfer loss before each step.
+    /// Chamfer loss before each step taken.
     pub losses: Vec<f32>,
+    /// Steps whose result the latents are: all of them, or fewer when the tear guard rejected
+    /// the later ones.
+    pub kept_steps: usize,
 }
 
 #[derive(Module, Debug)]
@@ -75,6 +125,27 @@ pub fn refine_latents(
     let mut optim = AdamConfig::new().with_beta_1(options.betas.0).with_beta_2(options.betas.1).with_epsilon(options.eps).init();
     let mut rng = rand::rngs::StdRng::seed_from_u64(options.seed);
     let mut losses = Vec::with_capacity(options.steps);
+    // The guard's fixed subset and its bound, from the unrefined latents.
+    let guard = options.tear_guard.map(|factor| {
+        let mut check_rng = rand::rngs::StdRng::seed_from_u64(options.seed ^ 0x7ea2);
+        let ids: Vec<usize> = if source.len() <= options.subset {
+            (0..source.len()).collect()
+        } else {
+            tm_geom::sampling::random_subset(source.len(), options.subset, &mut check_rng)
+        };
+        let points: Vec<Point> = ids.iter().map(|&i| source[i]).collect();
+        let areas: Option<Vec<f32>> = source_areas.map(|a| ids.iter().map(|&i| a[i]).collect());
+        (points, areas, factor)
+    });
+    let distortion_with = |latents: Tensor<3>| -> f32 {
+        let (points, areas, _) = guard.as_ref().expect("only called when guarded");
+        let log_areas = areas.as_ref().map(|a| tm_model::bridge::log_areas_to_tensor(a, &plain_device));
+        let moved = model.decode(points_to_tensor(points, &plain_device), log_areas, latents);
+        distortion(points, &tm_model::bridge::tensor_to_points(moved, 0))
+    };
+    let plain_latents = |p: &Latents| Tensor::<3>::from_data(p.value.val().into_data(), &plain_device);
+    let bound = guard.as_ref().map(|(_, _, factor)| factor * distortion_with(plain_latents(&params)));
+    let mut kept = (plain_latents(&params), 0);
     for step in 0..options.steps {
         let subset: Vec<usize> = if source.len() <= options.subset {
             (0..source.len()).collect()
@@ -93,7 +164,37 @@ pub fn refine_latents(
         let grads = GradientsParams::from_grads(loss.backward(), &params);
         params = optim.step(options.lr, params, grads);
         progress(step, value);
+        let done = step + 1;
+        match bound {
+            Some(bound) if done % GUARD_EVERY == 0 || done == options.steps => {
+                let latents = plain_latents(&params);
+                if distortion_with(latents.clone()) <= bound {
+                    kept = (latents, done);
+                }
+            }
+            Some(_) => {}
+            None => kept = (plain_latents(&params), done),
+        }
     }
-    let latents = Tensor::from_data(params.value.val().into_data(), &plain_device);
-    RefineOutcome { latents, losses }
+    let (latents, kept_steps) = kept;
+    RefineOutcome { latents, losses, kept_steps }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distortion_of_rigid_scaled_and_torn_deformations() {
+        let sphere = tm_geom::fixtures::icosphere(3);
+        let pts = &sphere.points;
+        let rot = tm_geom::rigid::rotation(tm_geom::rigid::Axis::Y, 0.8);
+        let rigid: Vec<Point> = pts.iter().map(|p| tm_geom::rigid::apply(&rot, p).map(|c| c + 3.0)).collect();
+        assert!(distortion(pts, &rigid) < 1e-4, "a rigid motion does not distort");
+        let doubled: Vec<Point> = pts.iter().map(|p| p.map(|c| 2.0 * c)).collect();
+        assert!((distortion(pts, &doubled) - 1.0).abs() < 1e-4, "twice the size: every edge +100 %");
+        // The upper half pulled out sideways to 4 times its width: its edges stretch up to 3×.
+        let pulled: Vec<Point> = pts.iter().map(|&p| if p[1] > 0.0 { [p[0] * 4.0, p[1], p[2]] } else { p }).collect();
+        assert!(distortion(pts, &pulled) > 1.5, "{}", distortion(pts, &pulled));
+    }
 }

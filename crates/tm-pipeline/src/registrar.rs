@@ -207,6 +207,12 @@ impl Registrar {
         self.cache.lock().map(|c| c.hits).unwrap_or(0)
     }
 
+    /// Sets the latent refinement of later calls (`None`: one forward pass); the target cache
+    /// stays.
+    pub fn set_refine(&mut self, refine: Option<RefineOptions>) {
+        self.options.refine = refine;
+    }
+
     /// The options in use.
     pub fn options(&self) -> &RegistrarOptions {
         &self.options

@@ -103,7 +103,7 @@ fn golden_refinement() {
     let target = r.points("target");
     let area_s = estimate_areas(&source, AREA_RADIUS);
     let latents = Tensor::<3>::from_data(TensorData::new(r.get("latents").to_vec(), [1, 32, 64]), &device);
-    let options = RefineOptions { steps: expected_losses.len(), ..RefineOptions::default() };
+    let options = RefineOptions { steps: expected_losses.len(), tear_guard: None, ..RefineOptions::default() };
     let out = refine_latents(&model, &source, Some(&area_s), &target, latents, &options, &mut |_, _| {});
     for (step, (ours, theirs)) in out.losses.iter().zip(&expected_losses).enumerate() {
         assert!((ours - theirs).abs() <= 1e-4, "step {step}: loss {ours} vs {theirs}");
@@ -113,6 +113,32 @@ fn golden_refinement() {
     let registered = model.decode(points_to_tensor(&source, &device), Some(log_areas_to_tensor(&area_s, &device)), out.latents);
     let d = max_abs_diff(&flat(&tensor_to_points(registered, 0)), r.get("refined_registered"));
     assert!(d <= 1e-3, "refined_registered: max abs diff {d}");
+}
+
+#[test]
+fn the_tear_guard_returns_the_last_check_that_passed() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let r = Golden::load("reference.safetensors");
+    let (model, device) = model();
+    let (source, target) = (r.points("source"), r.points("target"));
+    let area_s = estimate_areas(&source, AREA_RADIUS);
+    let latents = || Tensor::<3>::from_data(TensorData::new(r.get("latents").to_vec(), [1, 32, 64]), &device);
+    let run = |guard| {
+        let options = RefineOptions { steps: 12, tear_guard: guard, ..RefineOptions::default() };
+        refine_latents(&model, &source, Some(&area_s), &target, latents(), &options, &mut |_, _| {})
+    };
+    let plain = run(None);
+    assert_eq!(plain.kept_steps, 12);
+    // A guard that never fires changes nothing.
+    let loose = run(Some(1e6));
+    assert_eq!((loose.kept_steps, &loose.losses), (12, &plain.losses));
+    let values = |t: Tensor<3>| t.into_data().try_to_vec::<f32>().unwrap();
+    assert_eq!(values(loose.latents), values(plain.latents.clone()));
+    // A bound below the start's own distortion rejects every check: the unrefined latents come
+    // back, though every step ran.
+    let strict = run(Some(0.5));
+    assert_eq!((strict.kept_steps, strict.losses.len()), (0, 12));
+    assert_eq!(values(strict.latents), values(latents()));
 }
 
 /// Replaces every parameter by its gradient, so burn-store names the gradients for us.

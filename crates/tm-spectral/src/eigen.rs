@@ -62,10 +62,11 @@ pub fn eigenbasis(lap: &Laplacian, k: usize) -> Result<Eigenbasis, SpectralError
         SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &all).map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
     let llt = a.sp_cholesky(Side::Lower).map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
     let mass = &lap.mass;
-    let op = |x: &[f64]| -> Vec<f64> {
-        let mut rhs = Mat::<f64>::from_fn(n, 1, |i, _| mass[i] * x[i]);
+    // The shift-inverted operator on a block of vectors: (L + εM)⁻¹ M X, `[n, b]`.
+    let op = |x: faer::MatRef<'_, f64>| -> Mat<f64> {
+        let mut rhs = Mat::<f64>::from_fn(n, x.ncols(), |i, c| mass[i] * x[(i, c)]);
         llt.solve_in_place(rhs.as_mut());
-        rhs.col_as_slice(0).to_vec()
+        rhs
     };
 
     let mut size = (3 * k + 32).min(n);
@@ -81,13 +82,12 @@ pub fn eigenbasis(lap: &Laplacian, k: usize) -> Result<Eigenbasis, SpectralError
 /// Columns per Lanczos block: eigenvalues of multiplicity up to this are found together.
 const BLOCK: usize = 8;
 
-/// `M`-orthonormalises column `c` of `q` against columns `0..c` (twice) and itself; `false`
-/// when nothing is left of it.
-fn orthonormalise(q: &mut Mat<f64>, c: usize, mass: &[f64]) -> bool {
-    let before = m_dot(mass, q.col_as_slice(c), q.col_as_slice(c)).sqrt();
+/// `M`-orthonormalises column `c` of `q` against columns `from..c` (twice) and itself, given its
+/// norm `before` any projection; `false` when nothing is left of it.
+fn orthonormalise(q: &mut Mat<f64>, from: usize, c: usize, before: f64, mass: &[f64]) -> bool {
     for _ in 0..2 {
         let mw: Vec<f64> = q.col_as_slice(c).iter().zip(mass).map(|(x, m)| x * m).collect();
-        let basis = q.as_ref().subcols(0, c);
+        let basis = q.as_ref().subcols(from, c - from);
         let h = basis.transpose() * faer::ColRef::from_slice(&mw);
         let correction = basis * &h;
         q.col_as_slice_mut(c).iter_mut().zip(correction.iter()).for_each(|(x, y)| *x -= y);
@@ -100,11 +100,25 @@ fn orthonormalise(q: &mut Mat<f64>, c: usize, mass: &[f64]) -> bool {
     true
 }
 
+/// Removes from the columns of `w` `[n, b]` their components along the `M`-orthonormal columns
+/// of `basis` `[n, c]` (twice, as block Gram–Schmidt: two matrix products per pass).
+fn project_out(w: &mut Mat<f64>, basis: faer::MatRef<'_, f64>, mass: &[f64]) {
+    if basis.ncols() == 0 {
+        return;
+    }
+    for _ in 0..2 {
+        let mw = Mat::<f64>::from_fn(w.nrows(), w.ncols(), |i, c| mass[i] * w[(i, c)]);
+        let h = basis.transpose() * &mw;
+        let correction = basis * &h;
+        *w -= &correction;
+    }
+}
+
 /// A block Krylov basis of `op` (shift-invert, self-adjoint in the `M`-inner product) of about
 /// `size` vectors, `M`-orthonormal; then Rayleigh–Ritz of `L` on it. Returns the `k` lowest Ritz
 /// pairs and whether each residual `‖Lφ − λMφ‖` is small.
 fn block_lanczos(
-    op: &dyn Fn(&[f64]) -> Vec<f64>,
+    op: &dyn Fn(faer::MatRef<'_, f64>) -> Mat<f64>,
     lap: &Laplacian,
     l_full: &SparseColMat<usize, f64>,
     size: usize,
@@ -114,19 +128,27 @@ fn block_lanczos(
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x1a2c);
     let mut q = Mat::<f64>::zeros(n, size);
     let mut filled = 0;
-    // The first block: random vectors; each later one: op applied to the previous block.
+    // The first block: random vectors; each later one: op applied to the oldest columns not yet
+    // used (random again if the space stops growing).
     let mut source = 0;
     while filled < size {
-        let fresh: Vec<f64> = if filled < BLOCK || source >= filled {
-            (0..n).map(|_| rng.random_range(-1.0..1.0)).collect()
+        let want = BLOCK.min(size - filled);
+        let mut fresh = if filled < BLOCK || source >= filled {
+            Mat::<f64>::from_fn(n, want, |_, _| rng.random_range(-1.0..1.0))
         } else {
-            let v = op(q.col_as_slice(source));
-            source += 1;
-            v
+            let cols = want.min(filled - source);
+            let block = op(q.as_ref().subcols(source, cols));
+            source += cols;
+            block
         };
-        q.col_as_slice_mut(filled).copy_from_slice(&fresh);
-        if orthonormalise(&mut q, filled, mass) {
-            filled += 1;
+        let before: Vec<f64> = (0..fresh.ncols()).map(|c| m_dot(mass, fresh.col_as_slice(c), fresh.col_as_slice(c)).sqrt()).collect();
+        project_out(&mut fresh, q.as_ref().subcols(0, filled), mass);
+        let start = filled;
+        for (c, &norm) in before.iter().enumerate() {
+            q.col_as_slice_mut(filled).copy_from_slice(fresh.col_as_slice(c));
+            if orthonormalise(&mut q, start, filled, norm, mass) {
+                filled += 1;
+            }
         }
     }
     // Rayleigh–Ritz: (Qᵀ L Q) y = λ y, since Qᵀ M Q = I.

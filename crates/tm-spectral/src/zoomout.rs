@@ -6,7 +6,9 @@
 //! functional map `C = Φ_Aᵀ M_A Φ_B[T]` (`[k, k]`, functions on B to functions on A); `C`
 //! gives back `T(a) = argmin_b ‖(Φ_A C)_a − (Φ_B)_b‖`. Each round recovers `T` at size k and
 //! recomputes `C` at size k + step.
+use faer::linalg::solvers::SolveLstsq;
 use faer::{Accum, Mat, MatRef, Par};
+use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tm_geom::{Mesh, Point};
@@ -23,11 +25,23 @@ pub struct ZoomOutOptions {
     pub k_end: usize,
     /// Eigenfunctions added per round.
     pub step: usize,
+    /// Points of each shape the intermediate rounds use (farthest point samples; 0: all). The
+    /// last round maps every point of A onto all of B.
+    #[serde(default = "default_samples")]
+    pub samples: usize,
+}
+
+/// Samples per shape of the intermediate rounds by default: past this, a round's cost
+/// (`n_A · n_B · k`) no longer buys accuracy.
+pub const DEFAULT_SAMPLES: usize = 3000;
+
+fn default_samples() -> usize {
+    DEFAULT_SAMPLES
 }
 
 impl Default for ZoomOutOptions {
     fn default() -> Self {
-        ZoomOutOptions { k_start: 40, k_end: 100, step: 5 }
+        ZoomOutOptions { k_start: 40, k_end: 100, step: 5, samples: DEFAULT_SAMPLES }
     }
 }
 
@@ -35,7 +49,7 @@ impl ZoomOutOptions {
     /// `k_end` eigenfunctions, starting from 40 (or fewer when `k_end` is small).
     pub fn up_to(k_end: usize) -> ZoomOutOptions {
         let k_end = k_end.max(2);
-        ZoomOutOptions { k_start: 40.min(k_end), k_end, step: 5 }
+        ZoomOutOptions { k_start: 40.min(k_end), k_end, ..ZoomOutOptions::default() }
     }
 }
 
@@ -49,6 +63,21 @@ fn functional_map(a: &Eigenbasis, b: &Eigenbasis, map: &[usize], k: usize) -> Ma
     let (pa, pb) = (first(a, k), first(b, k));
     let pulled = Mat::<f64>::from_fn(a.n(), pb.ncols(), |i, c| a.mass[i] * pb[(map[i], c)]);
     pa.transpose() * &pulled
+}
+
+/// The functional map from a map known on samples `rows` of A only (`map[s]` is the point of B
+/// that `rows[s]` goes to): the least-squares `C` of `Φ_A[rows] C ≈ Φ_B[map]`, `[k, k]`.
+fn sampled_functional_map(a: &Eigenbasis, b: &Eigenbasis, rows: &[usize], map: &[usize], k: usize) -> Mat<f64> {
+    let (pa, pb) = (first(a, k), first(b, k));
+    let lhs = Mat::<f64>::from_fn(rows.len(), pa.ncols(), |s, c| pa[(rows[s], c)]);
+    let rhs = Mat::<f64>::from_fn(rows.len(), pb.ncols(), |s, c| pb[(map[s], c)]);
+    lhs.qr().solve_lstsq(&rhs)
+}
+
+/// Rows `rows` of the first `k` columns of a basis, `[rows, k]`.
+fn rows_of(b: &Eigenbasis, rows: &[usize], k: usize) -> Mat<f64> {
+    let p = first(b, k);
+    Mat::<f64>::from_fn(rows.len(), p.ncols(), |s, c| p[(rows[s], c)])
 }
 
 /// For every row of `x` `[n_x, k]`, the index of the nearest row of `y` `[n_y, k]` (brute force
@@ -98,14 +127,41 @@ pub fn zoomout(a: &Eigenbasis, b: &Eigenbasis, map: &[usize], opts: &ZoomOutOpti
     let k_max = opts.k_end.min(a.k()).min(b.k());
     let mut k = opts.k_start.clamp(1, k_max);
     let step = opts.step.max(1);
-    let mut map = map.to_vec();
-    loop {
-        let c = functional_map(a, b, &map, k);
-        let embedded = first(a, k) * &c;
-        map = nearest_rows(embedded.as_ref(), first(b, k));
-        if k >= k_max {
-            return Ok(map);
+    if opts.samples == 0 || (a.n() <= opts.samples && b.n() <= opts.samples) {
+        let mut map = map.to_vec();
+        loop {
+            let c = functional_map(a, b, &map, k);
+            let embedded = first(a, k) * &c;
+            map = nearest_rows(embedded.as_ref(), first(b, k));
+            if k >= k_max {
+                return Ok(map);
+            }
+            k = (k + step).min(k_max);
         }
+    }
+    // Intermediate rounds between samples of both shapes drawn in proportion to their mass (so
+    // uniform over the surface whatever the mesh's density), the last round from every point of
+    // A to all of B.
+    let sample = |basis: &Eigenbasis| -> Vec<usize> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x2000);
+        let drawn = rand::seq::index::sample_weighted(&mut rng, basis.n(), |i| basis.mass[i].max(0.0), opts.samples.min(basis.n()));
+        let mut rows = drawn.map(|d| d.into_vec()).unwrap_or_else(|_| (0..basis.n()).collect());
+        if rows.len() < basis.k() {
+            rows = (0..basis.n()).collect();
+        }
+        rows.sort_unstable();
+        rows
+    };
+    let (rows_a, rows_b) = (sample(a), sample(b));
+    let mut sampled: Vec<usize> = rows_a.iter().map(|&i| map[i]).collect();
+    loop {
+        let c = sampled_functional_map(a, b, &rows_a, &sampled, k);
+        if k >= k_max {
+            let embedded = first(a, k) * &c;
+            return Ok(nearest_rows(embedded.as_ref(), first(b, k)));
+        }
+        let embedded = rows_of(a, &rows_a, k) * &c;
+        sampled = nearest_rows(embedded.as_ref(), rows_of(b, &rows_b, k).as_ref()).into_iter().map(|j| rows_b[j]).collect();
         k = (k + step).min(k_max);
     }
 }
@@ -162,8 +218,11 @@ mod tests {
         // Noisy start: each point mapped to a random one of its 12 nearest neighbours.
         let start: Vec<usize> = pts.iter().enumerate().map(|(i, p)| index.k_nearest(p, 12)[(i * 7) % 12].0).collect();
         let right = |m: &[usize]| m.iter().enumerate().filter(|(i, &j)| *i == j).count() as f64 / m.len() as f64;
-        let refined = refine_map(&a, &moved, &start, &ZoomOutOptions { k_start: 10, k_end: 40, step: 2 }).unwrap();
+        let refined = refine_map(&a, &moved, &start, &ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 0 }).unwrap();
         assert!(right(&start) < 0.2, "{}", right(&start));
         assert!(right(&refined) > 0.8, "{} of the points mapped home after ZoomOut", right(&refined));
+        // The intermediate rounds on a third of the points do nearly as well.
+        let sampled = refine_map(&a, &moved, &start, &ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 200 }).unwrap();
+        assert!(right(&sampled) > 0.75, "{} of the points mapped home after sampled ZoomOut", right(&sampled));
     }
 }

@@ -157,6 +157,7 @@ fn short_training_lowers_the_validation_error() {
         &ProceduralBody::new(),
         &val,
         &PairOptions { count: 3, identities: 3, poses: 2, points: Some(200), seed: 5, ..Default::default() },
+        tm_geom::shard::Shard::ALL,
         &|_| {},
     )
     .unwrap();

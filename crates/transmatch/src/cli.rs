@@ -3,7 +3,7 @@
 use clap::{Parser, Subcommand};
 
 use crate::commands::{
-    attention, bench, compare, convert, data, demo, eval, fit, interpolate, matching, register, render, train, transfer,
+    attention, batch, bench, compare, convert, data, demo, eval, fit, interpolate, matching, register, render, train, transfer,
 };
 use crate::device::DeviceKind;
 
@@ -15,6 +15,12 @@ pub struct Cli {
     /// Cap on CPU threads (default: all cores).
     #[arg(long, global = true, value_parser = clap::value_parser!(u16).range(1..))]
     pub threads: Option<u16>,
+    /// More messages (-v: debug, -vv: trace); `RUST_LOG` overrides (e.g. `RUST_LOG=tm_train=debug`).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count, conflicts_with = "quiet")]
+    pub verbose: u8,
+    /// Only warnings, errors and results.
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
     #[command(flatten)]
     pub globals: Globals,
     #[command(subcommand)]
@@ -84,4 +90,17 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// Timings of the hot paths on this machine (median of several runs, seconds).
     Bench(bench::BenchArgs),
+    /// Register or match every pair of a list (CSV/TSV), resumable and shardable over a cluster.
+    Batch(batch::BatchArgs),
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell).
+    Completions(crate::commands::CompletionsArgs),
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_command_line_is_consistent() {
+        // clap's own checks: no two flags with one name or short letter, valid requirements.
+        <super::Cli as clap::CommandFactory>::command().debug_assert();
+    }
 }

@@ -7,6 +7,7 @@ use clap::Parser;
 mod cli;
 mod commands;
 mod device;
+mod embedded;
 mod failure;
 
 use failure::Failure;
@@ -20,6 +21,7 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
+    init_logging(cli.verbose, cli.quiet);
     if let Some(n) = cli.threads {
         if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n as usize).build_global() {
             eprintln!("error: cannot set {n} threads: {e}");
@@ -44,4 +46,21 @@ fn report(e: &anyhow::Error, code: u8) -> ExitCode {
     }
     eprintln!("error: {e:#}");
     ExitCode::from(code)
+}
+
+/// Status messages (progress lines in logs, training's resuming / validation / checkpoint lines)
+/// go through `tracing` to stderr: `info` by default, `-q` warnings only, `-v` debug, `-vv`
+/// trace; `RUST_LOG` overrides. Outside a terminal each line carries its time.
+fn init_logging(verbose: u8, quiet: bool) {
+    use tracing_subscriber::EnvFilter;
+    let level = match (quiet, verbose) {
+        (true, _) => "warn",
+        (false, 0) => "info",
+        (false, 1) => "debug",
+        _ => "trace",
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(level));
+    let terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).with_ansi(terminal);
+    let _ = if terminal { builder.without_time().try_init() } else { builder.try_init() };
 }

@@ -146,7 +146,7 @@ pub const FIGURES: [&str; 18] = [
     "ply_read_1m",
     "dijkstra_7k_1k",
     "eigen_7k_100",
-    "zoomout_7k",
+    "zoomout_12k",
     "eigen_100k_100",
     "attention_1k",
     "attention_7k",
@@ -250,28 +250,33 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
         record("dijkstra_7k_1k", t, &mut timings);
         notes.insert("dijkstra_7k_1k".into(), "7 000-vertex torus mesh (stand-in for a body mesh), 1 000 sources".into());
     }
-    if wanted("eigen_7k_100") || wanted("zoomout_7k") {
+    if wanted("eigen_7k_100") {
         let mesh = torus_mesh(100, 70);
         let lap = tm_geom::laplacian::cotan_laplacian(&mesh.points, &mesh.faces)?;
         reset_peak_rss();
         let t = median(reps.min(3), || (), |_| drop(tm_spectral::eigenbasis(&lap, 100)));
-        if wanted("eigen_7k_100") {
-            record("eigen_7k_100", t, &mut timings);
-            notes.insert("eigen_7k_100".into(), "first 100 eigenpairs of the cotangent Laplacian, 7 000-vertex torus".into());
-        }
-        if wanted("zoomout_7k") {
-            // A map off by a few rings, refined 20 → 100 eigenfunctions in steps of 5 (bases included).
-            let index = tm_geom::spatial::PointIndex::new(&mesh.points);
-            let start: Vec<usize> = mesh.points.iter().enumerate().map(|(i, p)| index.k_nearest(p, 8)[i % 8].0).collect();
-            reset_peak_rss();
-            let t = median(
-                reps.min(3),
-                || (),
-                |_| drop(tm_spectral::refine_map(&mesh, &mesh, &start, &tm_spectral::ZoomOutOptions::default())),
-            );
-            record("zoomout_7k", t, &mut timings);
-            notes.insert("zoomout_7k".into(), "ZoomOut 20 → 100 (step 5) on a 7 000-vertex torus pair, both eigenbases included".into());
-        }
+        record("eigen_7k_100", t, &mut timings);
+        notes.insert("eigen_7k_100".into(), "first 100 eigenpairs of the cotangent Laplacian, 7 000-vertex torus".into());
+    }
+    if wanted("zoomout_12k") {
+        // A twisted copy (a different embedding, same connectivity) and a map off by a few rings,
+        // refined 40 → 100 eigenfunctions in steps of 5, both eigenbases included.
+        let mesh = torus_mesh(140, 88);
+        let twisted =
+            tm_geom::Mesh { points: mesh.points.iter().map(|p| [p[0] * (1.0 + 0.2 * p[2]), p[1], p[2] * 0.8]).collect(), ..mesh.clone() };
+        let index = tm_geom::spatial::PointIndex::new(&twisted.points);
+        let start: Vec<usize> = twisted.points.iter().enumerate().map(|(i, p)| index.k_nearest(p, 8)[i % 8].0).collect();
+        reset_peak_rss();
+        let t =
+            median(reps.min(3), || (), |_| drop(tm_spectral::refine_map(&mesh, &twisted, &start, &tm_spectral::ZoomOutOptions::default())));
+        record("zoomout_12k", t, &mut timings);
+        notes.insert(
+            "zoomout_12k".into(),
+            format!(
+                "ZoomOut 40 → 100 (step 5, rounds on {} samples) on a 12 320-vertex torus pair, both eigenbases included",
+                tm_spectral::zoomout::DEFAULT_SAMPLES
+            ),
+        );
     }
     if wanted("eigen_100k_100") {
         let mesh = torus_mesh(400, 250);

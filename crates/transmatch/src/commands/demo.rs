@@ -18,13 +18,18 @@ use crate::commands::output::{print_json, JsonArg};
 use crate::commands::pictures::{colors_through, panels};
 use crate::failure::CmdResult;
 
-/// The shipped sample pair: `models/demo` here or in the repository the binary was built from.
+/// The shipped sample pair: `models/demo` here, in the repository the binary was built from, or
+/// the copy compiled into the binary.
 pub fn demo_dir() -> PathBuf {
     let local = PathBuf::from("models/demo");
     if local.join("A.ply").is_file() {
         return local;
     }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/demo")
+    let repository = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/demo");
+    if repository.join("A.ply").is_file() {
+        return repository;
+    }
+    crate::embedded::path("models/demo").unwrap_or(repository)
 }
 
 /// `transmatch demo`.

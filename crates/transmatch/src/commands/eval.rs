@@ -26,13 +26,18 @@ pub fn method(kind: MethodKind, model: &ModelArgs, g: &Globals) -> anyhow::Resul
 
 /// `transmatch eval`.
 #[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct EvalArgs {
+    #[command(subcommand)]
+    pub action: Option<EvalAction>,
     /// Pair set directory.
-    #[arg(long)]
-    pub set: PathBuf,
+    #[arg(long, required = true)]
+    pub set: Option<PathBuf>,
     /// Report directory.
-    #[arg(short, long)]
-    pub output: PathBuf,
+    #[arg(short, long, required = true)]
+    pub output: Option<PathBuf>,
+    #[command(flatten)]
+    pub shard: crate::commands::shard::ShardArgs,
     /// The method to evaluate.
     #[arg(long, value_enum, default_value = "transmatch")]
     pub method: MethodArg,
@@ -46,6 +51,26 @@ pub struct EvalArgs {
     pub zoomout: crate::commands::zoomout::ZoomOutArgs,
     #[command(flatten)]
     pub model: ModelArgs,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+/// What `eval` can do besides evaluating.
+#[derive(clap::Subcommand, Debug)]
+pub enum EvalAction {
+    /// Join the reports of the shards of one run (`eval --shard I/N`) into one report.
+    Merge(MergeArgs),
+}
+
+/// `transmatch eval merge REPORT… -o REPORT`.
+#[derive(clap::Args, Debug)]
+pub struct MergeArgs {
+    /// The shards' report directories.
+    #[arg(required = true)]
+    pub reports: Vec<PathBuf>,
+    /// The merged report directory.
+    #[arg(short, long)]
+    pub output: PathBuf,
     #[command(flatten)]
     pub json: JsonArg,
 }
@@ -72,11 +97,19 @@ impl From<MethodArg> for MethodKind {
 }
 
 pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
+    if let Some(EvalAction::Merge(m)) = args.action {
+        return merge(m);
+    }
+    let (Some(set), Some(output)) = (args.set.as_deref(), args.output.as_deref()) else {
+        return Err(anyhow::anyhow!("eval needs --set and --output").into());
+    };
+    let shard = args.shard.resolve()?;
     let kind = MethodKind::from(args.method);
     let method = method(kind, &args.model, g)?;
     let name = kind.name();
-    let (set, output, limit) = (args.set.as_path(), args.output.as_path(), args.limit);
-    let n_pairs = tm_eval::pairs::list_pairs(set)?.len().min(limit.unwrap_or(usize::MAX));
+    let limit = args.limit;
+    let n_set = tm_eval::pairs::list_pairs(set)?.len().min(limit.unwrap_or(usize::MAX));
+    let n_pairs = (0..n_set).filter(|&i| shard.takes(i)).count();
     // Maps, registrations and pictures go to a staging folder moved into place only when every
     // pair is done: a failed run leaves an earlier report whole and no half-written one.
     let created = !output.exists();
@@ -92,7 +125,8 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
         };
         let mut k = 0;
         let refine_steps = if kind == MethodKind::TransMatch { args.model.refine } else { 0 };
-        let opts = EvalOptions { set, limit, up: args.model.up, refine_steps, zoomout: args.zoomout.options(), output: Some(&stage) };
+        let opts =
+            EvalOptions { set, limit, up: args.model.up, refine_steps, zoomout: args.zoomout.options(), output: Some(&stage), shard };
         let evaluation = evaluate(&method, &opts, &mut |o| {
             if k < args.renders {
                 render_pair(o.pair, o.map, o.errors, &stage.join(format!("pair_{}.png", o.pair.name)), name)
@@ -113,12 +147,18 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
         }
     };
     publish(&stage, output)?;
-    write_report(output, &evaluation)?;
+    finish(output, &evaluation, args.json.json)
+}
+
+/// Writes the report files and the curve of a finished evaluation and prints its aggregate.
+fn finish(output: &Path, evaluation: &tm_eval::report::Evaluation, json: bool) -> CmdResult {
+    write_report(output, evaluation)?;
+    let name = evaluation.aggregate.method.as_str();
     let curve =
         plot(&[Series { label: name.to_string(), errors: evaluation.errors.clone() }], 0.25, &format!("{name}: cumulative geodesic error"));
     tm_viz::sheet::save_png(&curve, &output.join("curve.png"))?;
     let agg = &evaluation.aggregate;
-    if args.json.json {
+    if json {
         print_json(agg)?;
     } else {
         let regions: Vec<String> = agg.regions.iter().map(|(r, e)| format!("{r} {e:.4}")).collect();
@@ -138,6 +178,45 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
         }
     }
     Ok(())
+}
+
+/// `eval merge`: the shards' maps, registrations and pictures copied into one report, the
+/// report files recomputed from their rows.
+fn merge(args: MergeArgs) -> CmdResult {
+    let output = args.output.as_path();
+    let reports: Vec<&Path> = args.reports.iter().map(PathBuf::as_path).collect();
+    if reports.contains(&output) {
+        return Err(anyhow::anyhow!("{}: the merged report must be a new directory, not one of the shards", output.display()).into());
+    }
+    let evaluation = tm_eval::report::merge(&reports)?;
+    std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
+    let stage = output.join(format!(".merge-{}.tmp", std::process::id()));
+    let _ = std::fs::remove_dir_all(&stage);
+    let copied = (|| -> anyhow::Result<()> {
+        for sub in ["maps", "registered"] {
+            std::fs::create_dir_all(stage.join(sub)).with_context(|| format!("creating {}", stage.join(sub).display()))?;
+        }
+        for report in &reports {
+            for sub in ["maps", "registered", "."] {
+                let Ok(entries) = std::fs::read_dir(report.join(sub)) else { continue };
+                for entry in entries.flatten() {
+                    let name = entry.file_name();
+                    let is_picture = sub == "." && name.to_string_lossy().starts_with("pair_");
+                    if entry.path().is_file() && (sub != "." || is_picture) {
+                        std::fs::copy(entry.path(), stage.join(sub).join(&name))
+                            .with_context(|| format!("copying {}", entry.path().display()))?;
+                    }
+                }
+            }
+        }
+        Ok(())
+    })();
+    if let Err(e) = copied {
+        let _ = std::fs::remove_dir_all(&stage);
+        return Err(e.into());
+    }
+    publish(&stage, output)?;
+    finish(output, &evaluation, args.json.json)
 }
 
 /// Moves everything in `stage` into `output` (replacing entries of the same name), then

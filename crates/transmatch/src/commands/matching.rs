@@ -1,5 +1,5 @@
 //! `transmatch match A B -o MAP.txt`.
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
@@ -37,7 +37,7 @@ pub struct MatchArgs {
 }
 
 /// What `match --json` prints.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct MatchReport {
     /// Chamfer distance of the kept registration.
     pub chamfer: f32,
@@ -74,46 +74,70 @@ pub fn run(args: MatchArgs, g: &Globals) -> CmdResult {
     if args.model.refine > 0 {
         eprintln!("refining {} steps per direction", args.model.refine);
     }
-    let start = Instant::now();
-    let mut result = registrar.match_pair(&a_mesh.points, &b_mesh.points, args.one_way).map_err(|e| describe(e, a, b))?;
-    if let Some(opts) = args.zoomout.options() {
-        result.a_to_b = tm_spectral::refine_map(&a_mesh, &b_mesh, &result.a_to_b, &opts)
-            .map_err(|e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", a.display(), b.display()))?;
+    let (map, mut report) = match_shapes(&registrar, (&a_mesh, a), (&b_mesh, b), args.one_way, args.zoomout.options())?;
+    write_map(output, &map)?;
+    if let Some((pair, geo)) = &truth {
+        report.mean_geodesic_error = Some(tm_eval::mean(&geo.errors(pair, &map)?));
     }
-    let seconds = start.elapsed().as_secs_f64();
-    let mut text = String::with_capacity(result.a_to_b.len() * 6);
-    for i in &result.a_to_b {
+    if args.json.json {
+        print_json(&report)?;
+    } else {
+        eprintln!(
+            "matched {} -> {} in {:.2} s (registration {}, chamfer {:.5}) -> {}",
+            a.display(),
+            b.display(),
+            report.seconds,
+            report.direction,
+            report.chamfer,
+            output.display()
+        );
+        if let Some(g) = report.mean_geodesic_error {
+            eprintln!("mean geodesic error {g:.6}");
+        }
+        crate::commands::register::note_outliers((report.far_outliers[0], report.far_outliers[1]), a, b);
+    }
+    Ok(())
+}
+
+/// Writes a map, one index a line, atomically.
+///
+/// # Errors
+/// An unwritable path.
+pub fn write_map(output: &Path, map: &[usize]) -> anyhow::Result<()> {
+    let mut text = String::with_capacity(map.len() * 6);
+    for i in map {
         text.push_str(&i.to_string());
         text.push('\n');
     }
-    io::write_atomic(output, text.as_bytes()).with_context(|| format!("writing {}", output.display()))?;
-    let geodesic = match &truth {
-        Some((pair, geo)) => Some(tm_eval::mean(&geo.errors(pair, &result.a_to_b)?)),
-        None => None,
-    };
-    let direction = if result.used_b_onto_a { "B onto A" } else { "A onto B" };
-    if args.json.json {
-        print_json(&MatchReport {
-            chamfer: result.chamfer,
-            seconds,
-            points_a: a_mesh.len(),
-            points_b: b_mesh.len(),
-            direction,
-            mean_geodesic_error: geodesic,
-            far_outliers: [result.far_outliers.0, result.far_outliers.1],
-        })?;
-    } else {
-        eprintln!(
-            "matched {} -> {} in {seconds:.2} s (registration {direction}, chamfer {:.5}) -> {}",
-            a.display(),
-            b.display(),
-            result.chamfer,
-            output.display()
-        );
-        if let Some(g) = geodesic {
-            eprintln!("mean geodesic error {g:.6}");
-        }
-        crate::commands::register::note_outliers(result.far_outliers, a, b);
+    io::write_atomic(output, text.as_bytes()).with_context(|| format!("writing {}", output.display()))
+}
+
+/// Matches `a` to `b` (each with the path its errors name), ZoomOut after it if asked: the map
+/// (row i: the point of B matched to point i of A) and the report.
+///
+/// # Errors
+/// The registrar's or ZoomOut's failures, naming the files.
+pub fn match_shapes(
+    registrar: &tm_pipeline::Registrar,
+    (a_mesh, a): (&tm_geom::Mesh, &Path),
+    (b_mesh, b): (&tm_geom::Mesh, &Path),
+    one_way: bool,
+    zoomout: Option<tm_spectral::ZoomOutOptions>,
+) -> anyhow::Result<(Vec<usize>, MatchReport)> {
+    let start = Instant::now();
+    let mut result = registrar.match_pair(&a_mesh.points, &b_mesh.points, one_way).map_err(|e| describe(e, a, b))?;
+    if let Some(opts) = zoomout {
+        result.a_to_b = tm_spectral::refine_map(a_mesh, b_mesh, &result.a_to_b, &opts)
+            .map_err(|e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", a.display(), b.display()))?;
     }
-    Ok(())
+    let report = MatchReport {
+        chamfer: result.chamfer,
+        seconds: start.elapsed().as_secs_f64(),
+        points_a: a_mesh.len(),
+        points_b: b_mesh.len(),
+        direction: if result.used_b_onto_a { "B onto A" } else { "A onto B" },
+        mean_geodesic_error: None,
+        far_outliers: [result.far_outliers.0, result.far_outliers.1],
+    };
+    Ok((result.a_to_b, report))
 }

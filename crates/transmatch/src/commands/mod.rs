@@ -3,6 +3,7 @@ use crate::cli::{Cli, Command};
 use crate::failure::CmdResult;
 
 pub mod attention;
+pub mod batch;
 pub mod bench;
 pub mod compare;
 pub mod convert;
@@ -15,11 +16,26 @@ pub mod matching;
 pub mod model;
 pub mod output;
 mod pictures;
+pub mod progress;
 pub mod register;
 pub mod render;
+pub mod shard;
 pub mod train;
 pub mod transfer;
 pub mod zoomout;
+
+/// `transmatch completions SHELL`: the shell's completion script on stdout.
+#[derive(clap::Args, Debug)]
+pub struct CompletionsArgs {
+    /// bash, zsh, fish, elvish or powershell.
+    pub shell: clap_complete::Shell,
+}
+
+fn completions(args: CompletionsArgs) -> CmdResult {
+    let mut command = <Cli as clap::CommandFactory>::command();
+    clap_complete::generate(args.shell, &mut command, "transmatch", &mut std::io::stdout());
+    Ok(())
+}
 
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> CmdResult {
@@ -39,5 +55,7 @@ pub fn run(cli: Cli) -> CmdResult {
         Command::Train(a) => train::run(*a, g),
         Command::Demo(a) => demo::run(a, g),
         Command::Bench(a) => bench::run(a, g),
+        Command::Batch(a) => batch::run(a, g),
+        Command::Completions(a) => completions(a),
     }
 }

@@ -32,6 +32,14 @@ pub struct ModelArgs {
     /// Latent refinement steps after the forward pass (docs/method.md uses 100).
     #[arg(long, default_value_t = 0)]
     pub refine: usize,
+    /// Refinement's tear guard: stop (keeping the step before) when the registration's
+    /// neighbourhood distortion grows past F times the unrefined one's (docs/method.md,
+    /// "Refinement").
+    #[arg(long, value_name = "F", default_value_t = tm_pipeline::refine::TEAR_GUARD, value_parser = at_least_one_f32)]
+    pub tear_guard: f32,
+    /// The paper's plain refinement, without the tear guard.
+    #[arg(long)]
+    pub no_tear_guard: bool,
     /// Plain attention instead of surface attention (for comparison).
     #[arg(long)]
     pub plain_attention: bool,
@@ -81,7 +89,7 @@ pub fn resolve_model(arg: &Path) -> PathBuf {
 }
 
 /// A file the repository ships: `$env` if set, else `rel` in the working directory, else `rel` in
-/// the repository the binary was built from.
+/// the repository the binary was built from, else the copy compiled into the binary.
 pub fn shipped_file(env: &str, rel: &str) -> PathBuf {
     if let Ok(p) = std::env::var(env) {
         return p.into();
@@ -90,7 +98,11 @@ pub fn shipped_file(env: &str, rel: &str) -> PathBuf {
     if local.exists() {
         return local;
     }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
+    let repository = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel);
+    if repository.exists() {
+        return repository;
+    }
+    crate::embedded::path(rel).unwrap_or(repository)
 }
 
 /// Loads the checkpoint named by `--model` (or the default) onto the chosen device.
@@ -109,7 +121,12 @@ pub fn load(args: &ModelArgs, g: &Globals) -> anyhow::Result<(tm_model::TransMat
 pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
     let seed = g.seed();
     let (model, device) = load(args, g)?;
-    let refine = (args.refine > 0).then(|| RefineOptions { steps: args.refine, seed, ..RefineOptions::default() });
+    let refine = (args.refine > 0).then(|| RefineOptions {
+        steps: args.refine,
+        seed,
+        tear_guard: (!args.no_tear_guard).then_some(args.tear_guard),
+        ..RefineOptions::default()
+    });
     let options = RegistrarOptions {
         normalize: !args.no_normalize,
         up: args.up,
@@ -134,5 +151,13 @@ pub fn describe(e: tm_pipeline::PipelineError, first: &Path, second: &Path) -> a
             anyhow::anyhow!("{}: {error}", path.display())
         }
         tm_pipeline::PipelineError::Broken { .. } => anyhow::anyhow!("{} and {}: {e}", first.display(), second.display()),
+    }
+}
+
+/// A finite number ≥ 1.
+fn at_least_one_f32(text: &str) -> Result<f32, String> {
+    match text.parse::<f32>() {
+        Ok(v) if v.is_finite() && v >= 1.0 => Ok(v),
+        _ => Err(format!("{text:?} is not a number ≥ 1")),
     }
 }

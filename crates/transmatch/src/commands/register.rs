@@ -1,6 +1,6 @@
 //! `transmatch register SOURCE TARGET -o OUT`.
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
@@ -31,7 +31,7 @@ pub struct RegisterArgs {
 }
 
 /// What `register --json` prints.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct RegisterReport {
     /// Symmetric Chamfer distance of the result to the target (target units).
     pub chamfer: f32,
@@ -64,52 +64,75 @@ pub fn run(args: RegisterArgs, g: &Globals) -> CmdResult {
     let source_mesh = io::read_shape(source)?;
     let target_mesh = io::read_shape(target)?;
     let registrar = registrar(&args.model, g)?;
-    let start = Instant::now();
     let bar = progress_bar(args.model.refine);
-    let reg = registrar
-        .register_with_progress(&source_mesh.points, &target_mesh.points, &mut |_, loss| {
+    let (out, report) = register_shapes(
+        &registrar,
+        (&source_mesh, source),
+        (&target_mesh, target),
+        args.zoomout.options(),
+        args.model.refine,
+        &mut |_, loss| {
             bar.inc(1);
             bar.set_message(format!("{loss:.4}"));
-        })
-        .map_err(|e| describe(e, source, target))?;
+        },
+    )?;
     bar.finish_and_clear();
-    let mut reg = reg;
-    if let Some(opts) = args.zoomout.options() {
-        // The registration read as a map (each source point to its nearest target point),
-        // sharpened, and turned back into positions on the target.
-        let map = tm_geom::spatial::PointIndex::new(&target_mesh.points).nearest_map(&reg.registered);
-        let map = tm_spectral::refine_map(&source_mesh, &target_mesh, &map, &opts)
-            .map_err(|e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", source.display(), target.display()))?;
-        reg.registered = map.iter().map(|&j| target_mesh.points[j]).collect();
-        reg.chamfer = tm_geom::chamfer::chamfer_distance(&reg.registered, &target_mesh.points);
-    }
-    let seconds = start.elapsed().as_secs_f64();
-    let mut out = source_mesh.clone();
-    out.points = reg.registered;
-    out.normals = None;
     io::write_shape(output, &out).with_context(|| format!("writing {}", output.display()))?;
     if args.json.json {
-        print_json(&RegisterReport {
-            chamfer: reg.chamfer,
-            seconds,
-            points_source: source_mesh.len(),
-            points_target: target_mesh.len(),
-            refine_steps: args.model.refine,
-            far_outliers: [reg.far_outliers.0, reg.far_outliers.1],
-        })?;
+        print_json(&report)?;
     } else {
         eprintln!(
-            "registered {} ({} points) onto {} ({} points) in {seconds:.2} s, chamfer {:.5} -> {}",
+            "registered {} ({} points) onto {} ({} points) in {:.2} s, chamfer {:.5} -> {}",
             source.display(),
             source_mesh.len(),
             target.display(),
             target_mesh.len(),
-            reg.chamfer,
+            report.seconds,
+            report.chamfer,
             output.display()
         );
-        note_outliers(reg.far_outliers, source, target);
+        note_outliers((report.far_outliers[0], report.far_outliers[1]), source, target);
     }
     Ok(())
+}
+
+/// Registers `source` onto `target` (each with the path its errors name), ZoomOut after it if
+/// asked: the source mesh with its points moved (faces kept, normals dropped) and the report.
+///
+/// # Errors
+/// The registrar's or ZoomOut's failures, naming the files.
+pub fn register_shapes(
+    registrar: &tm_pipeline::Registrar,
+    (source_mesh, source): (&tm_geom::Mesh, &Path),
+    (target_mesh, target): (&tm_geom::Mesh, &Path),
+    zoomout: Option<tm_spectral::ZoomOutOptions>,
+    refine_steps: usize,
+    progress: &mut dyn FnMut(usize, f32),
+) -> anyhow::Result<(tm_geom::Mesh, RegisterReport)> {
+    let start = Instant::now();
+    let mut reg =
+        registrar.register_with_progress(&source_mesh.points, &target_mesh.points, progress).map_err(|e| describe(e, source, target))?;
+    if let Some(opts) = zoomout {
+        // The registration read as a map (each source point to its nearest target point),
+        // sharpened, and turned back into positions on the target.
+        let map = tm_geom::spatial::PointIndex::new(&target_mesh.points).nearest_map(&reg.registered);
+        let map = tm_spectral::refine_map(source_mesh, target_mesh, &map, &opts)
+            .map_err(|e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", source.display(), target.display()))?;
+        reg.registered = map.iter().map(|&j| target_mesh.points[j]).collect();
+        reg.chamfer = tm_geom::chamfer::chamfer_distance(&reg.registered, &target_mesh.points);
+    }
+    let report = RegisterReport {
+        chamfer: reg.chamfer,
+        seconds: start.elapsed().as_secs_f64(),
+        points_source: source_mesh.len(),
+        points_target: target_mesh.len(),
+        refine_steps,
+        far_outliers: [reg.far_outliers.0, reg.far_outliers.1],
+    };
+    let mut out = source_mesh.clone();
+    out.points = reg.registered;
+    out.normals = None;
+    Ok((out, report))
 }
 
 /// Says how many far outlier points of each input were set aside, when there were any.

@@ -100,16 +100,37 @@ pub enum ScheduleArg {
     Cosine,
 }
 
-struct Bar(ProgressBar);
+/// Training progress: a bar on a terminal; in a log, a line every [`LOG_EVERY`] and every
+/// message (resuming, validation, checkpoints) as a line of its own.
+enum Bar {
+    Terminal(ProgressBar),
+    Log { last: Option<std::time::Instant> },
+}
+
+/// Between two progress lines of a training log.
+const LOG_EVERY: std::time::Duration = std::time::Duration::from_secs(60);
 
 impl Progress for Bar {
     fn step(&mut self, step: usize, total: usize, loss: f32, pairs_per_s: f32) {
-        self.0.set_length(total as u64);
-        self.0.set_position(step as u64);
-        self.0.set_message(format!("loss {loss:.4} · {pairs_per_s:.2} pairs/s"));
+        match self {
+            Bar::Terminal(bar) => {
+                bar.set_length(total as u64);
+                bar.set_position(step as u64);
+                bar.set_message(format!("loss {loss:.4} · {pairs_per_s:.2} pairs/s"));
+            }
+            Bar::Log { last } => {
+                if last.is_none_or(|t| t.elapsed() >= LOG_EVERY) || step == total {
+                    *last = Some(std::time::Instant::now());
+                    tracing::info!("step {step}/{total} · loss {loss:.4} · {pairs_per_s:.2} pairs/s");
+                }
+            }
+        }
     }
     fn message(&mut self, text: &str) {
-        self.0.println(text);
+        match self {
+            Bar::Terminal(bar) => bar.println(text),
+            Bar::Log { .. } => tracing::info!("{text}"),
+        }
     }
 }
 
@@ -158,12 +179,18 @@ pub fn run(args: TrainArgs, g: &Globals) -> CmdResult {
     let cfg = effective_config(&args, g)?;
     let kind: DeviceKind = parse_enum_device(&cfg.device)?;
     let device = select_device(kind)?;
-    let bar = ProgressBar::new(cfg.steps as u64);
-    bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} · {msg} · ETA {eta}").expect("template"));
-    let mut progress = Bar(bar);
+    let mut progress = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        let bar = ProgressBar::new(cfg.steps as u64);
+        bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} · {msg} · ETA {eta}").expect("template"));
+        Bar::Terminal(bar)
+    } else {
+        Bar::Log { last: None }
+    };
     let stop_after = args.stop_after;
     let summary = tm_train::train(&cfg, &device, args.resume, &mut progress, &|step| stop_after.is_some_and(|s| step >= s))?;
-    progress.0.finish_and_clear();
+    if let Bar::Terminal(bar) = progress {
+        bar.finish_and_clear();
+    }
     println!(
         "step {} in {} · {:.2} pairs/s{}{}",
         summary.step,

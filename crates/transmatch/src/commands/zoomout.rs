@@ -15,11 +15,20 @@ pub struct ZoomOutArgs {
     /// Eigenfunctions added per ZoomOut round.
     #[arg(long, value_name = "S", default_value_t = 5, value_parser = crate::cli::at_least_one, requires = "zoomout")]
     pub zoomout_step: usize,
+    /// Points of each shape ZoomOut's intermediate rounds use (drawn in proportion to surface
+    /// area; 0: all); the last round maps every point.
+    #[arg(long, value_name = "N", default_value_t = tm_spectral::zoomout::DEFAULT_SAMPLES, requires = "zoomout")]
+    pub zoomout_samples: usize,
 }
 
 impl ZoomOutArgs {
     /// The schedule asked for, `None` without `--zoomout`.
     pub fn options(&self) -> Option<ZoomOutOptions> {
-        self.zoomout.map(|k| ZoomOutOptions { k_start: self.zoomout_from.min(k), k_end: k, step: self.zoomout_step })
+        self.zoomout.map(|k| ZoomOutOptions {
+            k_start: self.zoomout_from.min(k),
+            k_end: k,
+            step: self.zoomout_step,
+            samples: self.zoomout_samples,
+        })
     }
 }

@@ -66,6 +66,8 @@ pub struct GenerateArgs {
     /// Asset directory (default as for fetch-assets).
     #[arg(long)]
     pub assets: Option<PathBuf>,
+    #[command(flatten)]
+    pub shard: crate::commands::shard::ShardArgs,
 }
 
 /// What `data generate` writes.
@@ -141,13 +143,20 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
         scenario,
         uniform_pool,
         assets,
+        shard,
     } = args;
+    let sharded = shard.shard.is_some();
+    let shard = shard.resolve()?;
     let seed = g.seed();
     if !(0.0..1.0).contains(&outliers) || !noise.is_finite() || noise < 0.0 {
         return Err(anyhow::anyhow!("--outliers must be in [0, 1) and --noise a non-negative number").into());
     }
-    // A set is written whole into a new or empty folder, never mixed with an older one.
-    if std::fs::read_dir(&out).is_ok_and(|mut d| d.next().is_some()) {
+    if sharded && kind == DataKind::Train {
+        return Err(anyhow::anyhow!("--shard is for pair sets: a training set is one array (points.npy), generated in one process").into());
+    }
+    // A set is written whole into a new or empty folder, never mixed with an older one (the
+    // shards of one set share theirs: generate_pairs checks that it holds the same set).
+    if !sharded && std::fs::read_dir(&out).is_ok_and(|mut d| d.next().is_some()) {
         return Err(anyhow::anyhow!(
             "{}: already holds files; generate into a new or empty folder (an older set is never partly overwritten)",
             out.display()
@@ -189,9 +198,10 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
                 scenario: scenario.into(),
                 seed,
             };
-            let n = generate_pairs(gen.as_ref(), &out, &opts, &progress)?;
+            let n = generate_pairs(gen.as_ref(), &out, &opts, shard, &progress)?;
             eprintln!();
-            println!("{n} pairs in {} [{:.1} s]", out.display(), started.elapsed().as_secs_f64());
+            let of = if sharded { format!(" (shard {shard})") } else { String::new() };
+            println!("{n} pairs{of} in {} [{:.1} s]", out.display(), started.elapsed().as_secs_f64());
         }
     }
     Ok(())

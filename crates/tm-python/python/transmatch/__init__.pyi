@@ -1,0 +1,31 @@
+"""Type stubs of the transmatch extension."""
+from os import PathLike
+from typing import Any, Optional, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+_Path = Union[str, PathLike]
+_Points = npt.ArrayLike
+
+__version__: str
+
+class Registrar:
+    """Registration and matching with a TransMatching model (the shipped default if `model` is None)."""
+
+    def __init__(self, model: Optional[_Path] = None, device: str = "cpu", decoding: str = "anchored", seed: int = 0) -> None: ...
+    def register(self, source: _Points, target: _Points, refine: int = 0) -> npt.NDArray[np.float32]:
+        """`source` [n, 3] deformed onto `target` [m, 3]: [n, 3] float32."""
+    def match(self, a: _Points, b: _Points, bidirectional: bool = True, refine: int = 0) -> npt.NDArray[np.int64]:
+        """Row i: the index in `b` of the point matching point i of `a`; [n_a] int64."""
+    def latents(self, target: _Points) -> npt.NDArray[np.float32]:
+        """The encoder's latents of `target`: [n_latents, d_model] float32."""
+
+def read_shape(path: _Path) -> Tuple[npt.NDArray[np.float32], Optional[npt.NDArray[np.int64]]]:
+    """(points [n, 3] float32, faces [m, 3] int64 or None)."""
+
+def write_shape(path: _Path, points: _Points, faces: Optional[npt.ArrayLike] = None) -> None:
+    """Writes in the format of `path`'s extension, atomically."""
+
+def evaluate(set_dir: _Path, model: Optional[_Path] = None, refine: int = 0, limit: Optional[int] = None, seed: int = 0) -> dict[str, Any]:
+    """The CLI's `eval` aggregate on a pair set (mean geodesic error, Chamfer, …)."""

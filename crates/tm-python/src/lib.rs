@@ -1,0 +1,238 @@
+//! `transmatch` for Python: the library (not the CLI) on numpy arrays. Registration and matching
+//! run with the GIL released; every error is a Python exception carrying the CLI's sentence; a
+//! panic never crosses into Python (it becomes a `RuntimeError`).
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use tm_geom::{Mesh, Point};
+use tm_pipeline::{Decoding, RefineOptions, RegistrarOptions};
+
+/// The default model, compiled in (the CLI's `models/paper.safetensors`).
+const DEFAULT_MODEL: &[u8] = include_bytes!("../../../models/paper.safetensors");
+
+/// Runs `f`, turning a panic (a bug, never the input's fault) into a `RuntimeError`.
+fn guarded<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f))
+        .unwrap_or_else(|_| Err(PyRuntimeError::new_err("internal error in transmatch (a bug, please report it)")))
+}
+
+/// `[n, 3]` float32/float64 points (any memory order) as our points; a `ValueError` naming
+/// `name` for anything else.
+fn points_of(name: &str, array: &Bound<'_, PyAny>) -> PyResult<Vec<Point>> {
+    let bad = |what: String| PyValueError::new_err(format!("{name}: {what}"));
+    let to_vec = |shape: &[usize], values: Vec<f64>| -> PyResult<Vec<Point>> {
+        if shape.len() != 2 || shape[1] != 3 {
+            return Err(bad(format!("expected an array of shape [n, 3], got {shape:?}")));
+        }
+        Ok(values.chunks_exact(3).map(|c| [c[0] as f32, c[1] as f32, c[2] as f32]).collect())
+    };
+    if let Ok(a) = array.extract::<PyReadonlyArrayDyn<'_, f32>>() {
+        let shape = a.shape().to_vec();
+        let values: Vec<f64> = a.as_array().iter().map(|&v| v as f64).collect();
+        return to_vec(&shape, values);
+    }
+    if let Ok(a) = array.extract::<PyReadonlyArrayDyn<'_, f64>>() {
+        let shape = a.shape().to_vec();
+        let values: Vec<f64> = a.as_array().iter().copied().collect();
+        return to_vec(&shape, values);
+    }
+    let kind = array.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "object".into());
+    let dtype = array.getattr("dtype").map(|d| d.to_string()).unwrap_or_default();
+    Err(bad(format!("expected a float32 or float64 numpy array of shape [n, 3], got {kind} {dtype}").trim_end().to_string()))
+}
+
+fn points_array<'py>(py: Python<'py>, points: &[Point]) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let flat: Vec<f32> = points.iter().flatten().copied().collect();
+    flat.into_pyarray(py).reshape([points.len(), 3]).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+}
+
+/// Registration and matching with a TransMatching model.
+///
+/// `model`: a checkpoint path (ours or the authors' naming), `None` for the shipped default.
+/// `device`: `"cpu"`. `decoding`: `"anchored"` (default), `"chunked"` or `"exact"`, for
+/// sources larger than 4 096 points. `seed`: every random choice.
+#[pyclass(module = "transmatch")]
+struct Registrar {
+    inner: Mutex<tm_pipeline::Registrar>,
+    seed: u64,
+}
+
+#[pymethods]
+impl Registrar {
+    #[new]
+    #[pyo3(signature = (model=None, device="cpu", decoding="anchored", seed=0))]
+    fn new(model: Option<PathBuf>, device: &str, decoding: &str, seed: u64) -> PyResult<Self> {
+        guarded(|| {
+            if device != "cpu" {
+                return Err(PyValueError::new_err(format!("device {device:?}: this build runs on \"cpu\"")));
+            }
+            let decoding = match decoding {
+                "anchored" => Decoding::default(),
+                "chunked" => Decoding::Chunked,
+                "exact" => Decoding::Exact,
+                other => return Err(PyValueError::new_err(format!("decoding {other:?}: use \"anchored\", \"chunked\" or \"exact\""))),
+            };
+            let dev = burn::tensor::Device::default();
+            let (raw, path) = match &model {
+                Some(p) => (std::fs::read(p).map_err(|e| PyOSError::new_err(format!("{}: {e}", p.display())))?, p.clone()),
+                None => (DEFAULT_MODEL.to_vec(), PathBuf::from("paper.safetensors")),
+            };
+            let (net, _) = tm_model::checkpoint::load_checkpoint_bytes(raw, &path, None, &dev)
+                .map_err(|e| PyValueError::new_err(format!("loading model {}: {e}", path.display())))?;
+            let options = RegistrarOptions { decoding, seed, ..RegistrarOptions::default() };
+            Ok(Registrar { inner: Mutex::new(tm_pipeline::Registrar::new(net, dev, options)), seed })
+        })
+    }
+
+    /// Deforms `source` `[n, 3]` onto `target` `[m, 3]`: `[n, 3]` float32, the source's points in
+    /// its order, on the target. `refine`: latent refinement steps (with the tear guard).
+    #[pyo3(signature = (source, target, refine=0))]
+    fn register<'py>(
+        &self,
+        py: Python<'py>,
+        source: &Bound<'py, PyAny>,
+        target: &Bound<'py, PyAny>,
+        refine: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let (s, t) = (points_of("source", source)?, points_of("target", target)?);
+        let registered = py.detach(|| {
+            guarded(|| {
+                let mut r = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+                r.set_refine((refine > 0).then(|| RefineOptions { steps: refine, seed: self.seed, ..RefineOptions::default() }));
+                r.register(&s, &t).map(|reg| reg.registered).map_err(|e| PyValueError::new_err(e.to_string()))
+            })
+        })?;
+        points_array(py, &registered)
+    }
+
+    /// Correspondence `a` → `b`: `[n_a]` int64, row i the index in `b` of the point matching
+    /// point i of `a`. `bidirectional`: register both ways and keep the better (as the CLI).
+    #[pyo3(name = "match", signature = (a, b, bidirectional=true, refine=0))]
+    fn match_shapes<'py>(
+        &self,
+        py: Python<'py>,
+        a: &Bound<'py, PyAny>,
+        b: &Bound<'py, PyAny>,
+        bidirectional: bool,
+        refine: usize,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        let (pa, pb) = (points_of("a", a)?, points_of("b", b)?);
+        let map = py.detach(|| {
+            guarded(|| {
+                let mut r = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+                r.set_refine((refine > 0).then(|| RefineOptions { steps: refine, seed: self.seed, ..RefineOptions::default() }));
+                r.match_pair(&pa, &pb, !bidirectional).map(|m| m.a_to_b).map_err(|e| PyValueError::new_err(e.to_string()))
+            })
+        })?;
+        Ok(map.into_iter().map(|i| i as i64).collect::<Vec<_>>().into_pyarray(py))
+    }
+
+    /// The latents the encoder gives `target` `[m, 3]` (in the model frame): `[n_latents, d]`.
+    fn latents<'py>(&self, py: Python<'py>, target: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let t = points_of("target", target)?;
+        let (values, dims) = py.detach(|| {
+            guarded(|| {
+                let r = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+                let (_, prepared) = r.prepare_pair(&t, &t).map_err(|e| PyValueError::new_err(e.to_string()))?;
+                let latents = r.encode_model_frame(&prepared.points, &prepared.areas);
+                let [_, n, d] = latents.dims();
+                let values = latents.into_data().try_to_vec::<f32>().map_err(|e| PyRuntimeError::new_err(format!("{e:?}")))?;
+                Ok((values, [n, d]))
+            })
+        })?;
+        values.into_pyarray(py).reshape(dims).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+    }
+}
+
+/// `(points [n, 3], faces [m, 3] or None)` as numpy arrays.
+type ShapeArrays<'py> = (Bound<'py, PyArray2<f32>>, Option<Bound<'py, PyArray2<i64>>>);
+
+/// Reads a shape (`.ply .obj .off .xyz .txt .csv .npy`): `(points [n, 3] float32, faces
+/// [m, 3] int64 or None)`.
+#[pyfunction]
+fn read_shape<'py>(py: Python<'py>, path: PathBuf) -> PyResult<ShapeArrays<'py>> {
+    let mesh = py.detach(|| guarded(|| tm_geom::io::read_shape(&path).map_err(|e| PyValueError::new_err(e.to_string()))))?;
+    let faces = if mesh.faces.is_empty() {
+        None
+    } else {
+        let flat: Vec<i64> = mesh.faces.iter().flatten().map(|&i| i as i64).collect();
+        Some(flat.into_pyarray(py).reshape([mesh.faces.len(), 3]).map_err(|e| PyRuntimeError::new_err(e.to_string()))?)
+    };
+    Ok((points_array(py, &mesh.points)?, faces))
+}
+
+/// Writes `points` `[n, 3]` (and `faces` `[m, 3]` integer indices) in the format of `path`'s
+/// extension, atomically.
+#[pyfunction]
+#[pyo3(signature = (path, points, faces=None))]
+fn write_shape(py: Python<'_>, path: PathBuf, points: &Bound<'_, PyAny>, faces: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+    let pts = points_of("points", points)?;
+    let faces: Vec<[u32; 3]> = match faces {
+        None => Vec::new(),
+        Some(f) => {
+            let a: PyReadonlyArrayDyn<'_, i64> = f
+                .call_method1("astype", ("int64",))
+                .ok()
+                .and_then(|c| c.extract().ok())
+                .ok_or_else(|| PyValueError::new_err("faces: expected an integer numpy array of shape [m, 3]"))?;
+            if a.shape().len() != 2 || a.shape()[1] != 3 {
+                return Err(PyValueError::new_err(format!("faces: expected shape [m, 3], got {:?}", a.shape())));
+            }
+            let flat: Vec<i64> = a.as_array().iter().copied().collect();
+            if let Some(&bad) = flat.iter().find(|&&i| i < 0 || i as usize >= pts.len()) {
+                return Err(PyValueError::new_err(format!("faces: index {bad} outside the {} points", pts.len())));
+            }
+            flat.chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect()
+        }
+    };
+    let mesh = Mesh { points: pts, faces, ..Default::default() };
+    py.detach(|| guarded(|| tm_geom::io::write_shape(&path, &mesh).map_err(|e| PyValueError::new_err(e.to_string()))))
+}
+
+/// Evaluates the shipped model (or `model`) on a pair set in the authors' layout (the CLI's
+/// `eval`, writing no report): the aggregate as a dict (mean geodesic error, …).
+#[pyfunction]
+#[pyo3(signature = (set_dir, model=None, refine=0, limit=None, seed=0))]
+fn evaluate(
+    py: Python<'_>,
+    set_dir: PathBuf,
+    model: Option<PathBuf>,
+    refine: usize,
+    limit: Option<usize>,
+    seed: u64,
+) -> PyResult<Py<PyAny>> {
+    let registrar = Registrar::new(model, "cpu", "anchored", seed)?;
+    let json = py.detach(|| {
+        guarded(|| {
+            let mut r = registrar.inner.into_inner().unwrap_or_else(|e| e.into_inner());
+            r.set_refine((refine > 0).then(|| RefineOptions { steps: refine, seed, ..RefineOptions::default() }));
+            let method = tm_eval::report::Method::TransMatch(Box::new(r));
+            let opts = tm_eval::report::EvalOptions {
+                set: Path::new(&set_dir),
+                limit,
+                up: tm_geom::rigid::Axis::Y,
+                refine_steps: refine,
+                zoomout: None,
+                output: None,
+                shard: tm_geom::shard::Shard::ALL,
+            };
+            let e = tm_eval::report::evaluate(&method, &opts, &mut |_| Ok(())).map_err(|e| PyValueError::new_err(e.to_string()))?;
+            serde_json::to_string(&e.aggregate).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+        })
+    })?;
+    let loads = py.import("json")?.getattr("loads")?;
+    Ok(loads.call1((json,))?.unbind())
+}
+
+#[pymodule]
+fn _transmatch(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Registrar>()?;
+    m.add_function(wrap_pyfunction!(read_shape, m)?)?;
+    m.add_function(wrap_pyfunction!(write_shape, m)?)?;
+    m.add_function(wrap_pyfunction!(evaluate, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

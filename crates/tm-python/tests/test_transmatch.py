@@ -1,0 +1,114 @@
+"""The Python package against the CLI: identical registrations, clear errors, threads."""
+import os
+import pathlib
+import subprocess
+import threading
+
+import numpy as np
+import pytest
+
+import transmatch
+
+ROOT = pathlib.Path(__file__).resolve().parents[3]
+DEMO = ROOT / "models" / "demo"
+CLI = os.environ.get("TRANSMATCH_BIN", str(ROOT / "target" / "debug" / "transmatch"))
+
+
+@pytest.fixture(scope="module")
+def demo():
+    a, _ = transmatch.read_shape(str(DEMO / "A.ply"))
+    b, _ = transmatch.read_shape(str(DEMO / "B.ply"))
+    return a, b
+
+
+@pytest.fixture(scope="module")
+def registrar():
+    return transmatch.Registrar()
+
+
+def test_register_and_match_equal_the_cli(demo, registrar, tmp_path):
+    a, b = demo
+    registered = registrar.register(a, b)
+    assert registered.shape == a.shape and registered.dtype == np.float32
+    out = tmp_path / "reg.ply"
+    subprocess.run([CLI, "register", str(DEMO / "A.ply"), str(DEMO / "B.ply"), "-o", str(out)], check=True, capture_output=True)
+    cli_points, _ = transmatch.read_shape(str(out))
+    np.testing.assert_array_equal(registered, cli_points)
+    m = registrar.match(a, b)
+    assert m.shape == (len(a),) and m.dtype == np.int64
+    map_file = tmp_path / "map.txt"
+    subprocess.run([CLI, "match", str(DEMO / "A.ply"), str(DEMO / "B.ply"), "-o", str(map_file)], check=True, capture_output=True)
+    np.testing.assert_array_equal(m, np.loadtxt(map_file, dtype=np.int64))
+
+
+def test_any_float_layout_gives_the_same_result(demo, registrar):
+    a, b = demo
+    plain = registrar.register(a, b)
+    np.testing.assert_array_equal(plain, registrar.register(np.asfortranarray(a.astype(np.float64)), b))
+    assert registrar.latents(b).shape == (32, 64)
+
+
+@pytest.mark.parametrize(
+    "bad, needle",
+    [
+        (np.zeros((10, 2), np.float32), "shape [n, 3]"),
+        (np.zeros((10, 3), np.int32), "float32 or float64"),
+        ([[0.0, 0.0, 0.0]], "numpy array"),
+        (np.full((200, 3), np.nan, np.float32), "source"),
+    ],
+)
+def test_bad_arrays_raise_value_errors_naming_the_argument(demo, registrar, bad, needle):
+    _, b = demo
+    with pytest.raises(ValueError) as e:
+        registrar.register(bad, b)
+    assert "source" in str(e.value) and needle in str(e.value)
+
+
+def test_bad_files_and_options_raise_with_the_cli_sentences(tmp_path):
+    broken = tmp_path / "broken.ply"
+    broken.write_text("ply\nformat ascii 1.0\nelement vertex 3\n")
+    with pytest.raises(ValueError, match="broken.ply"):
+        transmatch.read_shape(str(broken))
+    with pytest.raises(ValueError, match="decoding"):
+        transmatch.Registrar(decoding="fast")
+    with pytest.raises(OSError, match="nothing.safetensors"):
+        transmatch.Registrar(model=str(tmp_path / "nothing.safetensors"))
+
+
+def test_shapes_round_trip(tmp_path, demo):
+    a, _ = demo
+    faces = np.array([[0, 1, 2], [1, 2, 3]])
+    path = tmp_path / "s.off"
+    transmatch.write_shape(str(path), a, faces)
+    points, back = transmatch.read_shape(str(path))
+    np.testing.assert_array_equal(points, a)
+    np.testing.assert_array_equal(back, faces)
+    with pytest.raises(ValueError, match="outside"):
+        transmatch.write_shape(str(tmp_path / "t.off"), a, np.array([[0, 1, 5000]]))
+
+
+def test_two_registrars_in_two_threads(demo):
+    a, b = demo
+    want = transmatch.Registrar().register(a, b)
+    results = {}
+
+    def work(k):
+        results[k] = transmatch.Registrar().register(a, b)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for k in range(2):
+        np.testing.assert_array_equal(results[k], want)
+
+
+def test_evaluate_a_generated_set(tmp_path):
+    subprocess.run(
+        [CLI, "data", "generate", "--generator", "procedural", "--kind", "pairs", "--count", "2", "--points", "150", "--out", str(tmp_path / "set")],
+        check=True,
+        capture_output=True,
+    )
+    agg = transmatch.evaluate(str(tmp_path / "set"))
+    assert agg["pairs"] == 2 and 0.0 < agg["mean_geodesic_error"] < 1.0

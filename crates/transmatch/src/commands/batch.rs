@@ -1,0 +1,344 @@
+//! `transmatch batch register|match --pairs LIST -o DIR`: many pairs in one process, the network
+//! loaded once and each target encoded once (its latents cached while its pairs run), outputs
+//! written atomically, a preempted run resumed with `--skip-existing`, a share of a cluster run
+//! taken with `--shard` (docs/cluster.md).
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde::Serialize;
+use tm_geom::io;
+
+use crate::cli::Globals;
+use crate::commands::matching::{match_shapes, write_map};
+use crate::commands::model::{registrar, ModelArgs};
+use crate::commands::output::{print_json, JsonArg};
+use crate::commands::progress::Progress;
+use crate::commands::register::register_shapes;
+use crate::commands::shard::ShardArgs;
+use crate::commands::zoomout::ZoomOutArgs;
+use crate::failure::CmdResult;
+
+/// `transmatch batch`.
+#[derive(clap::Args, Debug)]
+pub struct BatchArgs {
+    #[command(subcommand)]
+    pub action: BatchAction,
+}
+
+/// What a batch runs on each pair.
+#[derive(clap::Subcommand, Debug)]
+pub enum BatchAction {
+    /// Register each source onto its target (as `register`).
+    Register(BatchCommon),
+    /// Match each A to its B (as `match`).
+    Match(BatchMatchArgs),
+}
+
+/// `batch match`: the common options and `--one-way`.
+#[derive(clap::Args, Debug)]
+pub struct BatchMatchArgs {
+    #[command(flatten)]
+    pub common: BatchCommon,
+    /// Register B onto A only (default: both ways, keep the better).
+    #[arg(long)]
+    pub one_way: bool,
+}
+
+/// Options of both batch commands.
+#[derive(clap::Args, Debug)]
+pub struct BatchCommon {
+    /// The pairs: a CSV or TSV file of `source,target[,output]` rows (header row and `#`
+    /// comments allowed); paths relative to the list's folder, outputs relative to DIR.
+    #[arg(long, value_name = "LIST")]
+    pub pairs: PathBuf,
+    /// Output folder (created): registered shapes (default `SOURCE_on_TARGET.ply`) or maps
+    /// (default `A_to_B.txt`), and `summary.json`.
+    #[arg(short, long, value_name = "DIR")]
+    pub output: PathBuf,
+    /// Leave pairs whose output already exists (resuming a stopped run).
+    #[arg(long)]
+    pub skip_existing: bool,
+    #[command(flatten)]
+    pub shard: ShardArgs,
+    #[command(flatten)]
+    pub zoomout: ZoomOutArgs,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+/// One row of a pair list, paths resolved.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PairRow {
+    /// Line of the list (1-based), for messages.
+    pub line: usize,
+    /// Source (register) or A (match).
+    pub source: PathBuf,
+    /// Target (register) or B (match).
+    pub target: PathBuf,
+    /// Output file.
+    pub output: PathBuf,
+}
+
+/// Reads a pair list: rows of `source,target[,output]` separated by commas or tabs. Relative
+/// inputs are taken from the list's folder, outputs from `out_dir`; a row without an output gets
+/// `{source stem}{joiner}{target stem}.{extension}`.
+///
+/// # Errors
+/// An unreadable list, a row with fewer than 2 or more than 3 fields, no rows, or two rows with
+/// the same output.
+pub fn read_pair_list(list: &Path, out_dir: &Path, joiner: &str, extension: &str) -> anyhow::Result<Vec<PairRow>> {
+    let text = std::fs::read_to_string(list).with_context(|| format!("reading {}", list.display()))?;
+    let base = list.parent().unwrap_or(Path::new("."));
+    let mut rows: Vec<PairRow> = Vec::new();
+    for (k, raw) in text.lines().enumerate() {
+        let line = raw.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let sep = if line.contains('\t') { '\t' } else { ',' };
+        let fields: Vec<&str> = line.split(sep).map(str::trim).collect();
+        if rows.is_empty() && fields[0].eq_ignore_ascii_case("source") {
+            continue;
+        }
+        if !(2..=3).contains(&fields.len()) || fields.iter().any(|f| f.is_empty()) {
+            anyhow::bail!(
+                "{} line {}: expected `source,target[,output]`, found {} field(s) in {line:?}",
+                list.display(),
+                k + 1,
+                fields.len()
+            );
+        }
+        let (source, target) = (base.join(fields[0]), base.join(fields[1]));
+        let stem = |p: &Path| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let output = match fields.get(2) {
+            Some(o) => out_dir.join(o),
+            None => out_dir.join(format!("{}{joiner}{}.{extension}", stem(&source), stem(&target))),
+        };
+        rows.push(PairRow { line: k + 1, source, target, output });
+    }
+    if rows.is_empty() {
+        anyhow::bail!("{}: no pairs (rows of source,target[,output])", list.display());
+    }
+    let mut outputs: Vec<(&Path, usize)> = rows.iter().map(|r| (r.output.as_path(), r.line)).collect();
+    outputs.sort();
+    if let Some(w) = outputs.windows(2).find(|w| w[0].0 == w[1].0) {
+        anyhow::bail!(
+            "{}: lines {} and {} both write {} (give one of them its own output column)",
+            list.display(),
+            w[0].1.min(w[1].1),
+            w[0].1.max(w[1].1),
+            w[0].0.display()
+        );
+    }
+    Ok(rows)
+}
+
+/// One pair's entry in `summary.json`.
+#[derive(Debug, Serialize)]
+pub struct PairEntry {
+    /// Line of the list.
+    pub line: usize,
+    /// Source / A.
+    pub source: String,
+    /// Target / B.
+    pub target: String,
+    /// The output written.
+    pub output: String,
+    /// `done`, `skipped` (output already there) or `failed`.
+    pub status: &'static str,
+    /// Why it failed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// Chamfer distance of the registration (target units).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub chamfer: Option<f32>,
+    /// Wall time of the pair.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seconds: Option<f64>,
+}
+
+/// `summary.json` (and `--json`).
+#[derive(Debug, Serialize)]
+pub struct BatchSummary {
+    /// `register` or `match`.
+    pub command: &'static str,
+    /// The shard this process ran, `I/N`.
+    pub shard: String,
+    /// Pairs of this shard.
+    pub pairs: usize,
+    /// Written now.
+    pub done: usize,
+    /// Left as they were (`--skip-existing`).
+    pub skipped: usize,
+    /// Failed (see their entries).
+    pub failed: usize,
+    /// Network time of the pairs done, seconds.
+    pub seconds: f64,
+    /// One entry per pair, in list order.
+    pub entries: Vec<PairEntry>,
+}
+
+pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
+    let (common, one_way, command) = match args.action {
+        BatchAction::Register(c) => (c, false, "register"),
+        BatchAction::Match(m) => (m.common, m.one_way, "match"),
+    };
+    let (joiner, extension) = if command == "register" { ("_on_", "ply") } else { ("_to_", "txt") };
+    let shard = common.shard.resolve()?;
+    let out_dir = common.output.as_path();
+    let all = read_pair_list(&common.pairs, out_dir, joiner, extension)?;
+    let mut rows: Vec<PairRow> = all.into_iter().enumerate().filter(|(i, _)| shard.takes(*i)).map(|(_, r)| r).collect();
+    for r in &rows {
+        if command == "register" {
+            io::Format::from_path(&r.output).with_context(|| format!("{} line {}", common.pairs.display(), r.line))?;
+        } else {
+            crate::commands::output::text_only(&r.output)?;
+        }
+    }
+    std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    let registrar = registrar(&common.model, g)?;
+    // Pairs that share a target run one after the other: its latents are encoded once.
+    let order: Vec<usize> = {
+        let mut o: Vec<usize> = (0..rows.len()).collect();
+        o.sort_by(|&x, &y| rows[x].target.cmp(&rows[y].target));
+        o
+    };
+    let mut entries: Vec<Option<PairEntry>> = (0..rows.len()).map(|_| None).collect();
+    let mut progress = Progress::new(command, rows.len(), false);
+    for &i in &order {
+        let row = &rows[i];
+        let entry = |status, error, chamfer, seconds| PairEntry {
+            line: row.line,
+            source: row.source.display().to_string(),
+            target: row.target.display().to_string(),
+            output: row.output.display().to_string(),
+            status,
+            error,
+            chamfer,
+            seconds,
+        };
+        if common.skip_existing && row.output.is_file() {
+            entries[i] = Some(entry("skipped", None, None, None));
+            progress.inc("skipped");
+            continue;
+        }
+        let outcome = run_pair(&registrar, row, command, one_way, &common);
+        entries[i] = Some(match outcome {
+            Ok((chamfer, seconds)) => entry("done", None, Some(chamfer), Some(seconds)),
+            Err(e) => {
+                let message = format!("{e:#}");
+                eprintln!("line {}: {message}", row.line);
+                entry("failed", Some(message), None, None)
+            }
+        });
+        progress.inc(&row.output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
+    }
+    progress.finish();
+    let entries: Vec<PairEntry> = entries.into_iter().flatten().collect();
+    let count = |s: &str| entries.iter().filter(|e| e.status == s).count();
+    let summary = BatchSummary {
+        command,
+        shard: shard.to_string(),
+        pairs: rows.len(),
+        done: count("done"),
+        skipped: count("skipped"),
+        failed: count("failed"),
+        seconds: entries.iter().filter_map(|e| e.seconds).sum(),
+        entries,
+    };
+    let name = if shard.count == 1 { "summary.json".to_string() } else { format!("summary-{}-of-{}.json", shard.index, shard.count) };
+    let summary_path = out_dir.join(name);
+    io::write_atomic(&summary_path, serde_json::to_string_pretty(&summary).expect("a summary serialises").as_bytes())
+        .with_context(|| format!("writing {}", summary_path.display()))?;
+    if common.json.json {
+        print_json(&summary)?;
+    } else {
+        eprintln!(
+            "{command}: {} done, {} skipped, {} failed of {} pairs (shard {}) in {:.1} s -> {}",
+            summary.done,
+            summary.skipped,
+            summary.failed,
+            summary.pairs,
+            summary.shard,
+            summary.seconds,
+            summary_path.display()
+        );
+    }
+    rows.clear();
+    if summary.failed > 0 {
+        return Err(anyhow::anyhow!(
+            "{} of {} pairs failed (their reasons are in {})",
+            summary.failed,
+            summary.pairs,
+            summary_path.display()
+        )
+        .into());
+    }
+    Ok(())
+}
+
+/// Runs one pair and writes its output: its Chamfer distance and seconds.
+fn run_pair(
+    registrar: &tm_pipeline::Registrar,
+    row: &PairRow,
+    command: &str,
+    one_way: bool,
+    common: &BatchCommon,
+) -> anyhow::Result<(f32, f64)> {
+    let source = io::read_shape(&row.source)?;
+    let target = io::read_shape(&row.target)?;
+    if let Some(parent) = row.output.parent() {
+        std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+    }
+    if command == "register" {
+        let (out, report) = register_shapes(
+            registrar,
+            (&source, &row.source),
+            (&target, &row.target),
+            common.zoomout.options(),
+            common.model.refine,
+            &mut |_, _| {},
+        )?;
+        io::write_shape(&row.output, &out).with_context(|| format!("writing {}", row.output.display()))?;
+        Ok((report.chamfer, report.seconds))
+    } else {
+        let (map, report) = match_shapes(registrar, (&source, &row.source), (&target, &row.target), one_way, common.zoomout.options())?;
+        write_map(&row.output, &map)?;
+        Ok((report.chamfer, report.seconds))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pair_lists_in_csv_and_tsv() {
+        let dir = tempfile::tempdir().unwrap();
+        let list = dir.path().join("pairs.csv");
+        std::fs::write(&list, "source,target,output\n# a comment\na.ply, t.ply\nsub/b.off\tt.ply\tout/b.ply\n\n").unwrap();
+        let rows = read_pair_list(&list, Path::new("res"), "_on_", "ply").unwrap();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(
+            rows[0],
+            PairRow {
+                line: 3,
+                source: dir.path().join("a.ply"),
+                target: dir.path().join("t.ply"),
+                output: PathBuf::from("res/a_on_t.ply")
+            }
+        );
+        assert_eq!(rows[1].source, dir.path().join("sub/b.off"));
+        assert_eq!(rows[1].output, PathBuf::from("res/out/b.ply"));
+        std::fs::write(&list, "a.ply\n").unwrap();
+        let e = read_pair_list(&list, Path::new("res"), "_on_", "ply").unwrap_err().to_string();
+        assert!(e.contains("line 1") && e.contains("source,target"), "{e}");
+        std::fs::write(&list, "a.ply,t.ply\nx/a.ply,t.ply\n").unwrap();
+        let e = read_pair_list(&list, Path::new("res"), "_on_", "ply").unwrap_err().to_string();
+        assert!(e.contains("lines 1 and 2 both write"), "{e}");
+        std::fs::write(&list, "# nothing\n").unwrap();
+        assert!(read_pair_list(&list, Path::new("res"), "_on_", "ply").unwrap_err().to_string().contains("no pairs"));
+    }
+}
