@@ -118,11 +118,7 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
     let _ = std::fs::remove_dir_all(&stage);
     std::fs::create_dir_all(&stage).with_context(|| format!("creating {}", stage.display()))?;
     let staged = (|| -> anyhow::Result<tm_eval::report::Evaluation> {
-        let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
-            indicatif::ProgressBar::new(n_pairs as u64)
-        } else {
-            indicatif::ProgressBar::hidden()
-        };
+        let mut bar = crate::commands::progress::Progress::new("eval", n_pairs, false);
         let mut k = 0;
         let refine_steps = if kind == MethodKind::TransMatch { args.model.refine } else { 0 };
         let opts =
@@ -133,10 +129,10 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
                     .map_err(|e| tm_eval::pairs::EvalError::Invalid { path: output.to_path_buf(), reason: e.to_string() })?;
             }
             k += 1;
-            bar.inc(1);
+            bar.inc(&format!("pair {} {:.4}", o.pair.name, o.metrics.mean_geodesic_error));
             Ok(())
         })?;
-        bar.finish_and_clear();
+        bar.finish();
         Ok(evaluation)
     })();
     let evaluation = match staged {
