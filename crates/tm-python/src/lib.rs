@@ -13,6 +13,11 @@ use tm_pipeline::{Decoding, RefineOptions, RegistrarOptions};
 /// The default model, compiled in (the CLI's `models/paper.safetensors`).
 const DEFAULT_MODEL: &[u8] = include_bytes!("../../../models/paper.safetensors");
 
+/// `refine` steps of guarded refinement (none for 0).
+fn refinement(refine: usize, seed: u64) -> Option<RefineOptions> {
+    (refine > 0).then(|| RefineOptions { steps: refine, seed, ..RefineOptions::default() })
+}
+
 /// Runs `f`, turning a panic (a bug, never the input's fault) into a `RuntimeError`.
 fn guarded<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(f))
@@ -101,7 +106,7 @@ impl Registrar {
         let registered = py.detach(|| {
             guarded(|| {
                 let mut r = self.inner.lock().unwrap_or_else(|e| e.into_inner());
-                r.set_refine((refine > 0).then(|| RefineOptions { steps: refine, seed: self.seed, ..RefineOptions::default() }));
+                r.set_refine(refinement(refine, self.seed));
                 r.register(&s, &t).map(|reg| reg.registered).map_err(|e| PyValueError::new_err(e.to_string()))
             })
         })?;
@@ -123,7 +128,7 @@ impl Registrar {
         let map = py.detach(|| {
             guarded(|| {
                 let mut r = self.inner.lock().unwrap_or_else(|e| e.into_inner());
-                r.set_refine((refine > 0).then(|| RefineOptions { steps: refine, seed: self.seed, ..RefineOptions::default() }));
+                r.set_refine(refinement(refine, self.seed));
                 r.match_pair(&pa, &pb, !bidirectional).map(|m| m.a_to_b).map_err(|e| PyValueError::new_err(e.to_string()))
             })
         })?;
@@ -208,7 +213,7 @@ fn evaluate(
     let json = py.detach(|| {
         guarded(|| {
             let mut r = registrar.inner.into_inner().unwrap_or_else(|e| e.into_inner());
-            r.set_refine((refine > 0).then(|| RefineOptions { steps: refine, seed, ..RefineOptions::default() }));
+            r.set_refine(refinement(refine, seed));
             let method = tm_eval::report::Method::TransMatch(Box::new(r));
             let opts = tm_eval::report::EvalOptions {
                 set: Path::new(&set_dir),

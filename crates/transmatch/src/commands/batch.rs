@@ -189,7 +189,7 @@ pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
     let shard = common.shard.resolve()?;
     let out_dir = common.output.as_path();
     let all = read_pair_list(&common.pairs, out_dir, joiner, extension)?;
-    let mut rows: Vec<PairRow> = all.into_iter().enumerate().filter(|(i, _)| shard.takes(*i)).map(|(_, r)| r).collect();
+    let rows: Vec<PairRow> = all.into_iter().enumerate().filter(|(i, _)| shard.takes(*i)).map(|(_, r)| r).collect();
     for r in &rows {
         if command == "register" {
             io::Format::from_path(&r.output).with_context(|| format!("{} line {}", common.pairs.display(), r.line))?;
@@ -266,7 +266,6 @@ pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
             summary_path.display()
         );
     }
-    rows.clear();
     if summary.failed > 0 {
         return Err(anyhow::anyhow!(
             "{} of {} pairs failed (their reasons are in {})",
