@@ -1,11 +1,17 @@
 #!/usr/bin/env bash
-# The Python package's pytest suite, in a virtual environment this script makes
-# (target/py-venv: maturin, pytest, numpy from PyPI), against a release build of the extension
-# and of the CLI.
+# The Python package's pytest suite, in a virtual environment this script makes (target/py-venv:
+# maturin, pytest, numpy from PyPI), against the extension built by `maturin develop` and the
+# CLI, both in the same cargo profile: dev by default (what `cargo test` already built), release
+# with `--release`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release --locked -p transmatch
-python3 -m venv target/py-venv
+profile=debug
+flags=()
+if [[ "${1:-}" == "--release" ]]; then profile=release; flags=(--release); fi
+command -v python3 >/dev/null || { echo "python3 is missing: the Python package's tests need Python >= 3.9 with venv" >&2; exit 1; }
+cargo build --locked -p transmatch "${flags[@]}"
+[[ -x target/py-venv/bin/python ]] || python3 -m venv target/py-venv
 target/py-venv/bin/pip install --quiet --disable-pip-version-check maturin pytest numpy
-(cd crates/tm-python && VIRTUAL_ENV="$PWD/../../target/py-venv" PATH="$PWD/../../target/py-venv/bin:$PATH" maturin develop --release --quiet)
-TRANSMATCH_BIN="$PWD/target/release/transmatch" target/py-venv/bin/python -m pytest -q crates/tm-python/tests
+venv="$PWD/target/py-venv"
+(cd crates/tm-python && VIRTUAL_ENV="$venv" PATH="$venv/bin:$PATH" maturin develop --quiet "${flags[@]}")
+TRANSMATCH_BIN="$PWD/target/$profile/transmatch" target/py-venv/bin/python -m pytest -q crates/tm-python/tests

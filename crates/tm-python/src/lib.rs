@@ -61,9 +61,14 @@ fn points_array<'py>(py: Python<'py>, points: &[Point]) -> PyResult<Bound<'py, P
 /// sources larger than 4 096 points. `seed`: every random choice.
 #[pyclass(module = "transmatch")]
 struct Registrar {
-    inner: Mutex<tm_pipeline::Registrar>,
+    /// Boxed: Python allocates its objects 16-byte aligned, and the registrar (its backend's
+    /// cache-line-aligned buffers) needs 64; inline in the object it would be misaligned.
+    inner: Box<Mutex<tm_pipeline::Registrar>>,
     seed: u64,
 }
+
+// Python objects are 16-byte aligned: what lives inline in one must not need more.
+const _: () = assert!(std::mem::align_of::<Registrar>() <= 16);
 
 #[pymethods]
 impl Registrar {
@@ -88,7 +93,7 @@ impl Registrar {
             let (net, _) = tm_model::checkpoint::load_checkpoint_bytes(raw, &path, None, &dev)
                 .map_err(|e| PyValueError::new_err(format!("loading model {}: {e}", path.display())))?;
             let options = RegistrarOptions { decoding, seed, ..RegistrarOptions::default() };
-            Ok(Registrar { inner: Mutex::new(tm_pipeline::Registrar::new(net, dev, options)), seed })
+            Ok(Registrar { inner: Box::new(Mutex::new(tm_pipeline::Registrar::new(net, dev, options))), seed })
         })
     }
 
