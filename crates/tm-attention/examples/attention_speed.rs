@@ -12,7 +12,7 @@ fn main() {
     let la: Vec<f32> = (0..n).map(|i| -7.0 + (i % 13) as f32 / 13.0).collect();
     let mut out = vec![0.0; n * w];
     let mut lse = vec![0.0; kernel::STATS_PER_ROW * 4 * n];
-    println!("path {:?}, FMA peak {:?} GFLOP/s", kernel::kernel_path(16), kernel::fma_peak_gflops());
+    println!("path {:?}, FMA peak {:?} GFLOP/s", kernel::kernel_path(16), kernel::fma_peak_gflops(kernel::kernel_path(16)));
     for _ in 0..3 {
         let t = Instant::now();
         kernel::forward(s, &q, &k, &v, Some(&la), 0.25, &mut out, Some(&mut lse));

@@ -5,7 +5,8 @@
 //! with or without autodiff) and where the fused kernel is fast ([`kernel::kernel_path`]), it runs
 //! [`kernel`] through the [`extension::SurfaceAttentionBackend`] backend extension: streaming
 //! softmax, no `[n_query, n_key]` buffer, a recompute-based backward pass. Everywhere else (GPU
-//! backends, other head widths on machines without AVX-512) it composes Burn's own `attention`.
+//! backends, other head widths, CPUs with neither AVX-512 nor AVX2, `TRANSMATCH_KERNEL=portable`)
+//! it composes Burn's own `attention`.
 #![warn(missing_docs)]
 
 pub mod extension;
@@ -32,7 +33,7 @@ pub enum AttentionImpl {
 /// `d_head` channels: fused on Flex where the kernel has its fast path, composite otherwise.
 pub fn attention_impl(device: &Device, d_head: usize, dtype: DType) -> AttentionImpl {
     let flex = matches!(device.clone().inner().as_dispatch(), DispatchDevice::Flex(_));
-    if flex && dtype == DType::F32 && kernel::kernel_path(d_head) == kernel::KernelPath::Avx512 {
+    if flex && dtype == DType::F32 && kernel::kernel_path(d_head) != kernel::KernelPath::Portable {
         AttentionImpl::Fused
     } else {
         AttentionImpl::Composite

@@ -11,15 +11,21 @@
 //!   kept by the forward pass for the backward pass, which recomputes the probabilities tile by
 //!   tile (FlashAttention-2 style) bit for bit as the forward pass had them.
 //!
-//! Two implementations with one contract: an AVX-512 kernel for `d_head = 16` (the paper's
-//! 64 / 4: one head row is one 16-lane register) chosen at run time, and a portable one for every
-//! other machine and head width. Both are parallel (rayon) over batch × heads (× query blocks in
+//! Three implementations with one contract: the fused SIMD kernel ([`fused`]) for `d_head = 16`
+//! (the paper's 64 / 4: one head row is one 16-lane vector), compiled for AVX-512 and for
+//! AVX2 + FMA with the same bits, and a portable one for every other machine and head width.
+//! The fastest this CPU runs is chosen at run time; `TRANSMATCH_KERNEL=avx512|avx2|portable`
+//! forces one ([`kernel_path`]). All are parallel (rayon) over batch × heads (× query blocks in
 //! the forward pass).
+use std::sync::OnceLock;
+
 use rayon::prelude::*;
 
 #[cfg(target_arch = "x86_64")]
-mod avx512;
+mod fused;
 mod portable;
+#[cfg(target_arch = "x86_64")]
+mod simd;
 
 /// Sizes of one surface-attention call.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -80,23 +86,84 @@ pub struct AttentionGradients {
     pub value: Vec<f32>,
 }
 
-/// Which implementation [`forward`] and [`backward`] use for heads of width `d_head` here.
+/// An implementation of [`forward`] and [`backward`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum KernelPath {
-    /// AVX-512, one head row per register (`d_head = 16`).
+    /// The fused kernel on AVX-512F (`d_head = 16`).
     Avx512,
+    /// The fused kernel on AVX2 + FMA (`d_head = 16`), bit for bit the AVX-512 results.
+    Avx2,
     /// Plain Rust, any machine, any width.
     Portable,
 }
 
-/// The implementation this machine uses for `d_head`.
-pub fn kernel_path(d_head: usize) -> KernelPath {
-    #[cfg(target_arch = "x86_64")]
-    if d_head == avx512::D && std::arch::is_x86_feature_detected!("avx512f") {
-        return KernelPath::Avx512;
+/// The environment variable that forces a [`KernelPath`]: `avx512`, `avx2` or `portable`.
+pub const KERNEL_ENV: &str = "TRANSMATCH_KERNEL";
+
+impl KernelPath {
+    /// Every path, fastest first.
+    pub const ALL: [KernelPath; 3] = [KernelPath::Avx512, KernelPath::Avx2, KernelPath::Portable];
+
+    /// The name [`KERNEL_ENV`] takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            KernelPath::Avx512 => "avx512",
+            KernelPath::Avx2 => "avx2",
+            KernelPath::Portable => "portable",
+        }
     }
-    let _ = d_head;
-    KernelPath::Portable
+
+    /// Whether this CPU can run the path for heads of `d_head` channels.
+    pub fn runs_here(self, d_head: usize) -> bool {
+        match self {
+            KernelPath::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            KernelPath::Avx512 => d_head == fused::D && std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(target_arch = "x86_64")]
+            KernelPath::Avx2 => {
+                d_head == fused::D && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The fused kernel's instruction set, `None` for the portable path.
+    #[cfg(target_arch = "x86_64")]
+    fn isa(self) -> Option<fused::Isa> {
+        match self {
+            KernelPath::Avx512 => Some(fused::Isa::Avx512),
+            KernelPath::Avx2 => Some(fused::Isa::Avx2),
+            KernelPath::Portable => None,
+        }
+    }
+}
+
+/// The path [`KERNEL_ENV`] asks for (read once); `None` when unset. An unknown name, or a path
+/// this CPU lacks, is reported once on stderr and the fastest path is used instead.
+fn forced_path() -> Option<KernelPath> {
+    static FORCED: OnceLock<Option<KernelPath>> = OnceLock::new();
+    *FORCED.get_or_init(|| {
+        let name = std::env::var(KERNEL_ENV).ok()?;
+        let Some(path) = KernelPath::ALL.into_iter().find(|p| p.name() == name.trim().to_ascii_lowercase()) else {
+            eprintln!("warning: {KERNEL_ENV}={name:?} is not a kernel (avx512, avx2, portable); using the fastest this CPU runs");
+            return None;
+        };
+        if path != KernelPath::Portable && !path.runs_here(16) {
+            eprintln!("warning: {KERNEL_ENV}={name}: this CPU cannot run it; using the fastest it runs");
+            return None;
+        }
+        Some(path)
+    })
+}
+
+/// The implementation used here for heads of `d_head`: the one [`KERNEL_ENV`] forces where it
+/// runs them, else the fastest this CPU runs.
+pub fn kernel_path(d_head: usize) -> KernelPath {
+    if let Some(path) = forced_path().filter(|p| p.runs_here(d_head)) {
+        return path;
+    }
+    KernelPath::ALL.into_iter().find(|p| p.runs_here(d_head)).unwrap_or(KernelPath::Portable)
 }
 
 /// Floats of softmax statistics per query row (see [`forward`]).
@@ -104,7 +171,7 @@ pub const STATS_PER_ROW: usize = 2;
 
 /// `out = softmax(scale · Q Kᵀ + log a) V` per head; `stats` (when given) receives each row's
 /// softmax statistics `[batch, heads, n_query, 2]` for [`backward`] (read them with
-/// [`log_sum_exp`]).
+/// [`log_sum_exp`]). On [`kernel_path`]`(d_head)`.
 ///
 /// # Panics
 /// When a slice length does not match `shape` (a caller bug, not an input error).
@@ -119,7 +186,28 @@ pub fn forward(
     out: &mut [f32],
     stats: Option<&mut [f32]>,
 ) {
+    forward_on(kernel_path(shape.d_head), shape, q, k, v, log_areas, scale, out, stats)
+}
+
+/// [`forward`] on a given path (tests and benchmarks compare them).
+///
+/// # Panics
+/// When a slice length does not match `shape`, or `path` cannot run here
+/// ([`KernelPath::runs_here`]).
+#[allow(clippy::too_many_arguments)]
+pub fn forward_on(
+    path: KernelPath,
+    shape: AttentionShape,
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    log_areas: Option<&[f32]>,
+    scale: f32,
+    out: &mut [f32],
+    stats: Option<&mut [f32]>,
+) {
     shape.check(q, k, v, log_areas);
+    assert!(path.runs_here(shape.d_head), "surface attention: the {} kernel cannot run here for heads of {}", path.name(), shape.d_head);
     assert_eq!(out.len(), q.len(), "surface attention: output length");
     if let Some(st) = &stats {
         assert_eq!(st.len(), STATS_PER_ROW * shape.batch * shape.heads * shape.n_query, "surface attention: stats length");
@@ -136,16 +224,17 @@ pub fn forward(
     }
     let out = SharedMut::new(out);
     let stats = stats.map(SharedMut::new);
-    match kernel_path(shape.d_head) {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: AVX-512F was detected by `kernel_path`.
-        KernelPath::Avx512 => unsafe { avx512::forward(shape, q, k, v, log_areas, scale, &out, stats.as_ref()) },
-        _ => portable::forward(shape, q, k, v, log_areas, scale, &out, stats.as_ref()),
+    #[cfg(target_arch = "x86_64")]
+    if let Some(isa) = path.isa() {
+        // SAFETY: `runs_here` checked the instruction set and the head width.
+        return unsafe { fused::forward(isa, shape, q, k, v, log_areas, scale, &out, stats.as_ref()) };
     }
+    portable::forward(shape, q, k, v, log_areas, scale, &out, stats.as_ref())
 }
 
 /// Gradients of [`forward`] with respect to `q`, `k` and `v`, given the forward output `out`, its
-/// `stats` and the output gradient `d_out`. The log areas are constants (no gradient).
+/// `stats` and the output gradient `d_out`. The log areas are constants (no gradient). On
+/// [`kernel_path`]`(d_head)`, as the forward pass that left `stats`.
 ///
 /// # Panics
 /// When a slice length does not match `shape`.
@@ -161,7 +250,28 @@ pub fn backward(
     stats: &[f32],
     d_out: &[f32],
 ) -> AttentionGradients {
+    backward_on(kernel_path(shape.d_head), shape, q, k, v, log_areas, scale, out, stats, d_out)
+}
+
+/// [`backward`] on a given path; `stats` must come from [`forward_on`] the same path.
+///
+/// # Panics
+/// As [`forward_on`].
+#[allow(clippy::too_many_arguments)]
+pub fn backward_on(
+    path: KernelPath,
+    shape: AttentionShape,
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    log_areas: Option<&[f32]>,
+    scale: f32,
+    out: &[f32],
+    stats: &[f32],
+    d_out: &[f32],
+) -> AttentionGradients {
     shape.check(q, k, v, log_areas);
+    assert!(path.runs_here(shape.d_head), "surface attention: the {} kernel cannot run here for heads of {}", path.name(), shape.d_head);
     assert_eq!(out.len(), q.len(), "surface attention: output length");
     assert_eq!(d_out.len(), q.len(), "surface attention: output-gradient length");
     assert_eq!(stats.len(), STATS_PER_ROW * shape.batch * shape.heads * shape.n_query, "surface attention: stats length");
@@ -174,20 +284,21 @@ pub fn backward(
         let dk = SharedMut::new(&mut grads.key);
         let dv = SharedMut::new(&mut grads.value);
         let inputs = BackwardInputs { shape, q, k, v, log_areas, scale, out, stats, d_out };
-        match kernel_path(shape.d_head) {
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: AVX-512F was detected by `kernel_path`.
-            KernelPath::Avx512 => unsafe { avx512::backward(&inputs, &dq, &dk, &dv) },
-            _ => portable::backward(&inputs, &dq, &dk, &dv),
+        #[cfg(target_arch = "x86_64")]
+        if let Some(isa) = path.isa() {
+            // SAFETY: `runs_here` checked the instruction set and the head width.
+            unsafe { fused::backward(isa, &inputs, &dq, &dk, &dv) };
+            return grads;
         }
+        portable::backward(&inputs, &dq, &dk, &dv);
     }
     grads
 }
 
 /// The natural log-sum-exp of each softmax row, `[batch, heads, n_query]`, from the `stats` that
-/// [`forward`] left for heads of width `d_head` on this machine.
-pub fn log_sum_exp(d_head: usize, stats: &[f32]) -> Vec<f32> {
-    let base2 = kernel_path(d_head) == KernelPath::Avx512;
+/// [`forward_on`] `path` left (the fused kernel keeps them in base 2).
+pub fn log_sum_exp(path: KernelPath, stats: &[f32]) -> Vec<f32> {
+    let base2 = path != KernelPath::Portable;
     stats
         .chunks_exact(STATS_PER_ROW)
         .map(|st| if base2 { (st[0] - st[1].log2()) * std::f32::consts::LN_2 } else { st[0] - st[1].ln() })
@@ -234,17 +345,18 @@ impl SharedMut {
     }
 }
 
-/// This machine's measured f32 FMA throughput over all rayon threads, GFLOP/s: the peak the
-/// kernel's figures are compared with. `None` without AVX-512 (no 16-lane FMA to measure).
-pub fn fma_peak_gflops() -> Option<f64> {
+/// This machine's measured f32 FMA throughput over all rayon threads with the vectors of `path`,
+/// GFLOP/s: the peak the kernel's figures are compared with. `None` for the portable path or
+/// a path this CPU cannot run.
+pub fn fma_peak_gflops(path: KernelPath) -> Option<f64> {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    if let Some(isa) = path.isa().filter(|_| path.runs_here(16)) {
         const ITERS: usize = 20_000_000;
         let threads = rayon::current_num_threads();
-        // SAFETY: AVX-512F was just detected.
-        let run = || (0..threads).into_par_iter().map(|_| unsafe { avx512::fma_chains(ITERS) }).sum::<f32>();
+        // SAFETY: `runs_here` checked the instruction set.
+        let run = || (0..threads).into_par_iter().map(|_| unsafe { fused::fma_chains_on(isa, ITERS) }).sum::<f32>();
         std::hint::black_box(run()); // warm-up: clocks and thread pool
-        let flop = (threads * ITERS * avx512::FMA_ROUND_FLOP) as f64;
+        let flop = (threads * ITERS * fused::fma_round_flop(isa)) as f64;
         // Best of several short runs: a shared VM's neighbours only ever slow a run down.
         let best = (0..7)
             .map(|_| {
@@ -255,6 +367,7 @@ pub fn fma_peak_gflops() -> Option<f64> {
             .fold(f64::INFINITY, f64::min);
         return Some(flop / best / 1e9);
     }
+    let _ = path;
     None
 }
 

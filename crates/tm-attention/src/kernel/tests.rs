@@ -83,24 +83,40 @@ fn max_err(a: &[f32], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(&x, &y)| (x as f64 - y).abs()).fold(0.0, f64::max)
 }
 
+/// The paths this CPU runs for heads of `d_head` (the portable one always).
+fn paths_here(d_head: usize) -> Vec<KernelPath> {
+    KernelPath::ALL.into_iter().filter(|p| p.runs_here(d_head)).collect()
+}
+
+/// Output, stats and gradients of `c` on `path`.
+fn run(path: KernelPath, c: &Case) -> (Vec<f32>, Vec<f32>, AttentionGradients) {
+    let s = c.shape;
+    let mut out = vec![f32::NAN; c.q.len()];
+    let mut stats = vec![f32::NAN; STATS_PER_ROW * s.batch * s.heads * s.n_query];
+    forward_on(path, s, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &mut out, Some(&mut stats));
+    let g = backward_on(path, s, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &out, &stats, &c.d_out);
+    (out, stats, g)
+}
+
+/// Every path this CPU runs against the reference.
 fn check(c: &Case, tol: f64) {
     let (want_out, want_lse, want_g) = reference(c);
-    let mut out = vec![f32::NAN; c.q.len()];
-    let mut stats = vec![f32::NAN; STATS_PER_ROW * want_lse.len()];
-    forward(c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &mut out, Some(&mut stats));
-    let lse = log_sum_exp(c.shape.d_head, &stats);
-    assert!(max_err(&out, &want_out) < tol, "output off by {} ({:?})", max_err(&out, &want_out), c.shape);
-    assert!(max_err(&lse, &want_lse) < tol * 10.0, "lse off by {}", max_err(&lse, &want_lse));
-    let g = backward(c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &out, &stats, &c.d_out);
-    for (name, got, want) in [("query", &g.query, &want_g[0]), ("key", &g.key, &want_g[1]), ("value", &g.value, &want_g[2])] {
-        let scale = want.iter().fold(1.0f64, |a, &x| a.max(x.abs()));
-        assert!(max_err(got, want) < tol * scale, "d{name} off by {} (max |g| {scale}, {:?})", max_err(got, want), c.shape);
+    for path in paths_here(c.shape.d_head) {
+        let (out, stats, g) = run(path, c);
+        let lse = log_sum_exp(path, &stats);
+        assert!(max_err(&out, &want_out) < tol, "{path:?}: output off by {} ({:?})", max_err(&out, &want_out), c.shape);
+        assert!(max_err(&lse, &want_lse) < tol * 10.0, "{path:?}: lse off by {}", max_err(&lse, &want_lse));
+        for (name, got, want) in [("query", &g.query, &want_g[0]), ("key", &g.key, &want_g[1]), ("value", &g.value, &want_g[2])] {
+            let scale = want.iter().fold(1.0f64, |a, &x| a.max(x.abs()));
+            assert!(max_err(got, want) < tol * scale, "{path:?}: d{name} off by {} (max |g| {scale}, {:?})", max_err(got, want), c.shape);
+        }
     }
 }
 
 #[test]
 fn matches_reference_paper_head_width() {
-    // d_head 16: the AVX-512 kernel where the CPU has it. Sizes off the tile grid on purpose.
+    // d_head 16: the fused kernel on each instruction set the CPU has, and the portable one.
+    // Sizes off the tile grid on purpose.
     check(&case(2, 4, 70, 131, 16, true, 1), 2e-5);
     check(&case(1, 2, 5, 3, 16, false, 2), 2e-5);
     check(&case(1, 1, 300, 4200, 16, true, 3), 2e-5);
@@ -122,12 +138,77 @@ fn matches_reference_other_head_widths() {
 #[test]
 fn portable_and_fast_paths_agree() {
     let c = case(1, 4, 200, 333, 16, true, 6);
-    let mut fast = vec![0.0; c.q.len()];
-    forward(c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &mut fast, None);
-    let mut slow = vec![0.0; c.q.len()];
-    portable::forward(c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &SharedMut::new(&mut slow), None);
-    let err = fast.iter().zip(&slow).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-    assert!(err < 1e-5, "paths differ by {err}");
+    let (slow, _, _) = run(KernelPath::Portable, &c);
+    for path in paths_here(16) {
+        let (fast, _, _) = run(path, &c);
+        let err = fast.iter().zip(&slow).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(err < 1e-5, "{path:?} and portable differ by {err}");
+    }
+}
+
+#[test]
+fn the_fused_kernel_gives_the_same_bits_on_every_instruction_set() {
+    // AVX-512 and AVX2 (other blockings, another exp2 scaling): identical outputs, statistics
+    // and gradients, so the golden parity shown on one holds on the other.
+    let fused: Vec<KernelPath> = paths_here(16).into_iter().filter(|&p| p != KernelPath::Portable).collect();
+    if fused.len() < 2 {
+        eprintln!("only {fused:?} runs here: nothing to compare");
+        return;
+    }
+    for c in [case(2, 4, 70, 131, 16, true, 11), case_with_spread(1, 4, 1000, 257, 16, true, 12, 6.0), case(1, 1, 3, 1, 16, false, 13)] {
+        let (out, stats, g) = run(fused[0], &c);
+        for &path in &fused[1..] {
+            let (o2, s2, g2) = run(path, &c);
+            let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+            assert!(same(&out, &o2) && same(&stats, &s2), "{path:?}: forward differs from {:?}", fused[0]);
+            assert!(same(&g.query, &g2.query) && same(&g.key, &g2.key) && same(&g.value, &g2.value), "{path:?}: gradients differ");
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn exp2_of_the_fused_kernel_on_both_instruction_sets() {
+    use super::simd::{Avx2, Avx512, Row, EXP2_FLOOR};
+    let xs: Vec<f32> = (0..=2600).map(|i| -130.0 + i as f32 * 0.05).chain([f32::NEG_INFINITY, f32::NAN, -0.0, 0.0]).collect();
+    #[target_feature(enable = "avx512f")]
+    unsafe fn on_avx512(x: &[f32], y: &mut [f32]) {
+        unsafe { Avx512::load(x, 0).exp2().store(y, 0) }
+    }
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn on_avx2(x: &[f32], y: &mut [f32]) {
+        unsafe { Avx2::load(x, 0).exp2().store(y, 0) }
+    }
+    for chunk in xs.chunks(16).filter(|c| c.len() == 16) {
+        for path in paths_here(16) {
+            let mut y = [0.0f32; 16];
+            // SAFETY: `paths_here` checked the instruction set.
+            match path {
+                KernelPath::Avx512 => unsafe { on_avx512(chunk, &mut y) },
+                KernelPath::Avx2 => unsafe { on_avx2(chunk, &mut y) },
+                KernelPath::Portable => continue,
+            }
+            for (&x, &got) in chunk.iter().zip(&y) {
+                if x.is_nan() || x < EXP2_FLOOR {
+                    assert_eq!(got, 0.0, "{path:?}: exp2({x})");
+                } else {
+                    let want = (x as f64).exp2();
+                    assert!(((got as f64 - want) / want).abs() < 2e-7, "{path:?}: exp2({x}) = {got}, want {want}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn the_kernel_can_be_forced() {
+    // The process-wide choice: what TRANSMATCH_KERNEL asks for where it runs, else the fastest.
+    let path = kernel_path(16);
+    match std::env::var(KERNEL_ENV).ok().as_deref() {
+        Some(name) if KernelPath::ALL.iter().any(|p| p.name() == name && p.runs_here(16)) => assert_eq!(path.name(), name),
+        _ => assert_eq!(path, paths_here(16)[0]),
+    }
+    assert_eq!(kernel_path(8), KernelPath::Portable, "other widths: portable");
 }
 
 #[test]

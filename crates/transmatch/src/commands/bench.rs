@@ -71,7 +71,8 @@ type Record<'a> = dyn FnMut(&str, f64, &mut BTreeMap<String, f64>) + 'a;
 
 /// The surface-attention operation alone, 4 heads of 16 (the paper's decoder self-attention):
 /// the fused kernel's forward and backward at 6 890 points, with GFLOP/s against this machine's
-/// measured FMA peak, and fused against Burn's composite attention (forward + backward, autodiff)
+/// measured FMA peak (on the default path, then rows `…_avx2` for the other fused instruction
+/// sets this CPU runs), and fused against Burn's composite attention (forward + backward, autodiff)
 /// at 1 000 and 6 890 points.
 fn attention_rows(
     wanted: &dyn Fn(&str) -> bool,
@@ -82,8 +83,11 @@ fn attention_rows(
 ) {
     use burn::prelude::*;
     use tm_attention::kernel::{self, AttentionShape, STATS_PER_ROW};
-    let peak = kernel::fma_peak_gflops();
     let path = kernel::kernel_path(16);
+    // The default path, then the other fused instruction sets this CPU runs (rows `…_avx2`).
+    let mut paths = vec![path];
+    paths.extend(kernel::KernelPath::ALL.into_iter().filter(|&p| p != path && p != kernel::KernelPath::Portable && p.runs_here(16)));
+    let peaks: Vec<Option<f64>> = paths.iter().map(|&p| kernel::fma_peak_gflops(p)).collect();
     for (name, n) in [("attention_1k", 1000usize), ("attention_7k", 6890)] {
         if !wanted(name) {
             continue;
@@ -95,20 +99,24 @@ fn attention_rows(
         let la: Vec<f32> = (0..n).map(|i| -8.0 + (i % 17) as f32 / 17.0).collect();
         let mut out = vec![0.0; n * w];
         let mut stats = vec![0.0; STATS_PER_ROW * 4 * n];
-        let fwd = median(reps, || (), |_| kernel::forward(s, &q, &k, &v, Some(&la), 0.25, &mut out, Some(&mut stats)));
-        let bwd = median(reps, || (), |_| drop(kernel::backward(s, &q, &k, &v, Some(&la), 0.25, &out, &stats, &d_out)));
-        record(name, fwd, timings);
-        record(&format!("{name}_backward"), bwd, timings);
-        let (gf, gb) = (s.forward_flops() / fwd / 1e9, s.backward_flops() / bwd / 1e9);
-        let of_peak = |g: f64| peak.map_or(String::new(), |p| format!(" ({:.0} % of peak)", 100.0 * g / p));
-        notes.insert(
-            name.into(),
-            format!(
-                "fused kernel ({path:?}), 1 × 4 heads × {n}² × d 16: forward {gf:.1} GFLOP/s{}, backward {gb:.1} GFLOP/s{}",
-                of_peak(gf),
-                of_peak(gb)
-            ),
-        );
+        for (i, (&p, &peak)) in paths.iter().zip(&peaks).enumerate() {
+            let row = if i == 0 { name.to_string() } else { format!("{name}_{}", p.name()) };
+            let fwd = median(reps, || (), |_| kernel::forward_on(p, s, &q, &k, &v, Some(&la), 0.25, &mut out, Some(&mut stats)));
+            let bwd = median(reps, || (), |_| drop(kernel::backward_on(p, s, &q, &k, &v, Some(&la), 0.25, &out, &stats, &d_out)));
+            record(&row, fwd, timings);
+            record(&format!("{row}_backward"), bwd, timings);
+            let (gf, gb) = (s.forward_flops() / fwd / 1e9, s.backward_flops() / bwd / 1e9);
+            let of_peak = |g: f64| peak.map_or(String::new(), |pk| format!(" ({:.0} % of its peak)", 100.0 * g / pk));
+            notes.insert(
+                row,
+                format!(
+                    "fused kernel ({}), 1 × 4 heads × {n}² × d 16: forward {gf:.1} GFLOP/s{}, backward {gb:.1} GFLOP/s{}",
+                    p.name(),
+                    of_peak(gf),
+                    of_peak(gb)
+                ),
+            );
+        }
         // Fused against composite, the way training and refinement call it (autodiff on).
         let device = Device::flex().autodiff();
         let t = |x: &[f32]| Tensor::<3>::from_data(TensorData::new(x.to_vec(), [1, n, w]), &device).require_grad();
@@ -126,10 +134,12 @@ fn attention_rows(
         record(&format!("{name}_train_composite"), composite, timings);
         notes.insert(format!("{name}_train"), format!("forward + backward through Burn autodiff: fused {fused:.4} s, composite (Burn attention, autodiff fallback) {composite:.4} s, {:.1}× faster", composite / fused));
     }
-    if let Some(p) = peak {
+    let peaks: Vec<String> =
+        paths.iter().zip(&peaks).filter_map(|(p, pk)| pk.map(|pk| format!("{pk:.0} GFLOP/s with {}", p.name()))).collect();
+    if !peaks.is_empty() {
         notes.insert(
             "fma_peak".into(),
-            format!("measured f32 FMA throughput of this machine: {p:.0} GFLOP/s ({} threads, AVX-512)", rayon::current_num_threads()),
+            format!("measured f32 FMA throughput of this machine ({} threads): {}", rayon::current_num_threads(), peaks.join(", ")),
         );
     }
 }

@@ -1,0 +1,496 @@
+//! The fused kernel for heads of width 16 (one head row is one [`Row`]), written once and
+//! compiled for AVX-512 and for AVX2 + FMA.
+//!
+//! Scores are computed in the base-2 domain (`Q` pre-multiplied by `scale · log2 e`, log areas
+//! by `log2 e`) so each probability is one `exp2`. Keys are packed per head, transposed
+//! (`[16, n_pad]`) for the score products and row-major (`[n_pad, 16]`) for the value products,
+//! padded to a whole tile with a `-inf` bias (their probabilities are exactly 0).
+//!
+//! Register blocking, per instruction set ([`Blocking`]): scores in blocks of `SR` query rows ×
+//! 64 keys, value and gradient products over groups of `G` query rows (`G` independent
+//! accumulator chains). Every row's sums run over the keys in the same order whatever `SR` and
+//! `G` are, so both instruction sets and every blocking give the same bits.
+// Register-blocked loops read clearest with explicit row / vector indices.
+#![allow(clippy::needless_range_loop)]
+use rayon::prelude::*;
+
+use super::simd::{Avx2, Avx512, Row};
+use super::{for_each_head, AttentionShape, BackwardInputs, SharedMut, STATS_PER_ROW};
+
+/// Head width this kernel handles.
+pub(super) const D: usize = 16;
+/// Keys per tile.
+const TILE: usize = 64;
+const VECS: usize = TILE / D;
+/// Query rows per forward job.
+const QUERY_BLOCK: usize = 64;
+/// Largest row group of any blocking.
+const MAX_G: usize = 8;
+/// Keys per pass over a query block in the forward pass: their packed keys and values (32 KB)
+/// stay in L1 while all of the block's row groups use them.
+const KEY_CHUNK: usize = 256;
+const LOG2E: f32 = std::f32::consts::LOG2_E;
+const LN2: f32 = std::f32::consts::LN_2;
+
+/// The instruction sets with a fused kernel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Isa {
+    Avx512,
+    Avx2,
+}
+
+/// Register blocking of one instruction set: score blocks of `SR` rows (`SR × 4` accumulators),
+/// row groups of `G` (value products with `G` chains; `G` a multiple of `SR`, at most
+/// [`MAX_G`], dividing [`QUERY_BLOCK`]).
+pub(super) trait Blocking {
+    const SR: usize;
+    const G: usize;
+}
+
+/// 32 registers of 16 lanes: 16 score accumulators, 8 value chains.
+impl Blocking for Avx512 {
+    const SR: usize = 4;
+    const G: usize = 8;
+}
+
+/// 16 registers of 8 lanes (a row is two): 8 score accumulators, 8 value chains.
+impl Blocking for Avx2 {
+    const SR: usize = 1;
+    const G: usize = 4;
+}
+
+#[inline(always)]
+unsafe fn get(s: &[f32], i: usize) -> f32 {
+    debug_assert!(i < s.len());
+    // SAFETY: callers index padded buffers (checked in debug builds).
+    unsafe { *s.get_unchecked(i) }
+}
+
+/// One head's keys, packed for the kernel.
+struct PackedKeys {
+    /// Padded key count (a multiple of [`TILE`]).
+    n_pad: usize,
+    /// `[16, n_pad]`: component `c` of key `j` at `c · n_pad + j`.
+    kt: Vec<f32>,
+    /// `[n_pad, 16]` values (forward) or keys (backward), zero padded.
+    rows: Vec<f32>,
+    /// `[16, n_pad]` transposed values (backward only).
+    vt: Vec<f32>,
+    /// `[n_pad]` log areas · log2 e (0 without areas), `-inf` on padding.
+    bias: Vec<f32>,
+}
+
+impl PackedKeys {
+    /// Packs head `h` of problem `b`. `for_backward`: `rows` holds the keys and `vt` the
+    /// transposed values; otherwise `rows` holds the values.
+    fn new(s: &AttentionShape, k: &[f32], v: &[f32], log_areas: Option<&[f32]>, b: usize, h: usize, for_backward: bool) -> Self {
+        let n_pad = s.n_key.next_multiple_of(TILE);
+        let mut kt = vec![0.0; D * n_pad];
+        let mut rows = vec![0.0; n_pad * D];
+        let mut vt = if for_backward { vec![0.0; D * n_pad] } else { Vec::new() };
+        let mut bias = vec![f32::NEG_INFINITY; n_pad];
+        for j in 0..s.n_key {
+            let r = s.row(s.n_key, b, j, h);
+            let (kj, vj) = (&k[r..r + D], &v[r..r + D]);
+            for c in 0..D {
+                kt[c * n_pad + j] = kj[c];
+            }
+            if for_backward {
+                rows[j * D..(j + 1) * D].copy_from_slice(kj);
+                for c in 0..D {
+                    vt[c * n_pad + j] = vj[c];
+                }
+            } else {
+                rows[j * D..(j + 1) * D].copy_from_slice(vj);
+            }
+            bias[j] = log_areas.map_or(0.0, |la| la[b * s.n_key + j] * LOG2E);
+        }
+        PackedKeys { n_pad, kt, rows, vt, bias }
+    }
+}
+
+/// `acc[r][c] = bias[t + 16c] + Σ_d a[(r0 + r)·16 + d] · bt[d · n_pad + t + 16c]`: an `SR` × 64
+/// tile of (base-2) scores from row-major `a` and transposed `bt`.
+#[inline(always)]
+unsafe fn score_tile<V: Row, const SR: usize>(
+    a: &[f32],
+    r0: usize,
+    bt: &[f32],
+    n_pad: usize,
+    t: usize,
+    init: [V; VECS],
+) -> [[V; VECS]; SR] {
+    let mut acc = [init; SR];
+    for d in 0..D {
+        // SAFETY: t + TILE <= n_pad and (r0 + SR) · 16 <= a.len() (padded buffers).
+        unsafe {
+            let mut kv = init;
+            for c in 0..VECS {
+                kv[c] = V::load(bt, d * n_pad + t + c * D);
+            }
+            for r in 0..SR {
+                let qv = V::splat(get(a, (r0 + r) * D + d));
+                for c in 0..VECS {
+                    acc[r][c] = V::fmadd(qv, kv[c], acc[r][c]);
+                }
+            }
+        }
+    }
+    acc
+}
+
+#[inline(always)]
+unsafe fn load_vecs<V: Row>(s: &[f32], t: usize) -> [V; VECS] {
+    // SAFETY: t + TILE <= s.len() (the caller's padded buffer).
+    unsafe { [V::load(s, t), V::load(s, t + D), V::load(s, t + 2 * D), V::load(s, t + 3 * D)] }
+}
+
+/// See [`super::forward`].
+///
+/// # Safety
+/// The CPU must support `isa`; `s.d_head == 16`.
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn forward(
+    isa: Isa,
+    s: AttentionShape,
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    log_areas: Option<&[f32]>,
+    scale: f32,
+    out: &SharedMut,
+    stats: Option<&SharedMut>,
+) {
+    let packed: Vec<PackedKeys> =
+        (0..s.batch * s.heads).into_par_iter().map(|bh| PackedKeys::new(&s, k, v, log_areas, bh / s.heads, bh % s.heads, false)).collect();
+    let blocks = s.n_query.div_ceil(QUERY_BLOCK);
+    (0..s.batch * s.heads * blocks).into_par_iter().for_each(|job| {
+        let (bh, block) = (job / blocks, job % blocks);
+        let args = (&s, q, &packed[bh], bh / s.heads, bh % s.heads, block, scale, out, stats);
+        // SAFETY: the CPU supports `isa` (this function's contract); each job writes only its
+        // own query rows of head `h` and their stats.
+        unsafe {
+            match isa {
+                Isa::Avx512 => forward_block_avx512(args),
+                Isa::Avx2 => forward_block_avx2(args),
+            }
+        }
+    });
+}
+
+type BlockArgs<'a> = (&'a AttentionShape, &'a [f32], &'a PackedKeys, usize, usize, usize, f32, &'a SharedMut, Option<&'a SharedMut>);
+
+#[target_feature(enable = "avx512f")]
+unsafe fn forward_block_avx512(a: BlockArgs) {
+    // SAFETY: AVX-512F is enabled here.
+    unsafe { forward_block::<Avx512, { Avx512::SR }, { Avx512::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+unsafe fn forward_block_avx2(a: BlockArgs) {
+    // SAFETY: AVX2 and FMA are enabled here.
+    unsafe { forward_block::<Avx2, { Avx2::SR }, { Avx2::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
+}
+
+/// One forward job: query rows `block · 64 ..` of head `h` of problem `b` against all keys.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn forward_block<V: Row, const SR: usize, const G: usize>(
+    s: &AttentionShape,
+    q: &[f32],
+    keys: &PackedKeys,
+    b: usize,
+    h: usize,
+    block: usize,
+    scale: f32,
+    out: &SharedMut,
+    stats: Option<&SharedMut>,
+) {
+    const { assert!(G.is_multiple_of(SR) && G <= MAX_G && QUERY_BLOCK.is_multiple_of(G)) };
+    let i0 = block * QUERY_BLOCK;
+    let rows = QUERY_BLOCK.min(s.n_query - i0);
+    let groups = rows.div_ceil(G);
+    let mut qs = [0.0f32; QUERY_BLOCK * D];
+    let c = scale * LOG2E;
+    for r in 0..rows {
+        let src = &q[s.row(s.n_query, b, i0 + r, h)..][..D];
+        qs[r * D..(r + 1) * D].iter_mut().zip(src).for_each(|(d, &x)| *d = x * c);
+    }
+    let mut o = [0.0f32; QUERY_BLOCK * D];
+    let mut l = [0.0f32; QUERY_BLOCK * D];
+    let mut m = [f32::NEG_INFINITY; QUERY_BLOCK];
+    let mut p = [0.0f32; MAX_G * TILE];
+    let n_pad = keys.n_pad;
+    // SAFETY (whole body): every index is inside the padded buffers: group rows < QUERY_BLOCK,
+    // t + TILE <= n_pad; the instruction set is the caller's.
+    unsafe {
+        let zero = V::splat(0.0);
+        for c0 in (0..n_pad).step_by(KEY_CHUNK) {
+            let c1 = (c0 + KEY_CHUNK).min(n_pad);
+            for g in 0..groups {
+                let r0 = g * G;
+                let mut ov = [zero; G];
+                let mut lv = [zero; G];
+                let mut mr = [0.0f32; G];
+                for r in 0..G {
+                    (ov[r], lv[r], mr[r]) = (V::load(&o, (r0 + r) * D), V::load(&l, (r0 + r) * D), m[r0 + r]);
+                }
+                for t in (c0..c1).step_by(TILE) {
+                    for sb in (0..G).step_by(SR) {
+                        let acc = score_tile::<V, SR>(&qs, r0 + sb, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
+                        // Branch-free online softmax, all rows of the block at once, so the exp2
+                        // chains overlap (and no scalar libm call spills the registers).
+                        let mut tile_max = [0.0f32; SR];
+                        for r in 0..SR {
+                            tile_max[r] = acc[r][0].max(acc[r][1]).max(acc[r][2].max(acc[r][3])).reduce_max();
+                        }
+                        if (0..SR).any(|r| tile_max[r] > mr[sb + r]) {
+                            // A row's maximum grew (often on the first tiles, rarely later):
+                            // rescale its sums, one exp2 for the block (exp2(-inf) = 0 on the
+                            // first tile, exactly 1 for a row whose maximum did not move).
+                            let mut shift = [0.0f32; D];
+                            for r in 0..SR {
+                                let new_max = mr[sb + r].max(tile_max[r]);
+                                shift[r] = mr[sb + r] - new_max;
+                                mr[sb + r] = new_max;
+                            }
+                            let mut alpha = [0.0f32; D];
+                            V::load(&shift, 0).exp2().store(&mut alpha, 0);
+                            for r in 0..SR {
+                                ov[sb + r] = ov[sb + r].mul(V::splat(alpha[r]));
+                                lv[sb + r] = lv[sb + r].mul(V::splat(alpha[r]));
+                            }
+                        }
+                        for r in 0..SR {
+                            let mv = V::splat(mr[sb + r]);
+                            for cc in 0..VECS {
+                                let pv = acc[r][cc].sub(mv).exp2();
+                                lv[sb + r] = lv[sb + r].add(pv);
+                                pv.store(&mut p, (sb + r) * TILE + cc * D);
+                            }
+                        }
+                    }
+                    for j in 0..TILE {
+                        let v0 = V::load(&keys.rows, (t + j) * D);
+                        for r in 0..G {
+                            ov[r] = V::fmadd(V::splat(get(&p, r * TILE + j)), v0, ov[r]);
+                        }
+                    }
+                }
+                for r in 0..G {
+                    ov[r].store(&mut o, (r0 + r) * D);
+                    lv[r].store(&mut l, (r0 + r) * D);
+                    m[r0 + r] = mr[r];
+                }
+            }
+        }
+        for r in 0..rows {
+            let total = V::load(&l, r * D).reduce_add();
+            let mut row = [0.0f32; D];
+            V::load(&o, r * D).mul(V::splat(1.0 / total)).store(&mut row, 0);
+            // SAFETY: row i0 + r of head h belongs to this job alone (see `forward`).
+            out.write(s.row(s.n_query, b, i0 + r, h), &row);
+            if let Some(stats) = stats {
+                // SAFETY: as above. Base-2 max and 1 / sum: the backward pass recomputes exactly
+                // these probabilities.
+                stats.write(STATS_PER_ROW * ((b * s.heads + h) * s.n_query + i0 + r), &[m[r], 1.0 / total]);
+            }
+        }
+    }
+}
+
+/// See [`super::backward`].
+///
+/// # Safety
+/// The CPU must support `isa`; `x.shape.d_head == 16`.
+pub(super) unsafe fn backward(isa: Isa, x: &BackwardInputs, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
+    // SAFETY: the CPU supports `isa`; each job owns head h's columns of problem b.
+    for_each_head(x.shape, |b, h| unsafe {
+        match isa {
+            Isa::Avx512 => backward_head_avx512(x, b, h, dq, dk, dv),
+            Isa::Avx2 => backward_head_avx2(x, b, h, dq, dk, dv),
+        }
+    });
+}
+
+#[target_feature(enable = "avx512f")]
+unsafe fn backward_head_avx512(x: &BackwardInputs, b: usize, h: usize, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
+    // SAFETY: AVX-512F is enabled here.
+    unsafe { backward_head::<Avx512, { Avx512::SR }, { Avx512::G }>(x, b, h, dq, dk, dv) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+unsafe fn backward_head_avx2(x: &BackwardInputs, b: usize, h: usize, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
+    // SAFETY: AVX2 and FMA are enabled here.
+    unsafe { backward_head::<Avx2, { Avx2::SR }, { Avx2::G }>(x, b, h, dq, dk, dv) }
+}
+
+/// The backward pass of one head: for each key tile, every query row group recomputes its
+/// probabilities, then accumulates dQ (in memory), and dK, dV for the tile (in L1).
+#[inline(always)]
+unsafe fn backward_head<V: Row, const SR: usize, const G: usize>(
+    x: &BackwardInputs,
+    b: usize,
+    h: usize,
+    dq_out: &SharedMut,
+    dk_out: &SharedMut,
+    dv_out: &SharedMut,
+) {
+    const { assert!(G.is_multiple_of(SR) && G <= MAX_G) };
+    let s = x.shape;
+    let keys = PackedKeys::new(&s, x.k, x.v, x.log_areas, b, h, true);
+    let n_pad = keys.n_pad;
+    let nq_pad = s.n_query.next_multiple_of(G);
+    let c = x.scale * LOG2E;
+    let mut qs = vec![0.0f32; nq_pad * D];
+    let mut dout = vec![0.0f32; nq_pad * D];
+    // Row max (base 2) and 1 / sum; padding rows get probabilities exactly 0.
+    let mut row_max = vec![f32::INFINITY; nq_pad];
+    let mut row_inv = vec![0.0f32; nq_pad];
+    let mut delta = vec![0.0f32; nq_pad];
+    for i in 0..s.n_query {
+        let r = s.row(s.n_query, b, i, h);
+        qs[i * D..(i + 1) * D].iter_mut().zip(&x.q[r..r + D]).for_each(|(d, &v)| *d = v * c);
+        dout[i * D..(i + 1) * D].copy_from_slice(&x.d_out[r..r + D]);
+        delta[i] = x.d_out[r..r + D].iter().zip(&x.out[r..r + D]).map(|(a, b)| a * b).sum();
+        let st = STATS_PER_ROW * ((b * s.heads + h) * s.n_query + i);
+        (row_max[i], row_inv[i]) = (x.stats[st], x.stats[st + 1]);
+    }
+    let mut dq = vec![0.0f32; nq_pad * D];
+    let mut dk_t = [0.0f32; TILE * D];
+    let mut dv_t = [0.0f32; TILE * D];
+    let mut pbuf = [0.0f32; MAX_G * TILE];
+    let mut dsbuf = [0.0f32; MAX_G * TILE];
+    // SAFETY (whole body): r0 + G <= nq_pad and t + TILE <= n_pad: every index is inside the
+    // padded buffers; the instruction set is the caller's.
+    unsafe {
+        let zero = V::splat(0.0);
+        for t in (0..n_pad).step_by(TILE) {
+            dk_t.fill(0.0);
+            dv_t.fill(0.0);
+            for r0 in (0..nq_pad).step_by(G) {
+                for sb in (0..G).step_by(SR) {
+                    let rs = r0 + sb;
+                    let acc = score_tile::<V, SR>(&qs, rs, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
+                    for r in 0..SR {
+                        let (mv, iv) = (V::splat(row_max[rs + r]), V::splat(row_inv[rs + r]));
+                        for cc in 0..VECS {
+                            acc[r][cc].sub(mv).exp2().mul(iv).store(&mut pbuf, (sb + r) * TILE + cc * D);
+                        }
+                    }
+                    let dp = score_tile::<V, SR>(&dout, rs, &keys.vt, n_pad, t, [zero; VECS]);
+                    for r in 0..SR {
+                        let dl = V::splat(delta[rs + r]);
+                        for cc in 0..VECS {
+                            let i = (sb + r) * TILE + cc * D;
+                            V::load(&pbuf, i).mul(dp[r][cc].sub(dl)).store(&mut dsbuf, i);
+                        }
+                    }
+                }
+                // dQ: even and odd keys in two chains per row, summed per tile.
+                let mut dqv = [zero; G];
+                let mut odd = [zero; G];
+                for r in 0..G {
+                    dqv[r] = V::load(&dq, (r0 + r) * D);
+                }
+                for j in (0..TILE).step_by(2) {
+                    let (k0, k1) = (V::load(&keys.rows, (t + j) * D), V::load(&keys.rows, (t + j + 1) * D));
+                    for r in 0..G {
+                        dqv[r] = V::fmadd(V::splat(get(&dsbuf, r * TILE + j)), k0, dqv[r]);
+                        odd[r] = V::fmadd(V::splat(get(&dsbuf, r * TILE + j + 1)), k1, odd[r]);
+                    }
+                }
+                for r in 0..G {
+                    dqv[r].add(odd[r]).store(&mut dq, (r0 + r) * D);
+                }
+                // dV, dK of the tile: each key's sums run over the query rows in order.
+                let mut dov = [zero; G];
+                let mut qv = [zero; G];
+                for r in 0..G {
+                    (dov[r], qv[r]) = (V::load(&dout, (r0 + r) * D), V::load(&qs, (r0 + r) * D));
+                }
+                for j in 0..TILE {
+                    let mut a = V::load(&dv_t, j * D);
+                    let mut g = V::load(&dk_t, j * D);
+                    for r in 0..G {
+                        a = V::fmadd(V::splat(get(&pbuf, r * TILE + j)), dov[r], a);
+                        g = V::fmadd(V::splat(get(&dsbuf, r * TILE + j)), qv[r], g);
+                    }
+                    a.store(&mut dv_t, j * D);
+                    g.store(&mut dk_t, j * D);
+                }
+            }
+            for j in 0..TILE.min(s.n_key.saturating_sub(t)) {
+                let mut row = [0.0f32; D];
+                row.iter_mut().zip(&dk_t[j * D..(j + 1) * D]).for_each(|(d, &g)| *d = g * LN2);
+                // SAFETY: key row t + j of head h belongs to this job alone.
+                dk_out.write(s.row(s.n_key, b, t + j, h), &row);
+                dv_out.write(s.row(s.n_key, b, t + j, h), &dv_t[j * D..(j + 1) * D]);
+            }
+        }
+    }
+    for i in 0..s.n_query {
+        let mut row = [0.0f32; D];
+        row.iter_mut().zip(&dq[i * D..(i + 1) * D]).for_each(|(d, &g)| *d = g * x.scale);
+        // SAFETY: query row i of head h belongs to this job alone.
+        unsafe { dq_out.write(s.row(s.n_query, b, i, h), &row) };
+    }
+}
+
+/// Independent 16-lane FMA chains per thread in [`fma_chains`]: enough to hide the FMA latency
+/// on two ports, few enough to stay in registers (12 of 32 zmm; 6 rows = 12 of 16 ymm).
+const fn chains(isa: Isa) -> usize {
+    match isa {
+        Isa::Avx512 => 12,
+        Isa::Avx2 => 6,
+    }
+}
+
+/// `iters` rounds of `C` independent 16-lane FMAs: `iters · C · 32` FLOP.
+#[inline(always)]
+unsafe fn fma_chains<V: Row, const C: usize>(iters: usize) -> f32 {
+    // SAFETY: the caller's instruction set.
+    unsafe {
+        // Opaque inputs: with constants the optimiser folds the chains to their fixed point.
+        let (a, b) = (V::splat(std::hint::black_box(0.999_9)), V::splat(std::hint::black_box(1e-4)));
+        let mut acc = [a; C];
+        for (k, x) in acc.iter_mut().enumerate() {
+            *x = V::splat(std::hint::black_box(k as f32));
+        }
+        for _ in 0..iters {
+            for x in acc.iter_mut() {
+                *x = V::fmadd(*x, a, b);
+            }
+        }
+        acc.iter().map(|&x| x.reduce_add()).sum()
+    }
+}
+
+/// [`fma_chains`] on `isa`.
+///
+/// # Safety
+/// The CPU must support `isa`.
+pub(super) unsafe fn fma_chains_on(isa: Isa, iters: usize) -> f32 {
+    #[target_feature(enable = "avx512f")]
+    unsafe fn on_avx512(iters: usize) -> f32 {
+        // SAFETY: AVX-512F is enabled here.
+        unsafe { fma_chains::<Avx512, { chains(Isa::Avx512) }>(iters) }
+    }
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn on_avx2(iters: usize) -> f32 {
+        // SAFETY: AVX2 and FMA are enabled here.
+        unsafe { fma_chains::<Avx2, { chains(Isa::Avx2) }>(iters) }
+    }
+    // SAFETY: the caller's contract.
+    unsafe {
+        match isa {
+            Isa::Avx512 => on_avx512(iters),
+            Isa::Avx2 => on_avx2(iters),
+        }
+    }
+}
+
+/// FLOP per round of [`fma_chains_on`] `isa`.
+pub(super) const fn fma_round_flop(isa: Isa) -> usize {
+    chains(isa) * D * 2
+}

@@ -1,0 +1,242 @@
+//! One head row (16 `f32`) as a SIMD value, per instruction set: the fused kernel
+//! ([`super::fused`]) is written once over [`Row`] and compiled for each.
+//!
+//! Every operation gives the same bits on every implementation: lane-wise IEEE arithmetic, the
+//! same `exp2` polynomial and exact power-of-two scaling, and one fixed tree for the horizontal
+//! sum (halves, then quarters, …), so the AVX2 path reproduces the AVX-512 one exactly.
+use core::arch::x86_64::*;
+
+/// Below this exponent [`Row::exp2`] returns exactly 0 (keeps subnormals out of the products).
+pub(super) const EXP2_FLOOR: f32 = -126.0;
+
+/// Taylor coefficients of `2^f = e^(f ln 2)`, `ln2^k / k!`, highest degree first.
+const EXP2_POLY: [f32; 7] = [1.540_353_1e-4, 1.333_355_8e-3, 9.618_129e-3, 5.550_411e-2, 2.402_265e-1, std::f32::consts::LN_2, 1.0];
+
+/// 16 lanes of `f32`. Every method needs the instruction set of its implementation: call them
+/// only from functions compiled with it (`#[target_feature]`), into which they inline.
+pub(super) trait Row: Copy {
+    /// Every lane `x`.
+    unsafe fn splat(x: f32) -> Self;
+    /// `s[i .. i + 16]`.
+    unsafe fn load(s: &[f32], i: usize) -> Self;
+    /// Writes the lanes to `s[i .. i + 16]`.
+    unsafe fn store(self, s: &mut [f32], i: usize);
+    /// `a · b + c`, one rounding.
+    unsafe fn fmadd(a: Self, b: Self, c: Self) -> Self;
+    unsafe fn add(self, b: Self) -> Self;
+    unsafe fn sub(self, b: Self) -> Self;
+    unsafe fn mul(self, b: Self) -> Self;
+    unsafe fn max(self, b: Self) -> Self;
+    /// The largest lane.
+    unsafe fn reduce_max(self) -> f32;
+    /// The sum of the lanes: lanes 0–7 plus 8–15, then 0–3 plus 4–7, then 0–1 plus 2–3, then 0 plus 1.
+    unsafe fn reduce_add(self) -> f32;
+    /// `2^x` per lane for `x <= 127`; exactly 0 below [`EXP2_FLOOR`], for `-inf` and NaN;
+    /// relative error < 2e-7.
+    unsafe fn exp2(self) -> Self;
+}
+
+/// AVX-512F: one `__m512`.
+#[derive(Clone, Copy)]
+pub(super) struct Avx512(__m512);
+
+/// AVX2 + FMA: lanes 0–7 and 8–15 in two `__m256`.
+#[derive(Clone, Copy)]
+pub(super) struct Avx2([__m256; 2]);
+
+/// Sum of 8 lanes: 0–3 plus 4–7, then pairs, then the last two.
+#[inline(always)]
+unsafe fn hsum8(x: __m256) -> f32 {
+    // SAFETY: AVX is implied by both callers' instruction sets.
+    unsafe {
+        let s = _mm_add_ps(_mm256_castps256_ps128(x), _mm256_extractf128_ps::<1>(x));
+        let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+        _mm_cvtss_f32(_mm_add_ss(s, _mm_shuffle_ps::<1>(s, s)))
+    }
+}
+
+/// Largest of 8 lanes.
+#[inline(always)]
+unsafe fn hmax8(x: __m256) -> f32 {
+    // SAFETY: as for `hsum8`.
+    unsafe {
+        let s = _mm_max_ps(_mm256_castps256_ps128(x), _mm256_extractf128_ps::<1>(x));
+        let s = _mm_max_ps(s, _mm_movehl_ps(s, s));
+        _mm_cvtss_f32(_mm_max_ss(s, _mm_shuffle_ps::<1>(s, s)))
+    }
+}
+
+impl Row for Avx512 {
+    #[inline(always)]
+    unsafe fn splat(x: f32) -> Self {
+        // SAFETY: AVX-512F (this type's contract).
+        unsafe { Avx512(_mm512_set1_ps(x)) }
+    }
+    #[inline(always)]
+    unsafe fn load(s: &[f32], i: usize) -> Self {
+        debug_assert!(i + 16 <= s.len());
+        // SAFETY: in bounds (checked in debug builds; callers index padded buffers).
+        unsafe { Avx512(_mm512_loadu_ps(s.as_ptr().add(i))) }
+    }
+    #[inline(always)]
+    unsafe fn store(self, s: &mut [f32], i: usize) {
+        debug_assert!(i + 16 <= s.len());
+        // SAFETY: as for `load`.
+        unsafe { _mm512_storeu_ps(s.as_mut_ptr().add(i), self.0) }
+    }
+    #[inline(always)]
+    unsafe fn fmadd(a: Self, b: Self, c: Self) -> Self {
+        // SAFETY: AVX-512F.
+        unsafe { Avx512(_mm512_fmadd_ps(a.0, b.0, c.0)) }
+    }
+    #[inline(always)]
+    unsafe fn add(self, b: Self) -> Self {
+        // SAFETY: AVX-512F.
+        unsafe { Avx512(_mm512_add_ps(self.0, b.0)) }
+    }
+    #[inline(always)]
+    unsafe fn sub(self, b: Self) -> Self {
+        // SAFETY: AVX-512F.
+        unsafe { Avx512(_mm512_sub_ps(self.0, b.0)) }
+    }
+    #[inline(always)]
+    unsafe fn mul(self, b: Self) -> Self {
+        // SAFETY: AVX-512F.
+        unsafe { Avx512(_mm512_mul_ps(self.0, b.0)) }
+    }
+    #[inline(always)]
+    unsafe fn max(self, b: Self) -> Self {
+        // SAFETY: AVX-512F.
+        unsafe { Avx512(_mm512_max_ps(self.0, b.0)) }
+    }
+    #[inline(always)]
+    unsafe fn reduce_max(self) -> f32 {
+        // SAFETY: AVX-512F.
+        unsafe { hmax8(_mm256_max_ps(self.low(), self.high())) }
+    }
+    #[inline(always)]
+    unsafe fn reduce_add(self) -> f32 {
+        // SAFETY: AVX-512F.
+        unsafe { hsum8(_mm256_add_ps(self.low(), self.high())) }
+    }
+    #[inline(always)]
+    unsafe fn exp2(self) -> Self {
+        // SAFETY: AVX-512F.
+        unsafe {
+            let x = self.0;
+            // Lanes below the floor (and -inf or NaN, whose polynomial is NaN) are zeroed by the mask.
+            let live = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x, _mm512_set1_ps(EXP2_FLOOR));
+            let n = _mm512_roundscale_ps::<0x08>(x); // nearest integer, no exceptions
+            let f = _mm512_sub_ps(x, n); // [-0.5, 0.5]
+            let mut p = _mm512_set1_ps(EXP2_POLY[0]);
+            for &c in &EXP2_POLY[1..] {
+                p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(c));
+            }
+            Avx512(_mm512_maskz_scalef_ps(live, p, n))
+        }
+    }
+}
+
+impl Avx512 {
+    #[inline(always)]
+    unsafe fn low(self) -> __m256 {
+        // SAFETY: AVX-512F.
+        unsafe { _mm512_castps512_ps256(self.0) }
+    }
+    #[inline(always)]
+    unsafe fn high(self) -> __m256 {
+        // SAFETY: AVX-512F (the 64-bit extract: the 32-bit one needs AVX-512DQ).
+        unsafe { _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(self.0))) }
+    }
+}
+
+/// Lane-wise on both halves.
+macro_rules! halves {
+    ($a:expr, $b:expr, $op:ident) => {
+        Avx2([$op($a.0[0], $b.0[0]), $op($a.0[1], $b.0[1])])
+    };
+}
+
+impl Row for Avx2 {
+    #[inline(always)]
+    unsafe fn splat(x: f32) -> Self {
+        // SAFETY: AVX2 (this type's contract).
+        unsafe {
+            let v = _mm256_set1_ps(x);
+            Avx2([v, v])
+        }
+    }
+    #[inline(always)]
+    unsafe fn load(s: &[f32], i: usize) -> Self {
+        debug_assert!(i + 16 <= s.len());
+        // SAFETY: in bounds (checked in debug builds; callers index padded buffers).
+        unsafe { Avx2([_mm256_loadu_ps(s.as_ptr().add(i)), _mm256_loadu_ps(s.as_ptr().add(i + 8))]) }
+    }
+    #[inline(always)]
+    unsafe fn store(self, s: &mut [f32], i: usize) {
+        debug_assert!(i + 16 <= s.len());
+        // SAFETY: as for `load`.
+        unsafe {
+            _mm256_storeu_ps(s.as_mut_ptr().add(i), self.0[0]);
+            _mm256_storeu_ps(s.as_mut_ptr().add(i + 8), self.0[1]);
+        }
+    }
+    #[inline(always)]
+    unsafe fn fmadd(a: Self, b: Self, c: Self) -> Self {
+        // SAFETY: FMA.
+        unsafe { Avx2([_mm256_fmadd_ps(a.0[0], b.0[0], c.0[0]), _mm256_fmadd_ps(a.0[1], b.0[1], c.0[1])]) }
+    }
+    #[inline(always)]
+    unsafe fn add(self, b: Self) -> Self {
+        // SAFETY: AVX.
+        unsafe { halves!(self, b, _mm256_add_ps) }
+    }
+    #[inline(always)]
+    unsafe fn sub(self, b: Self) -> Self {
+        // SAFETY: AVX.
+        unsafe { halves!(self, b, _mm256_sub_ps) }
+    }
+    #[inline(always)]
+    unsafe fn mul(self, b: Self) -> Self {
+        // SAFETY: AVX.
+        unsafe { halves!(self, b, _mm256_mul_ps) }
+    }
+    #[inline(always)]
+    unsafe fn max(self, b: Self) -> Self {
+        // SAFETY: AVX.
+        unsafe { halves!(self, b, _mm256_max_ps) }
+    }
+    #[inline(always)]
+    unsafe fn reduce_max(self) -> f32 {
+        // SAFETY: AVX.
+        unsafe { hmax8(_mm256_max_ps(self.0[0], self.0[1])) }
+    }
+    #[inline(always)]
+    unsafe fn reduce_add(self) -> f32 {
+        // SAFETY: AVX.
+        unsafe { hsum8(_mm256_add_ps(self.0[0], self.0[1])) }
+    }
+    #[inline(always)]
+    unsafe fn exp2(self) -> Self {
+        // SAFETY: AVX2 + FMA.
+        unsafe { Avx2([exp2_8(self.0[0]), exp2_8(self.0[1])]) }
+    }
+}
+
+/// [`Row::exp2`] on 8 lanes: the AVX-512 algorithm, with `2^n` built in the exponent bits
+/// (`n >= -126` on live lanes, so it is a normal number) instead of `vscalefps`.
+#[inline(always)]
+unsafe fn exp2_8(x: __m256) -> __m256 {
+    // SAFETY: AVX2 + FMA (the caller's contract).
+    unsafe {
+        let live = _mm256_cmp_ps::<_CMP_GE_OQ>(x, _mm256_set1_ps(EXP2_FLOOR));
+        let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(x);
+        let f = _mm256_sub_ps(x, n);
+        let mut p = _mm256_set1_ps(EXP2_POLY[0]);
+        for &c in &EXP2_POLY[1..] {
+            p = _mm256_fmadd_ps(p, f, _mm256_set1_ps(c));
+        }
+        let scale = _mm256_slli_epi32::<23>(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)));
+        _mm256_and_ps(live, _mm256_mul_ps(p, _mm256_castsi256_ps(scale)))
+    }
+}
