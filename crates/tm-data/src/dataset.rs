@@ -149,6 +149,33 @@ impl BodyGenerator for ProceduralBody {
     }
 }
 
+impl BodyGenerator for crate::quadruped::Quadruped {
+    fn name(&self) -> &'static str {
+        "quadruped"
+    }
+    fn faces(&self) -> &[[u32; 3]] {
+        &self.faces
+    }
+    fn sample_ids(&self) -> Vec<u32> {
+        (0..self.len() as u32).collect()
+    }
+    fn regions(&self) -> Vec<Region> {
+        crate::quadruped::Quadruped::regions(self)
+    }
+    /// The body distribution and pose families of `draw` are the humans'; only its yaw bound
+    /// applies.
+    fn body(&self, identity: u64, pose: u64, draw: &Draw) -> Result<Sample, DataError> {
+        use crate::quadruped::{QuadrupedPose, QuadrupedShape};
+        let shape = if identity == 0 { QuadrupedShape::default() } else { QuadrupedShape::random(identity) };
+        let pose_params = if pose == 0 { QuadrupedPose::rest() } else { QuadrupedPose::random(pose, draw.max_yaw) };
+        let vertices = self.generate(&shape, &pose_params);
+        Ok(Sample {
+            vertices,
+            params: serde_json::json!({ "identity": identity, "pose": pose, "shape": shape, "pose_params": pose_params }),
+        })
+    }
+}
+
 /// Mixes a run seed and an index into a per-item seed (SplitMix64), never 0.
 pub fn item_seed(seed: u64, index: u64) -> u64 {
     tm_geom::sampling::mix_seed(seed, index).max(1)

@@ -5,6 +5,7 @@
 //! - [`body`], [`shape`], [`pose`]: the body model — macro/local shape targets, a skeleton that
 //!   follows the shape, linear blend skinning, random poses within joint limits.
 //! - [`procedural`]: an asset-free articulated stand-in for fast tests.
+//! - [`quadruped`]: a procedural quadruped family (dog- to horse-, camel- and cat-like bodies).
 //! - [`region`]: body parts for per-region evaluation and pool weighting.
 //! - [`dataset`]: training sets (`[N, n, 3]` NPY, memory-mappable) and pair sets in the
 //!   authors' layout.
@@ -17,6 +18,7 @@ pub mod body;
 pub mod dataset;
 pub mod pose;
 pub mod procedural;
+pub mod quadruped;
 pub mod region;
 pub mod shape;
 

@@ -21,12 +21,14 @@ pub enum Region {
     Legs,
     /// Ankles, feet and toes.
     Feet,
+    /// A tail (animals).
+    Tail,
 }
 
 impl Region {
     /// Every region, in report order.
-    pub const ALL: [Region; 7] =
-        [Region::Head, Region::Torso, Region::UpperArms, Region::Forearms, Region::Hands, Region::Legs, Region::Feet];
+    pub const ALL: [Region; 8] =
+        [Region::Head, Region::Torso, Region::UpperArms, Region::Forearms, Region::Hands, Region::Legs, Region::Feet, Region::Tail];
 
     /// The name written in pair sets and reports.
     pub fn name(self) -> &'static str {
@@ -38,6 +40,7 @@ impl Region {
             Region::Hands => "hands",
             Region::Legs => "legs",
             Region::Feet => "feet",
+            Region::Tail => "tail",
         }
     }
 
@@ -71,7 +74,7 @@ impl Region {
             Region::Hands => 2.0,
             Region::Feet => 1.4,
             Region::Head => 1.3,
-            Region::Forearms => 1.2,
+            Region::Forearms | Region::Tail => 1.2,
             _ => 1.0,
         }
     }

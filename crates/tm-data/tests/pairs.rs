@@ -88,3 +88,26 @@ fn training_sets_are_repeatable_and_correspond_by_index() {
     assert_eq!(meta["ids"].as_array().unwrap().len(), 200);
     assert_eq!(meta["pool"], 200);
 }
+
+#[test]
+fn quadruped_pairs_are_connected_meshes_with_a_permutation_as_ground_truth() {
+    let gen = tm_data::quadruped::Quadruped::new();
+    let dir = tempfile::tempdir().unwrap();
+    let opts = PairOptions { count: 2, identities: 3, poses: 3, seed: 4, ..Default::default() };
+    assert_eq!(generate_pairs(&gen, dir.path(), &opts, tm_geom::shard::Shard::ALL, &|_| {}).unwrap(), 2);
+    let p = dir.path().join("001");
+    let a = tm_geom::io::read_shape(&p.join("A.off")).unwrap();
+    let b = tm_geom::io::read_shape(&p.join("B.off")).unwrap();
+    let gt = read_gt(&p.join("gt_matching_A_to_B.txt"));
+    let mut sorted = gt.clone();
+    sorted.sort();
+    assert_eq!(sorted, (0..b.len() as i64).collect::<Vec<_>>(), "a permutation");
+    // One connected surface: every vertex has a finite geodesic distance from the first.
+    let graph = tm_geom::geodesic::Graph::from_mesh(&b).unwrap();
+    let d = graph.dijkstra(0);
+    assert!(d.iter().all(|x| x.is_finite()), "{} unreachable vertices", d.iter().filter(|x| !x.is_finite()).count());
+    assert_eq!(a.len(), 10_242);
+    let regions = std::fs::read_to_string(p.join("A_region.txt")).unwrap();
+    assert_eq!(regions.lines().count(), a.len());
+    assert!(regions.lines().any(|l| l == "tail"), "the tail is a region");
+}

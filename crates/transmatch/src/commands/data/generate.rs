@@ -48,7 +48,8 @@ pub struct GenerateArgs {
     /// Largest root yaw in degrees (default: 180 for train, 23 for pairs).
     #[arg(long)]
     pub max_yaw: Option<f64>,
-    /// makehuman (needs fetch-assets) or procedural (no assets; a test stand-in).
+    /// makehuman (needs fetch-assets), procedural (no assets; a test stand-in) or quadruped
+    /// (procedural dog-, horse-, camel- and cat-like animals, no assets).
     #[arg(long, value_enum, default_value = "makehuman")]
     pub generator: GeneratorKind,
     /// Body distribution: wide (real-population builds, scan poses, hand poses) or classic
@@ -162,6 +163,9 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
             out.display()
         )
         .into());
+    }
+    if generator == GeneratorKind::Quadruped && !matches!(scenario, ScenarioArg::Mixed) {
+        return Err(anyhow::anyhow!("--scenario contrasts human bodies; quadruped pairs are always mixed").into());
     }
     let gen = load_generator(generator, assets.as_deref())?;
     let started = Instant::now();

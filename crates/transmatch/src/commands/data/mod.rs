@@ -2,7 +2,7 @@
 use std::path::Path;
 
 use tm_data::dataset::BodyGenerator;
-use tm_data::{assets, body::BodyModel, procedural::ProceduralBody};
+use tm_data::{assets, body::BodyModel, procedural::ProceduralBody, quadruped::Quadruped};
 
 use crate::cli::Globals;
 use crate::failure::CmdResult;
@@ -39,12 +39,26 @@ pub enum GeneratorKind {
     Makehuman,
     /// The asset-free articulated stand-in.
     Procedural,
+    /// The procedural quadruped family (dog-, horse-, camel- and cat-like bodies).
+    Quadruped,
+}
+
+impl GeneratorKind {
+    /// The kind whose generator writes `name` ([`BodyGenerator::name`]) into a set's metadata.
+    pub fn from_name(name: &str) -> GeneratorKind {
+        match name {
+            "procedural" => GeneratorKind::Procedural,
+            "quadruped" => GeneratorKind::Quadruped,
+            _ => GeneratorKind::Makehuman,
+        }
+    }
 }
 
 /// Loads the MakeHuman model (with a clear error when the assets are missing) or the stand-in.
 pub fn load_generator(kind: GeneratorKind, assets_dir: Option<&Path>) -> anyhow::Result<Box<dyn BodyGenerator>> {
     Ok(match kind {
         GeneratorKind::Procedural => Box::new(ProceduralBody::new()),
+        GeneratorKind::Quadruped => Box::new(Quadruped::new()),
         GeneratorKind::Makehuman => {
             let dir = assets_dir.map(Path::to_path_buf).unwrap_or_else(assets::default_dir);
             Box::new(BodyModel::load(&dir)?)

@@ -35,7 +35,7 @@ fn preview_shapes(dir: &Path, count: usize, assets_dir: Option<&Path>) -> anyhow
     if meta_path.exists() {
         let meta: serde_json::Value =
             serde_json::from_slice(&std::fs::read(&meta_path)?).with_context(|| format!("{}: not JSON", meta_path.display()))?;
-        let kind = if meta["generator"] == "procedural" { GeneratorKind::Procedural } else { GeneratorKind::Makehuman };
+        let kind = GeneratorKind::from_name(meta["generator"].as_str().unwrap_or_default());
         let gen = load_generator(kind, assets_dir)?;
         let max_yaw = meta["max_yaw"].as_f64().unwrap_or(0.0);
         // Sets written before the wide distribution have no `bodies` field: classic.
