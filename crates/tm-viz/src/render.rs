@@ -13,6 +13,8 @@ pub enum Camera {
     Side,
     /// From behind (−Z).
     Back,
+    /// From the body's right (−X).
+    OtherSide,
 }
 
 impl Camera {
@@ -22,6 +24,51 @@ impl Camera {
             Camera::Front => ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]),
             Camera::Side => ([0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]),
             Camera::Back => ([-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]),
+            Camera::OtherSide => ([0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]),
+        }
+    }
+
+    /// The camera that sees the widest silhouette of Y-up `clouds` together: from the front
+    /// when they are wider across X than deep along Z (a person facing +Z), from the side
+    /// otherwise (an animal facing +Z).
+    pub fn widest(clouds: &[&[Point]]) -> Camera {
+        let extent = |axis: usize| {
+            let (lo, hi) = clouds
+                .iter()
+                .flat_map(|c| c.iter())
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p[axis]), hi.max(p[axis])));
+            hi - lo
+        };
+        if extent(0) >= extent(2) {
+            Camera::Front
+        } else {
+            Camera::Side
+        }
+    }
+
+    /// [`Camera::widest`] and the view at right angles to it (front and side, or side and front).
+    pub fn widest_and_across(clouds: &[&[Point]]) -> [Camera; 2] {
+        match Camera::widest(clouds) {
+            Camera::Front => [Camera::Front, Camera::Side],
+            _ => [Camera::Side, Camera::Front],
+        }
+    }
+
+    /// [`Camera::widest`] and the view from the opposite side (front and back, or both sides).
+    pub fn widest_and_opposite(clouds: &[&[Point]]) -> [Camera; 2] {
+        match Camera::widest(clouds) {
+            Camera::Front => [Camera::Front, Camera::Back],
+            _ => [Camera::Side, Camera::OtherSide],
+        }
+    }
+
+    /// A short name for picture titles.
+    pub fn name(self) -> &'static str {
+        match self {
+            Camera::Front => "front",
+            Camera::Side => "side",
+            Camera::Back => "back",
+            Camera::OtherSide => "other side",
         }
     }
 }
@@ -188,6 +235,25 @@ mod tests {
         let filled = img.pixels().filter(|p| p.0 != [255, 255, 255]).count() as f32;
         let expect = std::f32::consts::PI * 46.0 * 46.0;
         assert!((filled / expect - 1.0).abs() < 0.06, "{filled} vs {expect}");
+    }
+
+    #[test]
+    fn the_widest_silhouette_comes_first() {
+        // A person (wider than deep) is seen from the front, an animal (longer than wide) from
+        // the side; the views look along perpendicular or opposite directions.
+        let box_of = |w: f32, d: f32| -> Vec<Point> { vec![[-w, 0.0, -d], [w, 1.0, d]] };
+        let (person, animal) = (box_of(0.25, 0.12), box_of(0.15, 0.6));
+        assert_eq!(Camera::widest_and_across(&[&person]), [Camera::Front, Camera::Side]);
+        assert_eq!(Camera::widest_and_opposite(&[&person]), [Camera::Front, Camera::Back]);
+        assert_eq!(Camera::widest_and_across(&[&animal]), [Camera::Side, Camera::Front]);
+        assert_eq!(Camera::widest_and_opposite(&[&animal]), [Camera::Side, Camera::OtherSide]);
+        for c in [Camera::Front, Camera::Side, Camera::Back, Camera::OtherSide] {
+            let (r, u, v) = c.axes();
+            assert!((dot(&r, &u).abs() + dot(&r, &v).abs() + dot(&u, &v).abs()) < 1e-6, "{c:?}: orthonormal");
+            // Right-handed: right × up = towards the viewer.
+            let cross = [r[1] * u[2] - r[2] * u[1], r[2] * u[0] - r[0] * u[2], r[0] * u[1] - r[1] * u[0]];
+            assert_eq!(cross, v, "{c:?}");
+        }
     }
 
     #[test]

@@ -81,7 +81,7 @@ fn attention(args: &AttentionArgs, g: &Globals) -> anyhow::Result<()> {
         meshes.push((mesh, format!("latent {j}")));
     }
     let refs: Vec<Shown> = meshes.iter().map(|(m, t)| (m, m.colors.as_deref(), t.clone())).collect();
-    let mut ps = panels(&refs, Camera::Front);
+    let mut ps = panels(&refs, Camera::widest(&[&src.points]));
     for p in ps.iter_mut() {
         p.image = image::imageops::resize(&p.image, 130, 160, image::imageops::FilterType::Triangle);
     }

@@ -95,8 +95,9 @@ fn demo(output: &Path, args: &ModelArgs, json: bool, g: &Globals) -> anyhow::Res
         (&reg_mesh, Some(a_colors.as_slice()), "A registered onto B".to_string()),
         (&pair.b, Some(b_colors.as_slice()), "target B".to_string()),
     ];
-    let mut ps = panels(&shapes, Camera::Front);
-    ps.extend(panels(&shapes, Camera::Side));
+    let [first, second] = Camera::widest_and_across(&[&pair.a.points, &pair.b.points]);
+    let mut ps = panels(&shapes, first);
+    ps.extend(panels(&shapes, second));
     Sheet { panels: ps, columns: 3 }.save(&output.join("demo.png"))?;
     render_pair(&pair, &map, &errors, &output.join("errors.png"), "transmatch")?;
     let report = DemoReport {

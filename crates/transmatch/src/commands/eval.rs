@@ -251,8 +251,9 @@ pub fn render_pair(pair: &Pair, map: &[usize], errors: &[f32], out: &Path, metho
         (&pair.a, Some(via_gt.as_slice()), "A ground truth".to_string()),
         (&pair.a, Some(heat.as_slice()), "A error (0-0.25)".to_string()),
     ];
-    let mut all = panels(&shapes, Camera::Front);
-    all.extend(panels(&shapes, Camera::Back));
+    let [first, second] = Camera::widest_and_opposite(&[&pair.a.points, &pair.b.points]);
+    let mut all = panels(&shapes, first);
+    all.extend(panels(&shapes, second));
     Sheet { panels: all, columns: 4 }.save(out)?;
     Ok(())
 }

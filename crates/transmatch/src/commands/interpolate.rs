@@ -84,7 +84,8 @@ fn interpolate(args: &InterpolateArgs, g: &Globals) -> anyhow::Result<()> {
         shapes.push((mesh, format!("t = {t:.2}")));
     }
     let refs: Vec<Shown> = shapes.iter().map(|(m, t)| (m, None, t.clone())).collect();
-    Sheet { panels: panels(&refs, Camera::Front), columns: steps }.save(&output.join("strip.png"))?;
+    let clouds: Vec<&[tm_geom::Point]> = shapes.iter().map(|(m, _)| m.points.as_slice()).collect();
+    Sheet { panels: panels(&refs, Camera::widest(&clouds)), columns: steps }.save(&output.join("strip.png"))?;
     eprintln!(
         "{steps} shapes{} -> {}",
         if keep.is_empty() { String::new() } else { format!(" (latents {keep:?} kept at T1)") },

@@ -46,8 +46,9 @@ pub struct RenderArgs {
     /// Per-point errors (one number a line) shown as a heat map on the first shape.
     #[arg(long)]
     pub errors: Option<PathBuf>,
-    /// Views (comma separated).
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "front,side")]
+    /// Views (comma separated); `auto`: the widest silhouette of the shapes, then the view at
+    /// right angles to it (front and side for a person, side and front for an animal).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "auto")]
     pub views: Vec<ViewArg>,
 }
 
@@ -60,6 +61,10 @@ pub enum ViewArg {
     Side,
     /// From the back.
     Back,
+    /// From the other side (−X).
+    OtherSide,
+    /// The widest silhouette and the view across it.
+    Auto,
 }
 
 pub fn run(args: RenderArgs) -> CmdResult {
@@ -78,12 +83,15 @@ fn render(
         bail!("{}: render writes PNG pictures; give a .png output", output.display());
     }
     let meshes: Vec<tm_geom::Mesh> = shapes.iter().map(|p| read_shape(p)).collect::<Result<_, _>>()?;
+    let clouds: Vec<&[tm_geom::Point]> = meshes.iter().map(|m| m.points.as_slice()).collect();
     let cameras: Vec<Camera> = views
         .iter()
-        .map(|v| match v {
-            ViewArg::Front => Camera::Front,
-            ViewArg::Side => Camera::Side,
-            ViewArg::Back => Camera::Back,
+        .flat_map(|v| match v {
+            ViewArg::Front => vec![Camera::Front],
+            ViewArg::Side => vec![Camera::Side],
+            ViewArg::Back => vec![Camera::Back],
+            ViewArg::OtherSide => vec![Camera::OtherSide],
+            ViewArg::Auto => Camera::widest_and_across(&clouds).to_vec(),
         })
         .collect();
     let mut colored: Vec<Owned> = Vec::new();

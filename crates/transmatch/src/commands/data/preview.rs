@@ -73,7 +73,8 @@ fn preview(dir: &Path, output: &Path, count: usize, assets_dir: Option<&Path>) -
     let shapes = preview_shapes(dir, count.max(1), assets_dir)?;
     let mut panels = Vec::new();
     for (name, mesh) in &shapes {
-        for (camera, tag) in [(Camera::Front, "front"), (Camera::Side, "side")] {
+        for camera in Camera::widest_and_across(&[&mesh.points]) {
+            let tag = camera.name();
             let frame = fit_frame(&[&mesh.points]);
             let view = View { points: &mesh.points, faces: &mesh.faces, colors: None, camera, size: (200, 260), frame: Some(frame) };
             let height = tm_geom::frame::extent(&mesh.points, 1);
