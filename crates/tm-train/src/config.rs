@@ -66,6 +66,11 @@ pub struct TrainConfig {
     pub loss: LossKind,
     /// Weight of the Chamfer term in `mixed`.
     pub chamfer_weight: f32,
+    /// Weight of the cycle-consistency term, added to any loss: the registered source is
+    /// registered back onto the source and must land on its own points (squared L2 summed over
+    /// points, like the supervised loss). Keeps an unsupervised (Chamfer) run from sliding points
+    /// along the target. 0: off.
+    pub cycle_weight: f32,
     /// Latent probes.
     pub latents: usize,
     /// Model width.
@@ -131,6 +136,7 @@ impl Default for TrainConfig {
             seed: 0,
             loss: LossKind::Supervised,
             chamfer_weight: 1.0,
+            cycle_weight: 0.0,
             latents: paper.n_latents,
             width: paper.d_model,
             layers: paper.n_encoder_layers,
@@ -225,6 +231,7 @@ impl TrainConfig {
             ("beta2", self.beta2 as f64, (0.0..1.0).contains(&self.beta2)),
             ("eps", self.eps as f64, self.eps > 0.0 && self.eps.is_finite()),
             ("chamfer_weight", self.chamfer_weight as f64, self.chamfer_weight >= 0.0 && self.chamfer_weight.is_finite()),
+            ("cycle_weight", self.cycle_weight as f64, self.cycle_weight >= 0.0 && self.cycle_weight.is_finite()),
             ("rotation_degrees", self.rotation_degrees as f64, (0.0..=180.0).contains(&self.rotation_degrees)),
             ("checkpoint_minutes", self.checkpoint_minutes, self.checkpoint_minutes > 0.0 && self.checkpoint_minutes <= 1e6),
             ("init_gain", self.init_gain as f64, self.init_gain > 0.0 && self.init_gain.is_finite()),

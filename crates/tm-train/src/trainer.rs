@@ -105,16 +105,31 @@ pub struct RunSummary {
 }
 
 /// Loss of a batch, `[1]`: supervised squared L2 summed over points, averaged over pairs (so
-/// the figure does not depend on the batch size), or mean symmetric Chamfer, or both.
-pub fn batch_loss(model: &TransMatch, batch: &[PreparedPair], kind: LossKind, chamfer_weight: f32, device: &Device) -> Tensor<1> {
+/// the figure does not depend on the batch size), or mean symmetric Chamfer, or both; plus
+/// `cycle_weight` times the cycle-consistency term ([`crate::config::TrainConfig::cycle_weight`]).
+pub fn batch_loss(
+    model: &TransMatch,
+    batch: &[PreparedPair],
+    kind: LossKind,
+    chamfer_weight: f32,
+    cycle_weight: f32,
+    device: &Device,
+) -> Tensor<1> {
     let targets: Vec<&[tm_geom::Point]> = batch.iter().map(|p| p.target.as_slice()).collect();
     let sources: Vec<&[tm_geom::Point]> = batch.iter().map(|p| p.source.as_slice()).collect();
     let ta: Vec<&[f32]> = batch.iter().map(|p| p.target_areas.as_slice()).collect();
     let sa: Vec<&[f32]> = batch.iter().map(|p| p.source_areas.as_slice()).collect();
     let t = batch_to_tensor(&targets, device);
     let s = batch_to_tensor(&sources, device);
-    let out = model.register(s, Some(batch_log_areas(&sa, device)), t.clone(), Some(batch_log_areas(&ta, device)));
+    let source_areas = batch_log_areas(&sa, device);
+    let out = model.register(s.clone(), Some(source_areas.clone()), t.clone(), Some(batch_log_areas(&ta, device)));
     let n_pairs = batch.len() as f64;
+    // Registered source back onto the source (the moved points keep their areas): each point
+    // must come home.
+    let cycle = || {
+        let back = model.register(out.clone(), Some(source_areas.clone()), s.clone(), Some(source_areas.clone()));
+        (back - s.clone()).powi_scalar(2).sum().div_scalar(n_pairs)
+    };
     let supervised = || {
         let truth: Vec<&[tm_geom::Point]> =
             batch.iter().map(|p| p.truth.as_deref().expect("supervised loss needs correspondence")).collect();
@@ -135,10 +150,15 @@ pub fn batch_loss(model: &TransMatch, batch: &[PreparedPair], kind: LossKind, ch
         }
         total.expect("non-empty batch").div_scalar(n_pairs)
     };
-    match kind {
+    let loss = match kind {
         LossKind::Supervised => supervised(),
         LossKind::Chamfer => chamfer(),
         LossKind::Mixed => supervised() + chamfer().mul_scalar(chamfer_weight),
+    };
+    if cycle_weight > 0.0 {
+        loss + cycle().mul_scalar(cycle_weight)
+    } else {
+        loss
     }
 }
 
@@ -224,7 +244,7 @@ impl<'a> Trainer<'a> {
     pub fn step(&mut self, batch: &[PreparedPair]) -> Result<LogLine, TrainError> {
         let cfg = self.cfg;
         let lr = cfg.lr_at(self.step);
-        let loss = batch_loss(&self.model, batch, cfg.loss, cfg.chamfer_weight, &self.ad);
+        let loss = batch_loss(&self.model, batch, cfg.loss, cfg.chamfer_weight, cfg.cycle_weight, &self.ad);
         let value = loss.clone().into_scalar::<f32>();
         if !value.is_finite() {
             return Err(TrainError::Diverged { run: self.run.path().to_path_buf(), step: self.step + 1, loss: value });
@@ -243,8 +263,10 @@ impl<'a> Trainer<'a> {
     pub fn validate(&mut self, line: &mut LogLine) -> Result<(), TrainError> {
         let cfg = self.cfg;
         let model = self.model.valid();
-        line.val_loss =
-            self.holdout.as_ref().map(|b| batch_loss(&model, b, cfg.loss, cfg.chamfer_weight, &self.device).into_scalar::<f32>());
+        line.val_loss = self
+            .holdout
+            .as_ref()
+            .map(|b| batch_loss(&model, b, cfg.loss, cfg.chamfer_weight, cfg.cycle_weight, &self.device).into_scalar::<f32>());
         if self.validation.is_empty() {
             return Ok(());
         }

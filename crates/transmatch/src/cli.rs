@@ -3,7 +3,7 @@
 use clap::{Parser, Subcommand};
 
 use crate::commands::{
-    attention, batch, bench, compare, convert, data, demo, eval, fit, interpolate, matching, register, render, train, transfer,
+    adapt, attention, batch, bench, compare, convert, data, demo, eval, fit, interpolate, matching, register, render, train, transfer,
 };
 use crate::device::DeviceKind;
 
@@ -86,6 +86,8 @@ pub enum Command {
     Data(data::DataArgs),
     /// Train the network from a TOML config (flags override its keys).
     Train(Box<train::TrainArgs>),
+    /// Fine-tune a model on an unlabelled collection of shapes (Chamfer + cycle consistency).
+    Adapt(Box<adapt::AdaptArgs>),
     /// Register two shipped sample bodies with the shipped model and write pictures and metrics.
     Demo(demo::DemoArgs),
     /// Timings of the hot paths on this machine (median of several runs, seconds).

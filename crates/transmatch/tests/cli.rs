@@ -257,6 +257,23 @@ fn whole_workflow_on_procedural_bodies() {
     run_ok(&["demo", "-o", &p("demo"), "--model", &model]);
     assert!(tmp.path().join("demo/demo.png").is_file() && tmp.path().join("demo/metrics.json").is_file());
 
+    // Adaptation on an unlabelled folder: a model, its architecture and a before / after report.
+    std::fs::create_dir(tmp.path().join("mine")).unwrap();
+    for k in 0..3 {
+        std::fs::copy(tmp.path().join(format!("pairs/00{k}/A.off")), tmp.path().join(format!("mine/{k}.off"))).unwrap();
+    }
+    let adapted = p("adapted.safetensors");
+    let said =
+        run_ok(&["adapt", "--shapes", &p("mine"), "-o", &adapted, "--from", &model, "--steps", "2", "--points", "64", "--batch-size", "4"]);
+    assert!(said.contains("adapted in 2 steps"), "{said}");
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(p("adapted.adapt.json")).unwrap()).unwrap();
+    for key in ["before", "after"] {
+        assert!(report[key]["chamfer"].as_f64().is_some_and(f64::is_finite) && report[key]["cycle"].as_f64().is_some(), "{report}");
+    }
+    assert!(std::path::Path::new(&p("adapted.json")).is_file());
+    run_ok(&["register", &p("pairs/000/A.off"), &p("pairs/001/B.off"), "-o", &p("adapted_reg.off"), "--model", &adapted]);
+    fails_with(&["adapt", "--shapes", &p("mine"), "-o", &p("adapted.ply"), "--from", &model, "--steps", "1"], 1, ".safetensors");
+
     // Bad inputs: one sentence, exit 1, no panic.
     fails_with(
         &["transfer", &p("pairs/000/A.off"), &p("pairs/001/A.off"), "-o", &p("x.ply"), "--model", &model],

@@ -375,7 +375,7 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
             })
             .collect();
         let mut step = || {
-            let loss = tm_train::trainer::batch_loss(&train_model, &batch, tm_train::config::LossKind::Supervised, 1.0, &ad);
+            let loss = tm_train::trainer::batch_loss(&train_model, &batch, tm_train::config::LossKind::Supervised, 1.0, 0.0, &ad);
             let grads = GradientsParams::from_grads(loss.backward(), &train_model);
             train_model = optim.step(1e-4, train_model.clone(), grads);
         };

@@ -2,6 +2,7 @@
 use crate::cli::{Cli, Command};
 use crate::failure::CmdResult;
 
+pub mod adapt;
 pub mod attention;
 pub mod batch;
 pub mod bench;
@@ -53,6 +54,7 @@ pub fn run(cli: Cli) -> CmdResult {
         Command::Compare(a) => compare::run(a),
         Command::Data(a) => data::run(a, g),
         Command::Train(a) => train::run(*a, g),
+        Command::Adapt(a) => adapt::run(*a, g),
         Command::Demo(a) => demo::run(a, g),
         Command::Bench(a) => bench::run(a, g),
         Command::Batch(a) => batch::run(a, g),

@@ -102,9 +102,36 @@ pub enum ScheduleArg {
 
 /// Training progress: a bar on a terminal; in a log, a line every [`LOG_EVERY`] and every
 /// message (resuming, validation, checkpoints) as a line of its own.
-enum Bar {
+pub(crate) enum Bar {
     Terminal(ProgressBar),
-    Log { last: Option<std::time::Instant> },
+    /// `bounded`: the run has a known number of steps (else one bounded by time).
+    Log {
+        last: Option<std::time::Instant>,
+        bounded: bool,
+    },
+}
+
+impl Bar {
+    /// A bar over `total` steps on a terminal, log lines otherwise; `total` 0: a run bounded by
+    /// time (steps counted, no length).
+    pub(crate) fn for_steps(total: usize) -> Bar {
+        if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+            let bar = if total > 0 { ProgressBar::new(total as u64) } else { ProgressBar::new_spinner() };
+            let template =
+                if total > 0 { "{bar:30} {pos}/{len} · {msg} · ETA {eta}" } else { "{spinner} step {pos} · {msg} · {elapsed}" };
+            bar.set_style(ProgressStyle::with_template(template).expect("template"));
+            Bar::Terminal(bar)
+        } else {
+            Bar::Log { last: None, bounded: total > 0 }
+        }
+    }
+
+    /// Clears a terminal bar.
+    pub(crate) fn finish(self) {
+        if let Bar::Terminal(bar) = self {
+            bar.finish_and_clear();
+        }
+    }
 }
 
 /// Between two progress lines of a training log.
@@ -114,14 +141,17 @@ impl Progress for Bar {
     fn step(&mut self, step: usize, total: usize, loss: f32, pairs_per_s: f32) {
         match self {
             Bar::Terminal(bar) => {
-                bar.set_length(total as u64);
+                if bar.length().is_some() {
+                    bar.set_length(total as u64);
+                }
                 bar.set_position(step as u64);
                 bar.set_message(format!("loss {loss:.4} · {pairs_per_s:.2} pairs/s"));
             }
-            Bar::Log { last } => {
+            Bar::Log { last, bounded } => {
                 if last.is_none_or(|t| t.elapsed() >= LOG_EVERY) || step == total {
                     *last = Some(std::time::Instant::now());
-                    tracing::info!("step {step}/{total} · loss {loss:.4} · {pairs_per_s:.2} pairs/s");
+                    let of = if *bounded { format!("/{total}") } else { String::new() };
+                    tracing::info!("step {step}{of} · loss {loss:.4} · {pairs_per_s:.2} pairs/s");
                 }
             }
         }
@@ -179,18 +209,10 @@ pub fn run(args: TrainArgs, g: &Globals) -> CmdResult {
     let cfg = effective_config(&args, g)?;
     let kind: DeviceKind = parse_enum_device(&cfg.device)?;
     let device = select_device(kind)?;
-    let mut progress = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
-        let bar = ProgressBar::new(cfg.steps as u64);
-        bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} · {msg} · ETA {eta}").expect("template"));
-        Bar::Terminal(bar)
-    } else {
-        Bar::Log { last: None }
-    };
+    let mut progress = Bar::for_steps(cfg.steps);
     let stop_after = args.stop_after;
     let summary = tm_train::train(&cfg, &device, args.resume, &mut progress, &|step| stop_after.is_some_and(|s| step >= s))?;
-    if let Bar::Terminal(bar) = progress {
-        bar.finish_and_clear();
-    }
+    progress.finish();
     println!(
         "step {} in {} · {:.2} pairs/s{}{}",
         summary.step,
