@@ -33,7 +33,8 @@ pub struct AdaptArgs {
     /// The model to start from: a checkpoint or a shipped name (default: the shipped default).
     #[arg(long)]
     pub from: Option<PathBuf>,
-    /// Wall-clock budget in minutes (default 10, unless --steps is given).
+    /// Training budget in minutes (default 9, so that the whole command, proxies included,
+    /// ends within 10; unless --steps is given).
     #[arg(long, conflicts_with = "steps")]
     pub minutes: Option<f64>,
     /// Optimiser steps instead of a time budget.
@@ -136,7 +137,7 @@ fn adapt(args: AdaptArgs, g: &Globals) -> anyhow::Result<()> {
         (Some(m), _) if !(m > 0.0 && m.is_finite()) => bail!("--minutes must be a positive number"),
         (Some(m), _) => Some(Duration::from_secs_f64(m * 60.0)),
         (None, Some(_)) => None,
-        (None, None) => Some(Duration::from_secs(600)),
+        (None, None) => Some(Duration::from_secs(540)),
     };
     let cfg = TrainConfig {
         data: args.shapes.clone(),
