@@ -282,6 +282,12 @@ fn whole_workflow_on_procedural_bodies() {
     );
     fails_with(&["eval", "--set", &p("nothing"), "--method", "nn", "-o", &p("rep_x")], 1, "nothing");
     fails_with(&["data", "generate", "--out", &p("mh"), "--count", "2"], 1, "fetch-assets");
+    fails_with(&["data", "generate", "--generator", "quadruped", "--out", &p("q"), "--count", "2", "--max-yaw", "inf"], 1, "--max-yaw");
+    fails_with(
+        &["data", "generate", "--generator", "quadruped", "--out", &p("q"), "--count", "2", "--scenario", "heavy-slim"],
+        1,
+        "quadruped",
+    );
     // Nothing existing is overwritten unasked: an input as the output, an older set.
     let a_copy = p("a_copy.off");
     std::fs::copy(tmp.path().join("pairs/000/A.off"), &a_copy).unwrap();

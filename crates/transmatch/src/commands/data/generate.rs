@@ -149,6 +149,9 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
     let sharded = shard.shard.is_some();
     let shard = shard.resolve()?;
     let seed = g.seed();
+    if max_yaw.is_some_and(|y| !(0.0..=180.0).contains(&y)) {
+        return Err(anyhow::anyhow!("--max-yaw is in degrees, from 0 to 180").into());
+    }
     if !(0.0..1.0).contains(&outliers) || !noise.is_finite() || noise < 0.0 {
         return Err(anyhow::anyhow!("--outliers must be in [0, 1) and --noise a non-negative number").into());
     }
