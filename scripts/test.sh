@@ -3,4 +3,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace --locked
-bash scripts/test-python.sh
+# `cargo test` built the CLI for the integration tests; the Python tests call that one.
+TRANSMATCH_BIN="$PWD/target/debug/transmatch" bash scripts/test-python.sh

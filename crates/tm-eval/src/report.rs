@@ -91,6 +91,10 @@ pub enum MethodKind {
     Cpd,
     /// Nearest neighbour after normalisation.
     Nn,
+    /// 3D-CODED: template deformation by a PointNet encoder and an MLP decoder (Groueix et
+    /// al., ECCV 2018), matching A → template → B.
+    #[serde(rename = "3dcoded")]
+    ThreeDCoded,
 }
 
 impl MethodKind {
@@ -100,8 +104,19 @@ impl MethodKind {
             MethodKind::TransMatch => "transmatch",
             MethodKind::Cpd => "cpd",
             MethodKind::Nn => "nn",
+            MethodKind::ThreeDCoded => "3dcoded",
         }
     }
+}
+
+/// A learned method built outside this crate (the competitors' networks): maps A → B and
+/// registers A onto B, like [`Method::run`].
+pub trait PairMatcher {
+    /// A → B and A registered onto B (`up`: the shapes' vertical axis).
+    ///
+    /// # Errors
+    /// The method's own failures (degenerate shapes, …), as a sentence.
+    fn match_pair(&self, a: &[Point], b: &[Point], up: Axis) -> Result<MethodOutput, String>;
 }
 
 /// A method that maps A → B and registers A onto B.
@@ -112,6 +127,8 @@ pub enum Method {
     Cpd(CpdOptions),
     /// Nearest neighbour after normalisation.
     Nn,
+    /// A learned competitor of the given kind.
+    Learned(MethodKind, Box<dyn PairMatcher>),
 }
 
 /// What a method gives for one pair.
@@ -129,6 +146,7 @@ impl Method {
             Method::TransMatch(_) => MethodKind::TransMatch,
             Method::Cpd(_) => MethodKind::Cpd,
             Method::Nn => MethodKind::Nn,
+            Method::Learned(kind, _) => *kind,
         }
     }
 
@@ -154,6 +172,7 @@ impl Method {
                 let r = baselines::nearest_neighbour(a, b, up).map_err(|e| e.to_string())?;
                 MethodOutput { a_to_b: r.a_to_b, registered: r.registered }
             }
+            Method::Learned(_, m) => m.match_pair(a, b, up)?,
         })
     }
 }

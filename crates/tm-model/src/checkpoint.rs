@@ -254,7 +254,7 @@ pub fn load_checkpoint_bytes(
 }
 
 /// The path of the first parameter holding a NaN or an infinity (`None` when all are finite).
-pub fn non_finite_parameter(model: &TransMatch) -> Option<String> {
+pub fn non_finite_parameter<M: burn::module::Module>(model: &M) -> Option<String> {
     struct Check {
         path: Vec<String>,
         found: Option<String>,

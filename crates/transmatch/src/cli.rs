@@ -3,7 +3,8 @@
 use clap::{Parser, Subcommand};
 
 use crate::commands::{
-    adapt, attention, batch, bench, compare, convert, data, demo, eval, fit, interpolate, matching, register, render, train, transfer,
+    adapt, attention, baseline, batch, bench, compare, convert, data, demo, eval, fit, interpolate, matching, register, render, train,
+    transfer,
 };
 use crate::device::DeviceKind;
 
@@ -88,6 +89,8 @@ pub enum Command {
     Train(Box<train::TrainArgs>),
     /// Fine-tune a model on an unlabelled collection of shapes (Chamfer + cycle consistency).
     Adapt(Box<adapt::AdaptArgs>),
+    /// Train the paper's competitor networks on our data (3D-CODED), for `eval --method`.
+    Baseline(baseline::BaselineArgs),
     /// Register two shipped sample bodies with the shipped model and write pictures and metrics.
     Demo(demo::DemoArgs),
     /// Timings of the hot paths on this machine (median of several runs, seconds).

@@ -6,11 +6,14 @@
 use std::path::PathBuf;
 
 /// `(path in the repository, contents)` of every embedded file.
-const FILES: [(&str, &[u8]); 12] = [
+const FILES: [(&str, &[u8]); 15] = [
     ("models/paper.safetensors", include_bytes!("../../../models/paper.safetensors")),
     ("models/paper.json", include_bytes!("../../../models/paper.json")),
     ("models/small.safetensors", include_bytes!("../../../models/small.safetensors")),
     ("models/small.json", include_bytes!("../../../models/small.json")),
+    ("models/3dcoded.safetensors", include_bytes!("../../../models/3dcoded.safetensors")),
+    ("models/quadruped.safetensors", include_bytes!("../../../models/quadruped.safetensors")),
+    ("models/quadruped.json", include_bytes!("../../../models/quadruped.json")),
     ("models/template.ply", include_bytes!("../../../models/template.ply")),
     ("models/template_regions.txt", include_bytes!("../../../models/template_regions.txt")),
     ("models/demo/A.ply", include_bytes!("../../../models/demo/A.ply")),

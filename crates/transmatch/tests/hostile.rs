@@ -188,4 +188,28 @@ fn bad_checkpoints_pair_sets_and_reports_are_refused_whole() {
     let a = tm().arg("compare").arg(&report).arg(&not_report).arg("-o").arg(&cmp).assert().code(1);
     assert!(String::from_utf8_lossy(&a.get_output().stderr).contains("not_report"));
     assert!(!cmp.exists(), "no empty folder");
+
+    // 3D-CODED: a TransMatching checkpoint is named as the wrong network; the shipped model runs.
+    let models = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models");
+    let coded = dir.path().join("coded");
+    let a = tm()
+        .args(["eval", "--method", "3dcoded", "--limit", "1", "--renders", "0", "--model"])
+        .arg(models.join("small.safetensors"))
+        .arg("--set")
+        .arg(&set)
+        .arg("-o")
+        .arg(&coded)
+        .assert()
+        .code(1);
+    let err = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
+    assert!(err.contains("small.safetensors") && err.contains("TransMatching checkpoint"), "{err}");
+    assert!(!coded.exists(), "nothing written");
+    tm().args(["eval", "--method", "3dcoded", "--limit", "1", "--renders", "0", "--refine", "2", "--set"])
+        .arg(&set)
+        .arg("-o")
+        .arg(&coded)
+        .assert()
+        .code(0);
+    let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(coded.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!((metrics["method"].as_str(), metrics["refine_steps"].as_u64()), (Some("3dcoded"), Some(2)), "{metrics}");
 }

@@ -21,6 +21,16 @@ pub fn method(kind: MethodKind, model: &ModelArgs, g: &Globals) -> anyhow::Resul
         MethodKind::TransMatch => Method::TransMatch(Box::new(crate::commands::model::registrar(model, g)?)),
         MethodKind::Cpd => Method::Cpd(CpdOptions { seed: g.seed(), ..Default::default() }),
         MethodKind::Nn => Method::Nn,
+        MethodKind::ThreeDCoded => {
+            let path = model
+                .model
+                .clone()
+                .unwrap_or_else(|| crate::commands::model::shipped_file("TRANSMATCH_MODEL_3DCODED", "models/3dcoded.safetensors"));
+            let device = crate::device::select_device(g.device())?;
+            let loaded = tm_coded::CodedModel::load(&path, &device)?;
+            let options = tm_coded::MatchOptions { refine: model.refine, seed: g.seed(), ..Default::default() };
+            Method::Learned(kind, Box::new(tm_coded::CodedMatcher::new(loaded, device, options)))
+        }
     })
 }
 
@@ -84,6 +94,10 @@ pub enum MethodArg {
     Cpd,
     /// Nearest neighbour after normalisation.
     Nn,
+    /// 3D-CODED (template deformation; `--model` its checkpoint, default models/3dcoded.safetensors;
+    /// `--refine N` steps of the authors' Chamfer refinement of the shape feature).
+    #[value(name = "3dcoded")]
+    ThreeDCoded,
 }
 
 impl From<MethodArg> for MethodKind {
@@ -92,6 +106,7 @@ impl From<MethodArg> for MethodKind {
             MethodArg::Transmatch => MethodKind::TransMatch,
             MethodArg::Cpd => MethodKind::Cpd,
             MethodArg::Nn => MethodKind::Nn,
+            MethodArg::ThreeDCoded => MethodKind::ThreeDCoded,
         }
     }
 }
@@ -120,7 +135,7 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
     let staged = (|| -> anyhow::Result<tm_eval::report::Evaluation> {
         let mut bar = crate::commands::progress::Progress::new("eval", n_pairs, false);
         let mut k = 0;
-        let refine_steps = if kind == MethodKind::TransMatch { args.model.refine } else { 0 };
+        let refine_steps = if matches!(kind, MethodKind::TransMatch | MethodKind::ThreeDCoded) { args.model.refine } else { 0 };
         let opts =
             EvalOptions { set, limit, up: args.model.up, refine_steps, zoomout: args.zoomout.options(), output: Some(&stage), shard };
         let evaluation = evaluate(&method, &opts, &mut |o| {

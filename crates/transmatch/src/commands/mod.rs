@@ -4,6 +4,7 @@ use crate::failure::CmdResult;
 
 pub mod adapt;
 pub mod attention;
+pub mod baseline;
 pub mod batch;
 pub mod bench;
 pub mod compare;
@@ -55,6 +56,7 @@ pub fn run(cli: Cli) -> CmdResult {
         Command::Data(a) => data::run(a, g),
         Command::Train(a) => train::run(*a, g),
         Command::Adapt(a) => adapt::run(*a, g),
+        Command::Baseline(a) => baseline::run(a, g),
         Command::Demo(a) => demo::run(a, g),
         Command::Bench(a) => bench::run(a, g),
         Command::Batch(a) => batch::run(a, g),

@@ -19,8 +19,9 @@ pub fn parse_axis(s: &str) -> Result<Axis, String> {
 #[derive(clap::Args, Debug, Clone)]
 pub struct ModelArgs {
     /// Checkpoint (our safetensors, or the authors' PyTorch names), or a shipped model by name:
-    /// `paper` (the default: 8 + 8 layers, trained on the wide body distribution) or `small`
-    /// (4 + 4 layers, trained on the classic one).
+    /// `paper` (the default: 8 + 8 layers, trained on the wide body distribution), `small`
+    /// (4 + 4 layers, trained on the classic one) or `quadruped` (the paper network fine-tuned on
+    /// the procedural quadruped family).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Feed coordinates to the network exactly as given (no centring, scaling or up-axis turn).
@@ -79,11 +80,12 @@ pub fn default_model_path() -> PathBuf {
 
 /// `--model NAME` for a shipped model (`paper`, also `default`: the paper configuration, 8 + 8
 /// layers, trained on the wide body distribution; `small`: 4 + 4 layers, trained on the classic
-/// one, `models/small.safetensors`), else the path as given.
+/// one, `models/small.safetensors`; `quadruped`: `models/quadruped.safetensors`), else the path as given.
 pub fn resolve_model(arg: &Path) -> PathBuf {
     match arg.to_str() {
         Some("paper" | "default") if !arg.exists() => default_model_path(),
         Some("small") if !arg.exists() => shipped_file("TRANSMATCH_MODEL_SMALL", "models/small.safetensors"),
+        Some("quadruped") if !arg.exists() => shipped_file("TRANSMATCH_MODEL_QUADRUPED", "models/quadruped.safetensors"),
         _ => arg.to_path_buf(),
     }
 }
@@ -159,5 +161,20 @@ fn at_least_one_f32(text: &str) -> Result<f32, String> {
     match text.parse::<f32>() {
         Ok(v) if v.is_finite() && v >= 1.0 => Ok(v),
         _ => Err(format!("{text:?} is not a number ≥ 1")),
+    }
+}
+
+#[cfg(all(test, feature = "flex"))]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_model_names_resolve_to_their_checkpoints() {
+        for (name, layers) in [("paper", 8), ("small", 4), ("quadruped", 8)] {
+            let path = resolve_model(Path::new(name));
+            let (_, config) = tm_model::load_checkpoint(&path, None, &Device::flex()).unwrap();
+            assert_eq!(config.n_encoder_layers, layers, "{name}: {}", path.display());
+        }
+        assert_eq!(resolve_model(Path::new("mine.safetensors")), PathBuf::from("mine.safetensors"));
     }
 }

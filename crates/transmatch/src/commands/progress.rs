@@ -35,10 +35,16 @@ impl Progress {
 
     /// One more item done; `message` is shown beside the count.
     pub fn inc(&mut self, message: &str) {
-        self.done += 1;
+        self.reach(self.done + 1, message);
+    }
+
+    /// `done` items done in all (for work that reports a running count).
+    pub fn reach(&mut self, done: usize, message: &str) {
+        let before = self.done;
+        self.done = done.min(self.total);
         if let Some(bar) = &self.bar {
             bar.set_message(message.to_string());
-            bar.inc(1);
+            bar.inc((self.done - before.min(self.done)) as u64);
         } else if !self.label.is_empty() && (self.last_line.elapsed() >= LOG_EVERY || self.done == self.total) {
             self.last_line = Instant::now();
             let elapsed = self.started.elapsed().as_secs_f64();

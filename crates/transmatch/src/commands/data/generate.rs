@@ -6,6 +6,7 @@ use tm_data::dataset::{generate_pairs, generate_train, Bodies, PairOptions, Scen
 
 use crate::cli::Globals;
 use crate::commands::data::{load_generator, GeneratorKind};
+use crate::commands::progress::Progress;
 use crate::failure::CmdResult;
 
 /// `transmatch data generate`.
@@ -172,7 +173,8 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
     }
     let gen = load_generator(generator, assets.as_deref())?;
     let started = Instant::now();
-    let progress = |n: usize| eprint!("\r{n} done");
+    let bar = std::sync::Mutex::new(Progress::new("generate", count, false));
+    let progress = |n: usize| bar.lock().unwrap_or_else(|e| e.into_inner()).reach(n, "");
     match kind {
         DataKind::Train => {
             if points == 0 {
@@ -187,7 +189,7 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
                 seed,
             };
             let p = generate_train(gen.as_ref(), &out, &opts, &progress)?;
-            eprintln!();
+            bar.into_inner().unwrap_or_else(|e| e.into_inner()).finish();
             println!("{count} training bodies ({p} shared points each) in {} [{:.1} s]", out.display(), started.elapsed().as_secs_f64());
         }
         DataKind::Pairs => {
@@ -206,7 +208,7 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
                 seed,
             };
             let n = generate_pairs(gen.as_ref(), &out, &opts, shard, &progress)?;
-            eprintln!();
+            bar.into_inner().unwrap_or_else(|e| e.into_inner()).finish();
             let of = if sharded { format!(" (shard {shard})") } else { String::new() };
             println!("{n} pairs{of} in {} [{:.1} s]", out.display(), started.elapsed().as_secs_f64());
         }

@@ -1,0 +1,417 @@
+//! Supervised training of 3D-CODED on a set whose shapes share the template's vertex IDs: a
+//! generated set (`points.npy` + `meta.json` `ids` + `template.ply`, the template being the
+//! generator's default body) or a folder of shapes with one point count (shape 0 is the
+//! template). Each step draws `batch_size` shapes, reads `points` of each (random subset,
+//! random turn about the up axis, the inference normalisation), and compares the template
+//! deformed at `queries` random vertices with where those vertices are on the shape (mean
+//! squared distance). Batches are a pure function of (seed, step), checkpoints are atomic,
+//! and a resumed run continues exactly.
+//!
+//! ```text
+//! run_dir/ config.toml  log.jsonl  last.safetensors  best.safetensors
+//!          checkpoints/latest  checkpoints/step-NNNNNNNN/{model.safetensors, optim.bpk, state.json}
+//! ```
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
+use burn::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use tm_eval::report::{evaluate_loaded, load_pairs, Method, MethodKind};
+use tm_geom::frame::{Frame, ScaleMode, MODEL_HEIGHT};
+use tm_geom::rigid::{rotate_all, rotation, Axis};
+use tm_geom::sampling::mix_seed;
+use tm_geom::Point;
+use tm_model::bridge::batch_to_tensor;
+use tm_train::data::Shapes;
+
+use crate::matcher::{CodedMatcher, MatchOptions};
+use crate::{CodedConfig, CodedError, CodedModel};
+
+/// A training run (TOML; relative paths are taken relative to the file).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct CodedTrainConfig {
+    /// The training set.
+    pub data: PathBuf,
+    /// Where checkpoints, the log and the weights go.
+    pub run_dir: PathBuf,
+    /// Optimiser steps.
+    pub steps: usize,
+    /// Shapes per step.
+    pub batch_size: usize,
+    /// Points of each shape the encoder reads.
+    pub points: usize,
+    /// Template vertices compared per shape.
+    pub queries: usize,
+    /// Peak learning rate (Adam).
+    pub lr: f64,
+    /// Linear warm-up steps, then cosine decay to 1 % of `lr`.
+    pub warmup: usize,
+    /// Random turn of each shape about the up axis, ± degrees.
+    pub rotation_degrees: f32,
+    /// Seed of the initialisation and of every batch.
+    pub seed: u64,
+    /// Network widths.
+    pub network: CodedConfig,
+    /// Minutes between checkpoints.
+    pub checkpoint_minutes: f64,
+    /// Steps between validations (0: none).
+    pub validate_every: usize,
+    /// Pair set for validation (mean geodesic error); `best.safetensors` follows it.
+    pub validation_set: Option<PathBuf>,
+    /// Pairs of the validation set used.
+    pub validation_pairs: usize,
+}
+
+impl Default for CodedTrainConfig {
+    fn default() -> Self {
+        CodedTrainConfig {
+            data: PathBuf::from("data/train"),
+            run_dir: PathBuf::from("runs/3dcoded"),
+            steps: 6000,
+            batch_size: 16,
+            points: 1000,
+            queries: 500,
+            lr: 1e-3,
+            warmup: 200,
+            rotation_degrees: 30.0,
+            seed: 1,
+            network: CodedConfig::default(),
+            checkpoint_minutes: 5.0,
+            validate_every: 1000,
+            validation_set: None,
+            validation_pairs: 8,
+        }
+    }
+}
+
+impl CodedTrainConfig {
+    /// Reads a TOML file.
+    ///
+    /// # Errors
+    /// Unreadable file, unknown keys, bad values.
+    pub fn from_file(path: &Path) -> Result<CodedTrainConfig, CodedError> {
+        let text = std::fs::read_to_string(path).map_err(|e| CodedError::Io { path: path.into(), cause: e })?;
+        let mut c: CodedTrainConfig = toml::from_str(&text).map_err(|e| CodedError::Config(format!("{}: {e}", path.display())))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let rel = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        rel(&mut c.data);
+        rel(&mut c.run_dir);
+        if let Some(v) = c.validation_set.as_mut() {
+            rel(v);
+        }
+        c.check().map_err(|e| CodedError::Config(format!("{}: {e}", path.display())))?;
+        Ok(c)
+    }
+
+    /// Refuses values that cannot train.
+    ///
+    /// # Errors
+    /// A sentence naming the key.
+    pub fn check(&self) -> Result<(), String> {
+        if self.steps == 0 || self.batch_size == 0 || self.points < 16 || self.queries == 0 {
+            return Err("steps, batch_size and queries must be positive and points at least 16".into());
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite() && (0.0..=180.0).contains(&self.rotation_degrees)) {
+            return Err("lr must be a positive number and rotation_degrees within 0–180".into());
+        }
+        if !(self.checkpoint_minutes > 0.0) {
+            return Err("checkpoint_minutes must be positive".into());
+        }
+        self.network.check()
+    }
+
+    /// Learning rate of step `step` (0-based).
+    pub fn lr_at(&self, step: usize) -> f64 {
+        let warm = if step < self.warmup { (step + 1) as f64 / self.warmup as f64 } else { 1.0 };
+        let t = (step.saturating_sub(self.warmup) as f64 / self.steps.saturating_sub(self.warmup).max(1) as f64).min(1.0);
+        self.lr * warm * (0.01 + 0.99 * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
+    }
+}
+
+/// The training shapes with the template they share vertex IDs with.
+pub struct TrainingSet {
+    shapes: Shapes,
+    /// Pool index → template vertex.
+    ids: Vec<usize>,
+    /// The template in the model frame.
+    template: Vec<Point>,
+}
+
+impl TrainingSet {
+    /// Opens a generated set (with `meta.json` and `template.ply`) or a corresponding folder.
+    ///
+    /// # Errors
+    /// Missing or inconsistent files, a folder whose shapes have different point counts.
+    pub fn open(path: &Path) -> Result<TrainingSet, CodedError> {
+        let shapes = Shapes::open(path)?;
+        if !shapes.corresponding() {
+            return Err(CodedError::Data(format!(
+                "{}: 3D-CODED trains on shapes in correspondence (a generated set, or shapes with one point count)",
+                path.display()
+            )));
+        }
+        let (ids, template) = if path.join("points.npy").is_file() {
+            let meta_path = path.join("meta.json");
+            let meta: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(&meta_path).map_err(|e| CodedError::Io { path: meta_path.clone(), cause: e })?)
+                    .map_err(|e| CodedError::Data(format!("{}: {e}", meta_path.display())))?;
+            let ids: Vec<usize> = meta["ids"]
+                .as_array()
+                .and_then(|a| a.iter().map(|v| v.as_u64().map(|u| u as usize)).collect())
+                .ok_or_else(|| CodedError::Data(format!("{}: no `ids` list of vertex IDs", meta_path.display())))?;
+            let template = tm_geom::io::read_shape(&path.join("template.ply"))?.points;
+            if ids.len() != shapes.points(0).len() || ids.iter().any(|&i| i >= template.len()) {
+                return Err(CodedError::Data(format!(
+                    "{}: `ids` ({}) do not fit the pool ({}) and template.ply ({} vertices)",
+                    meta_path.display(),
+                    ids.len(),
+                    shapes.points(0).len(),
+                    template.len()
+                )));
+            }
+            (ids, template)
+        } else {
+            let template = shapes.points(0);
+            ((0..template.len()).collect(), template)
+        };
+        let frame =
+            Frame::fit(&template, Axis::Y, ScaleMode::Height(MODEL_HEIGHT)).map_err(|e| CodedError::Data(format!("template: {e}")))?;
+        Ok(TrainingSet { shapes, ids, template: frame.to_model(&template) })
+    }
+
+    /// The template in the model frame.
+    pub fn template(&self) -> &[Point] {
+        &self.template
+    }
+}
+
+/// One prepared batch: encoder inputs `[b, points, 3]`, template queries and their truth
+/// `[b, queries, 3]`.
+struct Batch {
+    input: Vec<Vec<Point>>,
+    queries: Vec<Vec<Point>>,
+    truth: Vec<Vec<Point>>,
+}
+
+fn make_batch(set: &TrainingSet, cfg: &CodedTrainConfig, step: usize) -> Batch {
+    let max_angle = cfg.rotation_degrees.to_radians();
+    let items: Vec<(Vec<Point>, Vec<Point>, Vec<Point>)> = (0..cfg.batch_size)
+        .into_par_iter()
+        .map(|k| {
+            let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(cfg.seed, (step as u64) << 8 | k as u64));
+            let shape = set.shapes.points(rng.random_range(0..set.shapes.len()));
+            let pick = |n: usize, rng: &mut ChaCha8Rng| tm_geom::sampling::random_subset(shape.len(), n.min(shape.len()), rng);
+            let (inputs, queries) = (pick(cfg.points, &mut rng), pick(cfg.queries, &mut rng));
+            let mut input: Vec<Point> = inputs.iter().map(|&i| shape[i]).collect();
+            let mut truth: Vec<Point> = queries.iter().map(|&i| shape[i]).collect();
+            if max_angle > 0.0 {
+                let r = rotation(Axis::Y, rng.random_range(-max_angle..max_angle));
+                rotate_all(&mut input, &r);
+                rotate_all(&mut truth, &r);
+            }
+            // Shapes::open refused sets with flat or non-finite shapes.
+            let frame = Frame::fit(&input, Axis::Y, ScaleMode::Height(MODEL_HEIGHT)).expect("checked shapes normalise");
+            let template = queries.iter().map(|&i| set.template[set.ids[i]]).collect();
+            (frame.to_model(&input), template, frame.to_model(&truth))
+        })
+        .collect();
+    let mut batch = Batch { input: Vec::new(), queries: Vec::new(), truth: Vec::new() };
+    for (i, q, t) in items {
+        batch.input.push(i);
+        batch.queries.push(q);
+        batch.truth.push(t);
+    }
+    batch
+}
+
+/// Mean squared distance between the deformed queries and their truth, `[1]`.
+fn batch_loss(net: &crate::Coded, batch: &Batch, device: &Device) -> Tensor<1> {
+    let as_slices = |v: &[Vec<Point>]| batch_to_tensor(&v.iter().map(Vec::as_slice).collect::<Vec<_>>(), device);
+    let feature = net.encode(as_slices(&batch.input));
+    let moved = net.decode(as_slices(&batch.queries), feature);
+    (moved - as_slices(&batch.truth)).powi_scalar(2).sum_dim(2).mean()
+}
+
+/// One line of `log.jsonl`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LogLine {
+    /// 1-based step.
+    pub step: usize,
+    /// Mean squared distance of the step.
+    pub loss: f32,
+    /// Learning rate used.
+    pub lr: f64,
+    /// Validation mean geodesic error, when validated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_geodesic: Option<f32>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct State {
+    step: usize,
+    seed: u64,
+    best_val: Option<f32>,
+    elapsed_s: f64,
+    network: CodedConfig,
+}
+
+/// What [`train`] reports.
+pub trait TrainProgress {
+    /// After every step.
+    fn step(&mut self, line: &LogLine, total: usize);
+    /// Validations and checkpoints.
+    fn message(&mut self, text: &str);
+}
+
+/// Summary of a finished or stopped run.
+#[derive(Debug, Clone)]
+pub struct TrainSummary {
+    /// Steps completed.
+    pub step: usize,
+    /// Best validation error.
+    pub best_val: Option<f32>,
+    /// `last.safetensors`.
+    pub weights: PathBuf,
+}
+
+fn checkpoint(run: &Path, net: &crate::Coded, template: &[Point], optim: &ModuleOptimizer, state: &State) -> Result<(), CodedError> {
+    let root = run.join("checkpoints");
+    let io = |p: &Path, e| CodedError::Io { path: p.into(), cause: e };
+    std::fs::create_dir_all(&root).map_err(|e| io(&root, e))?;
+    let name = format!("step-{:08}", state.step);
+    let tmp = root.join(format!(".{name}.tmp"));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    let model = CodedModel { net: net.clone(), config: state.network.clone(), template: template.to_vec() };
+    model.save(&tmp.join("model.safetensors"))?;
+    optim.to_record().save(tmp.join("optim.bpk")).map_err(|e| CodedError::Model { path: tmp.clone(), reason: e.to_string() })?;
+    std::fs::write(tmp.join("state.json"), serde_json::to_vec_pretty(state).expect("state serialises")).map_err(|e| io(&tmp, e))?;
+    let dest = root.join(&name);
+    let _ = std::fs::remove_dir_all(&dest);
+    std::fs::rename(&tmp, &dest).map_err(|e| io(&dest, e))?;
+    tm_geom::io::write_atomic(&root.join("latest"), name.as_bytes())?;
+    let mut old: Vec<PathBuf> = std::fs::read_dir(&root)
+        .map_err(|e| io(&root, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step-")))
+        .collect();
+    old.sort();
+    let n = old.len();
+    for p in old.into_iter().take(n.saturating_sub(2)) {
+        let _ = std::fs::remove_dir_all(p);
+    }
+    Ok(())
+}
+
+/// Trains (or, with `resume`, continues) the run `cfg` describes on `device` for at most
+/// `max_steps` more steps (all of them when `None`); writes checkpoints, `log.jsonl`,
+/// `best.safetensors` (when validating) and `last.safetensors`.
+///
+/// # Errors
+/// Bad data, a run directory that holds another run (without `resume`) or none (with it),
+/// divergence, I/O.
+pub fn train(
+    cfg: &CodedTrainConfig,
+    device: &Device,
+    resume: bool,
+    max_steps: Option<usize>,
+    progress: &mut dyn TrainProgress,
+) -> Result<TrainSummary, CodedError> {
+    let set = TrainingSet::open(&cfg.data)?;
+    let run = cfg.run_dir.as_path();
+    let io = |p: &Path, e| CodedError::Io { path: p.into(), cause: e };
+    let latest = run.join("checkpoints").join("latest");
+    if latest.exists() && !resume {
+        return Err(CodedError::Config(format!(
+            "{} already holds a run; pass --resume to continue it, or choose another run_dir",
+            run.display()
+        )));
+    }
+    if resume && !latest.exists() {
+        return Err(CodedError::Config(format!("{}: no checkpoint to resume from; nothing was changed", run.display())));
+    }
+    std::fs::create_dir_all(run).map_err(|e| io(run, e))?;
+    tm_geom::io::write_atomic(&run.join("config.toml"), toml::to_string(cfg).map_err(|e| CodedError::Config(e.to_string()))?.as_bytes())?;
+    let ad = device.clone().autodiff();
+    let mut optim: ModuleOptimizer = AdamConfig::new().init();
+    let (mut net, mut state) = if resume {
+        let dir = run.join("checkpoints").join(std::fs::read_to_string(&latest).map_err(|e| io(&latest, e))?.trim());
+        let bad = |r: String| CodedError::Config(format!("{}: {r}; refusing to resume", dir.display()));
+        let state: State = serde_json::from_slice(&std::fs::read(dir.join("state.json")).map_err(|e| io(&dir, e))?)
+            .map_err(|e| bad(format!("state.json: {e}")))?;
+        if state.network != cfg.network || state.seed != cfg.seed {
+            return Err(bad("the checkpoint's network or seed differs from the config's".into()));
+        }
+        let model = CodedModel::load(&dir.join("model.safetensors"), &ad)?;
+        let record = OptimizerRecord::load(dir.join("optim.bpk")).map_err(|e| bad(format!("optim.bpk: {e}")))?;
+        optim = optim.load_record(record);
+        (model.net, state)
+    } else {
+        ad.seed(cfg.seed);
+        (cfg.network.init(&ad).train(), State { step: 0, seed: cfg.seed, best_val: None, elapsed_s: 0.0, network: cfg.network.clone() })
+    };
+    let log_path = run.join("log.jsonl");
+    let mut log: Vec<String> = std::fs::read_to_string(&log_path)
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| serde_json::from_str::<LogLine>(l).is_ok_and(|x| x.step <= state.step))
+        .map(str::to_string)
+        .collect();
+    let validation = match (&cfg.validation_set, cfg.validate_every) {
+        (Some(v), n) if n > 0 => load_pairs(v, cfg.validation_pairs.max(1))?,
+        _ => Vec::new(),
+    };
+    let end = max_steps.map_or(cfg.steps, |m| (state.step + m).min(cfg.steps));
+    let started = Instant::now();
+    let elapsed_before = state.elapsed_s;
+    let mut last_checkpoint = Instant::now();
+    let save_log = |log: &[String]| tm_geom::io::write_atomic(&log_path, (log.join("\n") + "\n").as_bytes());
+    while state.step < end {
+        let batch = make_batch(&set, cfg, state.step);
+        let lr = cfg.lr_at(state.step);
+        let loss = batch_loss(&net, &batch, &ad);
+        let value = loss.clone().into_scalar::<f32>();
+        if !value.is_finite() {
+            return Err(CodedError::Diverged { step: state.step + 1, loss: value });
+        }
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        net = optim.step(lr, net, grads);
+        state.step += 1;
+        let mut line = LogLine { step: state.step, loss: value, lr, val_geodesic: None };
+        if !validation.is_empty() && (state.step % cfg.validate_every == 0 || state.step == cfg.steps) {
+            let model = CodedModel { net: net.valid(), config: cfg.network.clone(), template: set.template.clone() };
+            let matcher = CodedMatcher::new(model.clone(), device.clone(), MatchOptions { seed: cfg.seed, ..MatchOptions::default() });
+            let set_path = cfg.validation_set.as_deref().unwrap_or(Path::new(""));
+            let v = evaluate_loaded(&Method::Learned(MethodKind::ThreeDCoded, Box::new(matcher)), set_path, &validation, Axis::Y)?
+                .mean_geodesic_error;
+            line.val_geodesic = Some(v);
+            let better = state.best_val.is_none_or(|b| v < b);
+            progress.message(&format!("step {}: validation geodesic error {v:.4}{}", state.step, if better { " (best)" } else { "" }));
+            if better {
+                state.best_val = Some(v);
+                model.save(&run.join("best.safetensors"))?;
+            }
+        }
+        progress.step(&line, cfg.steps);
+        log.push(serde_json::to_string(&line).expect("log line"));
+        if last_checkpoint.elapsed().as_secs_f64() >= cfg.checkpoint_minutes * 60.0 || state.step == end {
+            state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
+            save_log(&log)?;
+            checkpoint(run, &net, &set.template, &optim, &state)?;
+            last_checkpoint = Instant::now();
+            progress.message(&format!("checkpoint at step {}", state.step));
+        }
+    }
+    let weights = run.join("last.safetensors");
+    CodedModel { net: net.valid(), config: cfg.network.clone(), template: set.template.clone() }.save(&weights)?;
+    Ok(TrainSummary { step: state.step, best_val: state.best_val, weights })
+}
