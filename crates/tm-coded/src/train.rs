@@ -284,32 +284,14 @@ pub struct TrainSummary {
 }
 
 fn checkpoint(run: &Path, net: &crate::Coded, template: &[Point], optim: &ModuleOptimizer, state: &State) -> Result<(), CodedError> {
-    let root = run.join("checkpoints");
-    let io = |p: &Path, e| CodedError::Io { path: p.into(), cause: e };
-    std::fs::create_dir_all(&root).map_err(|e| io(&root, e))?;
-    let name = format!("step-{:08}", state.step);
-    let tmp = root.join(format!(".{name}.tmp"));
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
     let model = CodedModel { net: net.clone(), config: state.network.clone(), template: template.to_vec() };
-    model.save(&tmp.join("model.safetensors"))?;
-    optim.to_record().save(tmp.join("optim.bpk")).map_err(|e| CodedError::Model { path: tmp.clone(), reason: e.to_string() })?;
-    std::fs::write(tmp.join("state.json"), serde_json::to_vec_pretty(state).expect("state serialises")).map_err(|e| io(&tmp, e))?;
-    let dest = root.join(&name);
-    let _ = std::fs::remove_dir_all(&dest);
-    std::fs::rename(&tmp, &dest).map_err(|e| io(&dest, e))?;
-    tm_geom::io::write_atomic(&root.join("latest"), name.as_bytes())?;
-    let mut old: Vec<PathBuf> = std::fs::read_dir(&root)
-        .map_err(|e| io(&root, e))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step-")))
-        .collect();
-    old.sort();
-    let n = old.len();
-    for p in old.into_iter().take(n.saturating_sub(2)) {
-        let _ = std::fs::remove_dir_all(p);
-    }
-    Ok(())
+    let failed = |e: String| tm_train::TrainError::Checkpoint(e);
+    Ok(tm_train::publish_checkpoint(&run.join("checkpoints"), state.step, |tmp| {
+        model.save(&tmp.join("model.safetensors")).map_err(|e| failed(e.to_string()))?;
+        optim.to_record().save(tmp.join("optim.bpk")).map_err(|e| failed(format!("{}: {e}", tmp.display())))?;
+        std::fs::write(tmp.join("state.json"), serde_json::to_vec_pretty(state).expect("state serialises"))
+            .map_err(|e| failed(format!("{}: {e}", tmp.display())))
+    })?)
 }
 
 /// Trains (or, with `resume`, continues) the run `cfg` describes on `device` for at most

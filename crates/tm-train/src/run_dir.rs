@@ -20,6 +20,37 @@ use crate::TrainError;
 /// Checkpoints kept on disk (older ones are removed).
 const KEEP_CHECKPOINTS: usize = 2;
 
+/// Publishes checkpoint `step` under `root` (a run's `checkpoints/`): `fill` writes its files
+/// into a temporary folder, which is renamed to `step-NNNNNNNN`, then `latest` names it, and all
+/// but the newest [`KEEP_CHECKPOINTS`] are removed. A crash at any point leaves `latest` naming a
+/// whole checkpoint.
+///
+/// # Errors
+/// `fill`'s errors, I/O failures.
+pub fn publish_checkpoint(root: &Path, step: usize, fill: impl FnOnce(&Path) -> Result<(), TrainError>) -> Result<(), TrainError> {
+    std::fs::create_dir_all(root).map_err(|e| TrainError::io(root, e))?;
+    let name = format!("step-{step:08}");
+    let tmp = root.join(format!(".{name}.tmp"));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| TrainError::io(&tmp, e))?;
+    fill(&tmp)?;
+    let dest = root.join(&name);
+    let _ = std::fs::remove_dir_all(&dest);
+    std::fs::rename(&tmp, &dest).map_err(|e| TrainError::io(&dest, e))?;
+    tm_geom::io::write_atomic(&root.join("latest"), name.as_bytes())?;
+    let mut old: Vec<PathBuf> = std::fs::read_dir(root)
+        .map_err(|e| TrainError::io(root, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step-")))
+        .collect();
+    old.sort();
+    let n = old.len();
+    for p in old.into_iter().take(n.saturating_sub(KEEP_CHECKPOINTS)) {
+        let _ = std::fs::remove_dir_all(p);
+    }
+    Ok(())
+}
+
 /// What `state.json` of a checkpoint records (the RNG state is implied by seed and step).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub(crate) struct State {
@@ -124,35 +155,15 @@ impl RunDir {
         self.path.join("checkpoints")
     }
 
-    /// Writes `checkpoints/step-N/` through a temporary folder and a rename, then `latest`,
-    /// and prunes all but the newest [`KEEP_CHECKPOINTS`].
+    /// Writes `checkpoints/step-N/` (model, optimiser, state) through [`publish_checkpoint`].
     pub fn write_checkpoint(&self, model: &TransMatch, optim: &ModuleOptimizer, state: &State) -> Result<(), TrainError> {
-        let root = self.checkpoints();
-        std::fs::create_dir_all(&root).map_err(|e| TrainError::io(&root, e))?;
-        let name = format!("step-{:08}", state.step);
-        let tmp = root.join(format!(".{name}.tmp"));
-        let _ = std::fs::remove_dir_all(&tmp);
-        std::fs::create_dir_all(&tmp).map_err(|e| TrainError::io(&tmp, e))?;
-        let mut store = BurnpackStore::from_file(tmp.join("model.bpk")).overwrite(true);
-        model.save_into(&mut store).map_err(|e| TrainError::Checkpoint(format!("{}: {e}", tmp.display())))?;
-        optim.to_record().save(tmp.join("optim.bpk")).map_err(|e| TrainError::Checkpoint(format!("{}: {e}", tmp.display())))?;
-        let json = serde_json::to_vec_pretty(state).expect("state serialises");
-        std::fs::write(tmp.join("state.json"), json).map_err(|e| TrainError::io(&tmp, e))?;
-        let dest = root.join(&name);
-        let _ = std::fs::remove_dir_all(&dest);
-        std::fs::rename(&tmp, &dest).map_err(|e| TrainError::io(&dest, e))?;
-        tm_geom::io::write_atomic(&root.join("latest"), name.as_bytes())?;
-        let mut old: Vec<PathBuf> = std::fs::read_dir(&root)
-            .map_err(|e| TrainError::io(&root, e))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step-")))
-            .collect();
-        old.sort();
-        let n = old.len();
-        for p in old.into_iter().take(n.saturating_sub(KEEP_CHECKPOINTS)) {
-            let _ = std::fs::remove_dir_all(p);
-        }
-        Ok(())
+        publish_checkpoint(&self.checkpoints(), state.step, |tmp| {
+            let mut store = BurnpackStore::from_file(tmp.join("model.bpk")).overwrite(true);
+            model.save_into(&mut store).map_err(|e| TrainError::Checkpoint(format!("{}: {e}", tmp.display())))?;
+            optim.to_record().save(tmp.join("optim.bpk")).map_err(|e| TrainError::Checkpoint(format!("{}: {e}", tmp.display())))?;
+            let json = serde_json::to_vec_pretty(state).expect("state serialises");
+            std::fs::write(tmp.join("state.json"), json).map_err(|e| TrainError::io(tmp, e))
+        })
     }
 
     /// Loads the latest checkpoint: model (with its parameter ids), optimiser, state. Refuses
