@@ -322,6 +322,7 @@ pub fn train(
         return Err(CodedError::Config(format!("{}: no checkpoint to resume from; nothing was changed", run.display())));
     }
     std::fs::create_dir_all(run).map_err(|e| io(run, e))?;
+    let _lock = tm_train::RunLock::take(run)?;
     tm_geom::io::write_atomic(&run.join("config.toml"), toml::to_string(cfg).map_err(|e| CodedError::Config(e.to_string()))?.as_bytes())?;
     let ad = device.clone().autodiff();
     let mut optim: ModuleOptimizer = AdamConfig::new().init();

@@ -95,6 +95,10 @@ pub enum MethodKind {
     /// al., ECCV 2018), matching A → template → B.
     #[serde(rename = "3dcoded")]
     ThreeDCoded,
+    /// LinInv: a learned basis and descriptors, the linear map between two shapes' bases
+    /// (Marin et al., NeurIPS 2020).
+    #[serde(rename = "lininv")]
+    LinInv,
 }
 
 impl MethodKind {
@@ -105,6 +109,7 @@ impl MethodKind {
             MethodKind::Cpd => "cpd",
             MethodKind::Nn => "nn",
             MethodKind::ThreeDCoded => "3dcoded",
+            MethodKind::LinInv => "lininv",
         }
     }
 }

@@ -21,8 +21,10 @@ pub const REFINE_SUBSET: usize = 1000;
 pub struct RefineOptions {
     /// Adam steps (100).
     pub steps: usize,
-    /// Learning rate (5e-3).
+    /// Learning rate (5e-3), the peak of `schedule`.
     pub lr: f64,
+    /// How the learning rate moves over the steps (the paper's: constant).
+    pub schedule: RefineSchedule,
     /// Source points decoded per step (1000); all of them when the source is smaller.
     pub subset: usize,
     /// Adam β₁, β₂ (0.9, 0.999).
@@ -40,6 +42,33 @@ pub struct RefineOptions {
     pub tear_guard: Option<f32>,
 }
 
+/// The learning rate over the refinement's steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RefineSchedule {
+    /// `lr` at every step (the paper's).
+    #[default]
+    Constant,
+    /// Cosine decay from `lr` at the first step to [`COSINE_FLOOR`] × `lr` at the last: large
+    /// early steps, fine late ones, so fewer steps reach the same Chamfer.
+    Cosine,
+}
+
+/// The last step's share of the peak learning rate under [`RefineSchedule::Cosine`].
+pub const COSINE_FLOOR: f64 = 0.05;
+
+impl RefineSchedule {
+    /// Learning rate of step `step` (0-based) of `steps`, with peak `lr`.
+    pub fn lr_at(self, lr: f64, step: usize, steps: usize) -> f64 {
+        match self {
+            RefineSchedule::Constant => lr,
+            RefineSchedule::Cosine => {
+                let t = if steps > 1 { step as f64 / (steps - 1) as f64 } else { 0.0 };
+                lr * (COSINE_FLOOR + (1.0 - COSINE_FLOOR) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
+            }
+        }
+    }
+}
+
 /// docs/method.md: the tear guard's default bound (distortion may grow by half, no more).
 pub const TEAR_GUARD: f32 = 1.5;
 
@@ -54,6 +83,7 @@ impl Default for RefineOptions {
         RefineOptions {
             steps: REFINE_STEPS,
             lr: REFINE_LR,
+            schedule: RefineSchedule::Constant,
             subset: REFINE_SUBSET,
             betas: (0.9, 0.999),
             eps: 1e-8,
@@ -162,7 +192,7 @@ pub fn refine_latents(
         let value = loss.clone().into_scalar::<f32>();
         losses.push(value);
         let grads = GradientsParams::from_grads(loss.backward(), &params);
-        params = optim.step(options.lr, params, grads);
+        params = optim.step(options.schedule.lr_at(options.lr, step, options.steps), params, grads);
         progress(step, value);
         let done = step + 1;
         match bound {
@@ -183,6 +213,16 @@ pub fn refine_latents(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cosine_schedule_runs_from_the_peak_to_the_floor() {
+        let s = RefineSchedule::Cosine;
+        assert_eq!(s.lr_at(0.02, 0, 25), 0.02);
+        assert!((s.lr_at(0.02, 24, 25) - 0.02 * COSINE_FLOOR).abs() < 1e-12);
+        let lrs: Vec<f64> = (0..25).map(|t| s.lr_at(0.02, t, 25)).collect();
+        assert!(lrs.windows(2).all(|w| w[1] < w[0]), "{lrs:?}");
+        assert!((0..25).all(|t| RefineSchedule::Constant.lr_at(0.02, t, 25) == 0.02));
+    }
 
     #[test]
     fn distortion_of_rigid_scaled_and_torn_deformations() {

@@ -10,7 +10,7 @@ mod run_dir;
 pub mod trainer;
 
 pub use config::TrainConfig;
-pub use run_dir::publish_checkpoint;
+pub use run_dir::{publish_checkpoint, RunLock};
 pub use trainer::{train, LogLine, Progress, RunSummary, Trainer};
 
 use std::path::{Path, PathBuf};

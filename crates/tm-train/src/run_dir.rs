@@ -62,11 +62,17 @@ pub(crate) struct State {
 }
 
 /// One trainer per run directory: `run/.lock` holds the owner's process id, created
-/// exclusively; a lock whose process is gone is taken over. Removed when dropped.
-struct RunLock(PathBuf);
+/// exclusively; a lock whose process is gone is taken over. Removed when dropped. Every trainer
+/// (the network's and the competitors') holds one while it writes a run directory.
+#[derive(Debug)]
+pub struct RunLock(PathBuf);
 
 impl RunLock {
-    fn take(run: &Path) -> Result<RunLock, TrainError> {
+    /// Takes the lock of the existing directory `run`.
+    ///
+    /// # Errors
+    /// Another live trainer holds it; I/O.
+    pub fn take(run: &Path) -> Result<RunLock, TrainError> {
         let path = run.join(".lock");
         for _ in 0..2 {
             match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {

@@ -212,4 +212,25 @@ fn bad_checkpoints_pair_sets_and_reports_are_refused_whole() {
         .code(0);
     let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(coded.join("metrics.json")).unwrap()).unwrap();
     assert_eq!((metrics["method"].as_str(), metrics["refine_steps"].as_u64()), (Some("3dcoded"), Some(2)), "{metrics}");
+
+    // LinInv: a 3D-CODED model is named as the wrong network, --refine is refused (it has no
+    // refinement), the shipped model runs.
+    let lininv = dir.path().join("lininv");
+    let a = tm()
+        .args(["eval", "--method", "lininv", "--limit", "1", "--renders", "0", "--model"])
+        .arg(models.join("3dcoded.safetensors"))
+        .arg("--set")
+        .arg(&set)
+        .arg("-o")
+        .arg(&lininv)
+        .assert()
+        .code(1);
+    let err = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
+    assert!(err.contains("3dcoded.safetensors") && err.contains("3D-CODED model"), "{err}");
+    let a = tm().args(["eval", "--method", "lininv", "--refine", "2", "--set"]).arg(&set).arg("-o").arg(&lininv).assert().code(1);
+    assert!(String::from_utf8_lossy(&a.get_output().stderr).contains("no refinement"));
+    assert!(!lininv.exists(), "nothing written");
+    tm().args(["eval", "--method", "lininv", "--limit", "1", "--renders", "0", "--set"]).arg(&set).arg("-o").arg(&lininv).assert().code(0);
+    let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(lininv.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(metrics["method"].as_str(), Some("lininv"), "{metrics}");
 }

@@ -1,5 +1,5 @@
 //! `transmatch baseline train METHOD --config F`: trains a competitor network of the paper on
-//! our data (3D-CODED); `eval --method 3dcoded` then scores it beside ours.
+//! our data (3D-CODED, LinInv); `eval --method 3dcoded|lininv` then scores it beside ours.
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -32,6 +32,9 @@ pub enum BaselineMethod {
     /// 3D-CODED (Groueix et al., ECCV 2018): template deformation by a PointNet encoder and an MLP decoder.
     #[value(name = "3dcoded")]
     ThreeDCoded,
+    /// LinInv (Marin et al., NeurIPS 2020): a learned basis and descriptors, trained in two stages.
+    #[value(name = "lininv")]
+    LinInv,
 }
 
 /// `transmatch baseline train METHOD --config F`.
@@ -87,6 +90,16 @@ pub fn run(args: BaselineArgs, g: &Globals) -> CmdResult {
             report.bar.finish();
             let best = summary.best_val.map_or(String::new(), |v| format!(", best validation {v:.4}"));
             println!("3dcoded: step {}/{}{best} -> {}", summary.step, cfg.steps, summary.weights.display());
+        }
+        BaselineMethod::LinInv => {
+            let cfg = tm_lininv::LinInvTrainConfig::from_file(&t.config)?;
+            let device = select_device(g.device())?;
+            let mut report =
+                Report { bar: Bar::for_steps(cfg.steps()), batch: cfg.batch_size, since: Instant::now(), steps_since: 0, rate: 0.0 };
+            let summary = tm_lininv::train(&cfg, &device, t.resume, t.steps, &mut report)?;
+            report.bar.finish();
+            let best = summary.best_val.map_or(String::new(), |v| format!(", best validation {v:.4}"));
+            println!("lininv: step {}/{}{best} -> {}", summary.step, cfg.steps(), summary.weights.display());
         }
     }
     Ok(())

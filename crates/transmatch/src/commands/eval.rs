@@ -31,6 +31,19 @@ pub fn method(kind: MethodKind, model: &ModelArgs, g: &Globals) -> anyhow::Resul
             let options = tm_coded::MatchOptions { refine: model.refine, seed: g.seed(), ..Default::default() };
             Method::Learned(kind, Box::new(tm_coded::CodedMatcher::new(loaded, device, options)))
         }
+        MethodKind::LinInv => {
+            if model.refine > 0 {
+                anyhow::bail!("--refine applies to transmatch and 3dcoded; LinInv has no refinement step");
+            }
+            let path = model
+                .model
+                .clone()
+                .unwrap_or_else(|| crate::commands::model::shipped_file("TRANSMATCH_MODEL_LININV", "models/lininv.safetensors"));
+            let device = crate::device::select_device(g.device())?;
+            let loaded = tm_lininv::LinInvModel::load(&path, &device)?;
+            let options = tm_lininv::MatchOptions { seed: g.seed(), ..Default::default() };
+            Method::Learned(kind, Box::new(tm_lininv::LinInvMatcher::new(loaded, device, options)))
+        }
     })
 }
 
@@ -98,6 +111,10 @@ pub enum MethodArg {
     /// `--refine N` steps of the authors' Chamfer refinement of the shape feature).
     #[value(name = "3dcoded")]
     ThreeDCoded,
+    /// LinInv (learned basis and descriptors, a linear map between the bases; `--model` its
+    /// checkpoint, default models/lininv.safetensors).
+    #[value(name = "lininv")]
+    LinInv,
 }
 
 impl From<MethodArg> for MethodKind {
@@ -107,6 +124,7 @@ impl From<MethodArg> for MethodKind {
             MethodArg::Cpd => MethodKind::Cpd,
             MethodArg::Nn => MethodKind::Nn,
             MethodArg::ThreeDCoded => MethodKind::ThreeDCoded,
+            MethodArg::LinInv => MethodKind::LinInv,
         }
     }
 }

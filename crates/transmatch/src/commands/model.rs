@@ -33,6 +33,13 @@ pub struct ModelArgs {
     /// Latent refinement steps after the forward pass (docs/method.md uses 100).
     #[arg(long, default_value_t = 0)]
     pub refine: usize,
+    /// Refinement's learning rate (Adam; the peak of --refine-schedule).
+    #[arg(long, value_name = "LR", default_value_t = tm_pipeline::refine::REFINE_LR, value_parser = positive_f64)]
+    pub refine_lr: f64,
+    /// Refinement's learning-rate schedule: constant (the paper's) or cosine (decays to 5 % of
+    /// --refine-lr by the last step).
+    #[arg(long, value_enum, default_value = "constant")]
+    pub refine_schedule: ScheduleArg,
     /// Refinement's tear guard: stop (keeping the step before) when the registration's
     /// neighbourhood distortion grows past F times the unrefined one's (docs/method.md,
     /// "Refinement").
@@ -67,6 +74,24 @@ pub enum DecodingKind {
     Chunked,
     /// Every point attends to --anchors random source points.
     Anchored,
+}
+
+/// `--refine-schedule` values (see [`tm_pipeline::refine::RefineSchedule`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ScheduleArg {
+    /// The same learning rate at every step (the paper's).
+    Constant,
+    /// Cosine decay to 5 % of the peak by the last step.
+    Cosine,
+}
+
+impl From<ScheduleArg> for tm_pipeline::refine::RefineSchedule {
+    fn from(s: ScheduleArg) -> Self {
+        match s {
+            ScheduleArg::Constant => tm_pipeline::refine::RefineSchedule::Constant,
+            ScheduleArg::Cosine => tm_pipeline::refine::RefineSchedule::Cosine,
+        }
+    }
 }
 
 /// Environment variable naming the default checkpoint.
@@ -125,6 +150,8 @@ pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
     let (model, device) = load(args, g)?;
     let refine = (args.refine > 0).then(|| RefineOptions {
         steps: args.refine,
+        lr: args.refine_lr,
+        schedule: args.refine_schedule.into(),
         seed,
         tear_guard: (!args.no_tear_guard).then_some(args.tear_guard),
         ..RefineOptions::default()
@@ -157,6 +184,13 @@ pub fn describe(e: tm_pipeline::PipelineError, first: &Path, second: &Path) -> a
 }
 
 /// A finite number ≥ 1.
+fn positive_f64(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("{text:?} is not a positive number")),
+    }
+}
+
 fn at_least_one_f32(text: &str) -> Result<f32, String> {
     match text.parse::<f32>() {
         Ok(v) if v.is_finite() && v >= 1.0 => Ok(v),
