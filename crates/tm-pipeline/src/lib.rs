@@ -42,5 +42,5 @@ pub mod loss;
 pub mod refine;
 pub mod registrar;
 
-pub use refine::{refine_latents, RefineOptions, RefineOutcome};
+pub use refine::{refine_latents, refine_latents_batch, RefineOptions, RefineOutcome, RefineProblem};
 pub use registrar::{Decoding, MatchResult, PipelineError, Prepared, Registrar, RegistrarOptions, Registration};

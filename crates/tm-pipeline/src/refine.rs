@@ -210,6 +210,127 @@ pub fn refine_latents(
     RefineOutcome { latents, losses, kept_steps }
 }
 
+/// The tear guard's fixed source points of one problem, with their area weights.
+type GuardSubset = (Vec<Point>, Option<Vec<f32>>);
+
+/// One refinement problem of [`refine_latents_batch`]: a source (model frame, with its area
+/// weights or `None` for plain attention), its target and the target's latents `[1, L, d]`.
+pub struct RefineProblem<'a> {
+    /// Source points `[n, 3]`.
+    pub source: &'a [Point],
+    /// Source area weights `[n]`.
+    pub source_areas: Option<&'a [f32]>,
+    /// Target points `[m, 3]`.
+    pub target: &'a [Point],
+    /// Initial latents `[1, L, d]` (the target's encoding).
+    pub latents: Tensor<3>,
+}
+
+/// [`refine_latents`] of several problems at once (e.g. the two directions of a pair): one
+/// batched decoding per step, the same subsets, Adam moments and tear guard per problem as
+/// separate calls (Adam acts element-wise, so the result is theirs up to float rounding).
+/// Problems whose per-step subsets differ in size, or whose attention kinds differ, are refined
+/// one after another. `progress(step, loss)` gets the summed loss.
+pub fn refine_latents_batch(
+    model: &TransMatch,
+    problems: Vec<RefineProblem<'_>>,
+    options: &RefineOptions,
+    progress: &mut dyn FnMut(usize, f32),
+) -> Vec<RefineOutcome> {
+    let take = |p: &RefineProblem<'_>| p.source.len().min(options.subset);
+    let uniform = problems.windows(2).all(|w| take(&w[0]) == take(&w[1]) && w[0].source_areas.is_some() == w[1].source_areas.is_some());
+    if problems.len() < 2 || !uniform {
+        return problems
+            .into_iter()
+            .map(|p| refine_latents(model, p.source, p.source_areas, p.target, p.latents, options, progress))
+            .collect();
+    }
+    let plain_device = problems[0].latents.device();
+    let device = plain_device.clone().autodiff();
+    let frozen = model.clone().to_device(&device).no_grad();
+    let targets: Vec<Tensor<3>> = problems.iter().map(|p| points_to_tensor(p.target, &device)).collect();
+    let indices: Vec<PointIndex> = problems.iter().map(|p| PointIndex::new(p.target)).collect();
+    let start = Tensor::cat(problems.iter().map(|p| p.latents.clone()).collect(), 0);
+    let mut params = Latents { value: Param::from_tensor(Tensor::from_data(start.into_data(), &device).require_grad()) };
+    let mut optim = AdamConfig::new().with_beta_1(options.betas.0).with_beta_2(options.betas.1).with_epsilon(options.eps).init();
+    // Each problem draws its subsets from its own generator, seeded as a separate call's.
+    let mut rngs: Vec<rand::rngs::StdRng> = problems.iter().map(|_| rand::rngs::StdRng::seed_from_u64(options.seed)).collect();
+    let subset_of = |n: usize, rng: &mut rand::rngs::StdRng| -> Vec<usize> {
+        if n <= options.subset {
+            (0..n).collect()
+        } else {
+            tm_geom::sampling::random_subset(n, options.subset, rng)
+        }
+    };
+    // The guard's fixed subsets and bounds, from the unrefined latents.
+    let guards: Option<Vec<GuardSubset>> = options.tear_guard.map(|_| {
+        problems
+            .iter()
+            .map(|p| {
+                let mut check_rng = rand::rngs::StdRng::seed_from_u64(options.seed ^ 0x7ea2);
+                let ids = subset_of(p.source.len(), &mut check_rng);
+                (ids.iter().map(|&i| p.source[i]).collect(), p.source_areas.map(|a| ids.iter().map(|&i| a[i]).collect()))
+            })
+            .collect()
+    });
+    let row = |latents: &Tensor<3>, k: usize| latents.clone().slice(k..k + 1);
+    let plain_latents = |p: &Latents| Tensor::<3>::from_data(p.value.val().into_data(), &plain_device);
+    let distortion_of = |k: usize, latents: Tensor<3>| -> f32 {
+        let (points, areas) = &guards.as_ref().expect("only called when guarded")[k];
+        let log_areas = areas.as_ref().map(|a| tm_model::bridge::log_areas_to_tensor(a, &plain_device));
+        let moved = model.decode(points_to_tensor(points, &plain_device), log_areas, latents);
+        distortion(points, &tm_model::bridge::tensor_to_points(moved, 0))
+    };
+    let initial = plain_latents(&params);
+    let bounds: Option<Vec<f32>> =
+        options.tear_guard.map(|factor| (0..problems.len()).map(|k| factor * distortion_of(k, row(&initial, k))).collect());
+    let mut kept: Vec<(Tensor<3>, usize)> = (0..problems.len()).map(|k| (row(&initial, k), 0)).collect();
+    let mut losses: Vec<Vec<f32>> = vec![Vec::with_capacity(options.steps); problems.len()];
+    for step in 0..options.steps {
+        let mut points: Vec<Vec<Point>> = Vec::with_capacity(problems.len());
+        let mut areas: Vec<Vec<f32>> = Vec::with_capacity(problems.len());
+        for (p, rng) in problems.iter().zip(rngs.iter_mut()) {
+            let ids = subset_of(p.source.len(), rng);
+            points.push(ids.iter().map(|&i| p.source[i]).collect());
+            if let Some(a) = p.source_areas {
+                areas.push(ids.iter().map(|&i| a[i]).collect());
+            }
+        }
+        let batch = tm_model::bridge::batch_to_tensor(&points.iter().map(Vec::as_slice).collect::<Vec<_>>(), &device);
+        let log_areas =
+            (!areas.is_empty()).then(|| tm_model::bridge::batch_log_areas(&areas.iter().map(Vec::as_slice).collect::<Vec<_>>(), &device));
+        let decoded = frozen.decode(batch, log_areas, params.value.val());
+        let mut total: Option<Tensor<1>> = None;
+        for (k, p) in problems.iter().enumerate() {
+            let loss = crate::loss::chamfer_loss(row(&decoded, k), &targets[k], p.target, &indices[k]);
+            losses[k].push(loss.clone().into_scalar::<f32>());
+            total = Some(match total {
+                Some(t) => t + loss,
+                None => loss,
+            });
+        }
+        let total = total.expect("at least two problems");
+        let value = total.clone().into_scalar::<f32>();
+        let grads = GradientsParams::from_grads(total.backward(), &params);
+        params = optim.step(options.schedule.lr_at(options.lr, step, options.steps), params, grads);
+        progress(step, value);
+        let done = step + 1;
+        let now = plain_latents(&params);
+        for (k, slot) in kept.iter_mut().enumerate() {
+            match &bounds {
+                Some(b) if done % GUARD_EVERY == 0 || done == options.steps => {
+                    if distortion_of(k, row(&now, k)) <= b[k] {
+                        *slot = (row(&now, k), done);
+                    }
+                }
+                Some(_) => {}
+                None => *slot = (row(&now, k), done),
+            }
+        }
+    }
+    kept.into_iter().zip(losses).map(|((latents, kept_steps), losses)| RefineOutcome { latents, losses, kept_steps }).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

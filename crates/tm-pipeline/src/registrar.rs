@@ -25,7 +25,7 @@ pub use crate::cache::TARGET_CACHE_SIZE;
 use crate::cache::{cached, cloud_key, sequence_key, TargetCache};
 use crate::decoding::Decoder;
 pub use crate::decoding::{Decoding, DEFAULT_ANCHORS, DEFAULT_CHUNK};
-use crate::refine::{refine_latents, RefineOptions};
+use crate::refine::{refine_latents, refine_latents_batch, RefineOptions, RefineProblem};
 
 /// Fewest points a shape may have: below this the area estimate and attention are meaningless.
 pub const MIN_POINTS: usize = 16;
@@ -296,6 +296,28 @@ impl Registrar {
         (self.decode_model_frame(&source.points, &source.areas, &latents), losses)
     }
 
+    /// [`Registrar::register_prepared`] of two (source, target) pairs, refined in one batch
+    /// ([`refine_latents_batch`]) when refinement is set.
+    fn register_prepared_both(&self, s1: &Prepared, t1: &Prepared, s2: &Prepared, t2: &Prepared) -> (Vec<Point>, Vec<Point>) {
+        let Some(opts) = &self.options.refine else {
+            return (self.register_prepared(s1, t1, &mut |_, _| {}).0, self.register_prepared(s2, t2, &mut |_, _| {}).0);
+        };
+        let attention = self.options.surface_attention;
+        let problems = [(s1, t1), (s2, t2)]
+            .into_iter()
+            .map(|(s, t)| RefineProblem {
+                source: &s.points,
+                source_areas: attention.then_some(s.areas.as_slice()),
+                target: &t.points,
+                latents: self.encode_model_frame(&t.points, &t.areas),
+            })
+            .collect();
+        let mut out = refine_latents_batch(&self.model, problems, opts, &mut |_, _| {});
+        let second = out.pop().expect("two outcomes");
+        let first = out.pop().expect("two outcomes");
+        (self.decode_model_frame(&s1.points, &s1.areas, &first.latents), self.decode_model_frame(&s2.points, &s2.areas, &second.latents))
+    }
+
     /// Deforms `source` onto `target` (docs/method.md, `register(S, T)`), with refinement if set.
     ///
     /// # Errors
@@ -365,7 +387,14 @@ impl Registrar {
         validate(b, "B")?;
         // B onto A: every point of A takes the index of the nearest registered B point (T→S).
         let (sb, ta) = self.prepare_pair(b, a)?;
-        let (b_on_a, _) = self.register_prepared(&sb, &ta, &mut |_, _| {});
+        // Both directions, refined in one batch when refinement is on.
+        let (b_on_a, a_on_b) = if one_way {
+            (self.register_prepared(&sb, &ta, &mut |_, _| {}).0, None)
+        } else {
+            let (sa, tb) = self.prepare_pair(a, b)?;
+            let (b_on_a, a_on_b) = self.register_prepared_both(&sb, &ta, &sa, &tb);
+            (b_on_a, Some((a_on_b, sa, tb)))
+        };
         usable(&b_on_a, "B registered onto A")?;
         let far_outliers = (ta.far_outliers(), sb.far_outliers());
         let chamfer_ba = chamfer_distance(&b_on_a, &ta.inliers());
@@ -379,8 +408,7 @@ impl Registrar {
                 far_outliers,
             });
         }
-        let (sa, tb) = self.prepare_pair(a, b)?;
-        let (a_on_b, _) = self.register_prepared(&sa, &tb, &mut |_, _| {});
+        let (a_on_b, _sa, tb) = a_on_b.expect("both directions unless one_way");
         usable(&a_on_b, "A registered onto B")?;
         let chamfer_ab = chamfer_distance(&a_on_b, &tb.inliers());
         let a_on_b_user = Some(tb.frame.from_model(&a_on_b));

@@ -10,7 +10,7 @@ use burn::prelude::*;
 use safetensors::SafeTensors;
 use tm_geom::area::{estimate_areas, AREA_RADIUS};
 use tm_model::bridge::{log_areas_to_tensor, points_to_tensor, tensor_to_points};
-use tm_pipeline::refine::{refine_latents, RefineOptions};
+use tm_pipeline::refine::{refine_latents, RefineOptions, RefineProblem};
 
 fn golden_dir() -> PathBuf {
     if let Ok(dir) = std::env::var("TRANSMATCH_GOLDEN") {
@@ -213,5 +213,31 @@ fn golden_training_gradients() {
     let floor = 1e-8 * compared.iter().map(|c| c.2).fold(0.0, f64::max);
     for (authors, diff, norm) in compared {
         assert!(diff <= 1e-3 * norm + floor, "{authors}: |ours - ref| = {diff:.3e}, |ref| = {norm:.3e}");
+    }
+}
+
+#[test]
+fn refining_both_directions_in_one_batch_equals_two_refinements() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let r = Golden::load("reference.safetensors");
+    let (model, device) = model();
+    let (source, target) = (r.points("source"), r.points("target"));
+    let (area_s, area_t) = (estimate_areas(&source, AREA_RADIUS), estimate_areas(&target, AREA_RADIUS));
+    let encode = |pts: &[[f32; 3]], areas: &[f32]| model.encode(points_to_tensor(pts, &device), Some(log_areas_to_tensor(areas, &device)));
+    let options = RefineOptions { steps: 12, ..RefineOptions::default() };
+    let one = |s: &[[f32; 3]], sa: &[f32], t: &[[f32; 3]], ta: &[f32]| {
+        refine_latents(&model, s, Some(sa), t, encode(t, ta), &options, &mut |_, _| {})
+    };
+    let separate = [one(&source, &area_s, &target, &area_t), one(&target, &area_t, &source, &area_s)];
+    let problems = vec![
+        RefineProblem { source: &source, source_areas: Some(&area_s), target: &target, latents: encode(&target, &area_t) },
+        RefineProblem { source: &target, source_areas: Some(&area_t), target: &source, latents: encode(&source, &area_s) },
+    ];
+    let batched = tm_pipeline::refine_latents_batch(&model, problems, &options, &mut |_, _| {});
+    let values = |t: &Tensor<3>| t.clone().into_data().try_to_vec::<f32>().unwrap();
+    for (b, s) in batched.iter().zip(&separate) {
+        assert_eq!(b.kept_steps, s.kept_steps);
+        assert!(max_abs_diff(&b.losses, &s.losses) < 1e-4, "{:?} vs {:?}", b.losses, s.losses);
+        assert!(max_abs_diff(&values(&b.latents), &values(&s.latents)) < 1e-3);
     }
 }
