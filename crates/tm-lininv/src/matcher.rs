@@ -58,20 +58,22 @@ impl LinInvMatcher {
     pub fn embed(&self, shape: &[Point], up: Axis) -> Result<Embedded, String> {
         let frame = Frame::fit(shape, up, ScaleMode::Height(MODEL_HEIGHT)).map_err(|e| e.to_string())?;
         let points = frame.to_model(shape);
-        let all = points_to_tensor(&points, &self.device);
-        let sample = if points.len() > self.options.points {
-            let mut rng = rand::rngs::StdRng::seed_from_u64(self.options.seed);
-            let ids = tm_geom::sampling::random_subset(points.len(), self.options.points, &mut rng);
-            points_to_tensor(&ids.into_iter().map(|i| points[i]).collect::<Vec<_>>(), &self.device)
-        } else {
-            all.clone()
-        };
         let net = &self.model.net;
+        let k = self.model.config.basis;
+        if points.len() <= self.options.points {
+            // The whole shape is the sample: one pass of each network.
+            let all = points_to_tensor(&points, &self.device);
+            let phi = net.basis.forward(all.clone());
+            let coefficients = coefficients(phi.clone(), net.descriptors.forward(all));
+            return Ok(Embedded { basis: phi.reshape([points.len(), k]), coefficients });
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(self.options.seed);
+        let ids = tm_geom::sampling::random_subset(points.len(), self.options.points, &mut rng);
+        let sample = points_to_tensor(&ids.into_iter().map(|i| points[i]).collect::<Vec<_>>(), &self.device);
         let (global_basis, global_descriptors) = (net.basis.global(sample.clone()), net.descriptors.global(sample.clone()));
         let phi_sample = net.basis.at(sample.clone(), global_basis.clone());
         let coefficients = coefficients(phi_sample, net.descriptors.at(sample, global_descriptors));
-        let k = self.model.config.basis;
-        let basis = net.basis.at(all, global_basis).reshape([points.len(), k]);
+        let basis = net.basis.at(points_to_tensor(&points, &self.device), global_basis).reshape([points.len(), k]);
         Ok(Embedded { basis, coefficients })
     }
 
