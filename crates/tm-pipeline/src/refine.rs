@@ -146,68 +146,8 @@ pub fn refine_latents(
     options: &RefineOptions,
     progress: &mut dyn FnMut(usize, f32),
 ) -> RefineOutcome {
-    let plain_device = latents.device();
-    let device = plain_device.clone().autodiff();
-    let frozen = model.clone().to_device(&device).no_grad();
-    let target_t = points_to_tensor(target, &device);
-    let target_index = PointIndex::new(target);
-    let mut params = Latents { value: Param::from_tensor(Tensor::from_data(latents.into_data(), &device).require_grad()) };
-    let mut optim = AdamConfig::new().with_beta_1(options.betas.0).with_beta_2(options.betas.1).with_epsilon(options.eps).init();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(options.seed);
-    let mut losses = Vec::with_capacity(options.steps);
-    // The guard's fixed subset and its bound, from the unrefined latents.
-    let guard = options.tear_guard.map(|factor| {
-        let mut check_rng = rand::rngs::StdRng::seed_from_u64(options.seed ^ 0x7ea2);
-        let ids: Vec<usize> = if source.len() <= options.subset {
-            (0..source.len()).collect()
-        } else {
-            tm_geom::sampling::random_subset(source.len(), options.subset, &mut check_rng)
-        };
-        let points: Vec<Point> = ids.iter().map(|&i| source[i]).collect();
-        let areas: Option<Vec<f32>> = source_areas.map(|a| ids.iter().map(|&i| a[i]).collect());
-        (points, areas, factor)
-    });
-    let distortion_with = |latents: Tensor<3>| -> f32 {
-        let (points, areas, _) = guard.as_ref().expect("only called when guarded");
-        let log_areas = areas.as_ref().map(|a| tm_model::bridge::log_areas_to_tensor(a, &plain_device));
-        let moved = model.decode(points_to_tensor(points, &plain_device), log_areas, latents);
-        distortion(points, &tm_model::bridge::tensor_to_points(moved, 0))
-    };
-    let plain_latents = |p: &Latents| Tensor::<3>::from_data(p.value.val().into_data(), &plain_device);
-    let bound = guard.as_ref().map(|(_, _, factor)| factor * distortion_with(plain_latents(&params)));
-    let mut kept = (plain_latents(&params), 0);
-    for step in 0..options.steps {
-        let subset: Vec<usize> = if source.len() <= options.subset {
-            (0..source.len()).collect()
-        } else {
-            tm_geom::sampling::random_subset(source.len(), options.subset, &mut rng)
-        };
-        let points: Vec<Point> = subset.iter().map(|&i| source[i]).collect();
-        let log_areas = source_areas.map(|a| {
-            let sub: Vec<f32> = subset.iter().map(|&i| a[i]).collect();
-            tm_model::bridge::log_areas_to_tensor(&sub, &device)
-        });
-        let decoded = frozen.decode(points_to_tensor(&points, &device), log_areas, params.value.val());
-        let loss = crate::loss::chamfer_loss(decoded, &target_t, target, &target_index);
-        let value = loss.clone().into_scalar::<f32>();
-        losses.push(value);
-        let grads = GradientsParams::from_grads(loss.backward(), &params);
-        params = optim.step(options.schedule.lr_at(options.lr, step, options.steps), params, grads);
-        progress(step, value);
-        let done = step + 1;
-        match bound {
-            Some(bound) if done % GUARD_EVERY == 0 || done == options.steps => {
-                let latents = plain_latents(&params);
-                if distortion_with(latents.clone()) <= bound {
-                    kept = (latents, done);
-                }
-            }
-            Some(_) => {}
-            None => kept = (plain_latents(&params), done),
-        }
-    }
-    let (latents, kept_steps) = kept;
-    RefineOutcome { latents, losses, kept_steps }
+    let problem = RefineProblem { source, source_areas, target, latents };
+    refine_batch(model, vec![problem], options, progress).pop().expect("one outcome per problem")
 }
 
 /// The tear guard's fixed source points of one problem, with their area weights.
@@ -239,12 +179,20 @@ pub fn refine_latents_batch(
 ) -> Vec<RefineOutcome> {
     let take = |p: &RefineProblem<'_>| p.source.len().min(options.subset);
     let uniform = problems.windows(2).all(|w| take(&w[0]) == take(&w[1]) && w[0].source_areas.is_some() == w[1].source_areas.is_some());
-    if problems.len() < 2 || !uniform {
-        return problems
-            .into_iter()
-            .map(|p| refine_latents(model, p.source, p.source_areas, p.target, p.latents, options, progress))
-            .collect();
+    if !uniform {
+        return problems.into_iter().flat_map(|p| refine_batch(model, vec![p], options, progress)).collect();
     }
+    refine_batch(model, problems, options, progress)
+}
+
+/// The batched refinement of problems whose per-step subsets have one size and whose attention
+/// kind is the same.
+fn refine_batch(
+    model: &TransMatch,
+    problems: Vec<RefineProblem<'_>>,
+    options: &RefineOptions,
+    progress: &mut dyn FnMut(usize, f32),
+) -> Vec<RefineOutcome> {
     let plain_device = problems[0].latents.device();
     let device = plain_device.clone().autodiff();
     let frozen = model.clone().to_device(&device).no_grad();
@@ -309,7 +257,7 @@ pub fn refine_latents_batch(
                 None => loss,
             });
         }
-        let total = total.expect("at least two problems");
+        let total = total.expect("at least one problem");
         let value = total.clone().into_scalar::<f32>();
         let grads = GradientsParams::from_grads(total.backward(), &params);
         params = optim.step(options.schedule.lr_at(options.lr, step, options.steps), params, grads);
