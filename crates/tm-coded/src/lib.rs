@@ -59,14 +59,6 @@ pub enum CodedError {
     /// Bad training data.
     #[error("data: {0}")]
     Data(String),
-    /// The loss became NaN or infinite.
-    #[error("training diverged at step {step} (loss {loss}); resume from the last checkpoint with a lower lr")]
-    Diverged {
-        /// Step.
-        step: usize,
-        /// Loss.
-        loss: f32,
-    },
     /// Training data or validation.
     #[error(transparent)]
     Train(#[from] tm_train::TrainError),

@@ -4,8 +4,8 @@ use tm_geom::rigid::Axis;
 use tm_geom::Point;
 use tm_model::bridge::{points_to_tensor, tensor_to_points};
 
-use crate::train::{LogLine, TrainProgress};
 use crate::*;
+use tm_train::network_run::{LogLine, NetworkProgress};
 
 fn tiny() -> CodedConfig {
     CodedConfig { encoder: vec![16, 32], feature: 16, decoder: vec![32, 32] }
@@ -25,7 +25,7 @@ fn close(a: &[Point], b: &[Point], tol: f32) -> bool {
 }
 
 struct Quiet(Vec<f32>);
-impl TrainProgress for Quiet {
+impl NetworkProgress for Quiet {
     fn step(&mut self, line: &LogLine, _total: usize) {
         self.0.push(line.loss);
     }

@@ -5,16 +5,9 @@
 //! random turn about the up axis, the inference normalisation), and compares the template
 //! deformed at `queries` random vertices with where those vertices are on the shape (mean
 //! squared distance). Batches are a pure function of (seed, step), checkpoints are atomic,
-//! and a resumed run continues exactly.
-//!
-//! ```text
-//! run_dir/ config.toml  log.jsonl  last.safetensors  best.safetensors
-//!          checkpoints/latest  checkpoints/step-NNNNNNNN/{model.safetensors, optim.bpk, state.json}
-//! ```
+//! and a resumed run continues exactly. The run directory is [`tm_train::network_run`]'s.
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -27,6 +20,7 @@ use tm_geom::sampling::mix_seed;
 use tm_geom::Point;
 use tm_model::bridge::batch_to_tensor;
 use tm_train::data::Shapes;
+use tm_train::network_run::{read_config, run_network, NetworkProgress, NetworkRun, NetworkSummary, RunSettings};
 
 use crate::matcher::{CodedMatcher, MatchOptions};
 use crate::{CodedConfig, CodedError, CodedModel};
@@ -95,19 +89,11 @@ impl CodedTrainConfig {
     /// # Errors
     /// Unreadable file, unknown keys, bad values.
     pub fn from_file(path: &Path) -> Result<CodedTrainConfig, CodedError> {
-        let text = std::fs::read_to_string(path).map_err(|e| CodedError::Io { path: path.into(), cause: e })?;
-        let mut c: CodedTrainConfig = toml::from_str(&text).map_err(|e| CodedError::Config(format!("{}: {e}", path.display())))?;
-        let base = path.parent().unwrap_or(Path::new("."));
-        let rel = |p: &mut PathBuf| {
-            if p.is_relative() {
-                *p = base.join(&*p);
-            }
-        };
-        rel(&mut c.data);
-        rel(&mut c.run_dir);
-        if let Some(v) = c.validation_set.as_mut() {
-            rel(v);
-        }
+        let c: CodedTrainConfig = read_config(path, |c: &mut CodedTrainConfig| {
+            let mut paths = vec![&mut c.data, &mut c.run_dir];
+            paths.extend(c.validation_set.as_mut());
+            paths
+        })?;
         c.check().map_err(|e| CodedError::Config(format!("{}: {e}", path.display())))?;
         Ok(c)
     }
@@ -241,62 +227,75 @@ fn batch_loss(net: &crate::Coded, batch: &Batch, device: &Device) -> Tensor<1> {
     (moved - as_slices(&batch.truth)).powi_scalar(2).sum_dim(2).mean()
 }
 
-/// One line of `log.jsonl`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct LogLine {
-    /// 1-based step.
-    pub step: usize,
-    /// Mean squared distance of the step.
-    pub loss: f32,
-    /// Learning rate used.
-    pub lr: f64,
-    /// Validation mean geodesic error, when validated.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub val_geodesic: Option<f32>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct State {
-    step: usize,
-    seed: u64,
-    best_val: Option<f32>,
-    elapsed_s: f64,
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Key {
     network: CodedConfig,
 }
 
-/// What [`train`] reports.
-pub trait TrainProgress {
-    /// After every step.
-    fn step(&mut self, line: &LogLine, total: usize);
-    /// Validations and checkpoints.
-    fn message(&mut self, text: &str);
+/// The run [`train`] hands to the shared loop.
+struct CodedRun<'a> {
+    cfg: &'a CodedTrainConfig,
+    set: TrainingSet,
+    validation: Vec<tm_eval::report::LoadedPair>,
+    device: Device,
 }
 
-/// Summary of a finished or stopped run.
-#[derive(Debug, Clone)]
-pub struct TrainSummary {
-    /// Steps completed.
-    pub step: usize,
-    /// Best validation error.
-    pub best_val: Option<f32>,
-    /// `last.safetensors`.
-    pub weights: PathBuf,
+impl CodedRun<'_> {
+    fn model(&self, net: &crate::Coded) -> CodedModel {
+        CodedModel { net: net.valid(), config: self.cfg.network.clone(), template: self.set.template.clone() }
+    }
 }
 
-fn checkpoint(run: &Path, net: &crate::Coded, template: &[Point], optim: &ModuleOptimizer, state: &State) -> Result<(), CodedError> {
-    let model = CodedModel { net: net.clone(), config: state.network.clone(), template: template.to_vec() };
-    let failed = |e: String| tm_train::TrainError::Checkpoint(e);
-    Ok(tm_train::publish_checkpoint(&run.join("checkpoints"), state.step, |tmp| {
-        model.save(&tmp.join("model.safetensors")).map_err(|e| failed(e.to_string()))?;
-        optim.to_record().save(tmp.join("optim.bpk")).map_err(|e| failed(format!("{}: {e}", tmp.display())))?;
-        std::fs::write(tmp.join("state.json"), serde_json::to_vec_pretty(state).expect("state serialises"))
-            .map_err(|e| failed(format!("{}: {e}", tmp.display())))
-    })?)
+impl NetworkRun for CodedRun<'_> {
+    type Net = crate::Coded;
+    type Key = Key;
+    type Error = CodedError;
+
+    fn settings(&self) -> RunSettings {
+        RunSettings {
+            run_dir: self.cfg.run_dir.clone(),
+            steps: self.cfg.steps,
+            seed: self.cfg.seed,
+            checkpoint_minutes: self.cfg.checkpoint_minutes,
+            config_toml: toml::to_string(self.cfg).expect("the config serialises"),
+        }
+    }
+
+    fn key(&self) -> Key {
+        Key { network: self.cfg.network.clone() }
+    }
+
+    fn init(&self, device: &Device) -> crate::Coded {
+        self.cfg.network.init(device)
+    }
+
+    fn save(&self, net: &crate::Coded, path: &Path) -> Result<(), CodedError> {
+        self.model(net).save(path)
+    }
+
+    fn lr(&self, step: usize) -> f64 {
+        self.cfg.lr_at(step)
+    }
+
+    fn loss(&self, net: &crate::Coded, step: usize, device: &Device) -> Tensor<1> {
+        batch_loss(net, &make_batch(&self.set, self.cfg, step), device)
+    }
+
+    fn validate(&self, net: &crate::Coded, done: usize) -> Result<Option<f32>, CodedError> {
+        if self.validation.is_empty() || !(done.is_multiple_of(self.cfg.validate_every) || done == self.cfg.steps) {
+            return Ok(None);
+        }
+        let matcher =
+            CodedMatcher::new(self.model(net), self.device.clone(), MatchOptions { seed: self.cfg.seed, ..MatchOptions::default() });
+        let set_path = self.cfg.validation_set.as_deref().unwrap_or(Path::new(""));
+        let report = evaluate_loaded(&Method::Learned(MethodKind::ThreeDCoded, Box::new(matcher)), set_path, &self.validation, Axis::Y)?;
+        Ok(Some(report.mean_geodesic_error))
+    }
 }
 
 /// Trains (or, with `resume`, continues) the run `cfg` describes on `device` for at most
 /// `max_steps` more steps (all of them when `None`); writes checkpoints, `log.jsonl`,
-/// `best.safetensors` (when validating) and `last.safetensors`.
+/// `best.safetensors` (when validating) and `last.safetensors` (see [`run_network`]).
 ///
 /// # Errors
 /// Bad data, a run directory that holds another run (without `resume`) or none (with it),
@@ -306,95 +305,12 @@ pub fn train(
     device: &Device,
     resume: bool,
     max_steps: Option<usize>,
-    progress: &mut dyn TrainProgress,
-) -> Result<TrainSummary, CodedError> {
-    let set = TrainingSet::open(&cfg.data)?;
-    let run = cfg.run_dir.as_path();
-    let io = |p: &Path, e| CodedError::Io { path: p.into(), cause: e };
-    let latest = run.join("checkpoints").join("latest");
-    if latest.exists() && !resume {
-        return Err(CodedError::Config(format!(
-            "{} already holds a run; pass --resume to continue it, or choose another run_dir",
-            run.display()
-        )));
-    }
-    if resume && !latest.exists() {
-        return Err(CodedError::Config(format!("{}: no checkpoint to resume from; nothing was changed", run.display())));
-    }
-    std::fs::create_dir_all(run).map_err(|e| io(run, e))?;
-    let _lock = tm_train::RunLock::take(run)?;
-    tm_geom::io::write_atomic(&run.join("config.toml"), toml::to_string(cfg).map_err(|e| CodedError::Config(e.to_string()))?.as_bytes())?;
-    let ad = device.clone().autodiff();
-    let mut optim: ModuleOptimizer = AdamConfig::new().init();
-    let (mut net, mut state) = if resume {
-        let dir = run.join("checkpoints").join(std::fs::read_to_string(&latest).map_err(|e| io(&latest, e))?.trim());
-        let bad = |r: String| CodedError::Config(format!("{}: {r}; refusing to resume", dir.display()));
-        let state: State = serde_json::from_slice(&std::fs::read(dir.join("state.json")).map_err(|e| io(&dir, e))?)
-            .map_err(|e| bad(format!("state.json: {e}")))?;
-        if state.network != cfg.network || state.seed != cfg.seed {
-            return Err(bad("the checkpoint's network or seed differs from the config's".into()));
-        }
-        let model = CodedModel::load(&dir.join("model.safetensors"), &ad)?;
-        let record = OptimizerRecord::load(dir.join("optim.bpk")).map_err(|e| bad(format!("optim.bpk: {e}")))?;
-        optim = optim.load_record(record);
-        (model.net, state)
-    } else {
-        ad.seed(cfg.seed);
-        (cfg.network.init(&ad).train(), State { step: 0, seed: cfg.seed, best_val: None, elapsed_s: 0.0, network: cfg.network.clone() })
-    };
-    let log_path = run.join("log.jsonl");
-    let mut log: Vec<String> = std::fs::read_to_string(&log_path)
-        .unwrap_or_default()
-        .lines()
-        .filter(|l| serde_json::from_str::<LogLine>(l).is_ok_and(|x| x.step <= state.step))
-        .map(str::to_string)
-        .collect();
+    progress: &mut dyn NetworkProgress,
+) -> Result<NetworkSummary, CodedError> {
     let validation = match (&cfg.validation_set, cfg.validate_every) {
         (Some(v), n) if n > 0 => load_pairs(v, cfg.validation_pairs.max(1))?,
         _ => Vec::new(),
     };
-    let end = max_steps.map_or(cfg.steps, |m| (state.step + m).min(cfg.steps));
-    let started = Instant::now();
-    let elapsed_before = state.elapsed_s;
-    let mut last_checkpoint = Instant::now();
-    let save_log = |log: &[String]| tm_geom::io::write_atomic(&log_path, (log.join("\n") + "\n").as_bytes());
-    while state.step < end {
-        let batch = make_batch(&set, cfg, state.step);
-        let lr = cfg.lr_at(state.step);
-        let loss = batch_loss(&net, &batch, &ad);
-        let value = loss.clone().into_scalar::<f32>();
-        if !value.is_finite() {
-            return Err(CodedError::Diverged { step: state.step + 1, loss: value });
-        }
-        let grads = GradientsParams::from_grads(loss.backward(), &net);
-        net = optim.step(lr, net, grads);
-        state.step += 1;
-        let mut line = LogLine { step: state.step, loss: value, lr, val_geodesic: None };
-        if !validation.is_empty() && (state.step % cfg.validate_every == 0 || state.step == cfg.steps) {
-            let model = CodedModel { net: net.valid(), config: cfg.network.clone(), template: set.template.clone() };
-            let matcher = CodedMatcher::new(model.clone(), device.clone(), MatchOptions { seed: cfg.seed, ..MatchOptions::default() });
-            let set_path = cfg.validation_set.as_deref().unwrap_or(Path::new(""));
-            let v = evaluate_loaded(&Method::Learned(MethodKind::ThreeDCoded, Box::new(matcher)), set_path, &validation, Axis::Y)?
-                .mean_geodesic_error;
-            line.val_geodesic = Some(v);
-            let better = state.best_val.is_none_or(|b| v < b);
-            progress.message(&format!("step {}: validation geodesic error {v:.4}{}", state.step, if better { " (best)" } else { "" }));
-            if better {
-                state.best_val = Some(v);
-                model.save(&run.join("best.safetensors"))?;
-            }
-        }
-        progress.step(&line, cfg.steps);
-        log.push(serde_json::to_string(&line).expect("log line"));
-        if last_checkpoint.elapsed().as_secs_f64() >= cfg.checkpoint_minutes * 60.0 || state.step == end {
-            state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
-            save_log(&log)?;
-            checkpoint(run, &net, &set.template, &optim, &state)?;
-            last_checkpoint = Instant::now();
-            progress.message(&format!("checkpoint at step {}", state.step));
-        }
-    }
-    let weights = run.join("last.safetensors");
-    CodedModel { net: net.valid(), config: cfg.network.clone(), template: set.template.clone() }.save(&weights)?;
-    Ok(TrainSummary { step: state.step, best_val: state.best_val, weights })
+    let trainee = CodedRun { cfg, set: TrainingSet::open(&cfg.data)?, validation, device: device.clone() };
+    run_network(&trainee, device, resume, max_steps, progress)
 }

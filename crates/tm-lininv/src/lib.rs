@@ -56,14 +56,6 @@ pub enum LinInvError {
     /// Bad configuration.
     #[error("config: {0}")]
     Config(String),
-    /// The loss became NaN or infinite.
-    #[error("training diverged at step {step} (loss {loss}); resume from the last checkpoint with a lower lr")]
-    Diverged {
-        /// Step.
-        step: usize,
-        /// Loss.
-        loss: f32,
-    },
     /// Training data or checkpoints.
     #[error(transparent)]
     Train(#[from] tm_train::TrainError),

@@ -1,10 +1,10 @@
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
-use tm_coded::train::{LogLine, TrainProgress};
 use tm_eval::report::PairMatcher;
 use tm_geom::rigid::Axis;
 use tm_geom::Point;
 use tm_model::bridge::points_to_tensor;
+use tm_train::network_run::{LogLine, NetworkProgress};
 
 use crate::linalg::*;
 use crate::*;
@@ -187,7 +187,7 @@ fn save_load_round_trip_and_refusals() {
 }
 
 struct Quiet(Vec<f32>);
-impl TrainProgress for Quiet {
+impl NetworkProgress for Quiet {
     fn step(&mut self, line: &LogLine, _total: usize) {
         self.0.push(line.loss);
     }

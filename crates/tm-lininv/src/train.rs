@@ -6,22 +6,15 @@
 //! [`basis_loss`](crate::linalg::basis_loss); the following `descriptor_steps` train the
 //! descriptor network by [`descriptor_loss`](crate::linalg::descriptor_loss) with the basis
 //! fixed. Each stage has its own warm-up and cosine decay. Batches are a pure function of
-//! (seed, step), checkpoints are atomic, and a resumed run continues exactly.
-//!
-//! ```text
-//! run_dir/ config.toml  log.jsonl  last.safetensors  best.safetensors
-//!          checkpoints/latest  checkpoints/step-NNNNNNNN/{model.safetensors, optim.bpk, state.json}
-//! ```
+//! (seed, step), checkpoints are atomic, and a resumed run continues exactly. The run directory
+//! is [`tm_train::network_run`]'s.
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use tm_coded::train::{LogLine, TrainProgress, TrainSummary};
 use tm_eval::report::{evaluate_loaded, load_pairs, Method, MethodKind};
 use tm_geom::frame::{Frame, ScaleMode, MODEL_HEIGHT};
 use tm_geom::rigid::{rotate_all, rotation, Axis};
@@ -29,6 +22,7 @@ use tm_geom::sampling::mix_seed;
 use tm_geom::Point;
 use tm_model::bridge::batch_to_tensor;
 use tm_train::data::Shapes;
+use tm_train::network_run::{read_config, run_network, NetworkProgress, NetworkRun, NetworkSummary, RunSettings};
 
 use crate::linalg::{basis_loss, descriptor_loss};
 use crate::matcher::{LinInvMatcher, MatchOptions};
@@ -98,14 +92,11 @@ impl LinInvTrainConfig {
     /// # Errors
     /// Unreadable file, unknown keys, bad values.
     pub fn from_file(path: &Path) -> Result<LinInvTrainConfig, LinInvError> {
-        let text = std::fs::read_to_string(path).map_err(|e| LinInvError::Io { path: path.into(), cause: e })?;
-        let mut c: LinInvTrainConfig = toml::from_str(&text).map_err(|e| LinInvError::Config(format!("{}: {e}", path.display())))?;
-        let base = path.parent().unwrap_or(Path::new("."));
-        for p in [Some(&mut c.data), Some(&mut c.run_dir), c.validation_set.as_mut()].into_iter().flatten() {
-            if p.is_relative() {
-                *p = base.join(&*p);
-            }
-        }
+        let c: LinInvTrainConfig = read_config(path, |c: &mut LinInvTrainConfig| {
+            let mut paths = vec![&mut c.data, &mut c.run_dir];
+            paths.extend(c.validation_set.as_mut());
+            paths
+        })?;
         c.check().map_err(|e| LinInvError::Config(format!("{}: {e}", path.display())))?;
         Ok(c)
     }
@@ -196,29 +187,78 @@ fn batch_loss(net: &LinInv, batch: &Batch, basis: bool, ad: &Device, device: &De
     }
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct State {
-    step: usize,
-    seed: u64,
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Key {
     basis_steps: usize,
-    best_val: Option<f32>,
-    elapsed_s: f64,
     network: LinInvConfig,
 }
 
-fn checkpoint(run: &Path, model: &LinInvModel, optim: &ModuleOptimizer, state: &State) -> Result<(), LinInvError> {
-    let failed = |e: String| tm_train::TrainError::Checkpoint(e);
-    Ok(tm_train::publish_checkpoint(&run.join("checkpoints"), state.step, |tmp| {
-        model.save(&tmp.join("model.safetensors")).map_err(|e| failed(e.to_string()))?;
-        optim.to_record().save(tmp.join("optim.bpk")).map_err(|e| failed(format!("{}: {e}", tmp.display())))?;
-        std::fs::write(tmp.join("state.json"), serde_json::to_vec_pretty(state).expect("state serialises"))
-            .map_err(|e| failed(format!("{}: {e}", tmp.display())))
-    })?)
+/// The run [`train`] hands to the shared loop.
+struct LinInvRun<'a> {
+    cfg: &'a LinInvTrainConfig,
+    shapes: Shapes,
+    validation: Vec<tm_eval::report::LoadedPair>,
+    device: Device,
+}
+
+impl LinInvRun<'_> {
+    fn model(&self, net: &LinInv) -> LinInvModel {
+        LinInvModel { net: net.valid(), config: self.cfg.network.clone() }
+    }
+}
+
+impl NetworkRun for LinInvRun<'_> {
+    type Net = LinInv;
+    type Key = Key;
+    type Error = LinInvError;
+
+    fn settings(&self) -> RunSettings {
+        RunSettings {
+            run_dir: self.cfg.run_dir.clone(),
+            steps: self.cfg.steps(),
+            seed: self.cfg.seed,
+            checkpoint_minutes: self.cfg.checkpoint_minutes,
+            config_toml: toml::to_string(self.cfg).expect("the config serialises"),
+        }
+    }
+
+    fn key(&self) -> Key {
+        Key { basis_steps: self.cfg.basis_steps, network: self.cfg.network.clone() }
+    }
+
+    fn init(&self, device: &Device) -> LinInv {
+        self.cfg.network.init(device)
+    }
+
+    fn save(&self, net: &LinInv, path: &Path) -> Result<(), LinInvError> {
+        self.model(net).save(path)
+    }
+
+    fn lr(&self, step: usize) -> f64 {
+        self.cfg.lr_at(step)
+    }
+
+    fn loss(&self, net: &LinInv, step: usize, device: &Device) -> Tensor<1> {
+        batch_loss(net, &make_batch(&self.shapes, self.cfg, step), self.cfg.is_basis_step(step), device, &self.device)
+    }
+
+    /// Validates in the descriptor stage only (the basis alone matches nothing).
+    fn validate(&self, net: &LinInv, done: usize) -> Result<Option<f32>, LinInvError> {
+        let due = done.is_multiple_of(self.cfg.validate_every) || done == self.cfg.steps();
+        if self.validation.is_empty() || done <= self.cfg.basis_steps || !due {
+            return Ok(None);
+        }
+        let matcher =
+            LinInvMatcher::new(self.model(net), self.device.clone(), MatchOptions { seed: self.cfg.seed, ..MatchOptions::default() });
+        let set_path = self.cfg.validation_set.as_deref().unwrap_or(Path::new(""));
+        let report = evaluate_loaded(&Method::Learned(MethodKind::LinInv, Box::new(matcher)), set_path, &self.validation, Axis::Y)?;
+        Ok(Some(report.mean_geodesic_error))
+    }
 }
 
 /// Trains (or, with `resume`, continues) the run `cfg` describes on `device` for at most
 /// `max_steps` more steps (all of them when `None`); writes checkpoints, `log.jsonl`,
-/// `best.safetensors` (when validating) and `last.safetensors`.
+/// `best.safetensors` (when validating) and `last.safetensors` (see [`run_network`]).
 ///
 /// # Errors
 /// Bad data, a run directory that holds another run (without `resume`) or none (with it),
@@ -228,8 +268,8 @@ pub fn train(
     device: &Device,
     resume: bool,
     max_steps: Option<usize>,
-    progress: &mut dyn TrainProgress,
-) -> Result<TrainSummary, LinInvError> {
+    progress: &mut dyn NetworkProgress,
+) -> Result<NetworkSummary, LinInvError> {
     let shapes = Shapes::open(&cfg.data)?;
     if !shapes.corresponding() || shapes.len() < 2 {
         return Err(LinInvError::Config(format!(
@@ -237,96 +277,9 @@ pub fn train(
             cfg.data.display()
         )));
     }
-    let run = cfg.run_dir.as_path();
-    let io = |p: &Path, e| LinInvError::Io { path: p.into(), cause: e };
-    let latest = run.join("checkpoints").join("latest");
-    if latest.exists() && !resume {
-        return Err(LinInvError::Config(format!(
-            "{} already holds a run; pass --resume to continue it, or choose another run_dir",
-            run.display()
-        )));
-    }
-    if resume && !latest.exists() {
-        return Err(LinInvError::Config(format!("{}: no checkpoint to resume from; nothing was changed", run.display())));
-    }
-    std::fs::create_dir_all(run).map_err(|e| io(run, e))?;
-    let _lock = tm_train::RunLock::take(run)?;
-    tm_geom::io::write_atomic(&run.join("config.toml"), toml::to_string(cfg).map_err(|e| LinInvError::Config(e.to_string()))?.as_bytes())?;
-    let ad = device.clone().autodiff();
-    let mut optim: ModuleOptimizer = AdamConfig::new().init();
-    let (mut net, mut state) = if resume {
-        let dir = run.join("checkpoints").join(std::fs::read_to_string(&latest).map_err(|e| io(&latest, e))?.trim());
-        let bad = |r: String| LinInvError::Config(format!("{}: {r}; refusing to resume", dir.display()));
-        let state: State = serde_json::from_slice(&std::fs::read(dir.join("state.json")).map_err(|e| io(&dir, e))?)
-            .map_err(|e| bad(format!("state.json: {e}")))?;
-        if state.network != cfg.network || state.seed != cfg.seed || state.basis_steps != cfg.basis_steps {
-            return Err(bad("the checkpoint's network, seed or basis_steps differs from the config's".into()));
-        }
-        let model = LinInvModel::load(&dir.join("model.safetensors"), &ad)?;
-        let record = OptimizerRecord::load(dir.join("optim.bpk")).map_err(|e| bad(format!("optim.bpk: {e}")))?;
-        optim = optim.load_record(record);
-        (model.net, state)
-    } else {
-        ad.seed(cfg.seed);
-        let state =
-            State { step: 0, seed: cfg.seed, basis_steps: cfg.basis_steps, best_val: None, elapsed_s: 0.0, network: cfg.network.clone() };
-        (cfg.network.init(&ad).train(), state)
-    };
-    let log_path = run.join("log.jsonl");
-    let mut log: Vec<String> = std::fs::read_to_string(&log_path)
-        .unwrap_or_default()
-        .lines()
-        .filter(|l| serde_json::from_str::<LogLine>(l).is_ok_and(|x| x.step <= state.step))
-        .map(str::to_string)
-        .collect();
     let validation = match (&cfg.validation_set, cfg.validate_every) {
         (Some(v), n) if n > 0 => load_pairs(v, cfg.validation_pairs.max(1))?,
         _ => Vec::new(),
     };
-    let model_of = |net: &LinInv| LinInvModel { net: net.valid(), config: cfg.network.clone() };
-    let end = max_steps.map_or(cfg.steps(), |m| (state.step + m).min(cfg.steps()));
-    let started = Instant::now();
-    let elapsed_before = state.elapsed_s;
-    let mut last_checkpoint = Instant::now();
-    let save_log = |log: &[String]| tm_geom::io::write_atomic(&log_path, (log.join("\n") + "\n").as_bytes());
-    while state.step < end {
-        let batch = make_batch(&shapes, cfg, state.step);
-        let lr = cfg.lr_at(state.step);
-        let loss = batch_loss(&net, &batch, cfg.is_basis_step(state.step), &ad, device);
-        let value = loss.clone().into_scalar::<f32>();
-        if !value.is_finite() {
-            return Err(LinInvError::Diverged { step: state.step + 1, loss: value });
-        }
-        let grads = GradientsParams::from_grads(loss.backward(), &net);
-        net = optim.step(lr, net, grads);
-        state.step += 1;
-        let mut line = LogLine { step: state.step, loss: value, lr, val_geodesic: None };
-        let in_descriptor_stage = state.step > cfg.basis_steps;
-        if !validation.is_empty() && in_descriptor_stage && (state.step % cfg.validate_every == 0 || state.step == cfg.steps()) {
-            let model = model_of(&net);
-            let matcher = LinInvMatcher::new(model.clone(), device.clone(), MatchOptions { seed: cfg.seed, ..MatchOptions::default() });
-            let set_path = cfg.validation_set.as_deref().unwrap_or(Path::new(""));
-            let v = evaluate_loaded(&Method::Learned(MethodKind::LinInv, Box::new(matcher)), set_path, &validation, Axis::Y)?
-                .mean_geodesic_error;
-            line.val_geodesic = Some(v);
-            let better = state.best_val.is_none_or(|b| v < b);
-            progress.message(&format!("step {}: validation geodesic error {v:.4}{}", state.step, if better { " (best)" } else { "" }));
-            if better {
-                state.best_val = Some(v);
-                model.save(&run.join("best.safetensors"))?;
-            }
-        }
-        progress.step(&line, cfg.steps());
-        log.push(serde_json::to_string(&line).expect("log line"));
-        if last_checkpoint.elapsed().as_secs_f64() >= cfg.checkpoint_minutes * 60.0 || state.step == end {
-            state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
-            save_log(&log)?;
-            checkpoint(run, &model_of(&net), &optim, &state)?;
-            last_checkpoint = Instant::now();
-            progress.message(&format!("checkpoint at step {}", state.step));
-        }
-    }
-    let weights = run.join("last.safetensors");
-    model_of(&net).save(&weights)?;
-    Ok(TrainSummary { step: state.step, best_val: state.best_val, weights })
+    run_network(&LinInvRun { cfg, shapes, validation, device: device.clone() }, device, resume, max_steps, progress)
 }

@@ -168,21 +168,11 @@ impl TrainConfig {
     /// # Errors
     /// Unreadable file, bad TOML, unknown keys.
     pub fn from_file(path: &Path) -> Result<TrainConfig, TrainError> {
-        let text = std::fs::read_to_string(path).map_err(|e| TrainError::io(path, e))?;
-        let mut cfg: TrainConfig =
-            toml::from_str(&text).map_err(|e| TrainError::Config(format!("{}: {}", path.display(), e.to_string().trim())))?;
-        let base = path.parent().unwrap_or(Path::new("."));
-        for p in [&mut cfg.data, &mut cfg.run_dir] {
-            if p.is_relative() {
-                *p = base.join(&*p);
-            }
-        }
-        for p in [&mut cfg.validation_set, &mut cfg.init].into_iter().flatten() {
-            if p.is_relative() {
-                *p = base.join(&*p);
-            }
-        }
-        Ok(cfg)
+        crate::network_run::read_config(path, |c: &mut TrainConfig| {
+            let mut paths = vec![&mut c.data, &mut c.run_dir];
+            paths.extend([&mut c.validation_set, &mut c.init].into_iter().flatten());
+            paths
+        })
     }
 
     /// Rotation augmentation range in degrees (0 when `rotate` is off).

@@ -6,6 +6,7 @@
 
 pub mod config;
 pub mod data;
+pub mod network_run;
 mod run_dir;
 pub mod trainer;
 

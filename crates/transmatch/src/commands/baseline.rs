@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use tm_coded::train::{LogLine, TrainProgress};
 use tm_coded::CodedTrainConfig;
+use tm_train::network_run::{LogLine, NetworkProgress};
 use tm_train::Progress as _;
 
 use crate::cli::Globals;
@@ -63,7 +63,7 @@ struct Report {
     rate: f32,
 }
 
-impl TrainProgress for Report {
+impl NetworkProgress for Report {
     fn step(&mut self, line: &LogLine, total: usize) {
         self.steps_since += 1;
         let dt = self.since.elapsed().as_secs_f32();

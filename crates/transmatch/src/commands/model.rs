@@ -40,6 +40,10 @@ pub struct ModelArgs {
     /// --refine-lr by the last step).
     #[arg(long, value_enum, default_value = "constant")]
     pub refine_schedule: ScheduleArg,
+    /// Source points decoded per refinement step (a fresh random subset each step; all of them
+    /// when the source has fewer).
+    #[arg(long, value_name = "N", default_value_t = tm_pipeline::refine::REFINE_SUBSET as u32, value_parser = clap::value_parser!(u32).range(16..))]
+    pub refine_subset: u32,
     /// Refinement's tear guard: stop (keeping the step before) when the registration's
     /// neighbourhood distortion grows past F times the unrefined one's (docs/method.md,
     /// "Refinement").
@@ -152,6 +156,7 @@ pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
         steps: args.refine,
         lr: args.refine_lr,
         schedule: args.refine_schedule.into(),
+        subset: args.refine_subset as usize,
         seed,
         tear_guard: (!args.no_tear_guard).then_some(args.tear_guard),
         ..RefineOptions::default()
