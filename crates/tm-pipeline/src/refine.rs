@@ -16,7 +16,14 @@ pub const REFINE_STEPS: usize = 100;
 /// docs/method.md: source points decoded per refinement step.
 pub const REFINE_SUBSET: usize = 1000;
 
-/// Settings of [`refine_latents`]; defaults are docs/method.md's.
+/// The fast rule's peak learning rate (docs/method.md, "Fewer steps").
+pub const FAST_LR: f64 = 0.02;
+/// The fast rule's source points per step.
+pub const FAST_SUBSET: usize = 500;
+/// Steps of the fast rule that reach the paper rule's 100-step error.
+pub const FAST_STEPS: usize = 40;
+
+/// Settings of [`refine_latents`]; defaults are docs/method.md's (the paper's rule).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RefineOptions {
     /// Adam steps (100).
@@ -40,6 +47,16 @@ pub struct RefineOptions {
     /// part pulled onto another (arms in contact swapping hands); those stretch the source's
     /// neighbourhoods, a better fit does not. `None`: the paper's plain refinement.
     pub tear_guard: Option<f32>,
+}
+
+impl RefineOptions {
+    /// The fast rule (docs/method.md, "Fewer steps"): `steps` Adam steps with a cosine decay from
+    /// [`FAST_LR`], each decoding [`FAST_SUBSET`] source points; [`FAST_STEPS`] of them reach the
+    /// error of the paper's 100 at a seventh of its time. Tear guard and Adam constants as the
+    /// paper rule's.
+    pub fn fast(steps: usize) -> RefineOptions {
+        RefineOptions { steps, lr: FAST_LR, schedule: RefineSchedule::Cosine, subset: FAST_SUBSET, ..RefineOptions::default() }
+    }
 }
 
 /// The learning rate over the refinement's steps.

@@ -13,9 +13,9 @@ use tm_pipeline::{Decoding, RefineOptions, RegistrarOptions};
 /// The default model, compiled in (the CLI's `models/paper.safetensors`).
 const DEFAULT_MODEL: &[u8] = include_bytes!("../../../models/paper.safetensors");
 
-/// `refine` steps of guarded refinement (none for 0).
+/// `refine` steps of guarded refinement by the fast rule, the CLI's default (none for 0).
 fn refinement(refine: usize, seed: u64) -> Option<RefineOptions> {
-    (refine > 0).then(|| RefineOptions { steps: refine, seed, ..RefineOptions::default() })
+    (refine > 0).then(|| RefineOptions { seed, ..RefineOptions::fast(refine) })
 }
 
 /// Runs `f`, turning a panic (a bug, never the input's fault) into a `RuntimeError`.
@@ -98,7 +98,8 @@ impl Registrar {
     }
 
     /// Deforms `source` `[n, 3]` onto `target` `[m, 3]`: `[n, 3]` float32, the source's points in
-    /// its order, on the target. `refine`: latent refinement steps (with the tear guard).
+    /// its order, on the target. `refine`: latent refinement steps (the CLI's fast rule, with the tear guard; 40 reach
+    /// the paper rule's 100).
     #[pyo3(signature = (source, target, refine=0))]
     fn register<'py>(
         &self,

@@ -150,7 +150,7 @@ fn body_like(n: usize, seed: u64) -> Vec<Point> {
 }
 
 /// Every figure `bench` can measure, in the order it runs them.
-pub const FIGURES: [&str; 18] = [
+pub const FIGURES: [&str; 19] = [
     "area_200k",
     "nn_200k",
     "ply_read_1m",
@@ -165,6 +165,7 @@ pub const FIGURES: [&str; 18] = [
     "forward_20k",
     "forward_50k",
     "refine_1k",
+    "refine_pair_1k",
     "train_step",
     "forward_200k",
     "forward_200k_chunked",
@@ -359,6 +360,36 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
         let t = t * 100.0 / steps as f64;
         record("refine_1k", t, &mut timings);
         notes.insert("refine_1k".into(), if quick { "10 steps timed, scaled to 100".into() } else { "100 steps".into() });
+    }
+    if wanted("refine_pair_1k") {
+        // What `--refine 40` does to a pair by default: both directions in one batch, the fast rule.
+        let a = body_like(1000, seed + 2);
+        let b = body_like(1000, seed + 3);
+        let (area_a, area_b) = (estimate_areas(&a, AREA_RADIUS), estimate_areas(&b, AREA_RADIUS));
+        let encode = |p: &[Point], w: &[f32]| model.encode(points_to_tensor(p, &device), Some(log_areas_to_tensor(w, &device)));
+        let (latents_a, latents_b) = (encode(&a, &area_a), encode(&b, &area_b));
+        let options = tm_pipeline::RefineOptions { seed, ..tm_pipeline::RefineOptions::fast(tm_pipeline::refine::FAST_STEPS) };
+        let t = median(
+            if quick { 1 } else { 3 },
+            || (latents_a.clone(), latents_b.clone()),
+            |(la, lb)| {
+                let problems = vec![
+                    tm_pipeline::RefineProblem { source: &a, source_areas: Some(&area_a), target: &b, latents: lb },
+                    tm_pipeline::RefineProblem { source: &b, source_areas: Some(&area_b), target: &a, latents: la },
+                ];
+                drop(tm_pipeline::refine_latents_batch(&model, problems, &options, &mut |_, _| {}))
+            },
+        );
+        record("refine_pair_1k", t, &mut timings);
+        notes.insert(
+            "refine_pair_1k".into(),
+            format!(
+                "both directions of a 1 000-point pair in one batch, the fast rule: {} steps, cosine from {}, {} points a step, tear guard",
+                tm_pipeline::refine::FAST_STEPS,
+                tm_pipeline::refine::FAST_LR,
+                tm_pipeline::refine::FAST_SUBSET
+            ),
+        );
     }
     if wanted("train_step") {
         // Paper configuration, batch 16 = 8 pairs × 1000 points: forward + backward + Adam.

@@ -30,20 +30,26 @@ pub struct ModelArgs {
     /// Up axis of the inputs.
     #[arg(long, default_value = "y", value_parser = parse_axis)]
     pub up: Axis,
-    /// Latent refinement steps after the forward pass (docs/method.md uses 100).
+    /// Latent refinement steps after the forward pass (40 with the fast rule reach the paper
+    /// rule's 100-step error; docs/method.md, "Refinement").
     #[arg(long, default_value_t = 0)]
     pub refine: usize,
+    /// Refinement's rule: fast (cosine decay from 0.02, 500 source points a step) or paper (the
+    /// paper's: constant 5e-3, 1 000 points a step). --refine-lr, --refine-schedule and
+    /// --refine-subset override its parts.
+    #[arg(long, value_enum, default_value = "fast")]
+    pub refine_rule: RuleArg,
     /// Refinement's learning rate (Adam; the peak of --refine-schedule).
-    #[arg(long, value_name = "LR", default_value_t = tm_pipeline::refine::REFINE_LR, value_parser = positive_f64)]
-    pub refine_lr: f64,
-    /// Refinement's learning-rate schedule: constant (the paper's) or cosine (decays to 5 % of
-    /// --refine-lr by the last step).
-    #[arg(long, value_enum, default_value = "constant")]
-    pub refine_schedule: ScheduleArg,
+    #[arg(long, value_name = "LR", value_parser = positive_f64)]
+    pub refine_lr: Option<f64>,
+    /// Refinement's learning-rate schedule: constant or cosine (decays to 5 % of --refine-lr by
+    /// the last step).
+    #[arg(long, value_enum)]
+    pub refine_schedule: Option<ScheduleArg>,
     /// Source points decoded per refinement step (a fresh random subset each step; all of them
     /// when the source has fewer).
-    #[arg(long, value_name = "N", default_value_t = tm_pipeline::refine::REFINE_SUBSET as u32, value_parser = clap::value_parser!(u32).range(16..))]
-    pub refine_subset: u32,
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(16..))]
+    pub refine_subset: Option<u32>,
     /// Refinement's tear guard: stop (keeping the step before) when the registration's
     /// neighbourhood distortion grows past F times the unrefined one's (docs/method.md,
     /// "Refinement").
@@ -78,6 +84,15 @@ pub enum DecodingKind {
     Chunked,
     /// Every point attends to --anchors random source points.
     Anchored,
+}
+
+/// `--refine-rule` values (see [`tm_pipeline::RefineOptions::fast`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RuleArg {
+    /// Cosine decay from 0.02, 500 source points a step.
+    Fast,
+    /// The paper's: constant 5e-3, 1 000 source points a step.
+    Paper,
 }
 
 /// `--refine-schedule` values (see [`tm_pipeline::refine::RefineSchedule`]).
@@ -148,19 +163,27 @@ pub fn load(args: &ModelArgs, g: &Globals) -> anyhow::Result<(tm_model::TransMat
     Ok((model, device))
 }
 
+/// The refinement `--refine*` ask for (steps > 0).
+pub fn refine_options(args: &ModelArgs, seed: u64) -> RefineOptions {
+    let rule = match args.refine_rule {
+        RuleArg::Fast => RefineOptions::fast(args.refine),
+        RuleArg::Paper => RefineOptions { steps: args.refine, ..RefineOptions::default() },
+    };
+    RefineOptions {
+        lr: args.refine_lr.unwrap_or(rule.lr),
+        schedule: args.refine_schedule.map_or(rule.schedule, Into::into),
+        subset: args.refine_subset.map_or(rule.subset, |n| n as usize),
+        seed,
+        tear_guard: (!args.no_tear_guard).then_some(args.tear_guard),
+        ..rule
+    }
+}
+
 /// A registrar configured from the command line.
 pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
     let seed = g.seed();
     let (model, device) = load(args, g)?;
-    let refine = (args.refine > 0).then(|| RefineOptions {
-        steps: args.refine,
-        lr: args.refine_lr,
-        schedule: args.refine_schedule.into(),
-        subset: args.refine_subset as usize,
-        seed,
-        tear_guard: (!args.no_tear_guard).then_some(args.tear_guard),
-        ..RefineOptions::default()
-    });
+    let refine = (args.refine > 0).then(|| refine_options(args, seed));
     let options = RegistrarOptions {
         normalize: !args.no_normalize,
         up: args.up,
@@ -215,5 +238,35 @@ mod tests {
             assert_eq!(config.n_encoder_layers, layers, "{name}: {}", path.display());
         }
         assert_eq!(resolve_model(Path::new("mine.safetensors")), PathBuf::from("mine.safetensors"));
+    }
+
+    #[test]
+    fn refinement_flags_pick_a_rule_and_override_its_parts() {
+        #[derive(clap::Parser)]
+        struct Args {
+            #[command(flatten)]
+            model: ModelArgs,
+        }
+        use clap::Parser as _;
+        use tm_pipeline::refine::RefineSchedule;
+        let options = |argv: &[&str]| refine_options(&Args::parse_from([&["x"], argv].concat()).model, 9);
+        let fast = options(&["--refine", "40"]);
+        assert_eq!((fast.steps, fast.lr, fast.schedule, fast.subset, fast.seed), (40, 0.02, RefineSchedule::Cosine, 500, 9));
+        assert_eq!(fast.tear_guard, Some(tm_pipeline::refine::TEAR_GUARD));
+        let paper = options(&["--refine", "100", "--refine-rule", "paper", "--no-tear-guard"]);
+        assert_eq!(paper, RefineOptions { steps: 100, seed: 9, tear_guard: None, ..RefineOptions::default() });
+        let mixed = options(&[
+            "--refine",
+            "7",
+            "--refine-rule",
+            "paper",
+            "--refine-lr",
+            "0.01",
+            "--refine-schedule",
+            "cosine",
+            "--refine-subset",
+            "250",
+        ]);
+        assert_eq!((mixed.lr, mixed.schedule, mixed.subset, mixed.betas), (0.01, RefineSchedule::Cosine, 250, (0.9, 0.999)));
     }
 }
