@@ -52,7 +52,7 @@ pub struct RefineOptions {
 impl RefineOptions {
     /// The fast rule (docs/method.md, "Fewer steps"): `steps` Adam steps with a cosine decay from
     /// [`FAST_LR`], each decoding [`FAST_SUBSET`] source points; [`FAST_STEPS`] of them reach the
-    /// error of the paper's 100 at a seventh of its time. Tear guard and Adam constants as the
+    /// error of the paper's 100 at about a sixth of its time. Tear guard and Adam constants as the
     /// paper rule's.
     pub fn fast(steps: usize) -> RefineOptions {
         RefineOptions { steps, lr: FAST_LR, schedule: RefineSchedule::Cosine, subset: FAST_SUBSET, ..RefineOptions::default() }
