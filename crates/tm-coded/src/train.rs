@@ -257,6 +257,7 @@ impl NetworkRun for CodedRun<'_> {
             steps: self.cfg.steps,
             seed: self.cfg.seed,
             checkpoint_minutes: self.cfg.checkpoint_minutes,
+            validate_every: self.cfg.validate_every,
             config_toml: toml::to_string(self.cfg).expect("the config serialises"),
         }
     }
@@ -281,8 +282,8 @@ impl NetworkRun for CodedRun<'_> {
         batch_loss(net, &make_batch(&self.set, self.cfg, step), device)
     }
 
-    fn validate(&self, net: &crate::Coded, done: usize) -> Result<Option<f32>, CodedError> {
-        if self.validation.is_empty() || !(done.is_multiple_of(self.cfg.validate_every) || done == self.cfg.steps) {
+    fn validate(&self, net: &crate::Coded, _done: usize) -> Result<Option<f32>, CodedError> {
+        if self.validation.is_empty() {
             return Ok(None);
         }
         let matcher =

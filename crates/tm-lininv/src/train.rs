@@ -218,6 +218,7 @@ impl NetworkRun for LinInvRun<'_> {
             steps: self.cfg.steps(),
             seed: self.cfg.seed,
             checkpoint_minutes: self.cfg.checkpoint_minutes,
+            validate_every: self.cfg.validate_every,
             config_toml: toml::to_string(self.cfg).expect("the config serialises"),
         }
     }
@@ -244,8 +245,7 @@ impl NetworkRun for LinInvRun<'_> {
 
     /// Validates in the descriptor stage only (the basis alone matches nothing).
     fn validate(&self, net: &LinInv, done: usize) -> Result<Option<f32>, LinInvError> {
-        let due = done.is_multiple_of(self.cfg.validate_every) || done == self.cfg.steps();
-        if self.validation.is_empty() || done <= self.cfg.basis_steps || !due {
+        if self.validation.is_empty() || done <= self.cfg.basis_steps {
             return Ok(None);
         }
         let matcher =

@@ -30,6 +30,8 @@ pub struct RunSettings {
     pub seed: u64,
     /// Minutes between checkpoints.
     pub checkpoint_minutes: f64,
+    /// Steps between validations, and the last step (0: none).
+    pub validate_every: usize,
     /// The configuration as written to `config.toml`.
     pub config_toml: String,
 }
@@ -59,7 +61,8 @@ pub trait NetworkRun {
     fn lr(&self, step: usize) -> f64;
     /// The loss of step `step` (0-based), `[1]`, with its graph on `device` (autodiff).
     fn loss(&self, net: &Self::Net, step: usize, device: &Device) -> Tensor<1>;
-    /// The validation error after `done` steps, or `None` when this step does not validate.
+    /// The validation error after `done` steps (called every [`RunSettings::validate_every`] steps
+    /// and after the last), or `None` when the trainee does not validate now.
     ///
     /// # Errors
     /// Evaluation errors.
@@ -185,7 +188,8 @@ pub fn run_network<R: NetworkRun>(
         net = optim.step(lr, net, grads);
         state.step += 1;
         let mut line = LogLine { step: state.step, loss: value, lr, val_geodesic: None };
-        if let Some(v) = trainee.validate(&net, state.step)? {
+        let due = settings.validate_every > 0 && (state.step.is_multiple_of(settings.validate_every) || state.step == settings.steps);
+        if let Some(v) = if due { trainee.validate(&net, state.step)? } else { None } {
             line.val_geodesic = Some(v);
             let better = state.best_val.is_none_or(|b| v < b);
             progress.message(&format!("step {}: validation geodesic error {v:.4}{}", state.step, if better { " (best)" } else { "" }));

@@ -15,7 +15,7 @@ use tm_train::TrainError;
 static SERIAL: Mutex<()> = Mutex::new(());
 
 /// Fits `y = 2x` with one linear layer; `width` is the key a checkpoint must match, `nan_at`
-/// poisons one step's loss, validation (every `validate_every` steps) is the weight's distance
+/// poisons one step's loss, validation (every `validate_every` steps, the loop's cadence) is the weight's distance
 /// from 2.
 struct Toy {
     run_dir: PathBuf,
@@ -30,7 +30,14 @@ impl NetworkRun for Toy {
     type Error = TrainError;
 
     fn settings(&self) -> RunSettings {
-        RunSettings { run_dir: self.run_dir.clone(), steps: 12, seed: 7, checkpoint_minutes: 1e-9, config_toml: "steps = 12\n".into() }
+        RunSettings {
+            run_dir: self.run_dir.clone(),
+            steps: 12,
+            seed: 7,
+            checkpoint_minutes: 1e-9,
+            validate_every: self.validate_every,
+            config_toml: "steps = 12\n".into(),
+        }
     }
     fn key(&self) -> usize {
         self.width
@@ -55,9 +62,7 @@ impl NetworkRun for Toy {
         }
     }
     fn validate(&self, net: &Linear, done: usize) -> Result<Option<f32>, TrainError> {
-        if self.validate_every == 0 || !done.is_multiple_of(self.validate_every) {
-            return Ok(None);
-        }
+        assert!(self.validate_every > 0 && done.is_multiple_of(self.validate_every), "validated at step {done} only when due");
         let w = net.weight.val().into_data().try_to_vec::<f32>().expect("f32 weight")[0];
         Ok(Some((w - 2.0).abs()))
     }
