@@ -1,4 +1,4 @@
-//! Times the fused kernel: `cargo run --release -p tm-attention --example attention_speed [n]`.
+//! Times the fused kernel (best of 10): `cargo run --release -p tm-attention --example attention_speed [n]`.
 use std::time::Instant;
 use tm_attention::kernel::{self, AttentionShape};
 
@@ -13,7 +13,8 @@ fn main() {
     let mut out = vec![0.0; n * w];
     let mut lse = vec![0.0; kernel::STATS_PER_ROW * 4 * n];
     println!("path {:?}, FMA peak {:?} GFLOP/s", kernel::kernel_path(16), kernel::fma_peak_gflops(kernel::kernel_path(16)));
-    for _ in 0..3 {
+    let (mut best_f, mut best_b) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..10 {
         let t = Instant::now();
         kernel::forward(s, &q, &k, &v, Some(&la), 0.25, &mut out, Some(&mut lse));
         let f = t.elapsed().as_secs_f64();
@@ -21,12 +22,13 @@ fn main() {
         let g = kernel::backward(s, &q, &k, &v, Some(&la), 0.25, &out, &lse, &v);
         let bw = t.elapsed().as_secs_f64();
         std::hint::black_box(g);
-        println!(
-            "n {n}: forward {:.4} s ({:.1} GFLOP/s), backward {:.4} s ({:.1} GFLOP/s)",
-            f,
-            s.forward_flops() / f / 1e9,
-            bw,
-            s.backward_flops() / bw / 1e9
-        );
+        (best_f, best_b) = (best_f.min(f), best_b.min(bw));
     }
+    println!(
+        "n {n}, best of 10: forward {:.4} s ({:.1} GFLOP/s), backward {:.4} s ({:.1} GFLOP/s)",
+        best_f,
+        s.forward_flops() / best_f / 1e9,
+        best_b,
+        s.backward_flops() / best_b / 1e9
+    );
 }

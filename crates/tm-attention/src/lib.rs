@@ -29,11 +29,15 @@ pub enum AttentionImpl {
     Composite,
 }
 
+/// Whether `device` (or the device under its autodiff) is the Flex CPU backend.
+pub fn is_flex(device: &Device) -> bool {
+    matches!(device.clone().inner().as_dispatch(), DispatchDevice::Flex(_))
+}
+
 /// The implementation [`surface_attention`] picks for tensors on `device` with heads of
 /// `d_head` channels: fused on Flex where the kernel has its fast path, composite otherwise.
 pub fn attention_impl(device: &Device, d_head: usize, dtype: DType) -> AttentionImpl {
-    let flex = matches!(device.clone().inner().as_dispatch(), DispatchDevice::Flex(_));
-    if flex && dtype == DType::F32 && kernel::kernel_path(d_head) != kernel::KernelPath::Portable {
+    if is_flex(device) && dtype == DType::F32 && kernel::kernel_path(d_head) != kernel::KernelPath::Portable {
         AttentionImpl::Fused
     } else {
         AttentionImpl::Composite

@@ -172,6 +172,7 @@ type GuardSubset = (Vec<Point>, Option<Vec<f32>>);
 
 /// One refinement problem of [`refine_latents_batch`]: a source (model frame, with its area
 /// weights or `None` for plain attention), its target and the target's latents `[1, L, d]`.
+#[derive(Clone)]
 pub struct RefineProblem<'a> {
     /// Source points `[n, 3]`.
     pub source: &'a [Point],
@@ -183,12 +184,31 @@ pub struct RefineProblem<'a> {
     pub latents: Tensor<3>,
 }
 
-/// [`refine_latents`] of several problems at once (e.g. the two directions of a pair): one
-/// batched decoding per step, the same subsets, Adam moments and tear guard per problem as
-/// separate calls (Adam acts element-wise, so the result is theirs up to float rounding).
-/// Problems whose per-step subsets differ in size, or whose attention kinds differ, are refined
-/// one after another. `progress(step, loss)` gets the summed loss.
+/// [`refine_latents`] of several problems at once (e.g. the two directions of a pair), with the
+/// same subsets, Adam moments and tear guard per problem as separate calls (Adam acts
+/// element-wise, so the result is theirs up to float rounding). On the CPU with as many threads
+/// as problems or more, the problems run side by side, each on its own share of the threads
+/// ([`refine_side_by_side`]); otherwise one batched decoding a step serves them all (problems
+/// whose per-step subsets differ in size, or whose attention kinds differ, one after another).
+/// `progress(step, loss)` gets the summed loss of each step.
 pub fn refine_latents_batch(
+    model: &TransMatch,
+    problems: Vec<RefineProblem<'_>>,
+    options: &RefineOptions,
+    progress: &mut dyn FnMut(usize, f32),
+) -> Vec<RefineOutcome> {
+    let threads = rayon::current_num_threads();
+    if problems.len() >= 2 && threads >= 2 && tm_attention::is_flex(&problems[0].latents.device()) {
+        if let Some(out) = refine_side_by_side(model, problems.len().min(threads), &problems, options, progress) {
+            return out;
+        }
+    }
+    refine_batched(model, problems, options, progress)
+}
+
+/// One batched decoding a step for problems whose subsets have one size and attention kind,
+/// one after another otherwise.
+fn refine_batched(
     model: &TransMatch,
     problems: Vec<RefineProblem<'_>>,
     options: &RefineOptions,
@@ -200,6 +220,61 @@ pub fn refine_latents_batch(
         return problems.into_iter().flat_map(|p| refine_batch(model, vec![p], options, progress)).collect();
     }
     refine_batch(model, problems, options, progress)
+}
+
+/// The problems in `groups` groups (problem `i` in group `i mod groups`), each group batched on
+/// its own rayon pool of `threads / groups` threads, all groups at once. At the sizes of a
+/// refinement step (500 points × 64 channels) most of the network's operations are too small to
+/// share between threads, so two 1-thread refinements side by side do what one 2-thread batch
+/// does in about 3/4 of the time. `None` when a pool cannot be made (the caller goes batched).
+fn refine_side_by_side(
+    model: &TransMatch,
+    groups: usize,
+    problems: &[RefineProblem<'_>],
+    options: &RefineOptions,
+    progress: &mut dyn FnMut(usize, f32),
+) -> Option<Vec<RefineOutcome>> {
+    let per_group = (rayon::current_num_threads() / groups).max(1);
+    let pools: Vec<rayon::ThreadPool> =
+        (0..groups).map(|_| rayon::ThreadPoolBuilder::new().num_threads(per_group).build().ok()).collect::<Option<_>>()?;
+    let members = |g: usize| (g..problems.len()).step_by(groups);
+    let (sender, receiver) = std::sync::mpsc::channel::<(usize, f32)>();
+    let outcomes = std::thread::scope(|scope| {
+        let workers: Vec<_> = pools
+            .iter()
+            .enumerate()
+            .map(|(g, pool)| {
+                let sender = sender.clone();
+                let group: Vec<RefineProblem<'_>> = members(g).map(|i| problems[i].clone()).collect();
+                scope.spawn(move || {
+                    pool.install(|| {
+                        refine_batched(model, group, options, &mut |step, loss| {
+                            // A closed channel only means the caller stopped listening.
+                            let _ = sender.send((step, loss));
+                        })
+                    })
+                })
+            })
+            .collect();
+        drop(sender);
+        // Each step's summed loss, once every group has taken it (groups take steps in order).
+        let mut sums = vec![(0usize, 0f32); options.steps];
+        for (step, loss) in receiver {
+            let slot = &mut sums[step];
+            (slot.0, slot.1) = (slot.0 + 1, slot.1 + loss);
+            if slot.0 == groups {
+                progress(step, slot.1);
+            }
+        }
+        workers.into_iter().map(|w| w.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))).collect::<Vec<_>>()
+    });
+    let mut ordered: Vec<Option<RefineOutcome>> = (0..problems.len()).map(|_| None).collect();
+    for (g, group) in outcomes.into_iter().enumerate() {
+        for (i, outcome) in members(g).zip(group) {
+            ordered[i] = Some(outcome);
+        }
+    }
+    Some(ordered.into_iter().map(|o| o.expect("every problem is in one group")).collect())
 }
 
 /// The batched refinement of problems whose per-step subsets have one size and whose attention

@@ -217,7 +217,7 @@ fn golden_training_gradients() {
 }
 
 #[test]
-fn refining_both_directions_in_one_batch_equals_two_refinements() {
+fn refining_both_directions_together_equals_two_refinements() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = Golden::load("reference.safetensors");
     let (model, device) = model();
@@ -229,15 +229,27 @@ fn refining_both_directions_in_one_batch_equals_two_refinements() {
         refine_latents(&model, s, Some(sa), t, encode(t, ta), &options, &mut |_, _| {})
     };
     let separate = [one(&source, &area_s, &target, &area_t), one(&target, &area_t, &source, &area_s)];
-    let problems = vec![
-        RefineProblem { source: &source, source_areas: Some(&area_s), target: &target, latents: encode(&target, &area_t) },
-        RefineProblem { source: &target, source_areas: Some(&area_t), target: &source, latents: encode(&source, &area_s) },
-    ];
-    let batched = tm_pipeline::refine_latents_batch(&model, problems, &options, &mut |_, _| {});
     let values = |t: &Tensor<3>| t.clone().into_data().try_to_vec::<f32>().unwrap();
-    for (b, s) in batched.iter().zip(&separate) {
-        assert_eq!(b.kept_steps, s.kept_steps);
-        assert!(max_abs_diff(&b.losses, &s.losses) < 1e-4, "{:?} vs {:?}", b.losses, s.losses);
-        assert!(max_abs_diff(&values(&b.latents), &values(&s.latents)) < 1e-3);
+    // One thread: one batched decoding a step; two: the directions side by side, one thread each.
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let problems = vec![
+            RefineProblem { source: &source, source_areas: Some(&area_s), target: &target, latents: encode(&target, &area_t) },
+            RefineProblem { source: &target, source_areas: Some(&area_t), target: &source, latents: encode(&source, &area_s) },
+        ];
+        let mut reported = Vec::new();
+        let together =
+            pool.install(|| tm_pipeline::refine_latents_batch(&model, problems, &options, &mut |step, loss| reported.push((step, loss))));
+        for (b, s) in together.iter().zip(&separate) {
+            assert_eq!(b.kept_steps, s.kept_steps, "{threads} threads");
+            assert!(max_abs_diff(&b.losses, &s.losses) < 1e-4, "{threads} threads: {:?} vs {:?}", b.losses, s.losses);
+            assert!(max_abs_diff(&values(&b.latents), &values(&s.latents)) < 1e-3, "{threads} threads");
+        }
+        // Progress: each step once, in order, with the two directions' summed loss.
+        assert_eq!(reported.iter().map(|r| r.0).collect::<Vec<_>>(), (0..options.steps).collect::<Vec<_>>(), "{threads} threads");
+        for (step, loss) in reported {
+            let sum = together[0].losses[step] + together[1].losses[step];
+            assert!((loss - sum).abs() <= 1e-5 * sum.abs(), "{threads} threads, step {step}: {loss} vs {sum}");
+        }
     }
 }

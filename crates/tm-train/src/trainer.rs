@@ -162,6 +162,77 @@ pub fn batch_loss(
     }
 }
 
+/// A copy of a model whose parameters keep their ids but are fresh autodiff leaves, so that a
+/// graph built on it shares no node with graphs built on the original or on other copies.
+struct FreshLeaves;
+
+impl burn::module::ModuleMapper for FreshLeaves {
+    fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
+        let id = param.id;
+        burn::module::Param::initialized(id, param.val().detach().require_grad())
+    }
+}
+
+/// [`batch_loss`] of `batch` (its value) and the gradients of the model's parameters.
+///
+/// On the CPU with two threads or more the pairs are split into up to one group a thread, each
+/// group's loss and gradients computed on its own share of the threads (a rayon pool) with its
+/// own copy of the parameters ([`FreshLeaves`]: same ids, separate autodiff graphs), and the
+/// gradients summed: at the network's width of 64 most operations are too small to split between
+/// threads, so whole pairs per thread use the cores better (`bench --only train_step`). Each
+/// group's share of the loss is weighted by its pairs, so the sum is the batch's loss up to
+/// float rounding. Deterministic for a given thread count.
+pub fn batch_gradients(
+    model: &TransMatch,
+    batch: &[PreparedPair],
+    kind: LossKind,
+    chamfer_weight: f32,
+    cycle_weight: f32,
+    device: &Device,
+) -> (f32, GradientsParams) {
+    let threads = rayon::current_num_threads();
+    let groups = threads.min(batch.len());
+    let whole = || {
+        let loss = batch_loss(model, batch, kind, chamfer_weight, cycle_weight, device);
+        let value = loss.clone().into_scalar::<f32>();
+        (value, GradientsParams::from_grads(loss.backward(), model))
+    };
+    if groups < 2 || !tm_attention::is_flex(device) {
+        return whole();
+    }
+    let Ok(pools) =
+        (0..groups).map(|_| rayon::ThreadPoolBuilder::new().num_threads((threads / groups).max(1)).build()).collect::<Result<Vec<_>, _>>()
+    else {
+        return whole();
+    };
+    let per_group = batch.len().div_ceil(groups);
+    let n = batch.len() as f64;
+    let parts: Vec<(f32, GradientsParams)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = pools
+            .iter()
+            .zip(batch.chunks(per_group))
+            .map(|(pool, part)| {
+                let copy = model.clone().map(&mut FreshLeaves);
+                scope.spawn(move || {
+                    pool.install(|| {
+                        let loss = batch_loss(&copy, part, kind, chamfer_weight, cycle_weight, device).mul_scalar(part.len() as f64 / n);
+                        let value = loss.clone().into_scalar::<f32>();
+                        (value, GradientsParams::from_grads(loss.backward(), &copy))
+                    })
+                })
+            })
+            .collect();
+        workers.into_iter().map(|w| w.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))).collect()
+    });
+    let mut sum = burn::optim::GradientsAccumulator::new();
+    let mut value = 0.0;
+    for (v, grads) in parts {
+        value += v;
+        sum.accumulate(model, grads);
+    }
+    (value, sum.grads())
+}
+
 /// A run in progress: the model, its optimiser and where it stands, the validation data, the
 /// run directory it checkpoints into.
 pub struct Trainer<'a> {
@@ -244,12 +315,10 @@ impl<'a> Trainer<'a> {
     pub fn step(&mut self, batch: &[PreparedPair]) -> Result<LogLine, TrainError> {
         let cfg = self.cfg;
         let lr = cfg.lr_at(self.step);
-        let loss = batch_loss(&self.model, batch, cfg.loss, cfg.chamfer_weight, cfg.cycle_weight, &self.ad);
-        let value = loss.clone().into_scalar::<f32>();
+        let (value, grads) = batch_gradients(&self.model, batch, cfg.loss, cfg.chamfer_weight, cfg.cycle_weight, &self.ad);
         if !value.is_finite() {
             return Err(TrainError::Diverged { run: self.run.path().to_path_buf(), step: self.step + 1, loss: value });
         }
-        let grads = GradientsParams::from_grads(loss.backward(), &self.model);
         self.model = self.optim.step(lr, self.model.clone(), grads);
         self.step += 1;
         Ok(LogLine { step: self.step, loss: value, lr, pairs_per_s: 0.0, val_geodesic: None, val_loss: None, val_regions: BTreeMap::new() })
@@ -479,6 +548,63 @@ mod tests {
         let after = expected_weights(&m);
         let changed = before.iter().zip(&after).filter(|(a, b)| (*a - *b).abs() > 1e-9).count();
         assert_eq!(changed, 4, "linear1 and ff.linear_2 weights of one encoder and one decoder layer");
+    }
+
+    /// Every parameter's gradient, flattened, in the model's order.
+    fn flat_gradients(m: &TransMatch, grads: &GradientsParams) -> Vec<Vec<f32>> {
+        struct Collect<'a>(&'a GradientsParams, Vec<Vec<f32>>);
+        impl burn::module::ModuleVisitor for Collect<'_> {
+            fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+                let g = self.0.get::<D>(param.id).expect("every parameter gets a gradient");
+                self.1.push(g.into_data().to_vec::<f32>().unwrap());
+            }
+        }
+        let mut c = Collect(grads, Vec::new());
+        burn::module::Module::visit(m, &mut c);
+        c.1
+    }
+
+    #[test]
+    fn split_batch_gradients_equal_the_whole_batch() {
+        let device = Device::flex().autodiff();
+        // Heads of 16 channels: the fused kernel, as in training.
+        let cfg = TransMatchConfig::new()
+            .with_n_encoder_layers(2)
+            .with_n_decoder_layers(2)
+            .with_d_model(32)
+            .with_n_heads(2)
+            .with_d_ff(64)
+            .with_n_latents(8);
+        let model = cfg.init(&device);
+        let cloud = |n: usize, seed: u64| -> Vec<tm_geom::Point> {
+            tm_geom::fixtures::sphere(n, seed).into_iter().map(|p| [p[0] * 0.25, p[1] * 0.85 + 0.1 * p[0], p[2] * 0.15]).collect()
+        };
+        let batch: Vec<PreparedPair> = (0..5)
+            .map(|k| {
+                let (t, s) = (cloud(120, k), cloud(120, 50 + k));
+                crate::data::normalise_pair(&t, &s, Some(&t)).unwrap()
+            })
+            .collect();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| batch_gradients(&model, &batch, LossKind::Supervised, 1.0, 0.0, &device))
+        };
+        let (whole_loss, whole) = run(1);
+        let whole = flat_gradients(&model, &whole);
+        let scale = whole.iter().flatten().fold(0f32, |m, g| m.max(g.abs()));
+        assert!(scale > 0.0 && whole_loss > 0.0);
+        // Two groups (3 + 2 pairs), then three (2 + 2 + 1).
+        for threads in [2, 4] {
+            let (loss, grads) = run(threads);
+            assert!((loss - whole_loss).abs() <= 1e-5 * whole_loss, "{threads} threads: loss {loss} vs {whole_loss}");
+            for (a, b) in flat_gradients(&model, &grads).iter().zip(&whole) {
+                let diff = a.iter().zip(b).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+                assert!(diff <= 1e-4 * scale, "{threads} threads: gradient differs by {diff:e} (largest {scale:e})");
+            }
+            // Deterministic for a thread count.
+            let again = flat_gradients(&model, &run(threads).1);
+            assert_eq!(again, flat_gradients(&model, &grads), "{threads} threads: not deterministic");
+        }
     }
 
     fn expected_weights(m: &TransMatch) -> Vec<f32> {

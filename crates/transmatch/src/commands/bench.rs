@@ -394,7 +394,7 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
     if wanted("train_step") {
         // Paper configuration, batch 16 = 8 pairs × 1000 points: forward + backward + Adam.
         use burn::module::Module;
-        use burn::optim::{AdamConfig, GradientsParams};
+        use burn::optim::AdamConfig;
         let ad = device.clone().autodiff();
         let mut train_model = model.clone().to_device(&ad).train();
         let mut optim = AdamConfig::new().with_epsilon(tm_train::config::PAPER_EPS).init();
@@ -406,8 +406,8 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
             })
             .collect();
         let mut step = || {
-            let loss = tm_train::trainer::batch_loss(&train_model, &batch, tm_train::config::LossKind::Supervised, 1.0, 0.0, &ad);
-            let grads = GradientsParams::from_grads(loss.backward(), &train_model);
+            let (_, grads) =
+                tm_train::trainer::batch_gradients(&train_model, &batch, tm_train::config::LossKind::Supervised, 1.0, 0.0, &ad);
             train_model = optim.step(1e-4, train_model.clone(), grads);
         };
         step(); // warm-up
