@@ -556,7 +556,7 @@ mod tests {
         impl burn::module::ModuleVisitor for Collect<'_> {
             fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
                 let g = self.0.get::<D>(param.id).expect("every parameter gets a gradient");
-                self.1.push(g.into_data().to_vec::<f32>().unwrap());
+                self.1.push(g.into_data().try_to_vec::<f32>().unwrap());
             }
         }
         let mut c = Collect(grads, Vec::new());
