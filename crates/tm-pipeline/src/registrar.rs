@@ -296,7 +296,7 @@ impl Registrar {
         (self.decode_model_frame(&source.points, &source.areas, &latents), losses)
     }
 
-    /// [`Registrar::register_prepared`] of two (source, target) pairs, refined in one batch
+    /// [`Registrar::register_prepared`] of two (source, target) pairs, refined together
     /// ([`refine_latents_batch`]) when refinement is set.
     fn register_prepared_both(&self, s1: &Prepared, t1: &Prepared, s2: &Prepared, t2: &Prepared) -> (Vec<Point>, Vec<Point>) {
         let Some(opts) = &self.options.refine else {
@@ -387,7 +387,7 @@ impl Registrar {
         validate(b, "B")?;
         // B onto A: every point of A takes the index of the nearest registered B point (T→S).
         let (sb, ta) = self.prepare_pair(b, a)?;
-        // Both directions, refined in one batch when refinement is on.
+        // Both directions, refined together when refinement is on.
         let (b_on_a, a_on_b) = if one_way {
             (self.register_prepared(&sb, &ta, &mut |_, _| {}).0, None)
         } else {

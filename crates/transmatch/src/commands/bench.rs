@@ -362,7 +362,7 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
         notes.insert("refine_1k".into(), if quick { "10 steps timed, scaled to 100".into() } else { "100 steps".into() });
     }
     if wanted("refine_pair_1k") {
-        // What `--refine 40` does to a pair by default: both directions in one batch, the fast rule.
+        // What `--refine 40` does to a pair by default: both directions together, the fast rule.
         let a = body_like(1000, seed + 2);
         let b = body_like(1000, seed + 3);
         let (area_a, area_b) = (estimate_areas(&a, AREA_RADIUS), estimate_areas(&b, AREA_RADIUS));
@@ -384,7 +384,7 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
         notes.insert(
             "refine_pair_1k".into(),
             format!(
-                "both directions of a 1 000-point pair in one batch, the fast rule: {} steps, cosine from {}, {} points a step, tear guard",
+                "both directions of a 1 000-point pair together (side by side with 2+ threads), the fast rule: {} steps, cosine from {}, {} points a step, tear guard",
                 tm_pipeline::refine::FAST_STEPS,
                 tm_pipeline::refine::FAST_LR,
                 tm_pipeline::refine::FAST_SUBSET
@@ -416,7 +416,7 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
         record("train_step", t, &mut timings);
         notes.insert(
             "train_step".into(),
-            format!("paper configuration, batch 16 (8 pairs) × 1000 points, supervised loss, Adam: {:.2} pairs/s", 8.0 / t),
+            format!("paper configuration, batch 16 (8 pairs) × 1000 points, supervised loss, Adam, pairs split between the threads: {:.2} pairs/s", 8.0 / t),
         );
     }
     use tm_pipeline::Decoding;
