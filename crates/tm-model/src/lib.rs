@@ -13,6 +13,7 @@ mod blocks;
 pub mod bridge;
 pub mod checkpoint;
 pub mod config;
+pub mod cpu;
 mod decoder;
 mod encoder;
 mod layer;

@@ -198,7 +198,7 @@ pub fn refine_latents_batch(
     progress: &mut dyn FnMut(usize, f32),
 ) -> Vec<RefineOutcome> {
     let threads = rayon::current_num_threads();
-    if problems.len() >= 2 && threads >= 2 && tm_attention::is_flex(&problems[0].latents.device()) {
+    if problems.len() >= 2 && threads >= 2 && tm_model::cpu::is_flex(&problems[0].latents.device()) {
         if let Some(out) = refine_side_by_side(model, problems.len().min(threads), &problems, options, progress) {
             return out;
         }
@@ -223,10 +223,10 @@ fn refine_batched(
 }
 
 /// The problems in `groups` groups (problem `i` in group `i mod groups`), each group batched on
-/// its own rayon pool of `threads / groups` threads, all groups at once. At the sizes of a
-/// refinement step (500 points × 64 channels) most of the network's operations are too small to
-/// share between threads, so two 1-thread refinements side by side do what one 2-thread batch
-/// does in about 3/4 of the time. `None` when a pool cannot be made (the caller goes batched).
+/// its own share of the threads, all groups at once ([`tm_model::cpu::side_by_side`]): at the
+/// sizes of a refinement step (500 points × 64 channels) two 1-thread refinements side by side
+/// take about half the time of one 2-thread batch. `None` when a pool cannot be made (the caller
+/// goes batched).
 fn refine_side_by_side(
     model: &TransMatch,
     groups: usize,
@@ -234,30 +234,23 @@ fn refine_side_by_side(
     options: &RefineOptions,
     progress: &mut dyn FnMut(usize, f32),
 ) -> Option<Vec<RefineOutcome>> {
-    let per_group = (rayon::current_num_threads() / groups).max(1);
-    let pools: Vec<rayon::ThreadPool> =
-        (0..groups).map(|_| rayon::ThreadPoolBuilder::new().num_threads(per_group).build().ok()).collect::<Option<_>>()?;
     let members = |g: usize| (g..problems.len()).step_by(groups);
     let (sender, receiver) = std::sync::mpsc::channel::<(usize, f32)>();
-    let outcomes = std::thread::scope(|scope| {
-        let workers: Vec<_> = pools
-            .iter()
-            .enumerate()
-            .map(|(g, pool)| {
-                let sender = sender.clone();
-                let group: Vec<RefineProblem<'_>> = members(g).map(|i| problems[i].clone()).collect();
-                scope.spawn(move || {
-                    pool.install(|| {
-                        refine_batched(model, group, options, &mut |step, loss| {
-                            // A closed channel only means the caller stopped listening.
-                            let _ = sender.send((step, loss));
-                        })
-                    })
+    let jobs: Vec<_> = (0..groups)
+        .map(|g| {
+            let sender = sender.clone();
+            let group: Vec<RefineProblem<'_>> = members(g).map(|i| problems[i].clone()).collect();
+            move || {
+                refine_batched(model, group, options, &mut |step, loss| {
+                    // A closed channel only means the caller stopped listening.
+                    let _ = sender.send((step, loss));
                 })
-            })
-            .collect();
-        drop(sender);
-        // Each step's summed loss, once every group has taken it (groups take steps in order).
+            }
+        })
+        .collect();
+    drop(sender);
+    // Each step's summed loss, once every group has taken it (groups take steps in order).
+    let report = || {
         let mut sums = vec![(0usize, 0f32); options.steps];
         for (step, loss) in receiver {
             let slot = &mut sums[step];
@@ -266,8 +259,8 @@ fn refine_side_by_side(
                 progress(step, slot.1);
             }
         }
-        workers.into_iter().map(|w| w.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))).collect::<Vec<_>>()
-    });
+    };
+    let outcomes = tm_model::cpu::side_by_side(jobs, report)?;
     let mut ordered: Vec<Option<RefineOutcome>> = (0..problems.len()).map(|_| None).collect();
     for (g, group) in outcomes.into_iter().enumerate() {
         for (i, outcome) in members(g).zip(group) {

@@ -176,7 +176,8 @@ impl burn::module::ModuleMapper for FreshLeaves {
 /// [`batch_loss`] of `batch` (its value) and the gradients of the model's parameters.
 ///
 /// On the CPU with two threads or more the pairs are split into up to one group a thread, each
-/// group's loss and gradients computed on its own share of the threads (a rayon pool) with its
+/// group's loss and gradients computed on its own share of the threads
+/// ([`tm_model::cpu::side_by_side`]) with its
 /// own copy of the parameters ([`FreshLeaves`]: same ids, separate autodiff graphs), and the
 /// gradients summed: at the network's width of 64 most operations are too small to split between
 /// threads, so whole pairs per thread use the cores better (`bench --only train_step`). Each
@@ -197,33 +198,25 @@ pub fn batch_gradients(
         let value = loss.clone().into_scalar::<f32>();
         (value, GradientsParams::from_grads(loss.backward(), model))
     };
-    if groups < 2 || !tm_attention::is_flex(device) {
+    if groups < 2 || !tm_model::cpu::is_flex(device) {
         return whole();
     }
-    let Ok(pools) =
-        (0..groups).map(|_| rayon::ThreadPoolBuilder::new().num_threads((threads / groups).max(1)).build()).collect::<Result<Vec<_>, _>>()
-    else {
-        return whole();
-    };
     let per_group = batch.len().div_ceil(groups);
     let n = batch.len() as f64;
-    let parts: Vec<(f32, GradientsParams)> = std::thread::scope(|scope| {
-        let workers: Vec<_> = pools
-            .iter()
-            .zip(batch.chunks(per_group))
-            .map(|(pool, part)| {
-                let copy = model.clone().map(&mut FreshLeaves);
-                scope.spawn(move || {
-                    pool.install(|| {
-                        let loss = batch_loss(&copy, part, kind, chamfer_weight, cycle_weight, device).mul_scalar(part.len() as f64 / n);
-                        let value = loss.clone().into_scalar::<f32>();
-                        (value, GradientsParams::from_grads(loss.backward(), &copy))
-                    })
-                })
-            })
-            .collect();
-        workers.into_iter().map(|w| w.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))).collect()
-    });
+    let jobs: Vec<_> = batch
+        .chunks(per_group)
+        .map(|part| {
+            let copy = model.clone().map(&mut FreshLeaves);
+            move || {
+                let loss = batch_loss(&copy, part, kind, chamfer_weight, cycle_weight, device).mul_scalar(part.len() as f64 / n);
+                let value = loss.clone().into_scalar::<f32>();
+                (value, GradientsParams::from_grads(loss.backward(), &copy))
+            }
+        })
+        .collect();
+    let Some(parts) = tm_model::cpu::side_by_side(jobs, || {}) else {
+        return whole();
+    };
     let mut sum = burn::optim::GradientsAccumulator::new();
     let mut value = 0.0;
     for (v, grads) in parts {
