@@ -207,9 +207,9 @@ pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
     };
     let mut entries: Vec<Option<PairEntry>> = (0..rows.len()).map(|_| None).collect();
     let mut progress = Progress::new(command, rows.len(), false);
-    for &i in &order {
+    let entry = |i: usize, status, error, chamfer, seconds| {
         let row = &rows[i];
-        let entry = |status, error, chamfer, seconds| PairEntry {
+        PairEntry {
             line: row.line,
             source: row.source.display().to_string(),
             target: row.target.display().to_string(),
@@ -218,22 +218,55 @@ pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
             error,
             chamfer,
             seconds,
-        };
-        if common.skip_existing && row.output.is_file() {
-            entries[i] = Some(entry("skipped", None, None, None));
-            progress.inc("skipped");
-            continue;
         }
-        let outcome = run_pair(&registrar, row, command, one_way, &common);
+    };
+    let mut pending = Vec::new();
+    for &i in &order {
+        if common.skip_existing && rows[i].output.is_file() {
+            entries[i] = Some(entry(i, "skipped", None, None, None));
+            progress.inc("skipped");
+        } else {
+            pending.push(i);
+        }
+    }
+    let mut record = |i: usize, outcome: anyhow::Result<(f32, f64)>| {
         entries[i] = Some(match outcome {
-            Ok((chamfer, seconds)) => entry("done", None, Some(chamfer), Some(seconds)),
+            Ok((chamfer, seconds)) => entry(i, "done", None, Some(chamfer), Some(seconds)),
             Err(e) => {
                 let message = format!("{e:#}");
-                eprintln!("line {}: {message}", row.line);
-                entry("failed", Some(message), None, None)
+                eprintln!("line {}: {message}", rows[i].line);
+                entry(i, "failed", Some(message), None, None)
             }
         });
-        progress.inc(&row.output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
+        progress.inc(&rows[i].output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
+    };
+    // On the CPU, runs of consecutive pairs (in target order, so each keeps its cache hits) go
+    // side by side, one share of the threads each: most of the network's operations are too
+    // small to split between threads (docs/method.md, "Refinement").
+    let workers = rayon::current_num_threads().min(pending.len());
+    let mut ran = false;
+    if workers >= 2 && tm_model::cpu::is_flex(registrar.device()) {
+        let (sender, receiver) = std::sync::mpsc::channel::<(usize, anyhow::Result<(f32, f64)>)>();
+        let (registrar, rows, common) = (&registrar, &rows, &common);
+        let jobs: Vec<_> = pending
+            .chunks(pending.len().div_ceil(workers))
+            .map(|run| {
+                let sender = sender.clone();
+                move || {
+                    for &i in run {
+                        // A closed channel only means the caller stopped listening.
+                        let _ = sender.send((i, run_pair(registrar, &rows[i], command, one_way, common)));
+                    }
+                }
+            })
+            .collect();
+        drop(sender);
+        ran = tm_model::cpu::side_by_side(jobs, || receiver.iter().for_each(|(i, outcome)| record(i, outcome))).is_some();
+    }
+    if !ran {
+        for &i in &pending {
+            record(i, run_pair(&registrar, &rows[i], command, one_way, &common));
+        }
     }
     progress.finish();
     let entries: Vec<PairEntry> = entries.into_iter().flatten().collect();
