@@ -405,18 +405,31 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
                 tm_train::data::normalise_pair(&t, &s, Some(&t)).expect("bench clouds are valid")
             })
             .collect();
-        let mut step = || {
-            let (_, grads) =
-                tm_train::trainer::batch_gradients(&train_model, &batch, tm_train::config::LossKind::Supervised, 1.0, 0.0, &ad);
+        // `split`: the training loop's step (pairs split between the threads); otherwise the
+        // whole batch through all threads at once, for comparison.
+        let mut step = |split: bool| {
+            let kind = tm_train::config::LossKind::Supervised;
+            let grads = if split {
+                tm_train::trainer::batch_gradients(&train_model, &batch, kind, 1.0, 0.0, &ad).1
+            } else {
+                let loss = tm_train::trainer::batch_loss(&train_model, &batch, kind, 1.0, 0.0, &ad);
+                burn::optim::GradientsParams::from_grads(loss.backward(), &train_model)
+            };
             train_model = optim.step(1e-4, train_model.clone(), grads);
         };
-        step(); // warm-up
+        step(true); // warm-up
         reset_peak_rss();
-        let t = median(if quick { 1 } else { 3 }, || (), |_| step());
+        let t = median(if quick { 1 } else { 3 }, || (), |_| step(true));
         record("train_step", t, &mut timings);
+        let whole = median(if quick { 1 } else { 3 }, || (), |_| step(false));
+        record("train_step_one_batch", whole, &mut timings);
         notes.insert(
             "train_step".into(),
-            format!("paper configuration, batch 16 (8 pairs) × 1000 points, supervised loss, Adam, pairs split between the threads: {:.2} pairs/s", 8.0 / t),
+            format!(
+                "paper configuration, batch 16 (8 pairs) × 1000 points, supervised loss, Adam, pairs split between the threads: {:.2} pairs/s; the whole batch on all threads at once (train_step_one_batch): {:.2} pairs/s",
+                8.0 / t,
+                8.0 / whole
+            ),
         );
     }
     use tm_pipeline::Decoding;
