@@ -12,6 +12,8 @@ mod failure;
 
 use failure::Failure;
 
+use std::io::Write as _;
+
 fn main() -> ExitCode {
     let cli = match cli::Cli::try_parse() {
         Ok(cli) => cli,
@@ -28,10 +30,21 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     }
-    // A panic is our bug, never the input's: report it as an internal error (exit 2).
-    std::panic::set_hook(Box::new(|info| eprintln!("internal error (a bug in transmatch, please report it): {info}")));
-    let outcome = std::panic::catch_unwind(|| commands::run(cli))
-        .unwrap_or_else(|_| Err(Failure::Internal(anyhow::anyhow!("the command stopped on an internal error"))));
+    // A panic is our bug, never the input's: report it as an internal error (exit 2). The
+    // exception is a message that cannot be printed: stdout or stderr closed by its reader
+    // (`2>&1 | head`) ends the command as a closed stdout does (exit 0, the outputs written so far
+    // are whole); any other failure to print (a full disk) exits 1. The hook must not print with
+    // `eprintln!` itself: a panic inside it aborts the process.
+    std::panic::set_hook(Box::new(|info| {
+        if print_failure(info.payload()).is_none() {
+            let _ = writeln!(std::io::stderr(), "internal error (a bug in transmatch, please report it): {info}");
+        }
+    }));
+    let outcome = std::panic::catch_unwind(|| commands::run(cli)).unwrap_or_else(|payload| match print_failure(payload.as_ref()) {
+        Some(message) if message.contains("Broken pipe") => Ok(()),
+        Some(message) => Err(Failure::Input(anyhow::anyhow!("{message}"))),
+        None => Err(Failure::Internal(anyhow::anyhow!("the command stopped on an internal error"))),
+    });
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::Input(e)) => report(&e, 1),
@@ -39,12 +52,18 @@ fn main() -> ExitCode {
     }
 }
 
+/// The message of a panic that is `print!` / `eprintln!` failing on stdout / stderr.
+fn print_failure(payload: &(dyn std::any::Any + Send)) -> Option<&str> {
+    let message = payload.downcast_ref::<String>().map(String::as_str).or_else(|| payload.downcast_ref::<&str>().copied());
+    message.filter(|m| m.starts_with("failed printing to std"))
+}
+
 fn report(e: &anyhow::Error, code: u8) -> ExitCode {
     // A closed stdout (`| head`) is not a failure.
     if e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)) {
         return ExitCode::SUCCESS;
     }
-    eprintln!("error: {e:#}");
+    let _ = writeln!(std::io::stderr(), "error: {e:#}");
     ExitCode::from(code)
 }
 

@@ -369,3 +369,37 @@ fn zoomout_refines_match_and_register_and_is_reported() {
     assert!(reg.points.iter().all(|p| target.points.contains(p)));
     tm().arg("match").arg(golden("source_b.ply")).arg(golden("target_b.ply")).arg("-o").arg(&map).args(["--zoomout", "0"]).assert().code(1);
 }
+
+/// Messages that cannot be printed neither abort nor lose the output: a closed stderr (its reader
+/// gone, as in `2>&1 | head`) ends like a closed stdout, exit 0; a full one exits 1.
+#[cfg(target_os = "linux")]
+#[test]
+fn unprintable_messages_end_cleanly_with_the_output_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |stderr: std::process::Stdio, out: &std::path::Path| {
+        std::process::Command::new(assert_cmd::cargo::cargo_bin("transmatch"))
+            .arg("register")
+            .arg(golden("source.ply"))
+            .arg(golden("target.ply"))
+            .arg("-o")
+            .arg(out)
+            .arg("--model")
+            .arg(golden("weights_authors_naming.safetensors"))
+            .arg("--no-normalize")
+            .stdout(std::process::Stdio::null())
+            .stderr(stderr)
+            .status()
+            .unwrap()
+    };
+    let full = dir.path().join("full.ply");
+    let status = run(std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap().into(), &full);
+    assert_eq!(status.code(), Some(1), "{status:?}");
+    assert_eq!(tm_geom::io::read_shape(&full).unwrap().len(), 1000);
+    // A pipe whose reader has gone: the child gets EPIPE on its first message.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let closed = dir.path().join("closed.ply");
+    let status = run(writer.into(), &closed);
+    assert_eq!(status.code(), Some(0), "{status:?}");
+    assert_eq!(tm_geom::io::read_shape(&closed).unwrap().len(), 1000);
+}
