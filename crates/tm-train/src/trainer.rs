@@ -177,8 +177,8 @@ impl burn::module::ModuleMapper for FreshLeaves {
 ///
 /// On the CPU with two threads or more the pairs are split into up to one group a thread, each
 /// group's loss and gradients computed on its own share of the threads
-/// ([`tm_model::cpu::side_by_side`]) with its
-/// own copy of the parameters ([`FreshLeaves`]: same ids, separate autodiff graphs), and the
+/// ([`tm_model::cpu::side_by_side`]) with its own copy of the parameters ([`FreshLeaves`]: same
+/// ids, separate autodiff graphs; shared leaves deadlock burn-autodiff's graph locator), and the
 /// gradients summed: at the network's width of 64 most operations are too small to split between
 /// threads, so whole pairs per thread use the cores better (`bench --only train_step`). Each
 /// group's share of the loss is weighted by its pairs, so the sum is the batch's loss up to
@@ -522,17 +522,21 @@ mod tests {
         }
     }
 
+    /// `layers` + `layers` layers of `width` channels in 2 heads, feed-forward `ff`, `latents` latents.
+    fn small_config(layers: usize, width: usize, ff: usize, latents: usize) -> TransMatchConfig {
+        TransMatchConfig::new()
+            .with_n_encoder_layers(layers)
+            .with_n_decoder_layers(layers)
+            .with_d_model(width)
+            .with_n_heads(2)
+            .with_d_ff(ff)
+            .with_n_latents(latents)
+    }
+
     #[test]
     fn residual_gain_finds_the_branch_ends() {
         let device = Device::flex().autodiff();
-        let cfg = TransMatchConfig::new()
-            .with_n_encoder_layers(1)
-            .with_n_decoder_layers(1)
-            .with_d_model(16)
-            .with_n_heads(2)
-            .with_d_ff(32)
-            .with_n_latents(4);
-        let m = cfg.init(&device);
+        let m = small_config(1, 16, 32, 4).init(&device);
         let mut p = Paths(Vec::new(), Vec::new());
         let m = burn::module::Module::map(m, &mut p);
         assert!(p.1.iter().any(|x| x == "decoder.decoder_layer.0.ff.linear_2.weight"), "{:?}", p.1);
@@ -561,14 +565,7 @@ mod tests {
     fn split_batch_gradients_equal_the_whole_batch() {
         let device = Device::flex().autodiff();
         // Heads of 16 channels: the fused kernel, as in training.
-        let cfg = TransMatchConfig::new()
-            .with_n_encoder_layers(2)
-            .with_n_decoder_layers(2)
-            .with_d_model(32)
-            .with_n_heads(2)
-            .with_d_ff(64)
-            .with_n_latents(8);
-        let model = cfg.init(&device);
+        let model = small_config(2, 32, 64, 8).init(&device);
         let cloud = |n: usize, seed: u64| -> Vec<tm_geom::Point> {
             tm_geom::fixtures::sphere(n, seed).into_iter().map(|p| [p[0] * 0.25, p[1] * 0.85 + 0.1 * p[0], p[2] * 0.15]).collect()
         };
