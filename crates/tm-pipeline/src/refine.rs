@@ -197,9 +197,10 @@ pub fn refine_latents_batch(
     options: &RefineOptions,
     progress: &mut dyn FnMut(usize, f32),
 ) -> Vec<RefineOutcome> {
-    let threads = rayon::current_num_threads();
-    if problems.len() >= 2 && threads >= 2 && tm_model::cpu::is_flex(&problems[0].latents.device()) {
-        if let Some(out) = refine_side_by_side(model, problems.len().min(threads), &problems, options, progress) {
+    let side_by_side = (2..=rayon::current_num_threads()).contains(&problems.len());
+    if side_by_side && tm_model::cpu::is_flex(&problems[0].latents.device()) {
+        // The problems go to the jobs; kept here in case no pool can be made.
+        if let Some(out) = refine_side_by_side(model, problems.clone(), options, progress) {
             return out;
         }
     }
@@ -222,52 +223,45 @@ fn refine_batched(
     refine_batch(model, problems, options, progress)
 }
 
-/// The problems in `groups` groups (problem `i` in group `i mod groups`), each group batched on
-/// its own share of the threads, all groups at once ([`tm_model::cpu::side_by_side`]): at the
-/// sizes of a refinement step (500 points × 64 channels) two 1-thread refinements side by side
-/// take about half the time of one 2-thread batch. `None` when a pool cannot be made (the caller
-/// goes batched).
+/// Each problem on its own share of the threads, all at once ([`tm_model::cpu::side_by_side`]):
+/// at the sizes of a refinement step (500 points × 64 channels) two 1-thread refinements side by
+/// side take about half the time of one 2-thread batch. `None` when a pool cannot be made (the
+/// caller goes batched).
 fn refine_side_by_side(
     model: &TransMatch,
-    groups: usize,
-    problems: &[RefineProblem<'_>],
+    problems: Vec<RefineProblem<'_>>,
     options: &RefineOptions,
     progress: &mut dyn FnMut(usize, f32),
 ) -> Option<Vec<RefineOutcome>> {
-    let members = |g: usize| (g..problems.len()).step_by(groups);
+    let count = problems.len();
     let (sender, receiver) = std::sync::mpsc::channel::<(usize, f32)>();
-    let jobs: Vec<_> = (0..groups)
-        .map(|g| {
+    let jobs: Vec<_> = problems
+        .into_iter()
+        .map(|problem| {
             let sender = sender.clone();
-            let group: Vec<RefineProblem<'_>> = members(g).map(|i| problems[i].clone()).collect();
             move || {
-                refine_batched(model, group, options, &mut |step, loss| {
+                refine_batch(model, vec![problem], options, &mut |step, loss| {
                     // A closed channel only means the caller stopped listening.
                     let _ = sender.send((step, loss));
                 })
+                .pop()
+                .expect("one outcome per problem")
             }
         })
         .collect();
     drop(sender);
-    // Each step's summed loss, once every group has taken it (groups take steps in order).
+    // Each step's summed loss, once every problem has taken it (each takes its steps in order).
     let report = || {
         let mut sums = vec![(0usize, 0f32); options.steps];
         for (step, loss) in receiver {
             let slot = &mut sums[step];
             (slot.0, slot.1) = (slot.0 + 1, slot.1 + loss);
-            if slot.0 == groups {
+            if slot.0 == count {
                 progress(step, slot.1);
             }
         }
     };
-    let outcomes = tm_model::cpu::side_by_side(jobs, report)?;
-    let mut ordered: Vec<Option<RefineOutcome>> = (0..problems.len()).map(|_| None).collect();
-    for (g, group) in outcomes.into_iter().enumerate() {
-        for (i, outcome) in members(g).zip(group) {
-            ordered[i] = Some(outcome);
-        }
-    }
-    Some(ordered.into_iter().map(|o| o.expect("every problem is in one group")).collect())
+    tm_model::cpu::side_by_side(jobs, report)
 }
 
 /// The batched refinement of problems whose per-step subsets have one size and whose attention
