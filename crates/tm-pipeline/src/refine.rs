@@ -204,17 +204,6 @@ pub fn refine_latents_batch(
             return out;
         }
     }
-    refine_batched(model, problems, options, progress)
-}
-
-/// One batched decoding a step for problems whose subsets have one size and attention kind,
-/// one after another otherwise.
-fn refine_batched(
-    model: &TransMatch,
-    problems: Vec<RefineProblem<'_>>,
-    options: &RefineOptions,
-    progress: &mut dyn FnMut(usize, f32),
-) -> Vec<RefineOutcome> {
     let take = |p: &RefineProblem<'_>| p.source.len().min(options.subset);
     let uniform = problems.windows(2).all(|w| take(&w[0]) == take(&w[1]) && w[0].source_areas.is_some() == w[1].source_areas.is_some());
     if !uniform {
