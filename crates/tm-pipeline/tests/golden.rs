@@ -206,13 +206,21 @@ fn golden_training_gradients() {
         compared.push((authors.to_string(), diff, norm));
     }
     assert_eq!(compared.len(), ours.names().len(), "every parameter's gradient compared");
-    // Relative 1e-3 per parameter, plus an absolute floor at 1e-8 of the largest gradient: the
-    // k_linear biases have exactly zero gradient (adding q·b_k to a whole softmax row changes
-    // nothing), so theirs and ours are pure float32 round-off (~1e-6 .. 2e-5 here, with either
-    // attention path) next to gradients of norm ~1e3 .. 1e4.
+    // All gradients together within 1e-4 relative (measured: 9e-6). Each parameter within 2e-3
+    // relative, plus an absolute floor at 1e-8 of the largest gradient: float32 round-off of the
+    // whole backward pass reaches the small gradients of the first encoder layers (norm ~6,
+    // against ~1e4 for the largest) at ~1e-3 of their norm, and where depends on the summation
+    // order of the matrix products, which differs between instruction sets (AVX-512: every
+    // parameter under 1e-3; AVX2: encoder layer 1's latent self-attention at 1.1e-3, on either
+    // attention path). The k_linear biases have exactly zero gradient (adding q·b_k to a whole
+    // softmax row changes nothing), so theirs and ours are pure round-off (~1e-6 .. 2e-5) and
+    // only the floor bounds them.
+    let total = |f: fn(&(String, f64, f64)) -> f64| compared.iter().map(|c| f(c).powi(2)).sum::<f64>().sqrt();
+    let (diff_all, norm_all) = (total(|c| c.1), total(|c| c.2));
+    assert!(diff_all <= 1e-4 * norm_all, "all gradients: |ours - ref| = {diff_all:.3e}, |ref| = {norm_all:.3e}");
     let floor = 1e-8 * compared.iter().map(|c| c.2).fold(0.0, f64::max);
     for (authors, diff, norm) in compared {
-        assert!(diff <= 1e-3 * norm + floor, "{authors}: |ours - ref| = {diff:.3e}, |ref| = {norm:.3e}");
+        assert!(diff <= 2e-3 * norm + floor, "{authors}: |ours - ref| = {diff:.3e}, |ref| = {norm:.3e}");
     }
 }
 
