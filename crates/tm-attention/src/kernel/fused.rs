@@ -8,8 +8,10 @@
 //!
 //! Register blocking, per instruction set ([`Blocking`]): scores in blocks of `SR` query rows ×
 //! 64 keys, value and gradient products over groups of `G` query rows (`G` independent
-//! accumulator chains). Every row's sums run over the keys in the same order whatever `SR` and
-//! `G` are, so both instruction sets and every blocking give the same bits.
+//! accumulator chains), the backward pass's dK and dV tiles transposed (keys in the lanes, the
+//! probabilities and their gradients read as stored). Every sum runs over the keys (or the query
+//! rows) in the same order whatever the blocking is, so both instruction sets and every blocking
+//! give the same bits.
 // Register-blocked loops read clearest with explicit row / vector indices.
 #![allow(clippy::needless_range_loop)]
 use rayon::prelude::*;
@@ -39,24 +41,50 @@ pub(super) enum Isa {
     Avx2,
 }
 
-/// Register blocking of one instruction set: score blocks of `SR` rows (`SR × 4` accumulators),
-/// row groups of `G` (value products with `G` chains; `G` a multiple of `SR`, at most
-/// [`MAX_G`], dividing [`QUERY_BLOCK`]).
+/// Register blocking of one instruction set. Forward pass: score blocks of `SR` rows × 64 keys
+/// computed `PASS` 16-key vectors at a time (`SR × PASS` accumulators), value products over row
+/// groups of `G` (`G` chains). Backward pass: the same with `BSR`, `BPASS` and row groups of
+/// `BG`, dQ in sub-blocks of `QB` rows, the transposed dK, dV tiles in blocks of `CB` components
+/// × `KB` 16-key vectors. Row groups are multiples of their `SR` (and `BG` of `QB`), at most
+/// [`MAX_G`]; `G` divides [`QUERY_BLOCK`].
 pub(super) trait Blocking {
     const SR: usize;
+    const PASS: usize;
     const G: usize;
+    const BSR: usize;
+    const BPASS: usize;
+    const BG: usize;
+    const QB: usize;
+    const CB: usize;
+    const KB: usize;
 }
 
-/// 32 registers of 16 lanes: 16 score accumulators, 8 value chains.
+/// 32 registers of 16 lanes: 16 score accumulators, 8 value chains, 16 dK / dV accumulators.
 impl Blocking for Avx512 {
     const SR: usize = 4;
+    const PASS: usize = 4;
     const G: usize = 8;
+    const BSR: usize = 4;
+    const BPASS: usize = 4;
+    const BG: usize = 8;
+    const QB: usize = 8;
+    const CB: usize = 4;
+    const KB: usize = 4;
 }
 
-/// 16 registers of 8 lanes (a row is two): 8 score accumulators, 8 value chains.
+/// 16 registers of 8 lanes (a row is two): 8 accumulators in each product of the backward pass,
+/// so none spills and an FMA needs at most one load (the forward pass keeps one-row score blocks:
+/// its softmax then runs on the scores in registers).
 impl Blocking for Avx2 {
     const SR: usize = 1;
+    const PASS: usize = 4;
     const G: usize = 4;
+    const BSR: usize = 2;
+    const BPASS: usize = 2;
+    const BG: usize = 8;
+    const QB: usize = 2;
+    const CB: usize = 2;
+    const KB: usize = 2;
 }
 
 #[inline(always)]
@@ -110,9 +138,10 @@ impl PackedKeys {
 }
 
 /// `acc[r][c] = bias[t + 16c] + Σ_d a[(r0 + r)·16 + d] · bt[d · n_pad + t + 16c]`: an `SR` × 64
-/// tile of (base-2) scores from row-major `a` and transposed `bt`.
+/// tile of (base-2) scores from row-major `a` and transposed `bt`, `PASS` vectors of 16 keys at
+/// a time.
 #[inline(always)]
-unsafe fn score_tile<V: Row, const SR: usize>(
+unsafe fn score_tile<V: Row, const SR: usize, const PASS: usize>(
     a: &[f32],
     r0: usize,
     bt: &[f32],
@@ -120,23 +149,75 @@ unsafe fn score_tile<V: Row, const SR: usize>(
     t: usize,
     init: [V; VECS],
 ) -> [[V; VECS]; SR] {
-    let mut acc = [init; SR];
-    for d in 0..D {
-        // SAFETY: t + TILE <= n_pad and (r0 + SR) · 16 <= a.len() (padded buffers).
-        unsafe {
-            let mut kv = init;
-            for c in 0..VECS {
-                kv[c] = V::load(bt, d * n_pad + t + c * D);
-            }
-            for r in 0..SR {
-                let qv = V::splat(get(a, (r0 + r) * D + d));
-                for c in 0..VECS {
-                    acc[r][c] = V::fmadd(qv, kv[c], acc[r][c]);
+    const { assert!(VECS.is_multiple_of(PASS)) };
+    let mut out = [init; SR];
+    for c0 in (0..VECS).step_by(PASS) {
+        let mut acc = [[init[c0]; PASS]; SR];
+        for r in 0..SR {
+            acc[r].copy_from_slice(&init[c0..c0 + PASS]);
+        }
+        for d in 0..D {
+            // SAFETY: t + TILE <= n_pad and (r0 + SR) · 16 <= a.len() (padded buffers).
+            unsafe {
+                let mut kv = [init[0]; PASS];
+                for c in 0..PASS {
+                    kv[c] = V::load(bt, d * n_pad + t + (c0 + c) * D);
+                }
+                for r in 0..SR {
+                    let qv = V::splat(get(a, (r0 + r) * D + d));
+                    for c in 0..PASS {
+                        acc[r][c] = V::fmadd(qv, kv[c], acc[r][c]);
+                    }
                 }
             }
         }
+        for r in 0..SR {
+            out[r][c0..c0 + PASS].copy_from_slice(&acc[r]);
+        }
     }
-    acc
+    out
+}
+
+/// `acc[(c0 + c)·64 + 16(v0 + v) + l] += Σ_r w[r·64 + 16(v0 + v) + l] · x[(r0 + r)·16 + c0 + c]`
+/// over the `G` rows in order: a `CB` × `16·KB` block of a transposed (`[16, 64]`) dK or dV tile,
+/// with the keys in the lanes.
+#[inline(always)]
+unsafe fn accumulate_transposed<V: Row, const G: usize, const CB: usize, const KB: usize>(
+    acc: &mut [f32],
+    w: &[f32],
+    x: &[f32],
+    r0: usize,
+    c0: usize,
+    v0: usize,
+) {
+    // SAFETY: c0 + CB <= 16, v0 + KB <= 4, r0 + G rows of `x` and G rows of `w` (the caller's
+    // padded buffers); the instruction set is the caller's.
+    unsafe {
+        let zero = V::splat(0.0);
+        let mut a = [[zero; KB]; CB];
+        for c in 0..CB {
+            for v in 0..KB {
+                a[c][v] = V::load(acc, (c0 + c) * TILE + (v0 + v) * D);
+            }
+        }
+        for r in 0..G {
+            let mut wv = [zero; KB];
+            for v in 0..KB {
+                wv[v] = V::load(w, r * TILE + (v0 + v) * D);
+            }
+            for c in 0..CB {
+                let xv = V::splat(get(x, (r0 + r) * D + c0 + c));
+                for v in 0..KB {
+                    a[c][v] = V::fmadd(wv[v], xv, a[c][v]);
+                }
+            }
+        }
+        for c in 0..CB {
+            for v in 0..KB {
+                a[c][v].store(acc, (c0 + c) * TILE + (v0 + v) * D);
+            }
+        }
+    }
 }
 
 #[inline(always)]
@@ -161,20 +242,42 @@ pub(super) unsafe fn forward(
     out: &SharedMut,
     stats: Option<&SharedMut>,
 ) {
+    let block: BlockFn = match isa {
+        Isa::Avx512 => forward_block_avx512,
+        Isa::Avx2 => forward_block_avx2,
+    };
+    // SAFETY: the CPU supports `isa` (this function's contract).
+    unsafe { forward_with(block, s, q, k, v, log_areas, scale, out, stats) }
+}
+
+/// One forward job of an instruction set and blocking.
+type BlockFn = unsafe fn(BlockArgs);
+
+/// [`forward`] with the jobs of `block`.
+///
+/// # Safety
+/// The CPU must support `block`'s instruction set.
+#[allow(clippy::too_many_arguments)]
+unsafe fn forward_with(
+    block: BlockFn,
+    s: AttentionShape,
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    log_areas: Option<&[f32]>,
+    scale: f32,
+    out: &SharedMut,
+    stats: Option<&SharedMut>,
+) {
     let packed: Vec<PackedKeys> =
         (0..s.batch * s.heads).into_par_iter().map(|bh| PackedKeys::new(&s, k, v, log_areas, bh / s.heads, bh % s.heads, false)).collect();
     let blocks = s.n_query.div_ceil(QUERY_BLOCK);
     (0..s.batch * s.heads * blocks).into_par_iter().for_each(|job| {
-        let (bh, block) = (job / blocks, job % blocks);
-        let args = (&s, q, &packed[bh], bh / s.heads, bh % s.heads, block, scale, out, stats);
-        // SAFETY: the CPU supports `isa` (this function's contract); each job writes only its
-        // own query rows of head `h` and their stats.
-        unsafe {
-            match isa {
-                Isa::Avx512 => forward_block_avx512(args),
-                Isa::Avx2 => forward_block_avx2(args),
-            }
-        }
+        let (bh, block_index) = (job / blocks, job % blocks);
+        let args = (&s, q, &packed[bh], bh / s.heads, bh % s.heads, block_index, scale, out, stats);
+        // SAFETY: the CPU supports the instruction set (this function's contract); each job
+        // writes only its own query rows of head `h` and their stats.
+        unsafe { block(args) }
     });
 }
 
@@ -183,19 +286,19 @@ type BlockArgs<'a> = (&'a AttentionShape, &'a [f32], &'a PackedKeys, usize, usiz
 #[target_feature(enable = "avx512f")]
 unsafe fn forward_block_avx512(a: BlockArgs) {
     // SAFETY: AVX-512F is enabled here.
-    unsafe { forward_block::<Avx512, { Avx512::SR }, { Avx512::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
+    unsafe { forward_block::<Avx512, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
 }
 
 #[target_feature(enable = "avx2,fma")]
 unsafe fn forward_block_avx2(a: BlockArgs) {
     // SAFETY: AVX2 and FMA are enabled here.
-    unsafe { forward_block::<Avx2, { Avx2::SR }, { Avx2::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
+    unsafe { forward_block::<Avx2, { Avx2::SR }, { Avx2::PASS }, { Avx2::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
 }
 
 /// One forward job: query rows `block · 64 ..` of head `h` of problem `b` against all keys.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn forward_block<V: Row, const SR: usize, const G: usize>(
+unsafe fn forward_block<V: Row, const SR: usize, const PASS: usize, const G: usize>(
     s: &AttentionShape,
     q: &[f32],
     keys: &PackedKeys,
@@ -237,7 +340,7 @@ unsafe fn forward_block<V: Row, const SR: usize, const G: usize>(
                 }
                 for t in (c0..c1).step_by(TILE) {
                     for sb in (0..G).step_by(SR) {
-                        let acc = score_tile::<V, SR>(&qs, r0 + sb, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
+                        let acc = score_tile::<V, SR, PASS>(&qs, r0 + sb, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
                         // Branch-free online softmax, all rows of the block at once, so the exp2
                         // chains overlap (and no scalar libm call spills the registers).
                         let mut tile_max = [0.0f32; SR];
@@ -304,31 +407,40 @@ unsafe fn forward_block<V: Row, const SR: usize, const G: usize>(
 /// # Safety
 /// The CPU must support `isa`; `x.shape.d_head == 16`.
 pub(super) unsafe fn backward(isa: Isa, x: &BackwardInputs, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
+    let head: HeadFn = match isa {
+        Isa::Avx512 => backward_head_avx512,
+        Isa::Avx2 => backward_head_avx2,
+    };
     // SAFETY: the CPU supports `isa`; each job owns head h's columns of problem b.
-    for_each_head(x.shape, |b, h| unsafe {
-        match isa {
-            Isa::Avx512 => backward_head_avx512(x, b, h, dq, dk, dv),
-            Isa::Avx2 => backward_head_avx2(x, b, h, dq, dk, dv),
-        }
-    });
+    for_each_head(x.shape, |b, h| unsafe { head(x, b, h, dq, dk, dv) });
 }
+
+/// The backward pass of one head, of an instruction set and blocking.
+type HeadFn = unsafe fn(&BackwardInputs, usize, usize, &SharedMut, &SharedMut, &SharedMut);
 
 #[target_feature(enable = "avx512f")]
 unsafe fn backward_head_avx512(x: &BackwardInputs, b: usize, h: usize, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
     // SAFETY: AVX-512F is enabled here.
-    unsafe { backward_head::<Avx512, { Avx512::SR }, { Avx512::G }>(x, b, h, dq, dk, dv) }
+    unsafe {
+        backward_head::<Avx512, { Avx512::BSR }, { Avx512::BPASS }, { Avx512::BG }, { Avx512::QB }, { Avx512::CB }, { Avx512::KB }>(
+            x, b, h, dq, dk, dv,
+        )
+    }
 }
 
 #[target_feature(enable = "avx2,fma")]
 unsafe fn backward_head_avx2(x: &BackwardInputs, b: usize, h: usize, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
     // SAFETY: AVX2 and FMA are enabled here.
-    unsafe { backward_head::<Avx2, { Avx2::SR }, { Avx2::G }>(x, b, h, dq, dk, dv) }
+    unsafe {
+        backward_head::<Avx2, { Avx2::BSR }, { Avx2::BPASS }, { Avx2::BG }, { Avx2::QB }, { Avx2::CB }, { Avx2::KB }>(x, b, h, dq, dk, dv)
+    }
 }
 
 /// The backward pass of one head: for each key tile, every query row group recomputes its
-/// probabilities, then accumulates dQ (in memory), and dK, dV for the tile (in L1).
+/// probabilities, then accumulates dQ (in memory), and dK, dV for the tile (in L1, transposed).
 #[inline(always)]
-unsafe fn backward_head<V: Row, const SR: usize, const G: usize>(
+#[allow(clippy::too_many_arguments)]
+unsafe fn backward_head<V: Row, const SR: usize, const PASS: usize, const G: usize, const QB: usize, const CB: usize, const KB: usize>(
     x: &BackwardInputs,
     b: usize,
     h: usize,
@@ -336,7 +448,7 @@ unsafe fn backward_head<V: Row, const SR: usize, const G: usize>(
     dk_out: &SharedMut,
     dv_out: &SharedMut,
 ) {
-    const { assert!(G.is_multiple_of(SR) && G <= MAX_G) };
+    const { assert!(G.is_multiple_of(SR) && G.is_multiple_of(QB) && G <= MAX_G && D.is_multiple_of(CB) && VECS.is_multiple_of(KB)) };
     let s = x.shape;
     let keys = PackedKeys::new(&s, x.k, x.v, x.log_areas, b, h, true);
     let n_pad = keys.n_pad;
@@ -357,8 +469,9 @@ unsafe fn backward_head<V: Row, const SR: usize, const G: usize>(
         (row_max[i], row_inv[i]) = (x.stats[st], x.stats[st + 1]);
     }
     let mut dq = vec![0.0f32; nq_pad * D];
-    let mut dk_t = [0.0f32; TILE * D];
-    let mut dv_t = [0.0f32; TILE * D];
+    // The tile's dK and dV, transposed: component c of key t + j at c · 64 + j.
+    let mut dk_t = [0.0f32; D * TILE];
+    let mut dv_t = [0.0f32; D * TILE];
     let mut pbuf = [0.0f32; MAX_G * TILE];
     let mut dsbuf = [0.0f32; MAX_G * TILE];
     // SAFETY (whole body): r0 + G <= nq_pad and t + TILE <= n_pad: every index is inside the
@@ -371,14 +484,14 @@ unsafe fn backward_head<V: Row, const SR: usize, const G: usize>(
             for r0 in (0..nq_pad).step_by(G) {
                 for sb in (0..G).step_by(SR) {
                     let rs = r0 + sb;
-                    let acc = score_tile::<V, SR>(&qs, rs, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
+                    let acc = score_tile::<V, SR, PASS>(&qs, rs, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
                     for r in 0..SR {
                         let (mv, iv) = (V::splat(row_max[rs + r]), V::splat(row_inv[rs + r]));
                         for cc in 0..VECS {
                             acc[r][cc].sub(mv).exp2().mul(iv).store(&mut pbuf, (sb + r) * TILE + cc * D);
                         }
                     }
-                    let dp = score_tile::<V, SR>(&dout, rs, &keys.vt, n_pad, t, [zero; VECS]);
+                    let dp = score_tile::<V, SR, PASS>(&dout, rs, &keys.vt, n_pad, t, [zero; VECS]);
                     for r in 0..SR {
                         let dl = V::splat(delta[rs + r]);
                         for cc in 0..VECS {
@@ -387,45 +500,42 @@ unsafe fn backward_head<V: Row, const SR: usize, const G: usize>(
                         }
                     }
                 }
-                // dQ: even and odd keys in two chains per row, summed per tile.
-                let mut dqv = [zero; G];
-                let mut odd = [zero; G];
-                for r in 0..G {
-                    dqv[r] = V::load(&dq, (r0 + r) * D);
-                }
-                for j in (0..TILE).step_by(2) {
-                    let (k0, k1) = (V::load(&keys.rows, (t + j) * D), V::load(&keys.rows, (t + j + 1) * D));
-                    for r in 0..G {
-                        dqv[r] = V::fmadd(V::splat(get(&dsbuf, r * TILE + j)), k0, dqv[r]);
-                        odd[r] = V::fmadd(V::splat(get(&dsbuf, r * TILE + j + 1)), k1, odd[r]);
+                // dQ: even and odd keys in two chains per row, summed per tile; rows in
+                // sub-blocks of QB.
+                for q0 in (0..G).step_by(QB) {
+                    let mut dqv = [zero; QB];
+                    let mut odd = [zero; QB];
+                    for r in 0..QB {
+                        dqv[r] = V::load(&dq, (r0 + q0 + r) * D);
+                    }
+                    for j in (0..TILE).step_by(2) {
+                        let (k0, k1) = (V::load(&keys.rows, (t + j) * D), V::load(&keys.rows, (t + j + 1) * D));
+                        for r in 0..QB {
+                            dqv[r] = V::fmadd(V::splat(get(&dsbuf, (q0 + r) * TILE + j)), k0, dqv[r]);
+                            odd[r] = V::fmadd(V::splat(get(&dsbuf, (q0 + r) * TILE + j + 1)), k1, odd[r]);
+                        }
+                    }
+                    for r in 0..QB {
+                        dqv[r].add(odd[r]).store(&mut dq, (r0 + q0 + r) * D);
                     }
                 }
-                for r in 0..G {
-                    dqv[r].add(odd[r]).store(&mut dq, (r0 + r) * D);
-                }
-                // dV, dK of the tile: each key's sums run over the query rows in order.
-                let mut dov = [zero; G];
-                let mut qv = [zero; G];
-                for r in 0..G {
-                    (dov[r], qv[r]) = (V::load(&dout, (r0 + r) * D), V::load(&qs, (r0 + r) * D));
-                }
-                for j in 0..TILE {
-                    let mut a = V::load(&dv_t, j * D);
-                    let mut g = V::load(&dk_t, j * D);
-                    for r in 0..G {
-                        a = V::fmadd(V::splat(get(&pbuf, r * TILE + j)), dov[r], a);
-                        g = V::fmadd(V::splat(get(&dsbuf, r * TILE + j)), qv[r], g);
+                // dV, dK of the tile, transposed (keys in the lanes): each key's sums run over
+                // the query rows in order.
+                for c0 in (0..D).step_by(CB) {
+                    for v0 in (0..VECS).step_by(KB) {
+                        accumulate_transposed::<V, G, CB, KB>(&mut dv_t, &pbuf, &dout, r0, c0, v0);
+                        accumulate_transposed::<V, G, CB, KB>(&mut dk_t, &dsbuf, &qs, r0, c0, v0);
                     }
-                    a.store(&mut dv_t, j * D);
-                    g.store(&mut dk_t, j * D);
                 }
             }
             for j in 0..TILE.min(s.n_key.saturating_sub(t)) {
-                let mut row = [0.0f32; D];
-                row.iter_mut().zip(&dk_t[j * D..(j + 1) * D]).for_each(|(d, &g)| *d = g * LN2);
+                let (mut gk, mut gv) = ([0.0f32; D], [0.0f32; D]);
+                for c in 0..D {
+                    (gk[c], gv[c]) = (dk_t[c * TILE + j] * LN2, dv_t[c * TILE + j]);
+                }
                 // SAFETY: key row t + j of head h belongs to this job alone.
-                dk_out.write(s.row(s.n_key, b, t + j, h), &row);
-                dv_out.write(s.row(s.n_key, b, t + j, h), &dv_t[j * D..(j + 1) * D]);
+                dk_out.write(s.row(s.n_key, b, t + j, h), &gk);
+                dv_out.write(s.row(s.n_key, b, t + j, h), &gv);
             }
         }
     }
@@ -493,4 +603,72 @@ pub(super) unsafe fn fma_chains_on(isa: Isa, iters: usize) -> f32 {
 /// FLOP per round of [`fma_chains_on`] `isa`.
 pub(super) const fn fma_round_flop(isa: Isa) -> usize {
     chains(isa) * D * 2
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{AttentionShape, BackwardInputs, SharedMut, STATS_PER_ROW};
+    use super::*;
+
+    /// AVX2 rows with AVX-512's blocking (spilling, but the same arithmetic).
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn forward_block_avx2_wide(a: BlockArgs) {
+        // SAFETY: AVX2 and FMA are enabled here.
+        unsafe { forward_block::<Avx2, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn backward_head_avx2_wide(x: &BackwardInputs, b: usize, h: usize, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
+        // SAFETY: AVX2 and FMA are enabled here.
+        unsafe {
+            backward_head::<Avx2, { Avx512::BSR }, { Avx512::BPASS }, { Avx512::BG }, { Avx512::QB }, { Avx512::CB }, { Avx512::KB }>(
+                x, b, h, dq, dk, dv,
+            )
+        }
+    }
+
+    /// Output, stats and the three gradients with the given jobs.
+    fn run(block: BlockFn, head: HeadFn, s: AttentionShape, seed: usize) -> [Vec<f32>; 5] {
+        let w = s.width();
+        let val =
+            |n: usize, m: usize, c: f32| -> Vec<f32> { (0..n).map(|i| ((i * m + seed) % 997) as f32 / c - 997.0 / (2.0 * c)).collect() };
+        let (q, k, v, d_out) = (
+            val(s.batch * s.n_query * w, 7919, 150.0),
+            val(s.batch * s.n_key * w, 104_729, 150.0),
+            val(s.batch * s.n_key * w, 31, 500.0),
+            val(s.batch * s.n_query * w, 17, 500.0),
+        );
+        let la: Vec<f32> = (0..s.batch * s.n_key).map(|i| -7.0 + ((i + seed) % 13) as f32 / 5.0).collect();
+        let mut out = vec![0.0; q.len()];
+        let mut stats = vec![0.0; STATS_PER_ROW * s.batch * s.heads * s.n_query];
+        // SAFETY: the caller checked AVX2 and FMA.
+        unsafe { forward_with(block, s, &q, &k, &v, Some(&la), 0.25, &SharedMut::new(&mut out), Some(&SharedMut::new(&mut stats))) };
+        let (mut gq, mut gk, mut gv) = (vec![0.0; q.len()], vec![0.0; k.len()], vec![0.0; v.len()]);
+        let x =
+            BackwardInputs { shape: s, q: &q, k: &k, v: &v, log_areas: Some(&la), scale: 0.25, out: &out, stats: &stats, d_out: &d_out };
+        let (dq, dk, dv) = (SharedMut::new(&mut gq), SharedMut::new(&mut gk), SharedMut::new(&mut gv));
+        // SAFETY: as above; each job owns one head's columns.
+        for_each_head(s, |b, h| unsafe { head(&x, b, h, &dq, &dk, &dv) });
+        [out, stats, gq, gk, gv]
+    }
+
+    #[test]
+    fn every_blocking_gives_the_same_bits() {
+        // AVX-512's blocking checked on the AVX2 rows (this test runs wherever AVX2 does): the
+        // sums of every blocking run in one order, so both blockings must agree bit for bit.
+        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
+            eprintln!("no AVX2 + FMA here: nothing to run");
+            return;
+        }
+        for (i, (n_query, n_key)) in [(70, 131), (200, 1000), (1000, 32), (32, 32), (3, 1), (9, 200)].into_iter().enumerate() {
+            let s = AttentionShape { batch: 2, heads: 4, n_query, n_key, d_head: D };
+            let a = run(forward_block_avx2, backward_head_avx2, s, i);
+            let b = run(forward_block_avx2_wide, backward_head_avx2_wide, s, i);
+            for (name, x, y) in ["output", "stats", "dq", "dk", "dv"].iter().zip(&a).zip(&b).map(|((n, x), y)| (n, x, y)) {
+                let differ = x.iter().zip(y).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
+                assert_eq!(differ, 0, "{name} of {n_query} × {n_key}: {differ} values differ between the blockings");
+                assert!(x.iter().all(|v| v.is_finite()), "{name}: not finite");
+            }
+        }
+    }
 }
