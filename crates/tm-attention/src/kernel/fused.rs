@@ -17,7 +17,7 @@
 use rayon::prelude::*;
 
 use super::simd::{Avx2, Avx512, Row};
-use super::{for_each_head, AttentionShape, BackwardInputs, SharedMut, STATS_PER_ROW};
+use super::{for_each_head, AttentionShape, BackwardInputs, ForwardInputs, SharedMut, STATS_PER_ROW};
 
 /// Head width this kernel handles.
 pub(super) const D: usize = 16;
@@ -230,24 +230,13 @@ unsafe fn load_vecs<V: Row>(s: &[f32], t: usize) -> [V; VECS] {
 ///
 /// # Safety
 /// The CPU must support `isa`; `s.d_head == 16`.
-#[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn forward(
-    isa: Isa,
-    s: AttentionShape,
-    q: &[f32],
-    k: &[f32],
-    v: &[f32],
-    log_areas: Option<&[f32]>,
-    scale: f32,
-    out: &SharedMut,
-    stats: Option<&SharedMut>,
-) {
+pub(super) unsafe fn forward(isa: Isa, x: &ForwardInputs, out: &SharedMut, stats: Option<&SharedMut>) {
     let block: BlockFn = match isa {
         Isa::Avx512 => forward_block_avx512,
         Isa::Avx2 => forward_block_avx2,
     };
     // SAFETY: the CPU supports `isa` (this function's contract).
-    unsafe { forward_with(block, s, q, k, v, log_areas, scale, out, stats) }
+    unsafe { forward_with(block, x, out, stats) }
 }
 
 /// One forward job of an instruction set and blocking.
@@ -257,18 +246,8 @@ type BlockFn = unsafe fn(BlockArgs);
 ///
 /// # Safety
 /// The CPU must support `block`'s instruction set.
-#[allow(clippy::too_many_arguments)]
-unsafe fn forward_with(
-    block: BlockFn,
-    s: AttentionShape,
-    q: &[f32],
-    k: &[f32],
-    v: &[f32],
-    log_areas: Option<&[f32]>,
-    scale: f32,
-    out: &SharedMut,
-    stats: Option<&SharedMut>,
-) {
+unsafe fn forward_with(block: BlockFn, x: &ForwardInputs, out: &SharedMut, stats: Option<&SharedMut>) {
+    let ForwardInputs { shape: s, q, k, v, log_areas, scale } = *x;
     let packed: Vec<PackedKeys> =
         (0..s.batch * s.heads).into_par_iter().map(|bh| PackedKeys::new(&s, k, v, log_areas, bh / s.heads, bh % s.heads, false)).collect();
     let blocks = s.n_query.div_ceil(QUERY_BLOCK);
@@ -405,14 +384,14 @@ unsafe fn forward_block<V: Row, const SR: usize, const PASS: usize, const G: usi
 /// See [`super::backward`].
 ///
 /// # Safety
-/// The CPU must support `isa`; `x.shape.d_head == 16`.
+/// The CPU must support `isa`; `x.fwd.shape.d_head == 16`.
 pub(super) unsafe fn backward(isa: Isa, x: &BackwardInputs, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
     let head: HeadFn = match isa {
         Isa::Avx512 => backward_head_avx512,
         Isa::Avx2 => backward_head_avx2,
     };
     // SAFETY: the CPU supports `isa`; each job owns head h's columns of problem b.
-    for_each_head(x.shape, |b, h| unsafe { head(x, b, h, dq, dk, dv) });
+    for_each_head(x.fwd.shape, |b, h| unsafe { head(x, b, h, dq, dk, dv) });
 }
 
 /// The backward pass of one head, of an instruction set and blocking.
@@ -449,11 +428,11 @@ unsafe fn backward_head<V: Row, const SR: usize, const PASS: usize, const G: usi
     dv_out: &SharedMut,
 ) {
     const { assert!(G.is_multiple_of(SR) && G.is_multiple_of(QB) && G <= MAX_G && D.is_multiple_of(CB) && VECS.is_multiple_of(KB)) };
-    let s = x.shape;
-    let keys = PackedKeys::new(&s, x.k, x.v, x.log_areas, b, h, true);
+    let s = x.fwd.shape;
+    let keys = PackedKeys::new(&s, x.fwd.k, x.fwd.v, x.fwd.log_areas, b, h, true);
     let n_pad = keys.n_pad;
     let nq_pad = s.n_query.next_multiple_of(G);
-    let c = x.scale * LOG2E;
+    let c = x.fwd.scale * LOG2E;
     let mut qs = vec![0.0f32; nq_pad * D];
     let mut dout = vec![0.0f32; nq_pad * D];
     // Row max (base 2) and 1 / sum; padding rows get probabilities exactly 0.
@@ -462,7 +441,7 @@ unsafe fn backward_head<V: Row, const SR: usize, const PASS: usize, const G: usi
     let mut delta = vec![0.0f32; nq_pad];
     for i in 0..s.n_query {
         let r = s.row(s.n_query, b, i, h);
-        qs[i * D..(i + 1) * D].iter_mut().zip(&x.q[r..r + D]).for_each(|(d, &v)| *d = v * c);
+        qs[i * D..(i + 1) * D].iter_mut().zip(&x.fwd.q[r..r + D]).for_each(|(d, &v)| *d = v * c);
         dout[i * D..(i + 1) * D].copy_from_slice(&x.d_out[r..r + D]);
         delta[i] = x.d_out[r..r + D].iter().zip(&x.out[r..r + D]).map(|(a, b)| a * b).sum();
         let st = STATS_PER_ROW * ((b * s.heads + h) * s.n_query + i);
@@ -541,7 +520,7 @@ unsafe fn backward_head<V: Row, const SR: usize, const PASS: usize, const G: usi
     }
     for i in 0..s.n_query {
         let mut row = [0.0f32; D];
-        row.iter_mut().zip(&dq[i * D..(i + 1) * D]).for_each(|(d, &g)| *d = g * x.scale);
+        row.iter_mut().zip(&dq[i * D..(i + 1) * D]).for_each(|(d, &g)| *d = g * x.fwd.scale);
         // SAFETY: query row i of head h belongs to this job alone.
         unsafe { dq_out.write(s.row(s.n_query, b, i, h), &row) };
     }
@@ -607,7 +586,7 @@ pub(super) const fn fma_round_flop(isa: Isa) -> usize {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{AttentionShape, BackwardInputs, SharedMut, STATS_PER_ROW};
+    use super::super::{AttentionShape, BackwardInputs, ForwardInputs, SharedMut, STATS_PER_ROW};
     use super::*;
 
     /// AVX2 rows with AVX-512's blocking (spilling, but the same arithmetic).
@@ -642,10 +621,10 @@ mod tests {
         let mut out = vec![0.0; q.len()];
         let mut stats = vec![0.0; STATS_PER_ROW * s.batch * s.heads * s.n_query];
         // SAFETY: the caller checked AVX2 and FMA.
-        unsafe { forward_with(block, s, &q, &k, &v, Some(&la), 0.25, &SharedMut::new(&mut out), Some(&SharedMut::new(&mut stats))) };
+        let fwd = ForwardInputs { shape: s, q: &q, k: &k, v: &v, log_areas: Some(&la), scale: 0.25 };
+        unsafe { forward_with(block, &fwd, &SharedMut::new(&mut out), Some(&SharedMut::new(&mut stats))) };
         let (mut gq, mut gk, mut gv) = (vec![0.0; q.len()], vec![0.0; k.len()], vec![0.0; v.len()]);
-        let x =
-            BackwardInputs { shape: s, q: &q, k: &k, v: &v, log_areas: Some(&la), scale: 0.25, out: &out, stats: &stats, d_out: &d_out };
+        let x = BackwardInputs { fwd, out: &out, stats: &stats, d_out: &d_out };
         let (dq, dk, dv) = (SharedMut::new(&mut gq), SharedMut::new(&mut gk), SharedMut::new(&mut gv));
         // SAFETY: as above; each job owns one head's columns.
         for_each_head(s, |b, h| unsafe { head(&x, b, h, &dq, &dk, &dv) });

@@ -224,12 +224,13 @@ pub fn forward_on(
     }
     let out = SharedMut::new(out);
     let stats = stats.map(SharedMut::new);
+    let inputs = ForwardInputs { shape, q, k, v, log_areas, scale };
     #[cfg(target_arch = "x86_64")]
     if let Some(isa) = path.isa() {
         // SAFETY: `runs_here` checked the instruction set and the head width.
-        return unsafe { fused::forward(isa, shape, q, k, v, log_areas, scale, &out, stats.as_ref()) };
+        return unsafe { fused::forward(isa, &inputs, &out, stats.as_ref()) };
     }
-    portable::forward(shape, q, k, v, log_areas, scale, &out, stats.as_ref())
+    portable::forward(&inputs, &out, stats.as_ref())
 }
 
 /// Gradients of [`forward`] with respect to `q`, `k` and `v`, given the forward output `out`, its
@@ -283,7 +284,7 @@ pub fn backward_on(
         let dq = SharedMut::new(&mut grads.query);
         let dk = SharedMut::new(&mut grads.key);
         let dv = SharedMut::new(&mut grads.value);
-        let inputs = BackwardInputs { shape, q, k, v, log_areas, scale, out, stats, d_out };
+        let inputs = BackwardInputs { fwd: ForwardInputs { shape, q, k, v, log_areas, scale }, out, stats, d_out };
         #[cfg(target_arch = "x86_64")]
         if let Some(isa) = path.isa() {
             // SAFETY: `runs_here` checked the instruction set and the head width.
@@ -305,14 +306,20 @@ pub fn log_sum_exp(path: KernelPath, stats: &[f32]) -> Vec<f32> {
         .collect()
 }
 
-/// Everything the backward pass reads.
-struct BackwardInputs<'a> {
+/// What a forward pass reads.
+#[derive(Clone, Copy)]
+struct ForwardInputs<'a> {
     shape: AttentionShape,
     q: &'a [f32],
     k: &'a [f32],
     v: &'a [f32],
     log_areas: Option<&'a [f32]>,
     scale: f32,
+}
+
+/// Everything the backward pass reads.
+struct BackwardInputs<'a> {
+    fwd: ForwardInputs<'a>,
     out: &'a [f32],
     stats: &'a [f32],
     d_out: &'a [f32],

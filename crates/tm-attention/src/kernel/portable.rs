@@ -2,7 +2,7 @@
 //! algorithm as the AVX-512 kernel, row by row.
 use rayon::prelude::*;
 
-use super::{for_each_head, AttentionShape, BackwardInputs, SharedMut, STATS_PER_ROW};
+use super::{for_each_head, BackwardInputs, ForwardInputs, SharedMut, STATS_PER_ROW};
 
 /// Keys scored at a time per query row.
 const KEY_TILE: usize = 256;
@@ -16,17 +16,8 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 
 /// See [`super::forward`]. Jobs are (problem, head, query block); each writes its own rows'
 /// head columns of `out` and its own `stats` entries (max, 1 / sum), natural units.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn forward(
-    s: AttentionShape,
-    q: &[f32],
-    k: &[f32],
-    v: &[f32],
-    log_areas: Option<&[f32]>,
-    scale: f32,
-    out: &SharedMut,
-    stats: Option<&SharedMut>,
-) {
+pub(super) fn forward(x: &ForwardInputs, out: &SharedMut, stats: Option<&SharedMut>) {
+    let ForwardInputs { shape: s, q, k, v, log_areas, scale } = *x;
     let d = s.d_head;
     let blocks = s.n_query.div_ceil(QUERY_BLOCK);
     (0..s.batch * s.heads * blocks).into_par_iter().for_each(|job| {
@@ -74,7 +65,7 @@ pub(super) fn forward(
 /// See [`super::backward`]. Jobs are (problem, head): each owns that head's columns of the
 /// three gradients.
 pub(super) fn backward(x: &BackwardInputs, dq_out: &SharedMut, dk_out: &SharedMut, dv_out: &SharedMut) {
-    let s = x.shape;
+    let s = x.fwd.shape;
     let d = s.d_head;
     for_each_head(s, |b, h| {
         let mut dq = vec![0.0f32; s.n_query * d];
@@ -82,17 +73,17 @@ pub(super) fn backward(x: &BackwardInputs, dq_out: &SharedMut, dk_out: &SharedMu
         let mut dv = vec![0.0f32; s.n_key * d];
         for i in 0..s.n_query {
             let ri = s.row(s.n_query, b, i, h);
-            let (qi, doi) = (&x.q[ri..][..d], &x.d_out[ri..][..d]);
+            let (qi, doi) = (&x.fwd.q[ri..][..d], &x.d_out[ri..][..d]);
             let delta = dot(doi, &x.out[ri..][..d]);
             let st = STATS_PER_ROW * ((b * s.heads + h) * s.n_query + i);
             let (m, inv) = (x.stats[st], x.stats[st + 1]);
             let dqi = &mut dq[i * d..][..d];
             for j in 0..s.n_key {
                 let rj = s.row(s.n_key, b, j, h);
-                let (kj, vj) = (&x.k[rj..][..d], &x.v[rj..][..d]);
-                let bias = x.log_areas.map_or(0.0, |la| la[b * s.n_key + j]);
-                let p = (x.scale * dot(qi, kj) + bias - m).exp() * inv;
-                let ds = p * (dot(doi, vj) - delta) * x.scale;
+                let (kj, vj) = (&x.fwd.k[rj..][..d], &x.fwd.v[rj..][..d]);
+                let bias = x.fwd.log_areas.map_or(0.0, |la| la[b * s.n_key + j]);
+                let p = (x.fwd.scale * dot(qi, kj) + bias - m).exp() * inv;
+                let ds = p * (dot(doi, vj) - delta) * x.fwd.scale;
                 dv[j * d..][..d].iter_mut().zip(doi).for_each(|(g, &o)| *g += p * o);
                 dk[j * d..][..d].iter_mut().zip(qi).for_each(|(g, &qq)| *g += ds * qq);
                 dqi.iter_mut().zip(kj).for_each(|(g, &kk)| *g += ds * kk);
