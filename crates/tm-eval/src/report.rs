@@ -34,6 +34,14 @@ pub struct PairMetrics {
     /// Mean geodesic error per body region of A (`A_region.txt`), when the set labels them.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub regions: BTreeMap<String, f32>,
+    /// Per region of A, the fractions of its points matched onto each *other* region of B (B's
+    /// regions are those of the A points whose truth they are): a limb registered onto the wrong
+    /// part shows here, next to [`Self::regions_in_place`].
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub regions_misplaced: BTreeMap<String, BTreeMap<String, f32>>,
+    /// Per region, the mean geodesic error of its points matched within that region.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub regions_in_place: BTreeMap<String, f32>,
     /// Chamfer between registered A and B.
     pub chamfer: f32,
     /// Max Euclidean distance between registered A and B[gt].
@@ -62,6 +70,13 @@ pub struct Aggregate {
     /// Per region, the mean over the pairs that have that region of its per-pair error.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub regions: BTreeMap<String, f32>,
+    /// Per region, the mean over the pairs that have it of [`PairMetrics::regions_misplaced`]
+    /// (a pair without a destination counts 0 for it).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub regions_misplaced: BTreeMap<String, BTreeMap<String, f32>>,
+    /// Per region, the mean over the pairs that have it of [`PairMetrics::regions_in_place`].
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub regions_in_place: BTreeMap<String, f32>,
     /// Mean Chamfer.
     pub chamfer: f32,
     /// Mean of per-pair Max EU.
@@ -222,18 +237,44 @@ pub fn pair_metrics(
         den += areas[i] as f64;
     }
     let mut per_region: BTreeMap<String, (f64, usize)> = BTreeMap::new();
+    // Per region of A: how many of its points landed in each region of B; error sums in place.
+    let mut landed: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
+    let mut in_place: BTreeMap<String, (f64, usize)> = BTreeMap::new();
     if let Some(labels) = &pair.regions {
+        // B's region of each B point that is some A point's truth.
+        let mut b_region: Vec<Option<&str>> = vec![None; pair.b.len()];
+        for &(i, g) in &rows {
+            b_region[g] = Some(labels[i].as_str());
+        }
         for (&(i, _), &e) in rows.iter().zip(&errors) {
             let entry = per_region.entry(labels[i].clone()).or_default();
             entry.0 += e as f64;
             entry.1 += 1;
+            // Points matched where no truth lies (sparse sets) have no region: not counted.
+            let Some(to) = map.get(i).and_then(|&j| b_region.get(j).copied().flatten()) else { continue };
+            *landed.entry(labels[i].clone()).or_default().entry(to.to_string()).or_default() += 1;
+            if to == labels[i] {
+                let entry = in_place.entry(to.to_string()).or_default();
+                entry.0 += e as f64;
+                entry.1 += 1;
+            }
         }
     }
+    let regions_misplaced = landed
+        .into_iter()
+        .map(|(from, to)| {
+            let total: usize = to.values().sum();
+            let other = to.into_iter().filter(|(r, _)| *r != from).map(|(r, c)| (r, c as f32 / total as f32)).collect();
+            (from, other)
+        })
+        .collect();
     let m = PairMetrics {
         pair: pair.name.clone(),
         mean_geodesic_error: crate::mean(&errors),
         area_weighted_geodesic_error: if den > 0.0 { (num / den) as f32 } else { crate::mean(&errors) },
         regions: per_region.into_iter().map(|(r, (s, n))| (r, (s / n as f64) as f32)).collect(),
+        regions_misplaced,
+        regions_in_place: in_place.into_iter().map(|(r, (s, n))| (r, (s / n as f64) as f32)).collect(),
         chamfer: chamfer_distance(registered, &pair.b.points),
         max_eu: d.iter().copied().fold(0.0, f32::max),
         mean_eu: crate::mean(&d),
@@ -403,12 +444,30 @@ fn aggregate(method: &str, rows: &[PairMetrics], opts: &EvalOptions, method_time
     let n = rows.len().max(1) as f32;
     let avg = |f: fn(&PairMetrics) -> f32| rows.iter().map(f).sum::<f32>() / n;
     let mut regions: BTreeMap<String, (f32, usize)> = BTreeMap::new();
+    let mut in_place: BTreeMap<String, (f32, usize)> = BTreeMap::new();
+    let mut misplaced: BTreeMap<String, BTreeMap<String, f32>> = BTreeMap::new();
     for r in rows {
         for (name, &e) in &r.regions {
             let entry = regions.entry(name.clone()).or_default();
             entry.0 += e;
             entry.1 += 1;
         }
+        for (name, &e) in &r.regions_in_place {
+            let entry = in_place.entry(name.clone()).or_default();
+            entry.0 += e;
+            entry.1 += 1;
+        }
+        for (from, to) in &r.regions_misplaced {
+            let sums = misplaced.entry(from.clone()).or_default();
+            for (dest, &f) in to {
+                *sums.entry(dest.clone()).or_default() += f;
+            }
+        }
+    }
+    // Fractions summed over the pairs, divided by the pairs that have the region.
+    for (from, sums) in misplaced.iter_mut() {
+        let pairs = regions.get(from).map_or(1, |r| r.1) as f32;
+        sums.values_mut().for_each(|f| *f /= pairs);
     }
     Aggregate {
         method: method.to_string(),
@@ -416,6 +475,8 @@ fn aggregate(method: &str, rows: &[PairMetrics], opts: &EvalOptions, method_time
         mean_geodesic_error: avg(|r| r.mean_geodesic_error),
         area_weighted_geodesic_error: avg(|r| r.area_weighted_geodesic_error),
         regions: regions.into_iter().map(|(k, (s, c))| (k, s / c as f32)).collect(),
+        regions_misplaced: misplaced,
+        regions_in_place: in_place.into_iter().map(|(k, (s, c))| (k, s / c as f32)).collect(),
         chamfer: avg(|r| r.chamfer),
         max_eu: avg(|r| r.max_eu),
         mean_eu: avg(|r| r.mean_eu),
@@ -436,6 +497,21 @@ fn ordered_regions(names: impl Iterator<Item = String>) -> Vec<String> {
     all
 }
 
+/// `12.3 % (torso 9.1 %, forearms 2.0 %, …)`: the total share matched onto other regions and the
+/// destinations of at least 0.5 %, largest first.
+pub fn misplaced_text(to: Option<&BTreeMap<String, f32>>) -> String {
+    let Some(to) = to else { return "—".to_string() };
+    let mut parts: Vec<(&String, f32)> = to.iter().map(|(r, &f)| (r, f)).filter(|(_, f)| *f >= 0.005).collect();
+    parts.sort_by(|x, y| y.1.total_cmp(&x.1));
+    let total = to.values().fold(0.0f32, |a, &f| a + f);
+    let named: Vec<String> = parts.iter().map(|(r, f)| format!("{r} {:.1} %", f * 100.0)).collect();
+    if named.is_empty() {
+        format!("{:.1} %", total * 100.0)
+    } else {
+        format!("{:.1} % ({})", total * 100.0, named.join(", "))
+    }
+}
+
 /// The Markdown summary of an evaluation (`summary.md`).
 pub fn summary_markdown(e: &Evaluation) -> String {
     let a = &e.aggregate;
@@ -445,9 +521,13 @@ pub fn summary_markdown(e: &Evaluation) -> String {
     );
     let regions = ordered_regions(a.regions.keys().cloned());
     if !regions.is_empty() {
-        md.push_str("Mean geodesic error per region of A (mean over the pairs that have it):\n\n| region | error |\n|---|---|\n");
+        md.push_str(
+            "Mean geodesic error per region of A (mean over the pairs that have it); of its points matched within the region; \
+             and the share matched onto other regions of B:\n\n| region | error | matched in place | matched elsewhere |\n|---|---|---|---|\n",
+        );
         for r in &regions {
-            md.push_str(&format!("| {r} | {:.4} |\n", a.regions[r]));
+            let in_place = a.regions_in_place.get(r).map_or("—".to_string(), |e| format!("{e:.4}"));
+            md.push_str(&format!("| {r} | {:.4} | {in_place} | {} |\n", a.regions[r], misplaced_text(a.regions_misplaced.get(r))));
         }
         md.push('\n');
     }
@@ -582,6 +662,9 @@ mod tests {
         assert_eq!(m.regions["torso"], 0.0);
         assert!(m.regions["hands"] > 0.5, "{:?}", m.regions);
         assert!((m.mean_geodesic_error - m.regions["hands"] * 3.0 / 7.0).abs() < 1e-5);
+        assert_eq!(m.regions_misplaced["hands"]["torso"], 1.0);
+        assert!(m.regions_misplaced["torso"].is_empty() && !m.regions_in_place.contains_key("hands"));
+        assert_eq!(m.regions_in_place["torso"], 0.0);
         assert!(
             m.area_weighted_geodesic_error < 0.01 * m.mean_geodesic_error,
             "{} vs {}",
@@ -608,6 +691,10 @@ mod tests {
             ),
         });
         assert!(md.contains("| hands |") && md.find("| torso |") < md.find("| hands |"), "{md}");
+        // Every hand vertex landed on vertex 0, a torso vertex: all of the hands misplaced, onto
+        // the torso, none in place; the torso all in place with no error.
+        assert!(md.contains("| hands | ") && md.contains("| — | 100.0 % (torso 100.0 %) |"), "{md}");
+        assert!(md.contains("| torso | 0.0000 | 0.0000 | 0.0 % |"), "{md}");
     }
 
     #[test]

@@ -205,6 +205,15 @@ fn finish(output: &Path, evaluation: &tm_eval::report::Evaluation, json: bool) -
         if !regions.is_empty() {
             eprintln!("per region: {}", regions.join(", "));
         }
+        let misplaced: Vec<String> = agg
+            .regions_misplaced
+            .iter()
+            .filter(|(_, to)| to.values().sum::<f32>() >= 0.01)
+            .map(|(r, to)| format!("{r} {}", tm_eval::report::misplaced_text(Some(to))))
+            .collect();
+        if !misplaced.is_empty() {
+            eprintln!("matched onto other regions: {}", misplaced.join("; "));
+        }
     }
     Ok(())
 }
