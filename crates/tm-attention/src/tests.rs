@@ -63,19 +63,36 @@ fn fused_gradients_match_composite() {
 }
 
 #[test]
-fn composite_on_other_head_widths() {
-    // d_head 8 (width 64, 8 heads) takes the composite path and still equals the kernel's
-    // portable implementation.
+fn other_head_widths_match_the_kernel() {
+    // d_head 8 (width 64, 8 heads) and 64 (one head): the fused path where this CPU has it, the
+    // composite one elsewhere; either way equal to the kernel's portable implementation. Heads
+    // wider than 64 always take the composite path.
     let device = Device::flex();
-    assert_eq!(attention_impl(&device, 8, DType::F32), AttentionImpl::Composite);
+    assert_eq!(attention_impl(&device, 65, DType::F32), AttentionImpl::Composite);
     let (q, k, v, la, _) = inputs(&device, 20, 30);
-    let out = surface_attention(q.clone(), k.clone(), v.clone(), Some(la.clone()), 8);
-    let s = kernel::AttentionShape { batch: 2, heads: 8, n_query: 20, n_key: 30, d_head: 8 };
     let data = |t: Tensor<3>| t.into_data().try_to_vec::<f32>().unwrap();
-    let mut want = vec![0.0; 2 * 20 * 64];
-    let la_data = la.into_data().try_to_vec::<f32>().unwrap();
-    kernel::forward(s, &data(q), &data(k), &data(v), Some(&la_data), 1.0 / 8f32.sqrt(), &mut want, None);
-    let got = data(out);
-    let err = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-    assert!(err < 2e-5, "{err}");
+    let la_data = la.clone().into_data().try_to_vec::<f32>().unwrap();
+    for heads in [8, 1] {
+        let d_head = 64 / heads;
+        let fused = kernel::kernel_path(d_head) != kernel::KernelPath::Portable;
+        assert_eq!(attention_impl(&device, d_head, DType::F32) == AttentionImpl::Fused, fused);
+        let out = surface_attention(q.clone(), k.clone(), v.clone(), Some(la.clone()), heads);
+        let s = kernel::AttentionShape { batch: 2, heads, n_query: 20, n_key: 30, d_head };
+        let mut want = vec![0.0; 2 * 20 * 64];
+        let scale = 1.0 / (d_head as f32).sqrt();
+        kernel::forward_on(
+            kernel::KernelPath::Portable,
+            s,
+            &data(q.clone()),
+            &data(k.clone()),
+            &data(v.clone()),
+            Some(&la_data),
+            scale,
+            &mut want,
+            None,
+        );
+        let got = data(out);
+        let err = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(err < 2e-5, "{heads} heads: {err}");
+    }
 }

@@ -57,22 +57,22 @@ pub enum Bodies {
 
 /// How one body is drawn: distribution, build, pose families, hands and root yaw.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Draw {
+pub struct Draw<'a> {
     /// The distribution.
     pub bodies: Bodies,
     /// Weight range ([`Bodies::Wide`] only).
     pub build: Build,
     /// Pose families to draw from; `None` = the distribution's own mixture.
-    pub poses: Option<&'static [(PoseFamily, f64)]>,
+    pub poses: Option<&'a [(PoseFamily, f64)]>,
     /// Both hands in this pose; `None` = drawn ([`Bodies::Wide`] only).
     pub hands: Option<HandPose>,
     /// Root yaw bound (radians, uniform in ±max_yaw).
     pub max_yaw: f64,
 }
 
-impl Draw {
+impl Draw<'static> {
     /// The distribution's defaults with a yaw bound.
-    pub fn new(bodies: Bodies, max_yaw: f64) -> Draw {
+    pub fn new(bodies: Bodies, max_yaw: f64) -> Draw<'static> {
         Draw { bodies, build: Build::Any, poses: None, hands: None, max_yaw }
     }
 }
@@ -194,14 +194,71 @@ pub struct TrainOptions {
     pub bodies: Bodies,
     /// Over-sample small parts in the pool ([`Region::pool_weight`]); plain FPS otherwise.
     pub weighted_pool: bool,
+    /// Multipliers of pose families' weights in the distribution's mixture (unlisted: 1;
+    /// empty = the mixture as it is, [`PoseWeights::mixture`]).
+    pub pose_weights: PoseWeights,
     /// Run seed.
     pub seed: u64,
+}
+
+/// The family's kebab-case name (as on the command line).
+fn family_name(family: PoseFamily) -> String {
+    serde_json::to_value(family).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
+}
+
+/// Multipliers of pose families' weights in a body distribution's mixture: `[(family, ×w)]`,
+/// unlisted families keep their weight. Over-weights the poses a model should see more often
+/// (e.g. contact poses) without leaving the distribution.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct PoseWeights(pub Vec<(PoseFamily, f64)>);
+
+impl PoseWeights {
+    /// The mixture of `bodies` with these multipliers; `None` when there are none (the
+    /// distribution's own mixture, drawn exactly as before).
+    ///
+    /// # Errors
+    /// A negative or non-finite multiplier, a family the distribution never draws, or one that
+    /// leaves no weight at all.
+    pub fn mixture(&self, bodies: Bodies) -> Result<Option<Vec<(PoseFamily, f64)>>, DataError> {
+        if self.0.is_empty() {
+            return Ok(None);
+        }
+        let base: &[(PoseFamily, f64)] = match bodies {
+            Bodies::Classic => &crate::pose::MIXTURE,
+            Bodies::Wide => &crate::pose::WIDE_MIXTURE,
+        };
+        let mut mixture = base.to_vec();
+        for &(family, w) in &self.0 {
+            if !w.is_finite() || w < 0.0 {
+                return Err(DataError::Invalid(format!("pose weight {}={w}: a multiplier must be finite and ≥ 0", family_name(family))));
+            }
+            let Some(entry) = mixture.iter_mut().find(|m| m.0 == family) else {
+                return Err(DataError::Invalid(format!(
+                    "pose family `{}` is not in the {bodies:?} distribution's mixture",
+                    family_name(family)
+                )));
+            };
+            entry.1 *= w;
+        }
+        if mixture.iter().map(|m| m.1).sum::<f64>() <= 0.0 {
+            return Err(DataError::Invalid("the pose weights leave every family at weight 0".into()));
+        }
+        Ok(Some(mixture))
+    }
 }
 
 impl Default for TrainOptions {
     /// 1 000 wide-distribution bodies, a weighted pool of 2 000 points, yaw ±π, seed 0.
     fn default() -> Self {
-        TrainOptions { count: 1000, pool: 2000, max_yaw: std::f64::consts::PI, bodies: Bodies::Wide, weighted_pool: true, seed: 0 }
+        TrainOptions {
+            count: 1000,
+            pool: 2000,
+            max_yaw: std::f64::consts::PI,
+            bodies: Bodies::Wide,
+            weighted_pool: true,
+            pose_weights: PoseWeights::default(),
+            seed: 0,
+        }
     }
 }
 
@@ -213,6 +270,9 @@ struct TrainMeta<'a> {
     count: usize,
     pool: usize,
     weighted_pool: bool,
+    /// Multipliers of the mixture's family weights (absent when none).
+    #[serde(skip_serializing_if = "<[_]>::is_empty")]
+    pose_weights: &'a [(PoseFamily, f64)],
     seed: u64,
     max_yaw: f64,
     /// Points of the pool per region.
@@ -246,9 +306,10 @@ pub fn generate_train(
         return Err(DataError::Invalid("--count must be at least 1".into()));
     }
     std::fs::create_dir_all(out).map_err(|e| DataError::io(out, e))?;
+    let mixture = opts.pose_weights.mixture(opts.bodies)?;
     let (ids, reference) = pool_ids(generator, opts.pool, opts.weighted_pool)?;
     let pool = ids.len();
-    let draw = Draw::new(opts.bodies, opts.max_yaw);
+    let draw = Draw { poses: mixture.as_deref(), ..Draw::new(opts.bodies, opts.max_yaw) };
     let regions = generator.regions();
     let mut pool_regions = std::collections::BTreeMap::new();
     for &i in &ids {
@@ -284,6 +345,7 @@ pub fn generate_train(
         count: opts.count,
         pool,
         weighted_pool: opts.weighted_pool,
+        pose_weights: &opts.pose_weights.0,
         seed: opts.seed,
         max_yaw: opts.max_yaw,
         pool_regions: pool_regions.clone(),
@@ -297,11 +359,20 @@ pub fn generate_train(
         Bodies::Wide => ("adults over the range of real populations (very slim to obese, frail to very muscular, 1.40–2.0 m)", "scan-pose mixture (SURREAL-like families plus A/T poses, raised arms, hands on hips / at the face / crossed / behind the back, tree pose, kneeling, squats, lunges, raised legs, twists) with flat, spread, relaxed or closed hands"),
     };
     let per_region: Vec<String> = pool_regions.iter().map(|(r, n)| format!("{r} {n}")).collect();
+    let weights = match &mixture {
+        None => String::new(),
+        Some(m) => {
+            let total: f64 = m.iter().map(|e| e.1).sum();
+            let listed: Vec<String> = opts.pose_weights.0.iter().map(|(f, w)| format!("{} ×{w}", family_name(*f))).collect();
+            let share: f64 = m.iter().filter(|e| opts.pose_weights.0.iter().any(|w| w.0 == e.0)).map(|e| e.1).sum::<f64>() / total;
+            format!(" Family weights multiplied: {}; those families draw {:.0} % of the bodies.", listed.join(", "), 100.0 * share)
+        }
+    };
     let readme = format!(
         "# Training set\n\nGenerated by `transmatch data generate --kind train` with the `{}` body generator.\n\n\
          - {} bodies, seed {}; identity and pose of body i come from seeds derived from (seed, i).\n\
          - Shapes: {shapes}.\n\
-         - Poses: {poses}; root yaw within ±{:.2} rad.\n\
+         - Poses: {poses}; root yaw within ±{:.2} rad.{weights}\n\
          - `points.npy` `[{}, {}, 3]` f32, metres, Y up, +Z front: each body at the same {} vertex IDs \
          (`meta.json` `ids`, farthest-point sampled on the default body{}, cavities excluded; per region: {}).\n\
            A trainer samples its training points per pair from this pool.\n\
@@ -365,18 +436,24 @@ pub enum Scenario {
     ArmsRaised,
     /// Open hands (spread fingers) against closed or relaxed ones.
     OpenHands,
+    /// Hands touching the body (on the hips, at the face, arms crossed, behind the back)
+    /// against any scan pose.
+    Contact,
 }
 
 const ARMS_OUT: [(PoseFamily, f64); 1] = [(PoseFamily::ArmsOut, 1.0)];
 const ARMS_DOWN: [(PoseFamily, f64); 2] = [(PoseFamily::Rest, 0.3), (PoseFamily::Walk, 0.7)];
 const ARMS_RAISED: [(PoseFamily, f64); 1] = [(PoseFamily::ArmsRaised, 1.0)];
+const CONTACT: [(PoseFamily, f64); 4] =
+    [(PoseFamily::HandsOnHips, 1.0), (PoseFamily::HandsToFace, 1.0), (PoseFamily::CrossedArms, 1.0), (PoseFamily::BehindBack, 1.0)];
 
 impl Scenario {
     /// Every scenario.
-    pub const ALL: [Scenario; 5] = [Scenario::Mixed, Scenario::HeavySlim, Scenario::ArmsOut, Scenario::ArmsRaised, Scenario::OpenHands];
+    pub const ALL: [Scenario; 6] =
+        [Scenario::Mixed, Scenario::HeavySlim, Scenario::ArmsOut, Scenario::ArmsRaised, Scenario::OpenHands, Scenario::Contact];
 
     /// The draw of a body on `side` (0 or 1) of the contrast.
-    fn draw(self, side: usize, base: Draw) -> Draw {
+    fn draw(self, side: usize, base: Draw<'static>) -> Draw<'static> {
         match (self, side) {
             (Scenario::Mixed, _) => base,
             (Scenario::HeavySlim, 0) => Draw { build: Build::Heavy, ..base },
@@ -387,6 +464,8 @@ impl Scenario {
             (Scenario::ArmsRaised, _) => base,
             (Scenario::OpenHands, 0) => Draw { hands: Some(HandPose::Spread), ..base },
             (Scenario::OpenHands, _) => Draw { hands: Some(HandPose::Fist), ..base },
+            (Scenario::Contact, 0) => Draw { poses: Some(&CONTACT), ..base },
+            (Scenario::Contact, _) => base,
         }
     }
 
@@ -747,4 +826,31 @@ fn pair_readme(generator: &str, o: &PairOptions) -> String {
          - `pair.json`: both bodies' parameters. Units: metres, Y up, +Z front.\n",
         o.seed, o.count, o.identities, o.poses, o.max_yaw, o.noise, o.outliers, if o.partial { "A cut by a random plane, 55–80 % kept" } else { "no" }, o.bodies, o.scenario
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pose_weights_scale_the_mixture_and_reject_bad_multipliers() {
+        assert_eq!(PoseWeights::default().mixture(Bodies::Wide).unwrap(), None);
+        let m = PoseWeights(vec![(PoseFamily::CrossedArms, 3.0), (PoseFamily::Tree, 0.0)]).mixture(Bodies::Wide).unwrap().unwrap();
+        assert_eq!(m.len(), crate::pose::WIDE_MIXTURE.len());
+        for (&(f, w), &(g, base)) in m.iter().zip(&crate::pose::WIDE_MIXTURE) {
+            assert_eq!(f, g);
+            let expect = match f {
+                PoseFamily::CrossedArms => 3.0 * base,
+                PoseFamily::Tree => 0.0,
+                _ => base,
+            };
+            assert_eq!(w, expect, "{f:?}");
+        }
+        let err = |w: PoseWeights, bodies| w.mixture(bodies).unwrap_err().to_string();
+        assert!(err(PoseWeights(vec![(PoseFamily::Walk, -1.0)]), Bodies::Wide).contains("walk=-1"));
+        assert!(err(PoseWeights(vec![(PoseFamily::Walk, f64::NAN)]), Bodies::Wide).contains("finite"));
+        assert!(err(PoseWeights(vec![(PoseFamily::Tree, 2.0)]), Bodies::Classic).contains("`tree` is not in the Classic"));
+        let zero = crate::pose::MIXTURE.iter().map(|m| (m.0, 0.0)).collect();
+        assert!(err(PoseWeights(zero), Bodies::Classic).contains("weight 0"));
+    }
 }

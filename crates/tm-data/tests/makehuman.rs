@@ -4,7 +4,8 @@
 use std::path::PathBuf;
 
 use tm_data::body::{BodyModel, PoseAngles, OUTPUT_TRIANGLES, OUTPUT_VERTICES};
-use tm_data::dataset::{generate_train, Bodies, BodyGenerator, Draw, TrainOptions};
+use tm_data::dataset::{generate_train, Bodies, BodyGenerator, Draw, PoseWeights, TrainOptions};
+use tm_data::pose::PoseFamily;
 use tm_data::shape::ShapeParams;
 use tm_geom::linalg;
 
@@ -89,6 +90,22 @@ fn makehuman_body_matches_the_reference_vectors() {
     let first = std::fs::read(out.path().join("points.npy")).unwrap();
     generate_train(&model, out.path(), &opts, &|_| {}).unwrap();
     assert_eq!(first, std::fs::read(out.path().join("points.npy")).unwrap(), "same seed, same bytes");
+    // A multiplier of 1 draws exactly the distribution's own mixture.
+    let ones = TrainOptions { pose_weights: PoseWeights(vec![(PoseFamily::Walk, 1.0)]), ..opts.clone() };
+    generate_train(&model, out.path(), &ones, &|_| {}).unwrap();
+    assert_eq!(first, std::fs::read(out.path().join("points.npy")).unwrap(), "×1 weights, same bytes");
+    // Every family but crossed arms at 0: every body has its arms crossed.
+    let others: Vec<(PoseFamily, f64)> =
+        tm_data::pose::WIDE_MIXTURE.iter().filter(|m| m.0 != PoseFamily::CrossedArms).map(|m| (m.0, 0.0)).collect();
+    let crossed = TrainOptions { count: 12, pose_weights: PoseWeights(others), ..opts };
+    generate_train(&model, out.path(), &crossed, &|_| {}).unwrap();
+    let params = std::fs::read_to_string(out.path().join("params.jsonl")).unwrap();
+    let families: Vec<String> =
+        params.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["pose_params"]["family"].to_string()).collect();
+    assert_eq!(families.len(), 12);
+    assert!(families.iter().all(|f| f == "\"crossed-arms\""), "{families:?}");
+    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(out.path().join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["pose_weights"].as_array().map(Vec::len), Some(17), "multipliers recorded");
     for id in 1..6 {
         let s = model.body(id, id + 100, &Draw::new(Bodies::Wide, 0.0)).unwrap();
         let ext: Vec<f32> = (0..3).map(|k| tm_geom::frame::extent(&s.vertices, k)).collect();

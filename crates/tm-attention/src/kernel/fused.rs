@@ -1,9 +1,11 @@
-//! The fused kernel for heads of width 16 (one head row is one [`Row`]), written once and
-//! compiled for AVX-512 and for AVX2 + FMA.
+//! The fused kernel for heads of up to 64 channels, written once and compiled for AVX-512 and
+//! for AVX2 + FMA. A head row is kept `D` = 16, 32 or 64 wide ([`padded_width`]: one to four
+//! 16-lane [`Row`]s), zero-padded when the head is narrower: the padding adds exact zeros to
+//! every dot product, so the results are those of the head's own width.
 //!
 //! Scores are computed in the base-2 domain (`Q` pre-multiplied by `scale · log2 e`, log areas
 //! by `log2 e`) so each probability is one `exp2`. Keys are packed per head, transposed
-//! (`[16, n_pad]`) for the score products and row-major (`[n_pad, 16]`) for the value products,
+//! (`[D, n_pad]`) for the score products and row-major (`[n_pad, D]`) for the value products,
 //! padded to a whole tile with a `-inf` bias (their probabilities are exactly 0).
 //!
 //! Register blocking, per instruction set ([`Blocking`]): scores in blocks of `SR` query rows ×
@@ -19,11 +21,14 @@ use rayon::prelude::*;
 use super::simd::{Avx2, Avx512, Row};
 use super::{for_each_head, AttentionShape, BackwardInputs, ForwardInputs, SharedMut, STATS_PER_ROW};
 
-/// Head width this kernel handles.
-pub(super) const D: usize = 16;
+/// Lanes of a [`Row`].
+const L: usize = 16;
+/// Widest head this kernel handles.
+pub(super) const MAX_D: usize = 64;
 /// Keys per tile.
 const TILE: usize = 64;
-const VECS: usize = TILE / D;
+/// Vectors of keys per tile.
+const VECS: usize = TILE / L;
 /// Query rows per forward job.
 const QUERY_BLOCK: usize = 64;
 /// Largest row group of any blocking.
@@ -33,6 +38,17 @@ const MAX_G: usize = 8;
 const KEY_CHUNK: usize = 256;
 const LOG2E: f32 = std::f32::consts::LOG2_E;
 const LN2: f32 = std::f32::consts::LN_2;
+
+/// The kernel's row width for heads of `d_head` channels (1 ..= [`MAX_D`]): 16, 32 or 64.
+pub(super) const fn padded_width(d_head: usize) -> usize {
+    if d_head <= 16 {
+        16
+    } else if d_head <= 32 {
+        32
+    } else {
+        64
+    }
+}
 
 /// The instruction sets with a fused kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -94,42 +110,44 @@ unsafe fn get(s: &[f32], i: usize) -> f32 {
     unsafe { *s.get_unchecked(i) }
 }
 
-/// One head's keys, packed for the kernel.
+/// One head's keys, packed for the kernel at row width `D` (zero components past `d_head`).
 struct PackedKeys {
     /// Padded key count (a multiple of [`TILE`]).
     n_pad: usize,
-    /// `[16, n_pad]`: component `c` of key `j` at `c · n_pad + j`.
+    /// `[D, n_pad]`: component `c` of key `j` at `c · n_pad + j`.
     kt: Vec<f32>,
-    /// `[n_pad, 16]` values (forward) or keys (backward), zero padded.
+    /// `[n_pad, D]` values (forward) or keys (backward), zero padded.
     rows: Vec<f32>,
-    /// `[16, n_pad]` transposed values (backward only).
+    /// `[D, n_pad]` transposed values (backward only).
     vt: Vec<f32>,
     /// `[n_pad]` log areas · log2 e (0 without areas), `-inf` on padding.
     bias: Vec<f32>,
 }
 
 impl PackedKeys {
-    /// Packs head `h` of problem `b`. `for_backward`: `rows` holds the keys and `vt` the
-    /// transposed values; otherwise `rows` holds the values.
-    fn new(s: &AttentionShape, k: &[f32], v: &[f32], log_areas: Option<&[f32]>, b: usize, h: usize, for_backward: bool) -> Self {
+    /// Packs head `h` of problem `b` at row width `d` (≥ `d_head`). `for_backward`: `rows` holds
+    /// the keys and `vt` the transposed values; otherwise `rows` holds the values.
+    #[allow(clippy::too_many_arguments)]
+    fn new(s: &AttentionShape, d: usize, k: &[f32], v: &[f32], log_areas: Option<&[f32]>, b: usize, h: usize, for_backward: bool) -> Self {
         let n_pad = s.n_key.next_multiple_of(TILE);
-        let mut kt = vec![0.0; D * n_pad];
-        let mut rows = vec![0.0; n_pad * D];
-        let mut vt = if for_backward { vec![0.0; D * n_pad] } else { Vec::new() };
+        let dh = s.d_head;
+        let mut kt = vec![0.0; d * n_pad];
+        let mut rows = vec![0.0; n_pad * d];
+        let mut vt = if for_backward { vec![0.0; d * n_pad] } else { Vec::new() };
         let mut bias = vec![f32::NEG_INFINITY; n_pad];
         for j in 0..s.n_key {
             let r = s.row(s.n_key, b, j, h);
-            let (kj, vj) = (&k[r..r + D], &v[r..r + D]);
-            for c in 0..D {
+            let (kj, vj) = (&k[r..r + dh], &v[r..r + dh]);
+            for c in 0..dh {
                 kt[c * n_pad + j] = kj[c];
             }
             if for_backward {
-                rows[j * D..(j + 1) * D].copy_from_slice(kj);
-                for c in 0..D {
+                rows[j * d..j * d + dh].copy_from_slice(kj);
+                for c in 0..dh {
                     vt[c * n_pad + j] = vj[c];
                 }
             } else {
-                rows[j * D..(j + 1) * D].copy_from_slice(vj);
+                rows[j * d..j * d + dh].copy_from_slice(vj);
             }
             bias[j] = log_areas.map_or(0.0, |la| la[b * s.n_key + j] * LOG2E);
         }
@@ -137,11 +155,11 @@ impl PackedKeys {
     }
 }
 
-/// `acc[r][c] = bias[t + 16c] + Σ_d a[(r0 + r)·16 + d] · bt[d · n_pad + t + 16c]`: an `SR` × 64
+/// `acc[r][c] = bias[t + 16c] + Σ_d a[(r0 + r)·D + d] · bt[d · n_pad + t + 16c]`: an `SR` × 64
 /// tile of (base-2) scores from row-major `a` and transposed `bt`, `PASS` vectors of 16 keys at
 /// a time.
 #[inline(always)]
-unsafe fn score_tile<V: Row, const SR: usize, const PASS: usize>(
+unsafe fn score_tile<V: Row, const D: usize, const SR: usize, const PASS: usize>(
     a: &[f32],
     r0: usize,
     bt: &[f32],
@@ -157,11 +175,11 @@ unsafe fn score_tile<V: Row, const SR: usize, const PASS: usize>(
             acc[r].copy_from_slice(&init[c0..c0 + PASS]);
         }
         for d in 0..D {
-            // SAFETY: t + TILE <= n_pad and (r0 + SR) · 16 <= a.len() (padded buffers).
+            // SAFETY: t + TILE <= n_pad and (r0 + SR) · D <= a.len() (padded buffers).
             unsafe {
                 let mut kv = [init[0]; PASS];
                 for c in 0..PASS {
-                    kv[c] = V::load(bt, d * n_pad + t + (c0 + c) * D);
+                    kv[c] = V::load(bt, d * n_pad + t + (c0 + c) * L);
                 }
                 for r in 0..SR {
                     let qv = V::splat(get(a, (r0 + r) * D + d));
@@ -178,11 +196,11 @@ unsafe fn score_tile<V: Row, const SR: usize, const PASS: usize>(
     out
 }
 
-/// `acc[(c0 + c)·64 + 16(v0 + v) + l] += Σ_r w[r·64 + 16(v0 + v) + l] · x[(r0 + r)·16 + c0 + c]`
-/// over the `G` rows in order: a `CB` × `16·KB` block of a transposed (`[16, 64]`) dK or dV tile,
+/// `acc[(c0 + c)·64 + 16(v0 + v) + l] += Σ_r w[r·64 + 16(v0 + v) + l] · x[(r0 + r)·D + c0 + c]`
+/// over the `G` rows in order: a `CB` × `16·KB` block of a transposed (`[D, 64]`) dK or dV tile,
 /// with the keys in the lanes.
 #[inline(always)]
-unsafe fn accumulate_transposed<V: Row, const G: usize, const CB: usize, const KB: usize>(
+unsafe fn accumulate_transposed<V: Row, const D: usize, const G: usize, const CB: usize, const KB: usize>(
     acc: &mut [f32],
     w: &[f32],
     x: &[f32],
@@ -190,20 +208,20 @@ unsafe fn accumulate_transposed<V: Row, const G: usize, const CB: usize, const K
     c0: usize,
     v0: usize,
 ) {
-    // SAFETY: c0 + CB <= 16, v0 + KB <= 4, r0 + G rows of `x` and G rows of `w` (the caller's
+    // SAFETY: c0 + CB <= D, v0 + KB <= 4, r0 + G rows of `x` and G rows of `w` (the caller's
     // padded buffers); the instruction set is the caller's.
     unsafe {
         let zero = V::splat(0.0);
         let mut a = [[zero; KB]; CB];
         for c in 0..CB {
             for v in 0..KB {
-                a[c][v] = V::load(acc, (c0 + c) * TILE + (v0 + v) * D);
+                a[c][v] = V::load(acc, (c0 + c) * TILE + (v0 + v) * L);
             }
         }
         for r in 0..G {
             let mut wv = [zero; KB];
             for v in 0..KB {
-                wv[v] = V::load(w, r * TILE + (v0 + v) * D);
+                wv[v] = V::load(w, r * TILE + (v0 + v) * L);
             }
             for c in 0..CB {
                 let xv = V::splat(get(x, (r0 + r) * D + c0 + c));
@@ -214,7 +232,7 @@ unsafe fn accumulate_transposed<V: Row, const G: usize, const CB: usize, const K
         }
         for c in 0..CB {
             for v in 0..KB {
-                a[c][v].store(acc, (c0 + c) * TILE + (v0 + v) * D);
+                a[c][v].store(acc, (c0 + c) * TILE + (v0 + v) * L);
             }
         }
     }
@@ -223,33 +241,39 @@ unsafe fn accumulate_transposed<V: Row, const G: usize, const CB: usize, const K
 #[inline(always)]
 unsafe fn load_vecs<V: Row>(s: &[f32], t: usize) -> [V; VECS] {
     // SAFETY: t + TILE <= s.len() (the caller's padded buffer).
-    unsafe { [V::load(s, t), V::load(s, t + D), V::load(s, t + 2 * D), V::load(s, t + 3 * D)] }
+    unsafe { [V::load(s, t), V::load(s, t + L), V::load(s, t + 2 * L), V::load(s, t + 3 * L)] }
 }
 
 /// See [`super::forward`].
 ///
 /// # Safety
-/// The CPU must support `isa`; `s.d_head == 16`.
+/// The CPU must support `isa`; `1 <= s.d_head <= MAX_D`.
 pub(super) unsafe fn forward(isa: Isa, x: &ForwardInputs, out: &SharedMut, stats: Option<&SharedMut>) {
-    let block: BlockFn = match isa {
-        Isa::Avx512 => forward_block_avx512,
-        Isa::Avx2 => forward_block_avx2,
+    let block: BlockFn = match (isa, padded_width(x.shape.d_head)) {
+        (Isa::Avx512, 16) => forward_block_avx512::<16, 1>,
+        (Isa::Avx512, 32) => forward_block_avx512::<32, 2>,
+        (Isa::Avx512, _) => forward_block_avx512::<64, 4>,
+        (Isa::Avx2, 16) => forward_block_avx2::<16, 1>,
+        (Isa::Avx2, 32) => forward_block_avx2::<32, 2>,
+        (Isa::Avx2, _) => forward_block_avx2::<64, 4>,
     };
     // SAFETY: the CPU supports `isa` (this function's contract).
-    unsafe { forward_with(block, x, out, stats) }
+    unsafe { forward_with(block, padded_width(x.shape.d_head), x, out, stats) }
 }
 
-/// One forward job of an instruction set and blocking.
+/// One forward job of an instruction set, row width and blocking.
 type BlockFn = unsafe fn(BlockArgs);
 
-/// [`forward`] with the jobs of `block`.
+/// [`forward`] with the jobs of `block`, whose row width is `d`.
 ///
 /// # Safety
 /// The CPU must support `block`'s instruction set.
-unsafe fn forward_with(block: BlockFn, x: &ForwardInputs, out: &SharedMut, stats: Option<&SharedMut>) {
+unsafe fn forward_with(block: BlockFn, d: usize, x: &ForwardInputs, out: &SharedMut, stats: Option<&SharedMut>) {
     let ForwardInputs { shape: s, q, k, v, log_areas, scale } = *x;
-    let packed: Vec<PackedKeys> =
-        (0..s.batch * s.heads).into_par_iter().map(|bh| PackedKeys::new(&s, k, v, log_areas, bh / s.heads, bh % s.heads, false)).collect();
+    let packed: Vec<PackedKeys> = (0..s.batch * s.heads)
+        .into_par_iter()
+        .map(|bh| PackedKeys::new(&s, d, k, v, log_areas, bh / s.heads, bh % s.heads, false))
+        .collect();
     let blocks = s.n_query.div_ceil(QUERY_BLOCK);
     (0..s.batch * s.heads * blocks).into_par_iter().for_each(|job| {
         let (bh, block_index) = (job / blocks, job % blocks);
@@ -263,21 +287,22 @@ unsafe fn forward_with(block: BlockFn, x: &ForwardInputs, out: &SharedMut, stats
 type BlockArgs<'a> = (&'a AttentionShape, &'a [f32], &'a PackedKeys, usize, usize, usize, f32, &'a SharedMut, Option<&'a SharedMut>);
 
 #[target_feature(enable = "avx512f")]
-unsafe fn forward_block_avx512(a: BlockArgs) {
+unsafe fn forward_block_avx512<const D: usize, const M: usize>(a: BlockArgs) {
     // SAFETY: AVX-512F is enabled here.
-    unsafe { forward_block::<Avx512, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
+    unsafe { forward_block::<Avx512, D, M, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
 }
 
 #[target_feature(enable = "avx2,fma")]
-unsafe fn forward_block_avx2(a: BlockArgs) {
+unsafe fn forward_block_avx2<const D: usize, const M: usize>(a: BlockArgs) {
     // SAFETY: AVX2 and FMA are enabled here.
-    unsafe { forward_block::<Avx2, { Avx2::SR }, { Avx2::PASS }, { Avx2::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
+    unsafe { forward_block::<Avx2, D, M, { Avx2::SR }, { Avx2::PASS }, { Avx2::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
 }
 
-/// One forward job: query rows `block · 64 ..` of head `h` of problem `b` against all keys.
+/// One forward job: query rows `block · 64 ..` of head `h` of problem `b` against all keys, at
+/// row width `D` = `M` vectors.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn forward_block<V: Row, const SR: usize, const PASS: usize, const G: usize>(
+unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize, const PASS: usize, const G: usize>(
     s: &AttentionShape,
     q: &[f32],
     keys: &PackedKeys,
@@ -288,18 +313,20 @@ unsafe fn forward_block<V: Row, const SR: usize, const PASS: usize, const G: usi
     out: &SharedMut,
     stats: Option<&SharedMut>,
 ) {
-    const { assert!(G.is_multiple_of(SR) && G <= MAX_G && QUERY_BLOCK.is_multiple_of(G)) };
+    const { assert!(G.is_multiple_of(SR) && G <= MAX_G && QUERY_BLOCK.is_multiple_of(G) && D == M * L && D <= MAX_D) };
     let i0 = block * QUERY_BLOCK;
     let rows = QUERY_BLOCK.min(s.n_query - i0);
     let groups = rows.div_ceil(G);
-    let mut qs = [0.0f32; QUERY_BLOCK * D];
+    let dh = s.d_head;
+    let mut qs = [0.0f32; QUERY_BLOCK * MAX_D];
     let c = scale * LOG2E;
     for r in 0..rows {
-        let src = &q[s.row(s.n_query, b, i0 + r, h)..][..D];
-        qs[r * D..(r + 1) * D].iter_mut().zip(src).for_each(|(d, &x)| *d = x * c);
+        let src = &q[s.row(s.n_query, b, i0 + r, h)..][..dh];
+        qs[r * D..r * D + dh].iter_mut().zip(src).for_each(|(d, &x)| *d = x * c);
     }
-    let mut o = [0.0f32; QUERY_BLOCK * D];
-    let mut l = [0.0f32; QUERY_BLOCK * D];
+    // Output rows (D wide) and the per-lane running sums (16 wide) of the block.
+    let mut o = [0.0f32; QUERY_BLOCK * MAX_D];
+    let mut l = [0.0f32; QUERY_BLOCK * L];
     let mut m = [f32::NEG_INFINITY; QUERY_BLOCK];
     let mut p = [0.0f32; MAX_G * TILE];
     let n_pad = keys.n_pad;
@@ -311,15 +338,18 @@ unsafe fn forward_block<V: Row, const SR: usize, const PASS: usize, const G: usi
             let c1 = (c0 + KEY_CHUNK).min(n_pad);
             for g in 0..groups {
                 let r0 = g * G;
-                let mut ov = [zero; G];
+                let mut ov = [[zero; M]; G];
                 let mut lv = [zero; G];
                 let mut mr = [0.0f32; G];
                 for r in 0..G {
-                    (ov[r], lv[r], mr[r]) = (V::load(&o, (r0 + r) * D), V::load(&l, (r0 + r) * D), m[r0 + r]);
+                    for v in 0..M {
+                        ov[r][v] = V::load(&o, (r0 + r) * D + v * L);
+                    }
+                    (lv[r], mr[r]) = (V::load(&l, (r0 + r) * L), m[r0 + r]);
                 }
                 for t in (c0..c1).step_by(TILE) {
                     for sb in (0..G).step_by(SR) {
-                        let acc = score_tile::<V, SR, PASS>(&qs, r0 + sb, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
+                        let acc = score_tile::<V, D, SR, PASS>(&qs, r0 + sb, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
                         // Branch-free online softmax, all rows of the block at once, so the exp2
                         // chains overlap (and no scalar libm call spills the registers).
                         let mut tile_max = [0.0f32; SR];
@@ -330,16 +360,18 @@ unsafe fn forward_block<V: Row, const SR: usize, const PASS: usize, const G: usi
                             // A row's maximum grew (often on the first tiles, rarely later):
                             // rescale its sums, one exp2 for the block (exp2(-inf) = 0 on the
                             // first tile, exactly 1 for a row whose maximum did not move).
-                            let mut shift = [0.0f32; D];
+                            let mut shift = [0.0f32; L];
                             for r in 0..SR {
                                 let new_max = mr[sb + r].max(tile_max[r]);
                                 shift[r] = mr[sb + r] - new_max;
                                 mr[sb + r] = new_max;
                             }
-                            let mut alpha = [0.0f32; D];
+                            let mut alpha = [0.0f32; L];
                             V::load(&shift, 0).exp2().store(&mut alpha, 0);
                             for r in 0..SR {
-                                ov[sb + r] = ov[sb + r].mul(V::splat(alpha[r]));
+                                for v in 0..M {
+                                    ov[sb + r][v] = ov[sb + r][v].mul(V::splat(alpha[r]));
+                                }
                                 lv[sb + r] = lv[sb + r].mul(V::splat(alpha[r]));
                             }
                         }
@@ -348,30 +380,38 @@ unsafe fn forward_block<V: Row, const SR: usize, const PASS: usize, const G: usi
                             for cc in 0..VECS {
                                 let pv = acc[r][cc].sub(mv).exp2();
                                 lv[sb + r] = lv[sb + r].add(pv);
-                                pv.store(&mut p, (sb + r) * TILE + cc * D);
+                                pv.store(&mut p, (sb + r) * TILE + cc * L);
                             }
                         }
                     }
-                    for j in 0..TILE {
-                        let v0 = V::load(&keys.rows, (t + j) * D);
-                        for r in 0..G {
-                            ov[r] = V::fmadd(V::splat(get(&p, r * TILE + j)), v0, ov[r]);
+                    // One vector of the rows at a time: G chains.
+                    for v in 0..M {
+                        for j in 0..TILE {
+                            let v0 = V::load(&keys.rows, (t + j) * D + v * L);
+                            for r in 0..G {
+                                ov[r][v] = V::fmadd(V::splat(get(&p, r * TILE + j)), v0, ov[r][v]);
+                            }
                         }
                     }
                 }
                 for r in 0..G {
-                    ov[r].store(&mut o, (r0 + r) * D);
-                    lv[r].store(&mut l, (r0 + r) * D);
+                    for v in 0..M {
+                        ov[r][v].store(&mut o, (r0 + r) * D + v * L);
+                    }
+                    lv[r].store(&mut l, (r0 + r) * L);
                     m[r0 + r] = mr[r];
                 }
             }
         }
         for r in 0..rows {
-            let total = V::load(&l, r * D).reduce_add();
+            let total = V::load(&l, r * L).reduce_add();
             let mut row = [0.0f32; D];
-            V::load(&o, r * D).mul(V::splat(1.0 / total)).store(&mut row, 0);
+            let inv = V::splat(1.0 / total);
+            for v in 0..M {
+                V::load(&o, r * D + v * L).mul(inv).store(&mut row, v * L);
+            }
             // SAFETY: row i0 + r of head h belongs to this job alone (see `forward`).
-            out.write(s.row(s.n_query, b, i0 + r, h), &row);
+            out.write(s.row(s.n_query, b, i0 + r, h), &row[..dh]);
             if let Some(stats) = stats {
                 // SAFETY: as above. Base-2 max and 1 / sum: the backward pass recomputes exactly
                 // these probabilities.
@@ -384,42 +424,73 @@ unsafe fn forward_block<V: Row, const SR: usize, const PASS: usize, const G: usi
 /// See [`super::backward`].
 ///
 /// # Safety
-/// The CPU must support `isa`; `x.fwd.shape.d_head == 16`.
+/// The CPU must support `isa`; `1 <= x.fwd.shape.d_head <= MAX_D`.
 pub(super) unsafe fn backward(isa: Isa, x: &BackwardInputs, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
-    let head: HeadFn = match isa {
-        Isa::Avx512 => backward_head_avx512,
-        Isa::Avx2 => backward_head_avx2,
+    let head: HeadFn = match (isa, padded_width(x.fwd.shape.d_head)) {
+        (Isa::Avx512, 16) => backward_head_avx512::<16, 1>,
+        (Isa::Avx512, 32) => backward_head_avx512::<32, 2>,
+        (Isa::Avx512, _) => backward_head_avx512::<64, 4>,
+        (Isa::Avx2, 16) => backward_head_avx2::<16, 1>,
+        (Isa::Avx2, 32) => backward_head_avx2::<32, 2>,
+        (Isa::Avx2, _) => backward_head_avx2::<64, 4>,
     };
     // SAFETY: the CPU supports `isa`; each job owns head h's columns of problem b.
     for_each_head(x.fwd.shape, |b, h| unsafe { head(x, b, h, dq, dk, dv) });
 }
 
-/// The backward pass of one head, of an instruction set and blocking.
+/// The backward pass of one head, of an instruction set, row width and blocking.
 type HeadFn = unsafe fn(&BackwardInputs, usize, usize, &SharedMut, &SharedMut, &SharedMut);
 
 #[target_feature(enable = "avx512f")]
-unsafe fn backward_head_avx512(x: &BackwardInputs, b: usize, h: usize, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
+unsafe fn backward_head_avx512<const D: usize, const M: usize>(
+    x: &BackwardInputs,
+    b: usize,
+    h: usize,
+    dq: &SharedMut,
+    dk: &SharedMut,
+    dv: &SharedMut,
+) {
     // SAFETY: AVX-512F is enabled here.
     unsafe {
-        backward_head::<Avx512, { Avx512::BSR }, { Avx512::BPASS }, { Avx512::BG }, { Avx512::QB }, { Avx512::CB }, { Avx512::KB }>(
+        backward_head::<Avx512, D, M, { Avx512::BSR }, { Avx512::BPASS }, { Avx512::BG }, { Avx512::QB }, { Avx512::CB }, { Avx512::KB }>(
             x, b, h, dq, dk, dv,
         )
     }
 }
 
 #[target_feature(enable = "avx2,fma")]
-unsafe fn backward_head_avx2(x: &BackwardInputs, b: usize, h: usize, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
+unsafe fn backward_head_avx2<const D: usize, const M: usize>(
+    x: &BackwardInputs,
+    b: usize,
+    h: usize,
+    dq: &SharedMut,
+    dk: &SharedMut,
+    dv: &SharedMut,
+) {
     // SAFETY: AVX2 and FMA are enabled here.
     unsafe {
-        backward_head::<Avx2, { Avx2::BSR }, { Avx2::BPASS }, { Avx2::BG }, { Avx2::QB }, { Avx2::CB }, { Avx2::KB }>(x, b, h, dq, dk, dv)
+        backward_head::<Avx2, D, M, { Avx2::BSR }, { Avx2::BPASS }, { Avx2::BG }, { Avx2::QB }, { Avx2::CB }, { Avx2::KB }>(
+            x, b, h, dq, dk, dv,
+        )
     }
 }
 
-/// The backward pass of one head: for each key tile, every query row group recomputes its
-/// probabilities, then accumulates dQ (in memory), and dK, dV for the tile (in L1, transposed).
+/// The backward pass of one head at row width `D` = `M` vectors: for each key tile, every query
+/// row group recomputes its probabilities, then accumulates dQ (in memory), and dK, dV for the
+/// tile (in L1, transposed).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn backward_head<V: Row, const SR: usize, const PASS: usize, const G: usize, const QB: usize, const CB: usize, const KB: usize>(
+unsafe fn backward_head<
+    V: Row,
+    const D: usize,
+    const M: usize,
+    const SR: usize,
+    const PASS: usize,
+    const G: usize,
+    const QB: usize,
+    const CB: usize,
+    const KB: usize,
+>(
     x: &BackwardInputs,
     b: usize,
     h: usize,
@@ -427,9 +498,20 @@ unsafe fn backward_head<V: Row, const SR: usize, const PASS: usize, const G: usi
     dk_out: &SharedMut,
     dv_out: &SharedMut,
 ) {
-    const { assert!(G.is_multiple_of(SR) && G.is_multiple_of(QB) && G <= MAX_G && D.is_multiple_of(CB) && VECS.is_multiple_of(KB)) };
+    const {
+        assert!(
+            G.is_multiple_of(SR)
+                && G.is_multiple_of(QB)
+                && G <= MAX_G
+                && D.is_multiple_of(CB)
+                && VECS.is_multiple_of(KB)
+                && D == M * L
+                && D <= MAX_D
+        )
+    };
     let s = x.fwd.shape;
-    let keys = PackedKeys::new(&s, x.fwd.k, x.fwd.v, x.fwd.log_areas, b, h, true);
+    let dh = s.d_head;
+    let keys = PackedKeys::new(&s, D, x.fwd.k, x.fwd.v, x.fwd.log_areas, b, h, true);
     let n_pad = keys.n_pad;
     let nq_pad = s.n_query.next_multiple_of(G);
     let c = x.fwd.scale * LOG2E;
@@ -441,16 +523,16 @@ unsafe fn backward_head<V: Row, const SR: usize, const PASS: usize, const G: usi
     let mut delta = vec![0.0f32; nq_pad];
     for i in 0..s.n_query {
         let r = s.row(s.n_query, b, i, h);
-        qs[i * D..(i + 1) * D].iter_mut().zip(&x.fwd.q[r..r + D]).for_each(|(d, &v)| *d = v * c);
-        dout[i * D..(i + 1) * D].copy_from_slice(&x.d_out[r..r + D]);
-        delta[i] = x.d_out[r..r + D].iter().zip(&x.out[r..r + D]).map(|(a, b)| a * b).sum();
+        qs[i * D..i * D + dh].iter_mut().zip(&x.fwd.q[r..r + dh]).for_each(|(d, &v)| *d = v * c);
+        dout[i * D..i * D + dh].copy_from_slice(&x.d_out[r..r + dh]);
+        delta[i] = x.d_out[r..r + dh].iter().zip(&x.out[r..r + dh]).map(|(a, b)| a * b).sum();
         let st = STATS_PER_ROW * ((b * s.heads + h) * s.n_query + i);
         (row_max[i], row_inv[i]) = (x.stats[st], x.stats[st + 1]);
     }
     let mut dq = vec![0.0f32; nq_pad * D];
     // The tile's dK and dV, transposed: component c of key t + j at c · 64 + j.
-    let mut dk_t = [0.0f32; D * TILE];
-    let mut dv_t = [0.0f32; D * TILE];
+    let mut dk_t = [0.0f32; MAX_D * TILE];
+    let mut dv_t = [0.0f32; MAX_D * TILE];
     let mut pbuf = [0.0f32; MAX_G * TILE];
     let mut dsbuf = [0.0f32; MAX_G * TILE];
     // SAFETY (whole body): r0 + G <= nq_pad and t + TILE <= n_pad: every index is inside the
@@ -458,71 +540,73 @@ unsafe fn backward_head<V: Row, const SR: usize, const PASS: usize, const G: usi
     unsafe {
         let zero = V::splat(0.0);
         for t in (0..n_pad).step_by(TILE) {
-            dk_t.fill(0.0);
-            dv_t.fill(0.0);
+            dk_t[..D * TILE].fill(0.0);
+            dv_t[..D * TILE].fill(0.0);
             for r0 in (0..nq_pad).step_by(G) {
                 for sb in (0..G).step_by(SR) {
                     let rs = r0 + sb;
-                    let acc = score_tile::<V, SR, PASS>(&qs, rs, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
+                    let acc = score_tile::<V, D, SR, PASS>(&qs, rs, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
                     for r in 0..SR {
                         let (mv, iv) = (V::splat(row_max[rs + r]), V::splat(row_inv[rs + r]));
                         for cc in 0..VECS {
-                            acc[r][cc].sub(mv).exp2().mul(iv).store(&mut pbuf, (sb + r) * TILE + cc * D);
+                            acc[r][cc].sub(mv).exp2().mul(iv).store(&mut pbuf, (sb + r) * TILE + cc * L);
                         }
                     }
-                    let dp = score_tile::<V, SR, PASS>(&dout, rs, &keys.vt, n_pad, t, [zero; VECS]);
+                    let dp = score_tile::<V, D, SR, PASS>(&dout, rs, &keys.vt, n_pad, t, [zero; VECS]);
                     for r in 0..SR {
                         let dl = V::splat(delta[rs + r]);
                         for cc in 0..VECS {
-                            let i = (sb + r) * TILE + cc * D;
+                            let i = (sb + r) * TILE + cc * L;
                             V::load(&pbuf, i).mul(dp[r][cc].sub(dl)).store(&mut dsbuf, i);
                         }
                     }
                 }
                 // dQ: even and odd keys in two chains per row, summed per tile; rows in
-                // sub-blocks of QB.
+                // sub-blocks of QB, one vector of the rows at a time.
                 for q0 in (0..G).step_by(QB) {
-                    let mut dqv = [zero; QB];
-                    let mut odd = [zero; QB];
-                    for r in 0..QB {
-                        dqv[r] = V::load(&dq, (r0 + q0 + r) * D);
-                    }
-                    for j in (0..TILE).step_by(2) {
-                        let (k0, k1) = (V::load(&keys.rows, (t + j) * D), V::load(&keys.rows, (t + j + 1) * D));
+                    for v in 0..M {
+                        let mut dqv = [zero; QB];
+                        let mut odd = [zero; QB];
                         for r in 0..QB {
-                            dqv[r] = V::fmadd(V::splat(get(&dsbuf, (q0 + r) * TILE + j)), k0, dqv[r]);
-                            odd[r] = V::fmadd(V::splat(get(&dsbuf, (q0 + r) * TILE + j + 1)), k1, odd[r]);
+                            dqv[r] = V::load(&dq, (r0 + q0 + r) * D + v * L);
                         }
-                    }
-                    for r in 0..QB {
-                        dqv[r].add(odd[r]).store(&mut dq, (r0 + q0 + r) * D);
+                        for j in (0..TILE).step_by(2) {
+                            let (k0, k1) = (V::load(&keys.rows, (t + j) * D + v * L), V::load(&keys.rows, (t + j + 1) * D + v * L));
+                            for r in 0..QB {
+                                dqv[r] = V::fmadd(V::splat(get(&dsbuf, (q0 + r) * TILE + j)), k0, dqv[r]);
+                                odd[r] = V::fmadd(V::splat(get(&dsbuf, (q0 + r) * TILE + j + 1)), k1, odd[r]);
+                            }
+                        }
+                        for r in 0..QB {
+                            dqv[r].add(odd[r]).store(&mut dq, (r0 + q0 + r) * D + v * L);
+                        }
                     }
                 }
                 // dV, dK of the tile, transposed (keys in the lanes): each key's sums run over
                 // the query rows in order.
                 for c0 in (0..D).step_by(CB) {
                     for v0 in (0..VECS).step_by(KB) {
-                        accumulate_transposed::<V, G, CB, KB>(&mut dv_t, &pbuf, &dout, r0, c0, v0);
-                        accumulate_transposed::<V, G, CB, KB>(&mut dk_t, &dsbuf, &qs, r0, c0, v0);
+                        accumulate_transposed::<V, D, G, CB, KB>(&mut dv_t, &pbuf, &dout, r0, c0, v0);
+                        accumulate_transposed::<V, D, G, CB, KB>(&mut dk_t, &dsbuf, &qs, r0, c0, v0);
                     }
                 }
             }
             for j in 0..TILE.min(s.n_key.saturating_sub(t)) {
                 let (mut gk, mut gv) = ([0.0f32; D], [0.0f32; D]);
-                for c in 0..D {
+                for c in 0..dh {
                     (gk[c], gv[c]) = (dk_t[c * TILE + j] * LN2, dv_t[c * TILE + j]);
                 }
                 // SAFETY: key row t + j of head h belongs to this job alone.
-                dk_out.write(s.row(s.n_key, b, t + j, h), &gk);
-                dv_out.write(s.row(s.n_key, b, t + j, h), &gv);
+                dk_out.write(s.row(s.n_key, b, t + j, h), &gk[..dh]);
+                dv_out.write(s.row(s.n_key, b, t + j, h), &gv[..dh]);
             }
         }
     }
     for i in 0..s.n_query {
         let mut row = [0.0f32; D];
-        row.iter_mut().zip(&dq[i * D..(i + 1) * D]).for_each(|(d, &g)| *d = g * x.fwd.scale);
+        row.iter_mut().zip(&dq[i * D..i * D + dh]).for_each(|(d, &g)| *d = g * x.fwd.scale);
         // SAFETY: query row i of head h belongs to this job alone.
-        unsafe { dq_out.write(s.row(s.n_query, b, i, h), &row) };
+        unsafe { dq_out.write(s.row(s.n_query, b, i, h), &row[..dh]) };
     }
 }
 
@@ -581,7 +665,7 @@ pub(super) unsafe fn fma_chains_on(isa: Isa, iters: usize) -> f32 {
 
 /// FLOP per round of [`fma_chains_on`] `isa`.
 pub(super) const fn fma_round_flop(isa: Isa) -> usize {
-    chains(isa) * D * 2
+    chains(isa) * L * 2
 }
 
 #[cfg(test)]
@@ -591,23 +675,30 @@ mod tests {
 
     /// AVX2 rows with AVX-512's blocking (spilling, but the same arithmetic).
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn forward_block_avx2_wide(a: BlockArgs) {
+    unsafe fn forward_block_avx2_wide<const D: usize, const M: usize>(a: BlockArgs) {
         // SAFETY: AVX2 and FMA are enabled here.
-        unsafe { forward_block::<Avx2, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
+        unsafe { forward_block::<Avx2, D, M, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
     }
 
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn backward_head_avx2_wide(x: &BackwardInputs, b: usize, h: usize, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
+    unsafe fn backward_head_avx2_wide<const D: usize, const M: usize>(
+        x: &BackwardInputs,
+        b: usize,
+        h: usize,
+        dq: &SharedMut,
+        dk: &SharedMut,
+        dv: &SharedMut,
+    ) {
         // SAFETY: AVX2 and FMA are enabled here.
         unsafe {
-            backward_head::<Avx2, { Avx512::BSR }, { Avx512::BPASS }, { Avx512::BG }, { Avx512::QB }, { Avx512::CB }, { Avx512::KB }>(
+            backward_head::<Avx2, D, M, { Avx512::BSR }, { Avx512::BPASS }, { Avx512::BG }, { Avx512::QB }, { Avx512::CB }, { Avx512::KB }>(
                 x, b, h, dq, dk, dv,
             )
         }
     }
 
     /// Output, stats and the three gradients with the given jobs.
-    fn run(block: BlockFn, head: HeadFn, s: AttentionShape, seed: usize) -> [Vec<f32>; 5] {
+    fn run(block: BlockFn, head: HeadFn, d: usize, s: AttentionShape, seed: usize) -> [Vec<f32>; 5] {
         let w = s.width();
         let val =
             |n: usize, m: usize, c: f32| -> Vec<f32> { (0..n).map(|i| ((i * m + seed) % 997) as f32 / c - 997.0 / (2.0 * c)).collect() };
@@ -622,7 +713,7 @@ mod tests {
         let mut stats = vec![0.0; STATS_PER_ROW * s.batch * s.heads * s.n_query];
         // SAFETY: the caller checked AVX2 and FMA.
         let fwd = ForwardInputs { shape: s, q: &q, k: &k, v: &v, log_areas: Some(&la), scale: 0.25 };
-        unsafe { forward_with(block, &fwd, &SharedMut::new(&mut out), Some(&SharedMut::new(&mut stats))) };
+        unsafe { forward_with(block, d, &fwd, &SharedMut::new(&mut out), Some(&SharedMut::new(&mut stats))) };
         let (mut gq, mut gk, mut gv) = (vec![0.0; q.len()], vec![0.0; k.len()], vec![0.0; v.len()]);
         let x = BackwardInputs { fwd, out: &out, stats: &stats, d_out: &d_out };
         let (dq, dk, dv) = (SharedMut::new(&mut gq), SharedMut::new(&mut gk), SharedMut::new(&mut gv));
@@ -639,14 +730,50 @@ mod tests {
             eprintln!("no AVX2 + FMA here: nothing to run");
             return;
         }
-        for (i, (n_query, n_key)) in [(70, 131), (200, 1000), (1000, 32), (32, 32), (3, 1), (9, 200)].into_iter().enumerate() {
-            let s = AttentionShape { batch: 2, heads: 4, n_query, n_key, d_head: D };
-            let a = run(forward_block_avx2, backward_head_avx2, s, i);
-            let b = run(forward_block_avx2_wide, backward_head_avx2_wide, s, i);
-            for (name, x, y) in ["output", "stats", "dq", "dk", "dv"].iter().zip(&a).zip(&b).map(|((n, x), y)| (n, x, y)) {
-                let differ = x.iter().zip(y).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
-                assert_eq!(differ, 0, "{name} of {n_query} × {n_key}: {differ} values differ between the blockings");
-                assert!(x.iter().all(|v| v.is_finite()), "{name}: not finite");
+        type Jobs = (BlockFn, HeadFn, BlockFn, HeadFn);
+        let widths: [(usize, Jobs); 3] = [
+            (
+                16,
+                (
+                    forward_block_avx2::<16, 1>,
+                    backward_head_avx2::<16, 1>,
+                    forward_block_avx2_wide::<16, 1>,
+                    backward_head_avx2_wide::<16, 1>,
+                ),
+            ),
+            (
+                32,
+                (
+                    forward_block_avx2::<32, 2>,
+                    backward_head_avx2::<32, 2>,
+                    forward_block_avx2_wide::<32, 2>,
+                    backward_head_avx2_wide::<32, 2>,
+                ),
+            ),
+            (
+                64,
+                (
+                    forward_block_avx2::<64, 4>,
+                    backward_head_avx2::<64, 4>,
+                    forward_block_avx2_wide::<64, 4>,
+                    backward_head_avx2_wide::<64, 4>,
+                ),
+            ),
+        ];
+        for (d, (fa, ha, fb, hb)) in widths {
+            let shapes: &[(usize, usize)] =
+                if d == 16 { &[(70, 131), (200, 1000), (1000, 32), (32, 32), (3, 1), (9, 200)] } else { &[(70, 131), (32, 32), (3, 1)] };
+            for (i, &(n_query, n_key)) in shapes.iter().enumerate() {
+                // A head narrower than its row width where there is one (zero padding).
+                let d_head = if d == 16 { 16 } else { d - 5 };
+                let s = AttentionShape { batch: 2, heads: 3, n_query, n_key, d_head };
+                let a = run(fa, ha, d, s, i);
+                let b = run(fb, hb, d, s, i);
+                for (name, x, y) in ["output", "stats", "dq", "dk", "dv"].iter().zip(&a).zip(&b).map(|((n, x), y)| (n, x, y)) {
+                    let differ = x.iter().zip(y).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
+                    assert_eq!(differ, 0, "{name} of {n_query} × {n_key}, d_head {d_head}: {differ} values differ between the blockings");
+                    assert!(x.iter().all(|v| v.is_finite()), "{name}: not finite");
+                }
             }
         }
     }

@@ -11,9 +11,10 @@
 //!   kept by the forward pass for the backward pass, which recomputes the probabilities tile by
 //!   tile (FlashAttention-2 style) bit for bit as the forward pass had them.
 //!
-//! Three implementations with one contract: the fused SIMD kernel ([`fused`]) for `d_head = 16`
-//! (the paper's 64 / 4: one head row is one 16-lane vector), compiled for AVX-512 and for
-//! AVX2 + FMA with the same bits, and a portable one for every other machine and head width.
+//! Three implementations with one contract: the fused SIMD kernel ([`fused`]) for heads of up to
+//! 64 channels (rows of one, two or four 16-lane vectors, zero-padded: the paper's 64 / 4 = 16 is
+//! one vector), compiled for AVX-512 and for AVX2 + FMA with the same bits, and a portable one
+//! for every other machine and for wider heads.
 //! The fastest this CPU runs is chosen at run time; `TRANSMATCH_KERNEL=avx512|avx2|portable`
 //! forces one ([`kernel_path`]). All are parallel (rayon) over batch × heads (× query blocks in
 //! the forward pass).
@@ -89,9 +90,9 @@ pub struct AttentionGradients {
 /// An implementation of [`forward`] and [`backward`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum KernelPath {
-    /// The fused kernel on AVX-512F (`d_head = 16`).
+    /// The fused kernel on AVX-512F (`d_head` 1 to 64).
     Avx512,
-    /// The fused kernel on AVX2 + FMA (`d_head = 16`), bit for bit the AVX-512 results.
+    /// The fused kernel on AVX2 + FMA (`d_head` 1 to 64), bit for bit the AVX-512 results.
     Avx2,
     /// Plain Rust, any machine, any width.
     Portable,
@@ -118,10 +119,12 @@ impl KernelPath {
         match self {
             KernelPath::Portable => true,
             #[cfg(target_arch = "x86_64")]
-            KernelPath::Avx512 => d_head == fused::D && std::arch::is_x86_feature_detected!("avx512f"),
+            KernelPath::Avx512 => (1..=fused::MAX_D).contains(&d_head) && std::arch::is_x86_feature_detected!("avx512f"),
             #[cfg(target_arch = "x86_64")]
             KernelPath::Avx2 => {
-                d_head == fused::D && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+                (1..=fused::MAX_D).contains(&d_head)
+                    && std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
             }
             #[cfg(not(target_arch = "x86_64"))]
             _ => false,

@@ -131,8 +131,15 @@ fn matches_reference_with_peaked_softmax() {
 
 #[test]
 fn matches_reference_other_head_widths() {
-    check(&case(2, 3, 33, 65, 8, true, 4), 2e-5);
-    check(&case(1, 2, 17, 9, 5, false, 5), 2e-5);
+    // Rows of one, two and four vectors, zero-padded where the head is narrower; 65 and wider
+    // run on the portable path only.
+    for (i, d) in [8, 5, 24, 32, 48, 64, 65].into_iter().enumerate() {
+        let fused = paths_here(d).len() > 1;
+        assert_eq!(fused, d <= 64 && paths_here(16).len() > 1, "d_head {d}: fused path where expected");
+        check(&case(2, 3, 33, 65, d, true, 4 + i as u64), 2e-5);
+        check(&case(1, 2, 17, 9, d, false, 20 + i as u64), 2e-5);
+    }
+    check(&case(1, 2, 200, 700, 32, true, 30), 2e-5);
 }
 
 #[test]
@@ -155,7 +162,13 @@ fn the_fused_kernel_gives_the_same_bits_on_every_instruction_set() {
         eprintln!("only {fused:?} runs here: nothing to compare");
         return;
     }
-    for c in [case(2, 4, 70, 131, 16, true, 11), case_with_spread(1, 4, 1000, 257, 16, true, 12, 6.0), case(1, 1, 3, 1, 16, false, 13)] {
+    for c in [
+        case(2, 4, 70, 131, 16, true, 11),
+        case_with_spread(1, 4, 1000, 257, 16, true, 12, 6.0),
+        case(1, 1, 3, 1, 16, false, 13),
+        case(1, 2, 70, 131, 27, true, 14),
+        case(1, 2, 70, 131, 64, true, 15),
+    ] {
         let (out, stats, g) = run(fused[0], &c);
         for &path in &fused[1..] {
             let (o2, s2, g2) = run(path, &c);
@@ -208,7 +221,9 @@ fn the_kernel_can_be_forced() {
         Some(name) if KernelPath::ALL.iter().any(|p| p.name() == name && p.runs_here(16)) => assert_eq!(path.name(), name),
         _ => assert_eq!(path, paths_here(16)[0]),
     }
-    assert_eq!(kernel_path(8), KernelPath::Portable, "other widths: portable");
+    assert_eq!(kernel_path(8), path, "heads up to 64 wide: the same path");
+    assert_eq!(kernel_path(64), path);
+    assert_eq!(kernel_path(65), KernelPath::Portable, "wider heads: portable");
 }
 
 #[test]

@@ -2,7 +2,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use tm_data::dataset::{generate_pairs, generate_train, Bodies, PairOptions, Scenario, TrainOptions, PAIR_MAX_YAW};
+use tm_data::dataset::{generate_pairs, generate_train, Bodies, PairOptions, PoseWeights, Scenario, TrainOptions, PAIR_MAX_YAW};
+use tm_data::pose::PoseFamily;
 
 use crate::cli::Globals;
 use crate::commands::data::{load_generator, GeneratorKind};
@@ -58,13 +59,20 @@ pub struct GenerateArgs {
     #[arg(long, value_enum, default_value = "wide")]
     pub bodies: BodiesArg,
     /// Pairs that contrast two kinds of body (pairs): heavy-slim, arms-out (vs arms down),
-    /// arms-raised (vs any), open-hands (vs fists); mixed = any two bodies.
+    /// arms-raised (vs any), open-hands (vs fists), contact (hands on the body vs any); mixed = any two bodies.
     #[arg(long, value_enum, default_value = "mixed")]
     pub scenario: ScenarioArg,
     /// Plain farthest point sampling for the training pool (default: hands, feet, head and
     /// forearms over-sampled).
     #[arg(long)]
     pub uniform_pool: bool,
+    /// Multiply a pose family's weight in the distribution's mixture (train; repeatable), e.g.
+    /// `--pose-weight crossed-arms=3 --pose-weight hands-to-face=3`. Families: walk, arms-up,
+    /// sit, bend, random, rest (classic and wide); arms-out, arms-raised, hands-on-hips,
+    /// hands-to-face, crossed-arms, behind-back, tree, kneel, crouch, lunge, leg-raised, twist
+    /// (wide).
+    #[arg(long = "pose-weight", value_name = "FAMILY=W", value_parser = parse_pose_weight)]
+    pub pose_weights: Vec<(PoseFamily, f64)>,
     /// Asset directory (default as for fetch-assets).
     #[arg(long)]
     pub assets: Option<PathBuf>,
@@ -103,6 +111,8 @@ pub enum ScenarioArg {
     ArmsRaised,
     /// Spread fingers against fists.
     OpenHands,
+    /// Hands on the body (hips, face, crossed arms, behind the back) against any pose.
+    Contact,
 }
 
 impl From<BodiesArg> for Bodies {
@@ -122,6 +132,7 @@ impl From<ScenarioArg> for Scenario {
             ScenarioArg::ArmsOut => Scenario::ArmsOut,
             ScenarioArg::ArmsRaised => Scenario::ArmsRaised,
             ScenarioArg::OpenHands => Scenario::OpenHands,
+            ScenarioArg::Contact => Scenario::Contact,
         }
     }
 }
@@ -144,6 +155,7 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
         bodies,
         scenario,
         uniform_pool,
+        pose_weights,
         assets,
         shard,
     } = args;
@@ -171,6 +183,12 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
     if generator == GeneratorKind::Quadruped && !matches!(scenario, ScenarioArg::Mixed) {
         return Err(anyhow::anyhow!("--scenario contrasts human bodies; quadruped pairs are always mixed").into());
     }
+    if !pose_weights.is_empty() && (kind != DataKind::Train || generator != GeneratorKind::Makehuman) {
+        return Err(anyhow::anyhow!(
+            "--pose-weight weights the MakeHuman training mixture (--kind train); pair sets contrast poses with --scenario"
+        )
+        .into());
+    }
     let gen = load_generator(generator, assets.as_deref())?;
     let started = Instant::now();
     let bar = std::sync::Mutex::new(Progress::new("generate", count, false));
@@ -186,6 +204,7 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
                 max_yaw: max_yaw.unwrap_or(180.0).to_radians(),
                 bodies: bodies.into(),
                 weighted_pool: !uniform_pool,
+                pose_weights: PoseWeights(pose_weights),
                 seed,
             };
             let p = generate_train(gen.as_ref(), &out, &opts, &progress)?;
@@ -214,4 +233,16 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
         }
     }
     Ok(())
+}
+
+/// `FAMILY=W` of `--pose-weight`: a pose family (kebab-case) and a finite multiplier ≥ 0.
+fn parse_pose_weight(s: &str) -> Result<(PoseFamily, f64), String> {
+    let (name, w) = s.split_once('=').ok_or_else(|| format!("`{s}`: expected FAMILY=W, e.g. crossed-arms=3"))?;
+    let family: PoseFamily = serde_json::from_value(serde_json::Value::String(name.trim().to_string()))
+        .map_err(|_| format!("`{name}` is not a pose family (walk, arms-up, sit, bend, random, rest, arms-out, arms-raised, hands-on-hips, hands-to-face, crossed-arms, behind-back, tree, kneel, crouch, lunge, leg-raised, twist)"))?;
+    let w: f64 = w.trim().parse().map_err(|_| format!("`{w}` is not a number"))?;
+    if !w.is_finite() || w < 0.0 {
+        return Err(format!("`{s}`: the multiplier must be finite and ≥ 0"));
+    }
+    Ok((family, w))
 }

@@ -2,7 +2,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use tm_data::dataset::{Bodies, Draw};
+use tm_data::dataset::{Bodies, Draw, PoseWeights};
 use tm_viz::render::{fit_frame, render, Camera, View};
 use tm_viz::{Panel, Sheet};
 
@@ -40,7 +40,10 @@ fn preview_shapes(dir: &Path, count: usize, assets_dir: Option<&Path>) -> anyhow
         let max_yaw = meta["max_yaw"].as_f64().unwrap_or(0.0);
         // Sets written before the wide distribution have no `bodies` field: classic.
         let bodies: Bodies = serde_json::from_value(meta["bodies"].clone()).unwrap_or(Bodies::Classic);
-        let draw = Draw::new(bodies, max_yaw);
+        // Sets generated with `--pose-weight` are redrawn from the same weighted mixture.
+        let weights: PoseWeights = serde_json::from_value(meta["pose_weights"].clone()).unwrap_or_default();
+        let mixture = weights.mixture(bodies)?;
+        let draw = Draw { poses: mixture.as_deref(), ..Draw::new(bodies, max_yaw) };
         let params = std::fs::read_to_string(dir.join("params.jsonl")).with_context(|| format!("{}: no params.jsonl", dir.display()))?;
         let mut out = Vec::new();
         for line in params.lines().take(count) {
