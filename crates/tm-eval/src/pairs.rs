@@ -314,7 +314,8 @@ impl PairGeodesics {
         Ok(match self {
             PairGeodesics::Table { n, d } => rows.iter().map(|&(p, g)| d[g * n + p]).collect(),
             PairGeodesics::Graph { graph, node, diameter } => {
-                // One Dijkstra per distinct ground-truth point.
+                // One Dijkstra per distinct ground-truth point, stopped once its predicted points
+                // are reached (a good map's errors are a small ball of the surface).
                 let mut by_gt: std::collections::BTreeMap<usize, Vec<usize>> = std::collections::BTreeMap::new();
                 for (k, &(_, g)) in rows.iter().enumerate() {
                     by_gt.entry(g).or_default().push(k);
@@ -323,8 +324,9 @@ impl PairGeodesics {
                 let parts: Vec<Vec<(usize, f32)>> = groups
                     .par_iter()
                     .map(|(g, ks)| {
-                        let dist = graph.dijkstra(node[*g]);
-                        ks.iter().map(|&k| (k, (dist[node[rows[k].0]] / diameter).min(1.0))).collect()
+                        let targets: Vec<usize> = ks.iter().map(|&k| node[rows[k].0]).collect();
+                        let dist = graph.dijkstra_to(node[*g], &targets);
+                        ks.iter().zip(dist).map(|(&k, d)| (k, (d / diameter).min(1.0))).collect()
                     })
                     .collect();
                 let mut out = vec![0f32; rows.len()];

@@ -170,6 +170,48 @@ impl Graph {
         dist
     }
 
+    /// Shortest-path distances from `source` to each of `targets` (`f32::INFINITY` if
+    /// unreachable), the same values as [`Self::dijkstra`] gives; the search stops once every
+    /// target is settled, so near targets cost a small ball of the graph instead of all of it.
+    ///
+    /// # Panics
+    /// If `source` or a target is not a node.
+    pub fn dijkstra_to(&self, source: usize, targets: &[usize]) -> Vec<f32> {
+        let mut dist = vec![f32::INFINITY; self.len()];
+        let mut wanted = vec![false; self.len()];
+        let mut left = 0usize;
+        for &t in targets {
+            if !std::mem::replace(&mut wanted[t], true) {
+                left += 1;
+            }
+        }
+        let mut heap = BinaryHeap::new();
+        dist[source] = 0.0;
+        heap.push(State { dist: 0.0, node: source as u32 });
+        while let Some(State { dist: d, node }) = heap.pop() {
+            let u = node as usize;
+            if d > dist[u] {
+                continue;
+            }
+            if wanted[u] {
+                wanted[u] = false;
+                left -= 1;
+                if left == 0 {
+                    break;
+                }
+            }
+            for e in self.offsets[u]..self.offsets[u + 1] {
+                let v = self.neighbors[e] as usize;
+                let nd = d + self.weights[e];
+                if nd < dist[v] {
+                    dist[v] = nd;
+                    heap.push(State { dist: nd, node: v as u32 });
+                }
+            }
+        }
+        targets.iter().map(|&t| dist[t]).collect()
+    }
+
     /// Distances from many sources, in parallel: row `r` holds the distances from `sources[r]`,
     /// flattened `[n_sources, n_nodes]`.
     pub fn distances_from(&self, sources: &[usize]) -> Vec<f32> {
@@ -214,6 +256,29 @@ mod tests {
         // Plain edges (the paper's protocol) overestimate more, by the lattice's zig-zag.
         let (mean_e, worst_e) = sphere_errors(&Graph::from_mesh(&mesh).unwrap(), &mesh.points, &sources);
         assert!(mean_e < 0.10 && worst_e < 0.25 && mean_e > mean, "edges: mean {mean_e}, worst {worst_e}");
+    }
+
+    #[test]
+    fn early_stopping_dijkstra_gives_the_full_search_values() {
+        let mesh = crate::fixtures::icosphere(4);
+        let graph = Graph::from_mesh(&mesh).unwrap();
+        let n = graph.len();
+        for (source, targets) in [(0usize, vec![1usize, 2, 2, 0]), (17, vec![n - 1]), (300, (0..n).step_by(7).collect()), (5, vec![])] {
+            let full = graph.dijkstra(source);
+            let got = graph.dijkstra_to(source, &targets);
+            assert_eq!(got.len(), targets.len());
+            for (&t, &d) in targets.iter().zip(&got) {
+                assert_eq!(d.to_bits(), full[t].to_bits(), "source {source}, target {t}");
+            }
+        }
+        // Unreachable targets: a graph of two separate triangles.
+        let two = Mesh {
+            points: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [5.0, 0.0, 0.0], [6.0, 0.0, 0.0], [5.0, 1.0, 0.0]],
+            faces: vec![[0, 1, 2], [3, 4, 5]],
+            ..Default::default()
+        };
+        let g = Graph::from_mesh(&two).unwrap();
+        assert_eq!(g.dijkstra_to(0, &[2, 4]), vec![1.0, f32::INFINITY]);
     }
 
     #[test]
