@@ -149,6 +149,36 @@ impl Graph {
     /// # Panics
     /// If `source` is not a node.
     pub fn dijkstra(&self, source: usize) -> Vec<f32> {
+        self.search(source, |_| false)
+    }
+
+    /// Shortest-path distances from `source` to each of `targets` (`f32::INFINITY` if
+    /// unreachable), the same values as [`Self::dijkstra`] gives; the search stops once every
+    /// target is settled, so near targets cost a small ball of the graph instead of all of it.
+    ///
+    /// # Panics
+    /// If `source` or a target is not a node.
+    pub fn dijkstra_to(&self, source: usize, targets: &[usize]) -> Vec<f32> {
+        let mut wanted = vec![false; self.len()];
+        let mut left = 0usize;
+        for &t in targets {
+            if !std::mem::replace(&mut wanted[t], true) {
+                left += 1;
+            }
+        }
+        let dist = self.search(source, |u| {
+            if std::mem::take(&mut wanted[u]) {
+                left -= 1;
+            }
+            left == 0
+        });
+        targets.iter().map(|&t| dist[t]).collect()
+    }
+
+    /// Dijkstra from `source`; `settled(u)` is told each node as its distance becomes final and
+    /// stops the search by returning true. Distances of nodes not settled by then are upper
+    /// bounds (or infinite).
+    fn search(&self, source: usize, mut settled: impl FnMut(usize) -> bool) -> Vec<f32> {
         let mut dist = vec![f32::INFINITY; self.len()];
         let mut heap = BinaryHeap::new();
         dist[source] = 0.0;
@@ -157,6 +187,9 @@ impl Graph {
             let u = node as usize;
             if d > dist[u] {
                 continue;
+            }
+            if settled(u) {
+                break;
             }
             for e in self.offsets[u]..self.offsets[u + 1] {
                 let v = self.neighbors[e] as usize;
@@ -168,48 +201,6 @@ impl Graph {
             }
         }
         dist
-    }
-
-    /// Shortest-path distances from `source` to each of `targets` (`f32::INFINITY` if
-    /// unreachable), the same values as [`Self::dijkstra`] gives; the search stops once every
-    /// target is settled, so near targets cost a small ball of the graph instead of all of it.
-    ///
-    /// # Panics
-    /// If `source` or a target is not a node.
-    pub fn dijkstra_to(&self, source: usize, targets: &[usize]) -> Vec<f32> {
-        let mut dist = vec![f32::INFINITY; self.len()];
-        let mut wanted = vec![false; self.len()];
-        let mut left = 0usize;
-        for &t in targets {
-            if !std::mem::replace(&mut wanted[t], true) {
-                left += 1;
-            }
-        }
-        let mut heap = BinaryHeap::new();
-        dist[source] = 0.0;
-        heap.push(State { dist: 0.0, node: source as u32 });
-        while let Some(State { dist: d, node }) = heap.pop() {
-            let u = node as usize;
-            if d > dist[u] {
-                continue;
-            }
-            if wanted[u] {
-                wanted[u] = false;
-                left -= 1;
-                if left == 0 {
-                    break;
-                }
-            }
-            for e in self.offsets[u]..self.offsets[u + 1] {
-                let v = self.neighbors[e] as usize;
-                let nd = d + self.weights[e];
-                if nd < dist[v] {
-                    dist[v] = nd;
-                    heap.push(State { dist: nd, node: v as u32 });
-                }
-            }
-        }
-        targets.iter().map(|&t| dist[t]).collect()
     }
 
     /// Distances from many sources, in parallel: row `r` holds the distances from `sources[r]`,

@@ -244,19 +244,29 @@ unsafe fn load_vecs<V: Row>(s: &[f32], t: usize) -> [V; VECS] {
     unsafe { [V::load(s, t), V::load(s, t + L), V::load(s, t + 2 * L), V::load(s, t + 3 * L)] }
 }
 
+/// The entry of `table` for `isa` (rows: AVX-512, AVX2) and heads of `d_head` (columns: row
+/// widths 16, 32, 64).
+fn for_width<F: Copy>(isa: Isa, d_head: usize, table: [[F; 3]; 2]) -> F {
+    let row = match isa {
+        Isa::Avx512 => 0,
+        Isa::Avx2 => 1,
+    };
+    table[row][padded_width(d_head).trailing_zeros() as usize - 4]
+}
+
 /// See [`super::forward`].
 ///
 /// # Safety
 /// The CPU must support `isa`; `1 <= s.d_head <= MAX_D`.
 pub(super) unsafe fn forward(isa: Isa, x: &ForwardInputs, out: &SharedMut, stats: Option<&SharedMut>) {
-    let block: BlockFn = match (isa, padded_width(x.shape.d_head)) {
-        (Isa::Avx512, 16) => forward_block_avx512::<16, 1>,
-        (Isa::Avx512, 32) => forward_block_avx512::<32, 2>,
-        (Isa::Avx512, _) => forward_block_avx512::<64, 4>,
-        (Isa::Avx2, 16) => forward_block_avx2::<16, 1>,
-        (Isa::Avx2, 32) => forward_block_avx2::<32, 2>,
-        (Isa::Avx2, _) => forward_block_avx2::<64, 4>,
-    };
+    let block: BlockFn = for_width(
+        isa,
+        x.shape.d_head,
+        [
+            [forward_block_avx512::<16, 1>, forward_block_avx512::<32, 2>, forward_block_avx512::<64, 4>],
+            [forward_block_avx2::<16, 1>, forward_block_avx2::<32, 2>, forward_block_avx2::<64, 4>],
+        ],
+    );
     // SAFETY: the CPU supports `isa` (this function's contract).
     unsafe { forward_with(block, padded_width(x.shape.d_head), x, out, stats) }
 }
@@ -426,14 +436,14 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
 /// # Safety
 /// The CPU must support `isa`; `1 <= x.fwd.shape.d_head <= MAX_D`.
 pub(super) unsafe fn backward(isa: Isa, x: &BackwardInputs, dq: &SharedMut, dk: &SharedMut, dv: &SharedMut) {
-    let head: HeadFn = match (isa, padded_width(x.fwd.shape.d_head)) {
-        (Isa::Avx512, 16) => backward_head_avx512::<16, 1>,
-        (Isa::Avx512, 32) => backward_head_avx512::<32, 2>,
-        (Isa::Avx512, _) => backward_head_avx512::<64, 4>,
-        (Isa::Avx2, 16) => backward_head_avx2::<16, 1>,
-        (Isa::Avx2, 32) => backward_head_avx2::<32, 2>,
-        (Isa::Avx2, _) => backward_head_avx2::<64, 4>,
-    };
+    let head: HeadFn = for_width(
+        isa,
+        x.fwd.shape.d_head,
+        [
+            [backward_head_avx512::<16, 1>, backward_head_avx512::<32, 2>, backward_head_avx512::<64, 4>],
+            [backward_head_avx2::<16, 1>, backward_head_avx2::<32, 2>, backward_head_avx2::<64, 4>],
+        ],
+    );
     // SAFETY: the CPU supports `isa`; each job owns head h's columns of problem b.
     for_each_head(x.fwd.shape, |b, h| unsafe { head(x, b, h, dq, dk, dv) });
 }
