@@ -201,11 +201,6 @@ pub struct TrainOptions {
     pub seed: u64,
 }
 
-/// The family's kebab-case name (as on the command line).
-fn family_name(family: PoseFamily) -> String {
-    serde_json::to_value(family).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
-}
-
 /// Multipliers of pose families' weights in a body distribution's mixture: `[(family, ×w)]`,
 /// unlisted families keep their weight. Over-weights the poses a model should see more often
 /// (e.g. contact poses) without leaving the distribution.
@@ -230,13 +225,10 @@ impl PoseWeights {
         let mut mixture = base.to_vec();
         for &(family, w) in &self.0 {
             if !w.is_finite() || w < 0.0 {
-                return Err(DataError::Invalid(format!("pose weight {}={w}: a multiplier must be finite and ≥ 0", family_name(family))));
+                return Err(DataError::Invalid(format!("pose weight {}={w}: a multiplier must be finite and ≥ 0", family.name())));
             }
             let Some(entry) = mixture.iter_mut().find(|m| m.0 == family) else {
-                return Err(DataError::Invalid(format!(
-                    "pose family `{}` is not in the {bodies:?} distribution's mixture",
-                    family_name(family)
-                )));
+                return Err(DataError::Invalid(format!("pose family `{}` is not in the {bodies:?} distribution's mixture", family.name())));
             };
             entry.1 *= w;
         }
@@ -305,8 +297,8 @@ pub fn generate_train(
     if opts.count == 0 {
         return Err(DataError::Invalid("--count must be at least 1".into()));
     }
-    std::fs::create_dir_all(out).map_err(|e| DataError::io(out, e))?;
     let mixture = opts.pose_weights.mixture(opts.bodies)?;
+    std::fs::create_dir_all(out).map_err(|e| DataError::io(out, e))?;
     let (ids, reference) = pool_ids(generator, opts.pool, opts.weighted_pool)?;
     let pool = ids.len();
     let draw = Draw { poses: mixture.as_deref(), ..Draw::new(opts.bodies, opts.max_yaw) };
@@ -363,7 +355,7 @@ pub fn generate_train(
         None => String::new(),
         Some(m) => {
             let total: f64 = m.iter().map(|e| e.1).sum();
-            let listed: Vec<String> = opts.pose_weights.0.iter().map(|(f, w)| format!("{} ×{w}", family_name(*f))).collect();
+            let listed: Vec<String> = opts.pose_weights.0.iter().map(|(f, w)| format!("{} ×{w}", f.name())).collect();
             let share: f64 = m.iter().filter(|e| opts.pose_weights.0.iter().any(|w| w.0 == e.0)).map(|e| e.1).sum::<f64>() / total;
             format!(" Family weights multiplied: {}; those families draw {:.0} % of the bodies.", listed.join(", "), 100.0 * share)
         }

@@ -93,6 +93,18 @@ pub enum PoseFamily {
     Twist,
 }
 
+impl PoseFamily {
+    /// The kebab-case name (as on the command line and in `params.jsonl`).
+    pub fn name(self) -> String {
+        serde_json::to_value(self).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
+    }
+
+    /// The family called `name` ([`Self::name`]), if any.
+    pub fn from_name(name: &str) -> Option<PoseFamily> {
+        WIDE_MIXTURE.iter().map(|m| m.0).find(|f| f.name() == name)
+    }
+}
+
 /// What the fingers do; drawn per hand in the scan-pose mixture ([`WIDE_MIXTURE`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -567,6 +579,15 @@ mod tests {
         let open = PoseParams::sample_wide(0.0, Some(HandPose::Spread), &mut rng);
         let spread = open.joints.iter().find(|(n, _)| n == "finger5-1.R").unwrap().1[2];
         assert!(spread.abs() > 0.2, "little finger spread {spread}");
+    }
+
+    #[test]
+    fn family_names_round_trip() {
+        for &(f, _) in &WIDE_MIXTURE {
+            assert_eq!(PoseFamily::from_name(&f.name()), Some(f));
+        }
+        assert_eq!(PoseFamily::CrossedArms.name(), "crossed-arms");
+        assert_eq!(PoseFamily::from_name("crossed arms"), None);
     }
 
     #[test]

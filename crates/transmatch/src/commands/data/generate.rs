@@ -235,14 +235,14 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
     Ok(())
 }
 
-/// `FAMILY=W` of `--pose-weight`: a pose family (kebab-case) and a finite multiplier ≥ 0.
+/// `FAMILY=W` of `--pose-weight`: a pose family (kebab-case) and a number (its range is checked
+/// with the mixture, [`PoseWeights::mixture`]).
 fn parse_pose_weight(s: &str) -> Result<(PoseFamily, f64), String> {
     let (name, w) = s.split_once('=').ok_or_else(|| format!("`{s}`: expected FAMILY=W, e.g. crossed-arms=3"))?;
-    let family: PoseFamily = serde_json::from_value(serde_json::Value::String(name.trim().to_string()))
-        .map_err(|_| format!("`{name}` is not a pose family (walk, arms-up, sit, bend, random, rest, arms-out, arms-raised, hands-on-hips, hands-to-face, crossed-arms, behind-back, tree, kneel, crouch, lunge, leg-raised, twist)"))?;
+    let family = PoseFamily::from_name(name.trim()).ok_or_else(|| {
+        let names: Vec<String> = tm_data::pose::WIDE_MIXTURE.iter().map(|m| m.0.name()).collect();
+        format!("`{name}` is not a pose family ({})", names.join(", "))
+    })?;
     let w: f64 = w.trim().parse().map_err(|_| format!("`{w}` is not a number"))?;
-    if !w.is_finite() || w < 0.0 {
-        return Err(format!("`{s}`: the multiplier must be finite and ≥ 0"));
-    }
     Ok((family, w))
 }
