@@ -253,20 +253,32 @@ impl Arm {
 }
 
 impl Builder {
-    /// One arm: shoulder flexion / twist / abduction, elbow, pronation, wrist, clavicle.
+    /// One arm: shoulder flexion / twist / abduction, elbow, clavicle, the upper arm's own twist
+    /// (`upperarm02`), pronation, wrist.
+    ///
+    /// The contact recipes (hands on the hips, at the face, crossed, behind the back) were fitted
+    /// on the mean shape so that the hand touches the body without entering it, then widened;
+    /// `cargo run --release -p tm-data --example pose_contact` measures where the hands land.
     fn arm(&mut self, s: f64, arm: Arm, rng: &mut impl Rng) {
-        let (flex, twist, abduct, elbow, clav) = match arm {
-            Arm::Down => (u(rng, -0.3, 0.4), u(rng, -0.3, 0.3), u(rng, -0.7, -0.2), u(rng, -0.5, 0.5), 0.0),
-            Arm::Out => (u(rng, -0.25, 0.35), u(rng, -0.3, 0.3), u(rng, 0.3, 1.05), u(rng, -0.65, 0.3), u(rng, 0.0, 0.1)),
-            Arm::RaisedBent => (u(rng, -0.3, 0.6), u(rng, -0.5, 0.5), u(rng, 1.4, 2.4), u(rng, 1.1, 1.9), u(rng, 0.1, 0.35)),
-            Arm::Overhead => (u(rng, -0.3, 0.5), u(rng, -0.5, 0.5), u(rng, 2.0, 2.6), u(rng, -0.65, 0.3), u(rng, 0.15, 0.35)),
-            Arm::OnHip => (u(rng, -0.6, -0.15), u(rng, 0.0, 0.5), u(rng, 0.05, 0.5), u(rng, 1.1, 1.8), 0.0),
-            Arm::ToFace => (u(rng, 0.8, 1.6), u(rng, -0.4, 0.3), u(rng, -0.3, 0.5), u(rng, 1.6, 1.9), u(rng, 0.0, 0.2)),
-            Arm::Crossed => (u(rng, 0.2, 0.6), u(rng, 0.5, 1.0), u(rng, -0.6, -0.3), u(rng, 0.9, 1.3), 0.0),
-            Arm::Behind => (u(rng, -0.7, -0.35), u(rng, 0.1, 0.5), u(rng, -0.4, 0.0), u(rng, 0.8, 1.6), 0.0),
+        let (flex, twist, abduct, elbow, clav, twist2) = match arm {
+            Arm::Down => (u(rng, -0.3, 0.4), u(rng, -0.3, 0.3), u(rng, -0.7, -0.2), u(rng, -0.5, 0.5), 0.0, 0.0),
+            Arm::Out => (u(rng, -0.25, 0.35), u(rng, -0.3, 0.3), u(rng, 0.3, 1.05), u(rng, -0.65, 0.3), u(rng, 0.0, 0.1), 0.0),
+            Arm::RaisedBent => (u(rng, -0.3, 0.6), u(rng, -0.5, 0.5), u(rng, 1.4, 2.4), u(rng, 1.1, 1.9), u(rng, 0.1, 0.35), 0.0),
+            Arm::Overhead => (u(rng, -0.3, 0.5), u(rng, -0.5, 0.5), u(rng, 2.0, 2.6), u(rng, -0.65, 0.3), u(rng, 0.15, 0.35), 0.0),
+            // Elbow out to the side, the forearm turned in so the hand rests on the hip.
+            Arm::OnHip => (u(rng, -0.4, 0.1), u(rng, 0.5, 1.0), u(rng, 0.15, 0.55), u(rng, 1.05, 1.35), u(rng, 0.0, 0.1), u(rng, 0.5, 1.0)),
+            // Elbow forward and up, the hand at the chin, cheek or mouth.
+            Arm::ToFace => (u(rng, 1.3, 1.6), u(rng, 0.4, 1.0), u(rng, -0.2, 0.3), u(rng, 1.1, 1.4), u(rng, 0.0, 0.2), u(rng, -1.0, -0.5)),
+            // The forearm across the chest, the hand at the other arm.
+            Arm::Crossed => (u(rng, 0.9, 1.3), u(rng, 0.6, 1.0), u(rng, 0.2, 0.9), u(rng, 0.9, 1.15), 0.0, u(rng, -0.5, 0.3)),
+            // The upper arm back, the forearm turned in so the hand lies on the lower back.
+            Arm::Behind => (u(rng, -0.7, -0.5), u(rng, 0.7, 1.0), u(rng, -0.1, 0.1), u(rng, 0.95, 1.25), 0.0, u(rng, 0.5, 0.85)),
         };
         self.side("clavicle", s, 0.0, 0.0, clav);
         self.side("upperarm01", s, flex, twist, abduct);
+        if twist2 != 0.0 {
+            self.side("upperarm02", s, 0.0, twist2, 0.0);
+        }
         self.side("lowerarm01", s, elbow, 0.0, 0.0);
         self.side("lowerarm02", s, 0.0, u(rng, -0.6, 0.6), 0.0);
         self.side("wrist", s, u(rng, -0.4, 0.4), 0.0, u(rng, -0.2, 0.2));
@@ -495,7 +507,12 @@ impl PoseParams {
                 if let Some(pos) = joints.iter().position(|j| j.0 == one) {
                     let half = joints[pos].1[1] / 2.0;
                     joints[pos].1[1] = half;
-                    joints.push((format!("{stem}02.{side}"), [0.0, half, 0.0]));
+                    let two = format!("{stem}02.{side}");
+                    // A recipe's own twist of the 02 segment (the contact arms) comes on top.
+                    match joints.iter_mut().find(|j| j.0 == two) {
+                        Some(j) => j.1[1] += half,
+                        None => joints.push((two, [0.0, half, 0.0])),
+                    }
                 }
             }
         }

@@ -112,3 +112,103 @@ fn makehuman_body_matches_the_reference_vectors() {
         assert!(ext.iter().all(|&e| e < 2.6) && ext.iter().any(|&e| e > 0.9), "body {id}: extents {ext:?}");
     }
 }
+
+/// The contact families put the hands where their names say, touching the body without
+/// entering it: measured over bodies of the wide shape range (both hands, so the asymmetric
+/// draws, where the other arm does something else, count against it).
+#[test]
+fn contact_poses_touch_the_body() {
+    use rand::SeedableRng;
+    use tm_data::pose::PoseParams;
+    use tm_data::region::Region;
+    use tm_data::shape::Build;
+    let model = BodyModel::load(&assets()).unwrap();
+    let regions = model.regions();
+    let ids = |r: Region| -> Vec<usize> { (0..regions.len()).filter(|&i| regions[i] == r).collect() };
+    let rest = model
+        .generate(
+            &ShapeParams::default(),
+            &PoseParams::sample(PoseFamily::Rest, 0.0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0)).angles(&model),
+        )
+        .unwrap();
+    let (hands, torso, head) = (ids(Region::Hands), ids(Region::Torso), ids(Region::Head));
+    let left = |i: &usize| rest.vertices[*i][0] > 0.0;
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    for family in [PoseFamily::HandsOnHips, PoseFamily::HandsToFace, PoseFamily::BehindBack, PoseFamily::CrossedArms] {
+        let (mut gaps, mut depths, mut depth_z, mut crossed) = (Vec::new(), Vec::new(), Vec::new(), 0);
+        for k in 0..24u64 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(500 + k);
+            let shape = ShapeParams::random_adult_wide(Build::Any, &mut rng);
+            let pose = PoseParams::sample(family, 0.0, &mut rng);
+            let body = model.generate(&shape, &pose.angles(&model)).unwrap();
+            let v: Vec<[f64; 3]> = body.vertices.iter().map(|p| p.map(f64::from)).collect();
+            let normals = normals(&v, &model.faces);
+            let centre = |ids: &[usize]| (0..3).map(|a| ids.iter().map(|&i| v[i][a]).sum::<f64>() / ids.len() as f64).collect::<Vec<_>>();
+            let torso_c = centre(&torso);
+            let target = if family == PoseFamily::HandsToFace { &head } else { &torso };
+            let body_ids: Vec<usize> = torso.iter().chain(&head).copied().collect();
+            for side in [true, false] {
+                let hand: Vec<usize> = hands.iter().copied().filter(|i| left(i) == side).collect();
+                // Only body vertices within 5 cm of the hand's box can be nearest within 5 cm.
+                let (lo, hi) = (0..3).fold(([f64::MAX; 3], [f64::MIN; 3]), |(mut lo, mut hi), a| {
+                    for &i in &hand {
+                        lo[a] = lo[a].min(v[i][a] - 0.05);
+                        hi[a] = hi[a].max(v[i][a] + 0.05);
+                    }
+                    (lo, hi)
+                });
+                let near = |set: &[usize]| -> Vec<usize> {
+                    set.iter().copied().filter(|&j| (0..3).all(|a| v[j][a] >= lo[a] && v[j][a] <= hi[a])).collect()
+                };
+                let (target, body_ids) = (near(target), near(&body_ids));
+                let nearest = |i: usize, set: &[usize]| {
+                    let d = |j: &usize| (0..3).map(|a| (v[i][a] - v[*j][a]).powi(2)).sum::<f64>();
+                    set.iter().copied().min_by(|a, b| d(a).total_cmp(&d(b)))
+                };
+                gaps.push(
+                    hand.iter().filter_map(|&i| nearest(i, &target).map(|j| linalg::norm(&linalg::sub(&v[i], &v[j])))).fold(0.05, f64::min),
+                );
+                depths.push(
+                    hand.iter()
+                        .filter_map(|&i| nearest(i, &body_ids).map(|j| linalg::dot(&linalg::sub(&v[i], &v[j]), &normals[j])))
+                        .fold(0.0, f64::min),
+                );
+                let c = centre(&hand);
+                depth_z.push(c[2] - torso_c[2]);
+                crossed += ((c[0] - torso_c[0] > 0.0) != side) as usize;
+            }
+        }
+        let (gap, depth, z) = (median(gaps), median(depths), median(depth_z));
+        match family {
+            PoseFamily::CrossedArms => {
+                assert!(crossed >= 36 && z > 0.05, "crossed arms: {crossed} of 48 hands across the mid-plane, {z:.3} in front")
+            }
+            _ => {
+                assert!(gap < 0.03, "{}: median gap {gap:.3} m between the hand and the body", family.name());
+                assert!(depth > -0.025, "{}: median depth {depth:.3} m of the hand inside the body", family.name());
+            }
+        }
+        match family {
+            PoseFamily::HandsOnHips => assert!(z.abs() < 0.06, "hands on the hips {z:.3} m in front of the torso's centre"),
+            PoseFamily::BehindBack => assert!(z < -0.03, "hands behind the back {z:.3} m in front of the torso's centre"),
+            PoseFamily::HandsToFace => assert!(z > 0.0, "hands to the face {z:.3} m in front of the torso's centre"),
+            _ => {}
+        }
+    }
+}
+
+/// Area-weighted unit vertex normals.
+fn normals(v: &[[f64; 3]], faces: &[[u32; 3]]) -> Vec<[f64; 3]> {
+    let mut n = vec![[0.0; 3]; v.len()];
+    for f in faces {
+        let [a, b, c] = f.map(|i| v[i as usize]);
+        let x = linalg::cross(&linalg::sub(&b, &a), &linalg::sub(&c, &a));
+        for &i in f {
+            n[i as usize] = linalg::add(&n[i as usize], &x);
+        }
+    }
+    n.iter().map(|p| p.map(|x| x / linalg::norm(p).max(1e-12))).collect()
+}
