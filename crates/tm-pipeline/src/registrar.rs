@@ -81,7 +81,28 @@ pub struct RegistrarOptions {
     pub surface_attention: bool,
     /// Seed of every random choice (chunks, refinement subsets).
     pub seed: u64,
+    /// How [`Registrar::match_pair`] reads the map from its two registrations.
+    pub matching: Matching,
 }
+
+/// How [`Registrar::match_pair`] reads the A → B map when both directions are registered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Matching {
+    /// The best direction's map, with each point moved to the B point both registrations agree
+    /// on where that agreement is much better ([`consistent_map`]).
+    #[default]
+    Consistent,
+    /// The whole map from the direction whose registration has the lower Chamfer distance (the
+    /// authors' rule).
+    BestDirection,
+}
+
+/// Candidates per point and per direction of [`Matching::Consistent`].
+pub const CONSISTENT_CANDIDATES: usize = 8;
+/// A point of [`Matching::Consistent`] leaves the best direction's match only for a candidate
+/// whose cost is below this fraction of that match's: where the two registrations disagree
+/// about a whole part (a left–right swap), the costs tie and the part stays whole.
+pub const CONSISTENT_MARGIN: f32 = 0.25;
 
 impl Default for RegistrarOptions {
     fn default() -> Self {
@@ -93,6 +114,7 @@ impl Default for RegistrarOptions {
             decoding: Decoding::default(),
             surface_attention: true,
             seed: 0,
+            matching: Matching::default(),
         }
     }
 }
@@ -378,7 +400,7 @@ impl Registrar {
     }
 
     /// Correspondence A → B (docs/method.md, "Bidirectional matching"): register B onto A and A onto
-    /// B, keep the direction with the lower Chamfer distance. `one_way` registers B onto A only.
+    /// B, then read the map as [`RegistrarOptions::matching`] says. `one_way` registers B onto A only.
     ///
     /// # Errors
     /// As [`Registrar::register`], naming "A" or "B".
@@ -412,6 +434,18 @@ impl Registrar {
         usable(&a_on_b, "A registered onto B")?;
         let chamfer_ab = chamfer_distance(&a_on_b, &tb.inliers());
         let a_on_b_user = Some(tb.frame.from_model(&a_on_b));
+        if self.options.matching == Matching::Consistent {
+            return Ok(MatchResult {
+                a_to_b: {
+                    let best = if chamfer_ba <= chamfer_ab { from_b_onto_a() } else { PointIndex::new(&tb.points).nearest_map(&a_on_b) };
+                    consistent_map(&ta.points, &tb.points, &a_on_b, &b_on_a, &best, CONSISTENT_CANDIDATES)
+                },
+                chamfer: chamfer_ab.min(chamfer_ba) / if chamfer_ba <= chamfer_ab { ta.frame.scale } else { tb.frame.scale },
+                used_b_onto_a: chamfer_ba <= chamfer_ab,
+                a_on_b: a_on_b_user,
+                far_outliers,
+            });
+        }
         Ok(if chamfer_ba <= chamfer_ab {
             MatchResult {
                 a_to_b: from_b_onto_a(),
@@ -431,4 +465,36 @@ impl Registrar {
             }
         })
     }
+}
+
+/// Cycle-consistent correspondence A → B from both registrations (docs/method.md, "Consistent
+/// matching"). The cost of B point `j` for A point `i` is `|a_on_b[i] − b[j]|² + |b_on_a[j] − a[i]|²`
+/// (each term in its target's frame): low only where both registrations agree. Each point keeps
+/// its match in `base` (the best direction's map) unless one of its candidates — the `k` points
+/// of `b` nearest to `a_on_b[i]` and the `k` whose registrations `b_on_a` land nearest to `a[i]` —
+/// costs less than [`CONSISTENT_MARGIN`] times as much.
+/// `a`, `a_on_b`, `base`: `[n]`; `b`, `b_on_a`: `[m]`, m ≥ 1; returns `[n]` indices into `b`.
+pub fn consistent_map(a: &[Point], b: &[Point], a_on_b: &[Point], b_on_a: &[Point], base: &[usize], k: usize) -> Vec<usize> {
+    use rayon::prelude::*;
+    let d2 = |p: &Point, q: &Point| (0..3).map(|c| (p[c] - q[c]).powi(2)).sum::<f32>();
+    let (in_b, in_b_on_a) = (PointIndex::new(b), PointIndex::new(b_on_a));
+    a.par_iter()
+        .zip(a_on_b)
+        .zip(base)
+        .map(|((pa, pab), &j0)| {
+            let cost = |j: usize| d2(pab, &b[j]) + d2(pa, &b_on_a[j]);
+            let best = in_b
+                .k_nearest(pab, k)
+                .into_iter()
+                .chain(in_b_on_a.k_nearest(pa, k))
+                .map(|(j, _)| j)
+                .min_by(|&x, &y| cost(x).total_cmp(&cost(y)))
+                .expect("B has points");
+            if cost(best) < CONSISTENT_MARGIN * cost(j0) {
+                best
+            } else {
+                j0
+            }
+        })
+        .collect()
 }

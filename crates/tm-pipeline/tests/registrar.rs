@@ -108,3 +108,66 @@ fn far_outliers_neither_move_the_result_nor_escape_it() {
     let h = r.register(&s, &huge).unwrap();
     assert!(h.chamfer.is_finite() && h.chamfer > 1e34, "{}", h.chamfer);
 }
+
+/// Exact registrations both ways give back the permutation, whatever the cloud.
+#[test]
+fn consistent_matching_recovers_exact_maps() {
+    let a = body(500, 3);
+    // 7919 is prime, so i ↦ 7919 i mod 500 is a permutation.
+    let perm: Vec<usize> = (0..a.len()).map(|i| i * 7919 % a.len()).collect();
+    // b[perm[i]] = a[i] moved rigidly; the registrations land exactly.
+    let mut b = vec![[0.0; 3]; a.len()];
+    let mut b_on_a = vec![[0.0; 3]; a.len()];
+    for (i, &j) in perm.iter().enumerate() {
+        b[j] = [a[i][0] + 2.0, a[i][2], -a[i][1]];
+        b_on_a[j] = a[i];
+    }
+    let a_on_b: Vec<Point> = perm.iter().map(|&j| b[j]).collect();
+    // From a map that sends everything to one point, every point finds its own.
+    assert_eq!(tm_pipeline::registrar::consistent_map(&a, &b, &a_on_b, &b_on_a, &vec![perm[0]; a.len()], 8), perm);
+}
+
+/// A hand resting on a hip: registered onto B, A's hand lands a little nearer B's hip than
+/// B's hand, so reading the map one way sends it to the hip; B's hand registered onto A lands on
+/// A's hand, and the consistent map takes the hand.
+#[test]
+fn consistent_matching_separates_touching_parts() {
+    // Points: 0 hand, 1 hip, 2 head (A and B share the order; A's hand is away from its hip).
+    let a: Vec<Point> = vec![[0.5, 0.0, 0.0], [0.2, 0.0, 0.0], [0.0, 1.0, 0.0]];
+    let b: Vec<Point> = vec![[0.22, 0.0, 0.0], [0.2, 0.0, 0.0], [0.0, 1.0, 0.0]];
+    let a_on_b: Vec<Point> = vec![[0.205, 0.0, 0.0], [0.2, 0.0, 0.0], [0.0, 1.0, 0.0]];
+    let b_on_a: Vec<Point> = vec![[0.49, 0.0, 0.0], [0.2, 0.0, 0.0], [0.0, 1.0, 0.0]];
+    let one_way = tm_geom::spatial::nearest_map(&a_on_b, &b);
+    assert_eq!(one_way, vec![1, 1, 2], "one way: the hand goes to the hip");
+    assert_eq!(tm_pipeline::registrar::consistent_map(&a, &b, &a_on_b, &b_on_a, &one_way, 2), vec![0, 1, 2]);
+    // Feet 0 (left) and 1 (right): A onto B swaps them, B onto A does not (1 cm short). The
+    // costs nearly tie (0.036 against 0.040), and the base map stays whole, whichever direction
+    // it came from.
+    let feet: Vec<Point> = vec![[-0.1, 0.0, 0.0], [0.1, 0.0, 0.0]];
+    let swapped: Vec<Point> = vec![feet[1], feet[0]];
+    let short: Vec<Point> = vec![[-0.09, 0.0, 0.0], [0.09, 0.0, 0.0]];
+    for base in [vec![1, 0], vec![0, 1]] {
+        assert_eq!(tm_pipeline::registrar::consistent_map(&feet, &feet, &swapped, &short, &base, 2), base);
+    }
+}
+
+/// Both matching rules give a full map through the registrar; the best-direction one is the
+/// nearest-neighbour map of the direction it reports.
+#[test]
+fn matching_rules_through_the_registrar() {
+    use tm_pipeline::Matching;
+    let net = model();
+    let (a, b) = (body(300, 5), body(280, 6));
+    let best =
+        registrar(&net, RegistrarOptions { matching: Matching::BestDirection, ..Default::default() }).match_pair(&a, &b, false).unwrap();
+    let cons =
+        registrar(&net, RegistrarOptions { matching: Matching::Consistent, ..Default::default() }).match_pair(&a, &b, false).unwrap();
+    assert_eq!((best.a_to_b.len(), cons.a_to_b.len()), (a.len(), a.len()));
+    assert!(cons.a_to_b.iter().all(|&j| j < b.len()));
+    assert_eq!(best.chamfer, cons.chamfer);
+    if !best.used_b_onto_a {
+        // A registered onto B (caller's frame = B's): each A point's nearest B point.
+        let a_on_b = best.a_on_b.as_ref().unwrap();
+        assert_eq!(best.a_to_b, tm_geom::spatial::nearest_map(a_on_b, &b));
+    }
+}

@@ -120,7 +120,8 @@ impl Registrar {
     }
 
     /// Correspondence `a` → `b`: `[n_a]` int64, row i the index in `b` of the point matching
-    /// point i of `a`. `bidirectional`: register both ways and keep the better (as the CLI).
+    /// point i of `a`. `bidirectional`: register both ways and read the map from both (as the CLI's
+    /// default `--matching consistent`); `False` registers `b` onto `a` only.
     #[pyo3(name = "match", signature = (a, b, bidirectional=true, refine=0))]
     fn match_shapes<'py>(
         &self,

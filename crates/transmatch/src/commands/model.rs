@@ -3,7 +3,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use burn::prelude::Device;
-use tm_pipeline::{Decoding, RefineOptions, Registrar, RegistrarOptions};
+use tm_pipeline::{Decoding, Matching, RefineOptions, Registrar, RegistrarOptions};
 
 use tm_geom::rigid::Axis;
 
@@ -73,6 +73,20 @@ pub struct ModelArgs {
     /// Anchor points of `--decoding anchored`.
     #[arg(long, default_value_t = tm_pipeline::registrar::DEFAULT_ANCHORS as u32, value_parser = clap::value_parser!(u32).range(16..))]
     pub anchors: u32,
+    /// How a correspondence is read from the two registrations of a pair (`match`, `eval`,
+    /// `transfer`, `batch match`; not with `--one-way`).
+    #[arg(long, value_enum, default_value = "consistent")]
+    pub matching: MatchingArg,
+}
+
+/// `--matching` values (see [`tm_pipeline::Matching`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MatchingArg {
+    /// The best direction's map, each point moved to the target point both registrations agree
+    /// on where they agree on it much better (cycle-consistent).
+    Consistent,
+    /// The whole map from the direction with the lower Chamfer distance (the authors' rule).
+    BestDirection,
 }
 
 /// `--decoding` values (see [`tm_pipeline::Decoding`]).
@@ -196,6 +210,10 @@ pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
         },
         surface_attention: !args.plain_attention,
         seed,
+        matching: match args.matching {
+            MatchingArg::Consistent => Matching::Consistent,
+            MatchingArg::BestDirection => Matching::BestDirection,
+        },
     };
     Ok(Registrar::new(model, device, options))
 }
