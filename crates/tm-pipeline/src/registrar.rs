@@ -434,19 +434,7 @@ impl Registrar {
         usable(&a_on_b, "A registered onto B")?;
         let chamfer_ab = chamfer_distance(&a_on_b, &tb.inliers());
         let a_on_b_user = Some(tb.frame.from_model(&a_on_b));
-        if self.options.matching == Matching::Consistent {
-            return Ok(MatchResult {
-                a_to_b: {
-                    let best = if chamfer_ba <= chamfer_ab { from_b_onto_a() } else { PointIndex::new(&tb.points).nearest_map(&a_on_b) };
-                    consistent_map(&ta.points, &tb.points, &a_on_b, &b_on_a, &best, CONSISTENT_CANDIDATES)
-                },
-                chamfer: chamfer_ab.min(chamfer_ba) / if chamfer_ba <= chamfer_ab { ta.frame.scale } else { tb.frame.scale },
-                used_b_onto_a: chamfer_ba <= chamfer_ab,
-                a_on_b: a_on_b_user,
-                far_outliers,
-            });
-        }
-        Ok(if chamfer_ba <= chamfer_ab {
+        let mut result = if chamfer_ba <= chamfer_ab {
             MatchResult {
                 a_to_b: from_b_onto_a(),
                 chamfer: chamfer_ba / ta.frame.scale,
@@ -463,7 +451,11 @@ impl Registrar {
                 a_on_b: a_on_b_user,
                 far_outliers,
             }
-        })
+        };
+        if self.options.matching == Matching::Consistent {
+            result.a_to_b = consistent_map(&ta.points, &tb.points, &a_on_b, &b_on_a, &result.a_to_b, CONSISTENT_CANDIDATES);
+        }
+        Ok(result)
     }
 }
 
@@ -476,13 +468,13 @@ impl Registrar {
 /// `a`, `a_on_b`, `base`: `[n]`; `b`, `b_on_a`: `[m]`, m ≥ 1; returns `[n]` indices into `b`.
 pub fn consistent_map(a: &[Point], b: &[Point], a_on_b: &[Point], b_on_a: &[Point], base: &[usize], k: usize) -> Vec<usize> {
     use rayon::prelude::*;
-    let d2 = |p: &Point, q: &Point| (0..3).map(|c| (p[c] - q[c]).powi(2)).sum::<f32>();
+    use tm_geom::mesh::dist_sq;
     let (in_b, in_b_on_a) = (PointIndex::new(b), PointIndex::new(b_on_a));
     a.par_iter()
         .zip(a_on_b)
         .zip(base)
         .map(|((pa, pab), &j0)| {
-            let cost = |j: usize| d2(pab, &b[j]) + d2(pa, &b_on_a[j]);
+            let cost = |j: usize| dist_sq(pab, &b[j]) + dist_sq(pa, &b_on_a[j]);
             let best = in_b
                 .k_nearest(pab, k)
                 .into_iter()
