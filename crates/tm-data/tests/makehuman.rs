@@ -9,12 +9,18 @@ use tm_data::pose::PoseFamily;
 use tm_data::shape::ShapeParams;
 use tm_geom::linalg;
 
+/// The asset directory, fetched once per test binary: the tests run in parallel threads of one
+/// process, and two fetches at once would share one staging folder.
 fn assets() -> PathBuf {
-    let dir = std::env::var_os(tm_data::assets::ASSETS_ENV)
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/anny-assets"));
-    tm_data::assets::fetch(&dir, &mut |m| eprintln!("{m}")).expect("fetching the anny wheel with pip (needs PyPI)");
-    dir
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = std::env::var_os(tm_data::assets::ASSETS_ENV)
+            .map(PathBuf::from)
+            .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/anny-assets"));
+        tm_data::assets::fetch(&dir, &mut |m| eprintln!("{m}")).expect("fetching the anny wheel with pip (needs PyPI)");
+        dir
+    })
+    .clone()
 }
 
 /// Frame-B position of output vertex whose base index is `base`.
