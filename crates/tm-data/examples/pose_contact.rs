@@ -91,7 +91,7 @@ fn main() {
                             }
                             let gap = hand.iter().map(|&i| nearest(&v, i, target).1).fold(f64::INFINITY, f64::min);
                             cost += 4.0 * (gap - 0.01).powi(2);
-                            let normals = vertex_normals(&v, &model.faces);
+                            let normals = tm_geom::mesh::vertex_normals(&v, &model.faces);
                             let body_ids: Vec<usize> = torso.iter().chain(&head).copied().collect();
                             let deep = hand
                                 .iter()
@@ -121,7 +121,7 @@ fn main() {
             let pose = PoseParams::sample(family, 0.0, &mut rng);
             let body = model.generate(&shape, &pose.angles(&model)).expect("body");
             let v: Vec<[f64; 3]> = body.vertices.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
-            let normals = vertex_normals(&v, &model.faces);
+            let normals = tm_geom::mesh::vertex_normals(&v, &model.faces);
             let mean = |ids: &[usize]| -> [f64; 3] {
                 let mut s = [0.0; 3];
                 for &i in ids {
@@ -166,25 +166,6 @@ fn nearest(v: &[[f64; 3]], i: usize, set: &[usize]) -> (usize, f64) {
         }
     }
     (best.0, best.1.sqrt())
-}
-
-/// Area-weighted vertex normals, unit length.
-fn vertex_normals(v: &[[f64; 3]], faces: &[[u32; 3]]) -> Vec<[f64; 3]> {
-    let mut n = vec![[0.0; 3]; v.len()];
-    for f in faces {
-        let [a, b, c] = f.map(|i| v[i as usize]);
-        let (e1, e2) = ([b[0] - a[0], b[1] - a[1], b[2] - a[2]], [c[0] - a[0], c[1] - a[1], c[2] - a[2]]);
-        let x = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
-        for &i in f {
-            (0..3).for_each(|k| n[i as usize][k] += x[k]);
-        }
-    }
-    n.iter()
-        .map(|p| {
-            let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt().max(1e-12);
-            p.map(|x| x / l)
-        })
-        .collect()
 }
 
 #[derive(Default)]

@@ -151,7 +151,7 @@ fn contact_poses_touch_the_body() {
             let pose = PoseParams::sample(family, 0.0, &mut rng);
             let body = model.generate(&shape, &pose.angles(&model)).unwrap();
             let v: Vec<[f64; 3]> = body.vertices.iter().map(|p| p.map(f64::from)).collect();
-            let normals = normals(&v, &model.faces);
+            let normals = tm_geom::mesh::vertex_normals(&v, &model.faces);
             let centre = |ids: &[usize]| (0..3).map(|a| ids.iter().map(|&i| v[i][a]).sum::<f64>() / ids.len() as f64).collect::<Vec<_>>();
             let torso_c = centre(&torso);
             let target = if family == PoseFamily::HandsToFace { &head } else { &torso };
@@ -204,17 +204,4 @@ fn contact_poses_touch_the_body() {
             _ => {}
         }
     }
-}
-
-/// Area-weighted unit vertex normals.
-fn normals(v: &[[f64; 3]], faces: &[[u32; 3]]) -> Vec<[f64; 3]> {
-    let mut n = vec![[0.0; 3]; v.len()];
-    for f in faces {
-        let [a, b, c] = f.map(|i| v[i as usize]);
-        let x = linalg::cross(&linalg::sub(&b, &a), &linalg::sub(&c, &a));
-        for &i in f {
-            n[i as usize] = linalg::add(&n[i as usize], &x);
-        }
-    }
-    n.iter().map(|p| p.map(|x| x / linalg::norm(p).max(1e-12))).collect()
 }

@@ -12,7 +12,7 @@ use tm_geom::frame::{Frame, ScaleMode, MODEL_HEIGHT};
 use tm_geom::io::write_atomic;
 use tm_geom::rigid::Axis;
 use tm_geom::shard::Shard;
-use tm_geom::{IoError, Point};
+use tm_geom::{IoError, Mesh, Point};
 
 use tm_spectral::ZoomOutOptions;
 
@@ -90,6 +90,10 @@ pub struct Aggregate {
     /// Eigenfunctions of the ZoomOut refinement of each map (none: the method's map as is).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub zoomout: Option<usize>,
+    /// How the network's map was read from its two registrations (`consistent`,
+    /// `best-direction`; transmatch only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub matching: Option<String>,
     /// The set evaluated, as given.
     pub set: String,
     /// Evaluation time excluding the method (geodesics, metrics, files), seconds.
@@ -170,14 +174,24 @@ impl Method {
         }
     }
 
+    /// How the network reads its map ([`tm_pipeline::Matching::name`]); `None` for other methods.
+    pub fn matching(&self) -> Option<&'static str> {
+        match self {
+            Method::TransMatch(r) => Some(r.options().matching.name()),
+            _ => None,
+        }
+    }
+
     /// Runs the method on one pair (`up`: the shapes' vertical axis).
     ///
     /// # Errors
     /// The method's own failures (degenerate shapes, …), as a sentence.
-    pub fn run(&self, a: &[Point], b: &[Point], up: Axis) -> Result<MethodOutput, String> {
+    pub fn run(&self, a: &Mesh, b: &Mesh, up: Axis) -> Result<MethodOutput, String> {
+        let (a_mesh, b_mesh) = (a, b);
+        let (a, b) = (&a.points[..], &b.points[..]);
         Ok(match self {
             Method::TransMatch(r) => {
-                let m = r.match_pair(a, b, false).map_err(|e| e.to_string())?;
+                let m = r.match_meshes(a_mesh, b_mesh, false).map_err(|e| e.to_string())?;
                 let registered = match m.a_on_b {
                     Some(p) => p,
                     None => r.register(a, b).map_err(|e| e.to_string())?.registered,
@@ -373,7 +387,8 @@ pub fn evaluate(
         all_errors.extend(errors);
         rows.push(metrics);
     }
-    let aggregate = aggregate(method.kind().name(), &rows, opts, method_time, started.elapsed().as_secs_f64() - method_time);
+    let aggregate =
+        aggregate(method.kind().name(), method.matching(), &rows, opts, method_time, started.elapsed().as_secs_f64() - method_time);
     Ok(Evaluation { rows, errors: all_errors, aggregate })
 }
 
@@ -389,7 +404,7 @@ pub fn evaluate_pair(
     zoomout: Option<&ZoomOutOptions>,
 ) -> Result<(MethodOutput, PairMetrics, Vec<f32>), EvalError> {
     let t0 = Instant::now();
-    let mut out = method.run(&pair.a.points, &pair.b.points, up).map_err(|reason| EvalError::Invalid { path: pair.dir.clone(), reason })?;
+    let mut out = method.run(&pair.a, &pair.b, up).map_err(|reason| EvalError::Invalid { path: pair.dir.clone(), reason })?;
     if let Some(z) = zoomout {
         out.a_to_b = tm_spectral::refine_map(&pair.a, &pair.b, &out.a_to_b, z)
             .map_err(|e| EvalError::Invalid { path: pair.dir.clone(), reason: format!("ZoomOut: {e}") })?;
@@ -436,11 +451,11 @@ pub fn evaluate_loaded(method: &Method, set: &Path, pairs: &[LoadedPair], up: Ax
     }
     let method_time: f64 = rows.iter().map(|r| r.seconds).sum();
     let opts = EvalOptions { set, limit: None, up, refine_steps: 0, zoomout: None, output: None, shard: Shard::ALL };
-    Ok(aggregate(method.kind().name(), &rows, &opts, method_time, started.elapsed().as_secs_f64() - method_time))
+    Ok(aggregate(method.kind().name(), method.matching(), &rows, &opts, method_time, started.elapsed().as_secs_f64() - method_time))
 }
 
 /// The aggregate of per-pair rows.
-fn aggregate(method: &str, rows: &[PairMetrics], opts: &EvalOptions, method_time: f64, overhead: f64) -> Aggregate {
+fn aggregate(method: &str, matching: Option<&str>, rows: &[PairMetrics], opts: &EvalOptions, method_time: f64, overhead: f64) -> Aggregate {
     let n = rows.len().max(1) as f32;
     let avg = |f: fn(&PairMetrics) -> f32| rows.iter().map(f).sum::<f32>() / n;
     let mut regions: BTreeMap<String, (f32, usize)> = BTreeMap::new();
@@ -483,6 +498,7 @@ fn aggregate(method: &str, rows: &[PairMetrics], opts: &EvalOptions, method_time
         seconds_per_pair: method_time / rows.len().max(1) as f64,
         refine_steps: opts.refine_steps,
         zoomout: opts.zoomout.map(|z| z.k_end),
+        matching: matching.map(String::from),
         set: opts.set.display().to_string(),
         overhead_seconds: overhead,
     }
@@ -516,8 +532,13 @@ pub fn misplaced_text(to: Option<&BTreeMap<String, f32>>) -> String {
 pub fn summary_markdown(e: &Evaluation) -> String {
     let a = &e.aggregate;
     let mut md = format!(
-        "# Evaluation: {}\n\nSet `{}`, {} pairs, refinement {} steps.\n\n| metric | value |\n|---|---|\n| mean geodesic error | {:.4} |\n| area-weighted mean geodesic error | {:.4} |\n| Chamfer | {:.4} |\n| Max EU | {:.4} |\n| Mean EU | {:.4} |\n| seconds per pair | {:.3} |\n\n![curve](curve.png)\n\n",
-        a.method, a.set, a.pairs, a.refine_steps, a.mean_geodesic_error, a.area_weighted_geodesic_error, a.chamfer, a.max_eu, a.mean_eu, a.seconds_per_pair
+        "# Evaluation: {}\n\nSet `{}`, {} pairs, refinement {} steps{}.\n\n| metric | value |\n|---|---|\n| mean geodesic error | {:.4} |\n| area-weighted mean geodesic error | {:.4} |\n| Chamfer | {:.4} |\n| Max EU | {:.4} |\n| Mean EU | {:.4} |\n| seconds per pair | {:.3} |\n\n![curve](curve.png)\n\n",
+        a.method,
+        a.set,
+        a.pairs,
+        a.refine_steps,
+        a.matching.as_deref().map_or(String::new(), |m| format!(", {m} matching")),
+        a.mean_geodesic_error, a.area_weighted_geodesic_error, a.chamfer, a.max_eu, a.mean_eu, a.seconds_per_pair
     );
     let regions = ordered_regions(a.regions.keys().cloned());
     if !regions.is_empty() {
@@ -594,11 +615,15 @@ pub fn merge(reports: &[&Path]) -> Result<Evaluation, EvalError> {
             ));
         }
         if let Some(f) = &first {
-            let same = f.method == agg.method && f.set == agg.set && f.refine_steps == agg.refine_steps && f.zoomout == agg.zoomout;
+            let same = f.method == agg.method
+                && f.set == agg.set
+                && f.refine_steps == agg.refine_steps
+                && f.zoomout == agg.zoomout
+                && f.matching == agg.matching;
             if !same {
                 return Err(bad(
                     dir,
-                    format!("not the same run as {} (method, set, refinement and ZoomOut must agree)", reports[0].display()),
+                    format!("not the same run as {} (method, set, refinement, ZoomOut and matching must agree)", reports[0].display()),
                 ));
             }
         }
@@ -626,7 +651,7 @@ pub fn merge(reports: &[&Path]) -> Result<Evaluation, EvalError> {
     let zoomout = first.zoomout.map(ZoomOutOptions::up_to);
     let opts =
         EvalOptions { set: &set, limit: None, up: Axis::Y, refine_steps: first.refine_steps, zoomout, output: None, shard: Shard::ALL };
-    let aggregate = aggregate(&first.method, &rows, &opts, method_time, overhead);
+    let aggregate = aggregate(&first.method, first.matching.as_deref(), &rows, &opts, method_time, overhead);
     Ok(Evaluation { rows, errors, aggregate })
 }
 
@@ -676,6 +701,7 @@ mod tests {
             errors,
             aggregate: aggregate(
                 "nn",
+                None,
                 &[m],
                 &EvalOptions {
                     set: Path::new("s"),
@@ -695,6 +721,28 @@ mod tests {
         // the torso, none in place; the torso all in place with no error.
         assert!(md.contains("| hands | ") && md.contains("| — | 100.0 % (torso 100.0 %) |"), "{md}");
         assert!(md.contains("| torso | 0.0000 | 0.0000 | 0.0 % |"), "{md}");
+    }
+
+    #[test]
+    fn reports_read_with_other_matching_rules_do_not_merge() {
+        let dir = tempfile::tempdir().unwrap();
+        let points = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let pair = pair_with(points.clone(), vec![[0, 1, 2]], None);
+        let geo = PairGeodesics::for_pair(&pair, false).unwrap();
+        let (m, errors) = pair_metrics(&pair, &geo, &[0, 1, 2], &points, 0.0).unwrap();
+        let opts =
+            EvalOptions { set: Path::new("s"), limit: None, up: Axis::Y, refine_steps: 0, zoomout: None, output: None, shard: Shard::ALL };
+        for (name, pair, matching) in [("a", "000", "consistent"), ("b", "001", "best-direction"), ("c", "001", "consistent")] {
+            let row = PairMetrics { pair: pair.into(), ..m.clone() };
+            let aggregate = aggregate("transmatch", Some(matching), std::slice::from_ref(&row), &opts, 0.0, 0.0);
+            write_report(&dir.path().join(name), &Evaluation { rows: vec![row], errors: errors.clone(), aggregate }).unwrap();
+        }
+        let at = |n: &str| dir.path().join(n);
+        let err = merge(&[&at("a"), &at("b")]).err().expect("other matching rules").to_string();
+        assert!(err.contains("matching must agree"), "{err}");
+        let merged = merge(&[&at("a"), &at("c")]).unwrap();
+        assert_eq!(merged.aggregate.matching.as_deref(), Some("consistent"));
+        assert!(summary_markdown(&merged).contains("refinement 0 steps, consistent matching."));
     }
 
     #[test]

@@ -101,3 +101,58 @@ pub fn dist_sq(a: &Point, b: &Point) -> f32 {
     let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
     d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
 }
+
+/// Area-weighted unit vertex normals of a triangle mesh, `[n_points, 3]`: each vertex sums the
+/// (unnormalised) normals of its triangles, so larger triangles weigh more. Triangles wind
+/// counter-clockwise seen from outside; a vertex in no triangle (or only degenerate ones) gets
+/// the zero vector.
+pub fn vertex_normals<T: num_traits::Float>(points: &[[T; 3]], faces: &[[u32; 3]]) -> Vec<[T; 3]> {
+    use crate::linalg::{add, cross, norm, sub};
+    let mut n = vec![[T::zero(); 3]; points.len()];
+    for f in faces {
+        let [a, b, c] = f.map(|i| points[i as usize]);
+        let x = cross(&sub(&b, &a), &sub(&c, &a));
+        for &i in f {
+            n[i as usize] = add(&n[i as usize], &x);
+        }
+    }
+    n.iter()
+        .map(|p| {
+            let l = norm(p);
+            if l > T::zero() {
+                p.map(|x| x / l)
+            } else {
+                [T::zero(); 3]
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixtures::icosphere;
+
+    #[test]
+    fn vertex_normals_of_a_sphere_point_outwards() {
+        let m = icosphere(3);
+        let n = vertex_normals(&m.points, &m.faces);
+        for (p, q) in m.points.iter().zip(&n) {
+            let r = crate::linalg::norm(p);
+            let cos = crate::linalg::dot(p, q) / r;
+            assert!(cos > 0.999, "normal {q:?} at {p:?}: cos {cos}");
+        }
+        // Reversed winding flips every normal; f64 gives the same directions.
+        let flipped: Vec<[u32; 3]> = m.faces.iter().map(|&[a, b, c]| [a, c, b]).collect();
+        let nf = vertex_normals(&m.points, &flipped);
+        let p64: Vec<[f64; 3]> = m.points.iter().map(|p| p.map(f64::from)).collect();
+        let n64 = vertex_normals(&p64, &m.faces);
+        for ((a, b), c) in n.iter().zip(&nf).zip(&n64) {
+            assert!((0..3).all(|k| (a[k] + b[k]).abs() < 1e-6 && (f64::from(a[k]) - c[k]).abs() < 1e-5));
+        }
+        // An unused vertex gets the zero vector.
+        let mut points = m.points.clone();
+        points.push([5.0, 0.0, 0.0]);
+        assert_eq!(vertex_normals(&points, &m.faces).last(), Some(&[0.0; 3]));
+    }
+}

@@ -43,4 +43,4 @@ pub mod refine;
 pub mod registrar;
 
 pub use refine::{refine_latents, refine_latents_batch, RefineOptions, RefineOutcome, RefineProblem};
-pub use registrar::{Decoding, MatchResult, Matching, PipelineError, Prepared, Registrar, RegistrarOptions, Registration};
+pub use registrar::{Decoding, MatchResult, Matching, PipelineError, Prepared, Registrar, RegistrarOptions, Registration, SurfaceNormals};

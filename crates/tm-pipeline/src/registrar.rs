@@ -89,7 +89,8 @@ pub struct RegistrarOptions {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Matching {
     /// The best direction's map, with each point moved to the B point both registrations agree
-    /// on where that agreement is much better ([`consistent_map`]).
+    /// on where that agreement is much better ([`consistent_map`]), then to the best-agreed point
+    /// around its match ([`local_consistent_map`]; on meshes, normals take part).
     #[default]
     Consistent,
     /// The whole map from the direction whose registration has the lower Chamfer distance (the
@@ -97,8 +98,24 @@ pub enum Matching {
     BestDirection,
 }
 
+impl Matching {
+    /// The name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Matching::Consistent => "consistent",
+            Matching::BestDirection => "best-direction",
+        }
+    }
+}
+
 /// Candidates per point and per direction of [`Matching::Consistent`].
 pub const CONSISTENT_CANDIDATES: usize = 8;
+/// B points around each point's match that the local step of [`Matching::Consistent`] searches
+/// ([`local_consistent_map`]).
+pub const CONSISTENT_NEIGHBOURHOOD: usize = 48;
+/// Weight of the normal term in the local step's cost on meshes: a length in the model frame
+/// (bodies [`MODEL_HEIGHT`] tall), so opposite normals cost as much as `2 × NORMAL_WEIGHT` apart.
+pub const NORMAL_WEIGHT: f32 = 0.03;
 /// A point of [`Matching::Consistent`] leaves the best direction's match only for a candidate
 /// whose cost is below this fraction of that match's: where the two registrations disagree
 /// about a whole part (a left–right swap), the costs tie and the part stays whole.
@@ -405,8 +422,38 @@ impl Registrar {
     /// # Errors
     /// As [`Registrar::register`], naming "A" or "B".
     pub fn match_pair(&self, a: &[Point], b: &[Point], one_way: bool) -> Result<MatchResult, PipelineError> {
+        self.match_surfaces(a, &[], b, &[], one_way)
+    }
+
+    /// [`Registrar::match_pair`] of two meshes. Where both have triangles, the local step of
+    /// [`Matching::Consistent`] also compares vertex normals (those of each shape and of its
+    /// registration, on its own triangles), so a hand resting on a hip, facing it, is told from it.
+    ///
+    /// # Errors
+    /// As [`Registrar::match_pair`]; a triangle naming a vertex the shape lacks.
+    pub fn match_meshes(&self, a: &tm_geom::Mesh, b: &tm_geom::Mesh, one_way: bool) -> Result<MatchResult, PipelineError> {
+        self.match_surfaces(&a.points, &a.faces, &b.points, &b.faces, one_way)
+    }
+
+    fn match_surfaces(
+        &self,
+        a: &[Point],
+        a_faces: &[[u32; 3]],
+        b: &[Point],
+        b_faces: &[[u32; 3]],
+        one_way: bool,
+    ) -> Result<MatchResult, PipelineError> {
         validate(a, "A")?;
         validate(b, "B")?;
+        for (which, faces, n) in [("A", a_faces, a.len()), ("B", b_faces, b.len())] {
+            if let Some((face, &vertex)) = faces.iter().enumerate().find_map(|(f, t)| t.iter().find(|&&v| v as usize >= n).map(|v| (f, v)))
+            {
+                return Err(PipelineError::Input {
+                    which,
+                    error: GeomError::FaceOutOfRange { face, vertex: vertex as usize, n_vertices: n },
+                });
+            }
+        }
         // B onto A: every point of A takes the index of the nearest registered B point (T→S).
         let (sb, ta) = self.prepare_pair(b, a)?;
         // Both directions, refined together when refinement is on.
@@ -453,7 +500,18 @@ impl Registrar {
             }
         };
         if self.options.matching == Matching::Consistent {
-            result.a_to_b = consistent_map(&ta.points, &tb.points, &a_on_b, &b_on_a, &result.a_to_b, CONSISTENT_CANDIDATES);
+            let (a, b) = (&ta.points, &tb.points);
+            let global = consistent_map(a, b, &a_on_b, &b_on_a, &result.a_to_b, CONSISTENT_CANDIDATES);
+            let normals = (!a_faces.is_empty() && !b_faces.is_empty()).then(|| {
+                use tm_geom::mesh::vertex_normals;
+                SurfaceNormals {
+                    a: vertex_normals(a, a_faces),
+                    b: vertex_normals(b, b_faces),
+                    a_on_b: vertex_normals(&a_on_b, a_faces),
+                    b_on_a: vertex_normals(&b_on_a, b_faces),
+                }
+            });
+            result.a_to_b = local_consistent_map(a, b, &a_on_b, &b_on_a, normals.as_ref(), &global, CONSISTENT_NEIGHBOURHOOD);
         }
         Ok(result)
     }
@@ -487,6 +545,53 @@ pub fn consistent_map(a: &[Point], b: &[Point], a_on_b: &[Point], b_on_a: &[Poin
             } else {
                 j0
             }
+        })
+        .collect()
+}
+
+/// Unit vertex normals of both shapes and of both registrations (each on its own shape's
+/// triangles), for [`local_consistent_map`]: `a`, `a_on_b`: `[n]`; `b`, `b_on_a`: `[m]`.
+pub struct SurfaceNormals {
+    /// Of A.
+    pub a: Vec<Point>,
+    /// Of B.
+    pub b: Vec<Point>,
+    /// Of A registered onto B.
+    pub a_on_b: Vec<Point>,
+    /// Of B registered onto A.
+    pub b_on_a: Vec<Point>,
+}
+
+/// The local step of [`Matching::Consistent`] (docs/method.md): each A point `i` moves to the
+/// cheapest of its match's `k` nearest B points (the match included), by the cost of
+/// [`consistent_map`] plus, with `normals`, `NORMAL_WEIGHT² × (|n(a_on_b[i]) − n(b[j])|² +
+/// |n(b_on_a[j]) − n(a[i])|²)`. No margin: a point only moves within its match's surroundings.
+/// Shapes as [`consistent_map`]; `map`: `[n]` indices into `b`.
+pub fn local_consistent_map(
+    a: &[Point],
+    b: &[Point],
+    a_on_b: &[Point],
+    b_on_a: &[Point],
+    normals: Option<&SurfaceNormals>,
+    map: &[usize],
+    k: usize,
+) -> Vec<usize> {
+    use rayon::prelude::*;
+    use tm_geom::mesh::dist_sq;
+    let in_b = PointIndex::new(b);
+    let w2 = NORMAL_WEIGHT * NORMAL_WEIGHT;
+    (0..a.len())
+        .into_par_iter()
+        .map(|i| {
+            let cost = |j: usize| {
+                let c = dist_sq(&a_on_b[i], &b[j]) + dist_sq(&a[i], &b_on_a[j]);
+                match normals {
+                    Some(n) => c + w2 * (dist_sq(&n.a_on_b[i], &n.b[j]) + dist_sq(&n.b_on_a[j], &n.a[i])),
+                    None => c,
+                }
+            };
+            let j0 = map[i];
+            in_b.k_nearest(&b[j0], k).into_iter().map(|(j, _)| j).fold(j0, |best, j| if cost(j) < cost(best) { j } else { best })
         })
         .collect()
 }

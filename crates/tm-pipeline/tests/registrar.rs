@@ -171,3 +171,110 @@ fn matching_rules_through_the_registrar() {
         assert_eq!(best.a_to_b, tm_geom::spatial::nearest_map(a_on_b, &b));
     }
 }
+
+/// The local step moves a match to where both registrations agree, but only within its
+/// match's surroundings: a part sent to the wrong place stays there (the global step's
+/// business), a match a few points off its truth reaches it.
+#[test]
+fn the_local_step_settles_near_its_match_only() {
+    use tm_pipeline::registrar::local_consistent_map;
+    let grid = fixtures::grid_plane(30, 0.01); // 900 points, 1 cm apart, the truth is the identity
+    let n = grid.len();
+    let row = |i: usize| i / 30;
+    // Rows 0–9: two points off along the row; rows 20–29: sent to the same place in row 0.
+    let off = |i: usize| if i % 30 < 28 { i + 2 } else { i - 2 };
+    let base: Vec<usize> = (0..n)
+        .map(|i| {
+            if row(i) < 10 {
+                off(i)
+            } else if row(i) >= 20 {
+                i % 30
+            } else {
+                i
+            }
+        })
+        .collect();
+    let out = local_consistent_map(&grid, &grid, &grid, &grid, None, &base, 48);
+    let index = tm_geom::spatial::PointIndex::new(&grid);
+    for i in 0..n {
+        match row(i) {
+            r if r >= 20 => {
+                // Among the wrong match's 48 nearest, far from the truth.
+                let around: Vec<usize> = index.k_nearest(&grid[base[i]], 48).into_iter().map(|(j, _)| j).collect();
+                let dist = tm_geom::mesh::dist_sq(&grid[i], &grid[out[i]]).sqrt();
+                assert!(around.contains(&out[i]) && dist > 0.1, "point {i}: to {} from {}", out[i], base[i]);
+            }
+            _ => assert_eq!(out[i], i, "point {i} from {}", base[i]),
+        }
+    }
+}
+
+/// Two 6 × 6 sheets, 1 cm apart, `z` the height of the upper one; the lower faces up (+z),
+/// the upper faces down, onto it (a palm on a hip). Vertices 0–35 the upper, 36–71 the lower.
+fn touching_sheets(z: f32) -> (Vec<Point>, Vec<[u32; 3]>) {
+    let mut points = Vec::new();
+    let mut faces = Vec::new();
+    for (sheet, height, facing_up) in [(0u32, z, false), (1, 0.0, true)] {
+        for y in 0..6 {
+            for x in 0..6 {
+                points.push([x as f32 * 0.01, y as f32 * 0.01, height]);
+            }
+        }
+        for y in 0..5u32 {
+            for x in 0..5u32 {
+                let v = |dx: u32, dy: u32| sheet * 36 + (y + dy) * 6 + x + dx;
+                let (t1, t2) = ([v(0, 0), v(1, 0), v(1, 1)], [v(0, 0), v(1, 1), v(0, 1)]);
+                if facing_up {
+                    faces.extend([t1, t2]);
+                } else {
+                    faces.extend([[t1[0], t1[2], t1[1]], [t2[0], t2[2], t2[1]]]);
+                }
+            }
+        }
+    }
+    (points, faces)
+}
+
+/// Positions alone send a palm resting on a hip to the hip when both registrations are a little
+/// off; the normals (the palm faces the hip, the hip faces out) keep it on the palm.
+#[test]
+fn normals_tell_a_palm_from_the_hip_it_rests_on() {
+    use tm_geom::mesh::vertex_normals;
+    use tm_pipeline::registrar::local_consistent_map;
+    use tm_pipeline::SurfaceNormals;
+    let (a, faces) = touching_sheets(0.1); // A's palm 10 cm above its hip
+    let (b, _) = touching_sheets(0.01); // B's palm on its hip
+    let shift = |pts: &[Point], upper_z: f32| -> Vec<Point> {
+        pts.iter().enumerate().map(|(i, p)| if i < 36 { [p[0], p[1], upper_z] } else { *p }).collect()
+    };
+    let a_on_b = shift(&a, 0.004); // A's palm lands nearer B's hip than B's palm
+    let b_on_a = shift(&b, 0.0); // B's palm lands on A's hip
+    let base = tm_geom::spatial::nearest_map(&a_on_b, &b);
+    assert!(base[..36].iter().all(|&j| j >= 36), "positions: the palm goes to the hip");
+    let plain = local_consistent_map(&a, &b, &a_on_b, &b_on_a, None, &base, 48);
+    assert!(plain[..36].iter().all(|&j| j >= 36), "positions alone keep it there");
+    let normals = SurfaceNormals {
+        a: vertex_normals(&a, &faces),
+        b: vertex_normals(&b, &faces),
+        a_on_b: vertex_normals(&a_on_b, &faces),
+        b_on_a: vertex_normals(&b_on_a, &faces),
+    };
+    assert!(normals.b[0][2] < -0.99 && normals.b[40][2] > 0.99, "palm faces down, hip up");
+    let with = local_consistent_map(&a, &b, &a_on_b, &b_on_a, Some(&normals), &base, 48);
+    assert_eq!(&with[..36], &(0..36).collect::<Vec<_>>()[..], "with normals the palm maps onto the palm");
+    assert_eq!(&with[36..], &base[36..], "and the hip stays on the hip");
+}
+
+/// `match_meshes` without triangles is `match_pair`; a triangle naming a missing vertex is an
+/// input error naming the shape.
+#[test]
+fn meshes_match_like_clouds_and_bad_triangles_are_named() {
+    let net = model();
+    let r = registrar(&net, RegistrarOptions::default());
+    let (a, b) = (body(300, 5), body(280, 6));
+    let (ma, mut mb) = (tm_geom::Mesh::from_points(a.clone()), tm_geom::Mesh::from_points(b.clone()));
+    assert_eq!(r.match_meshes(&ma, &mb, false).unwrap().a_to_b, r.match_pair(&a, &b, false).unwrap().a_to_b);
+    mb.faces = vec![[0, 1, 280]];
+    let err = r.match_meshes(&ma, &mb, false).unwrap_err().to_string();
+    assert!(err.starts_with("B:") && err.contains("280"), "{err}");
+}

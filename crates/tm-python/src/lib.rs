@@ -121,8 +121,11 @@ impl Registrar {
 
     /// Correspondence `a` → `b`: `[n_a]` int64, row i the index in `b` of the point matching
     /// point i of `a`. `bidirectional`: register both ways and read the map from both (as the CLI's
-    /// default `--matching consistent`); `False` registers `b` onto `a` only.
-    #[pyo3(name = "match", signature = (a, b, bidirectional=true, refine=0))]
+    /// default `--matching consistent`); `False` registers `b` onto `a` only. `a_faces`, `b_faces`
+    /// (`[m, 3]` integer indices): the shapes' triangles; with both, the map also compares
+    /// surface normals, as the CLI does for meshes.
+    #[pyo3(name = "match", signature = (a, b, bidirectional=true, refine=0, a_faces=None, b_faces=None))]
+    #[allow(clippy::too_many_arguments)]
     fn match_shapes<'py>(
         &self,
         py: Python<'py>,
@@ -130,13 +133,17 @@ impl Registrar {
         b: &Bound<'py, PyAny>,
         bidirectional: bool,
         refine: usize,
+        a_faces: Option<&Bound<'py, PyAny>>,
+        b_faces: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray1<i64>>> {
         let (pa, pb) = (points_of("a", a)?, points_of("b", b)?);
+        let ma = Mesh { faces: faces_of("a_faces", a_faces, pa.len())?, points: pa, ..Default::default() };
+        let mb = Mesh { faces: faces_of("b_faces", b_faces, pb.len())?, points: pb, ..Default::default() };
         let map = py.detach(|| {
             guarded(|| {
                 let mut r = self.inner.lock().unwrap_or_else(|e| e.into_inner());
                 r.set_refine(refinement(refine, self.seed));
-                r.match_pair(&pa, &pb, !bidirectional).map(|m| m.a_to_b).map_err(|e| PyValueError::new_err(e.to_string()))
+                r.match_meshes(&ma, &mb, !bidirectional).map(|m| m.a_to_b).map_err(|e| PyValueError::new_err(e.to_string()))
             })
         })?;
         Ok(map.into_iter().map(|i| i as i64).collect::<Vec<_>>().into_pyarray(py))
@@ -176,30 +183,32 @@ fn read_shape<'py>(py: Python<'py>, path: PathBuf) -> PyResult<ShapeArrays<'py>>
     Ok((points_array(py, &mesh.points)?, faces))
 }
 
+/// Triangles `[m, 3]` of integer indices into `n` points (`None`: no triangles); `name` is the
+/// argument named in errors.
+fn faces_of(name: &str, faces: Option<&Bound<'_, PyAny>>, n: usize) -> PyResult<Vec<[u32; 3]>> {
+    let Some(f) = faces else { return Ok(Vec::new()) };
+    let a: PyReadonlyArrayDyn<'_, i64> = f
+        .call_method1("astype", ("int64",))
+        .ok()
+        .and_then(|c| c.extract().ok())
+        .ok_or_else(|| PyValueError::new_err(format!("{name}: expected an integer numpy array of shape [m, 3]")))?;
+    if a.shape().len() != 2 || a.shape()[1] != 3 {
+        return Err(PyValueError::new_err(format!("{name}: expected shape [m, 3], got {:?}", a.shape())));
+    }
+    let flat: Vec<i64> = a.as_array().iter().copied().collect();
+    if let Some(&bad) = flat.iter().find(|&&i| i < 0 || i as usize >= n) {
+        return Err(PyValueError::new_err(format!("{name}: index {bad} outside the {n} points")));
+    }
+    Ok(flat.chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect())
+}
+
 /// Writes `points` `[n, 3]` (and `faces` `[m, 3]` integer indices) in the format of `path`'s
 /// extension, atomically.
 #[pyfunction]
 #[pyo3(signature = (path, points, faces=None))]
 fn write_shape(py: Python<'_>, path: PathBuf, points: &Bound<'_, PyAny>, faces: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
     let pts = points_of("points", points)?;
-    let faces: Vec<[u32; 3]> = match faces {
-        None => Vec::new(),
-        Some(f) => {
-            let a: PyReadonlyArrayDyn<'_, i64> = f
-                .call_method1("astype", ("int64",))
-                .ok()
-                .and_then(|c| c.extract().ok())
-                .ok_or_else(|| PyValueError::new_err("faces: expected an integer numpy array of shape [m, 3]"))?;
-            if a.shape().len() != 2 || a.shape()[1] != 3 {
-                return Err(PyValueError::new_err(format!("faces: expected shape [m, 3], got {:?}", a.shape())));
-            }
-            let flat: Vec<i64> = a.as_array().iter().copied().collect();
-            if let Some(&bad) = flat.iter().find(|&&i| i < 0 || i as usize >= pts.len()) {
-                return Err(PyValueError::new_err(format!("faces: index {bad} outside the {} points", pts.len())));
-            }
-            flat.chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect()
-        }
-    };
+    let faces = faces_of("faces", faces, pts.len())?;
     let mesh = Mesh { points: pts, faces, ..Default::default() };
     py.detach(|| guarded(|| tm_geom::io::write_shape(&path, &mesh).map_err(|e| PyValueError::new_err(e.to_string()))))
 }

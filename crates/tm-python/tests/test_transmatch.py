@@ -34,11 +34,15 @@ def test_register_and_match_equal_the_cli(demo, registrar, tmp_path):
     subprocess.run([CLI, "register", str(DEMO / "A.ply"), str(DEMO / "B.ply"), "-o", str(out)], check=True, capture_output=True)
     cli_points, _ = transmatch.read_shape(str(out))
     np.testing.assert_array_equal(registered, cli_points)
-    m = registrar.match(a, b)
+    _, fa = transmatch.read_shape(str(DEMO / "A.ply"))
+    _, fb = transmatch.read_shape(str(DEMO / "B.ply"))
+    m = registrar.match(a, b, a_faces=fa, b_faces=fb)
     assert m.shape == (len(a),) and m.dtype == np.int64
     map_file = tmp_path / "map.txt"
     subprocess.run([CLI, "match", str(DEMO / "A.ply"), str(DEMO / "B.ply"), "-o", str(map_file)], check=True, capture_output=True)
     np.testing.assert_array_equal(m, np.loadtxt(map_file, dtype=np.int64))
+    with pytest.raises(ValueError, match="b_faces: index"):
+        registrar.match(a, b, a_faces=fa, b_faces=np.array([[0, 1, len(b)]]))
 
 
 def test_any_float_layout_gives_the_same_result(demo, registrar):

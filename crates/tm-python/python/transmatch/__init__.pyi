@@ -16,8 +16,17 @@ class Registrar:
     def __init__(self, model: Optional[_Path] = None, device: str = "cpu", decoding: str = "anchored", seed: int = 0) -> None: ...
     def register(self, source: _Points, target: _Points, refine: int = 0) -> npt.NDArray[np.float32]:
         """`source` [n, 3] deformed onto `target` [m, 3]: [n, 3] float32."""
-    def match(self, a: _Points, b: _Points, bidirectional: bool = True, refine: int = 0) -> npt.NDArray[np.int64]:
-        """Row i: the index in `b` of the point matching point i of `a`; [n_a] int64."""
+    def match(
+        self,
+        a: _Points,
+        b: _Points,
+        bidirectional: bool = True,
+        refine: int = 0,
+        a_faces: Optional[npt.ArrayLike] = None,
+        b_faces: Optional[npt.ArrayLike] = None,
+    ) -> npt.NDArray[np.int64]:
+        """Row i: the index in `b` of the point matching point i of `a`; [n_a] int64. With both
+        shapes' triangles ([m, 3] indices), the map also compares surface normals."""
     def latents(self, target: _Points) -> npt.NDArray[np.float32]:
         """The encoder's latents of `target`: [n_latents, d_model] float32."""
 

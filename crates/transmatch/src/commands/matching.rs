@@ -125,7 +125,7 @@ pub fn match_shapes(
     zoomout: Option<tm_spectral::ZoomOutOptions>,
 ) -> anyhow::Result<(Vec<usize>, MatchReport)> {
     let start = Instant::now();
-    let mut result = registrar.match_pair(&a_mesh.points, &b_mesh.points, one_way).map_err(|e| describe(e, a, b))?;
+    let mut result = registrar.match_meshes(a_mesh, b_mesh, one_way).map_err(|e| describe(e, a, b))?;
     if let Some(opts) = zoomout {
         result.a_to_b = tm_spectral::refine_map(a_mesh, b_mesh, &result.a_to_b, &opts)
             .map_err(|e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", a.display(), b.display()))?;

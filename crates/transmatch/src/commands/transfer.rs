@@ -61,7 +61,7 @@ fn transfer(source: &Path, target: &Path, output: &Path, attribute: Attribute, m
     }
     let r = registrar(model, g)?;
     // A = target, B = source: every target point gets an index in the source.
-    let m = r.match_pair(&tgt.points, &src.points, false).map_err(|e| describe(e, target, source))?;
+    let m = r.match_meshes(&tgt, &src, false).map_err(|e| describe(e, target, source))?;
     let mut out = tgt.clone();
     if attribute == Attribute::Colors {
         let c = src.colors.as_ref().expect("checked");
