@@ -122,8 +122,8 @@ impl Registrar {
     /// Correspondence `a` → `b`: `[n_a]` int64, row i the index in `b` of the point matching
     /// point i of `a`. `bidirectional`: register both ways and read the map from both (as the CLI's
     /// default `--matching consistent`); `False` registers `b` onto `a` only. `a_faces`, `b_faces`
-    /// (`[m, 3]` integer indices): the shapes' triangles; with both, the map also compares
-    /// surface normals, as the CLI does for meshes.
+    /// (`[m, 3]` integer indices): the shapes' triangles; with both, the bidirectional map also
+    /// compares surface normals, as the CLI does for meshes.
     #[pyo3(name = "match", signature = (a, b, bidirectional=true, refine=0, a_faces=None, b_faces=None))]
     #[allow(clippy::too_many_arguments)]
     fn match_shapes<'py>(

@@ -26,7 +26,7 @@ class Registrar:
         b_faces: Optional[npt.ArrayLike] = None,
     ) -> npt.NDArray[np.int64]:
         """Row i: the index in `b` of the point matching point i of `a`; [n_a] int64. With both
-        shapes' triangles ([m, 3] indices), the map also compares surface normals."""
+        shapes' triangles ([m, 3] indices), the bidirectional map also compares surface normals."""
     def latents(self, target: _Points) -> npt.NDArray[np.float32]:
         """The encoder's latents of `target`: [n_latents, d_model] float32."""
 
