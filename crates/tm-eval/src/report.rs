@@ -186,9 +186,8 @@ impl Method {
     ///
     /// # Errors
     /// The method's own failures (degenerate shapes, …), as a sentence.
-    pub fn run(&self, a: &Mesh, b: &Mesh, up: Axis) -> Result<MethodOutput, String> {
-        let (a_mesh, b_mesh) = (a, b);
-        let (a, b) = (&a.points[..], &b.points[..]);
+    pub fn run(&self, a_mesh: &Mesh, b_mesh: &Mesh, up: Axis) -> Result<MethodOutput, String> {
+        let (a, b) = (&a_mesh.points[..], &b_mesh.points[..]);
         Ok(match self {
             Method::TransMatch(r) => {
                 let m = r.match_meshes(a_mesh, b_mesh, false).map_err(|e| e.to_string())?;

@@ -49,13 +49,7 @@ impl Mesh {
         }
         check_finite(&self.points)?;
         let n = self.points.len();
-        for (f, face) in self.faces.iter().enumerate() {
-            for &v in face {
-                if v as usize >= n {
-                    return Err(GeomError::FaceOutOfRange { face: f, vertex: v as usize, n_vertices: n });
-                }
-            }
-        }
+        check_faces(&self.faces, n)?;
         let lens = [self.normals.as_ref().map(Vec::len), self.colors.as_ref().map(Vec::len), self.uvs.as_ref().map(Vec::len)];
         if lens.iter().flatten().any(|&l| l != n) {
             return Err(GeomError::InvalidArgument(format!("attribute count differs from the {n} vertices")));
@@ -85,6 +79,19 @@ pub fn check_finite(points: &[Point]) -> Result<(), GeomError> {
         Some(index) => Err(GeomError::NonFinite { index }),
         None => Ok(()),
     }
+}
+
+/// Fails on the first triangle naming a vertex outside `0..n_vertices`.
+///
+/// # Errors
+/// [`GeomError::FaceOutOfRange`] with the face's index and the vertex.
+pub fn check_faces(faces: &[[u32; 3]], n_vertices: usize) -> Result<(), GeomError> {
+    for (face, t) in faces.iter().enumerate() {
+        if let Some(&v) = t.iter().find(|&&v| v as usize >= n_vertices) {
+            return Err(GeomError::FaceOutOfRange { face, vertex: v as usize, n_vertices });
+        }
+    }
+    Ok(())
 }
 
 /// Area of the triangle `abc`.

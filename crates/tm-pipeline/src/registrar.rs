@@ -446,13 +446,7 @@ impl Registrar {
         validate(a, "A")?;
         validate(b, "B")?;
         for (which, faces, n) in [("A", a_faces, a.len()), ("B", b_faces, b.len())] {
-            if let Some((face, &vertex)) = faces.iter().enumerate().find_map(|(f, t)| t.iter().find(|&&v| v as usize >= n).map(|v| (f, v)))
-            {
-                return Err(PipelineError::Input {
-                    which,
-                    error: GeomError::FaceOutOfRange { face, vertex: vertex as usize, n_vertices: n },
-                });
-            }
+            tm_geom::mesh::check_faces(faces, n).map_err(|error| PipelineError::Input { which, error })?;
         }
         // B onto A: every point of A takes the index of the nearest registered B point (T→S).
         let (sb, ta) = self.prepare_pair(b, a)?;
