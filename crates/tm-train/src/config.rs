@@ -38,6 +38,18 @@ pub enum Schedule {
     Cosine,
 }
 
+/// Another training source mixed into [`TrainConfig::data`]: each pair of a batch is drawn
+/// from one source (its shapes correspond among themselves only), this source for `share` of
+/// the pairs; `data` takes the remaining share.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MixSource {
+    /// A `data generate --kind train` directory or a folder of shapes.
+    pub data: PathBuf,
+    /// Share of the pairs drawn from it, in (0, 1).
+    pub share: f64,
+}
+
 /// Every setting of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -118,6 +130,8 @@ pub struct TrainConfig {
     /// close to the identity, so per-point information is not washed out by the near-constant
     /// attention outputs of an untrained network (a Fixup/ReZero-style init; 1 = default init).
     pub residual_gain: f32,
+    /// Other sources mixed into `data` (TOML `[[mix]]` tables with `data` and `share`).
+    pub mix: Vec<MixSource>,
 }
 
 impl Default for TrainConfig {
@@ -158,6 +172,7 @@ impl Default for TrainConfig {
             init: None,
             init_gain: 1.0,
             residual_gain: 1.0,
+            mix: Vec::new(),
         }
     }
 }
@@ -171,6 +186,7 @@ impl TrainConfig {
         crate::network_run::read_config(path, |c: &mut TrainConfig| {
             let mut paths = vec![&mut c.data, &mut c.run_dir];
             paths.extend([&mut c.validation_set, &mut c.init].into_iter().flatten());
+            paths.extend(c.mix.iter_mut().map(|m| &mut m.data));
             paths
         })
     }
@@ -238,7 +254,25 @@ impl TrainConfig {
                 return bad(format!("clip = {c} must be a positive number (leave it out for no clipping)"));
             }
         }
+        for m in &self.mix {
+            if !(m.share > 0.0 && m.share < 1.0) {
+                return bad(format!("mix source {}: share = {} must be in (0, 1)", m.data.display(), m.share));
+            }
+        }
+        let mixed: f64 = self.mix.iter().map(|m| m.share).sum();
+        if mixed >= 1.0 {
+            return bad(format!(
+                "the mix sources' shares add up to {mixed}, leaving nothing for data {}; they must add up to less than 1",
+                self.data.display()
+            ));
+        }
         self.model_config().check().map_err(TrainError::Config)
+    }
+
+    /// Every source with its share of the pairs: `data` first, then the `mix` sources.
+    pub fn sources(&self) -> Vec<(&Path, f64)> {
+        let rest = 1.0 - self.mix.iter().map(|m| m.share).sum::<f64>();
+        std::iter::once((self.data.as_path(), rest)).chain(self.mix.iter().map(|m| (m.data.as_path(), m.share))).collect()
     }
 
     /// Learning rate at `step` (0-based): linear warm-up, then the schedule.
@@ -272,6 +306,18 @@ mod tests {
         std::fs::write(&p, "stepz = 5\n").unwrap();
         let e = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(e.contains("stepz"), "{e}");
+        // Mix sources: paths relative to the file, round-trip through the run's config copy.
+        std::fs::write(&p, "data = \"a\"\nsteps = 5\n[[mix]]\ndata = \"b\"\nshare = 0.4\n").unwrap();
+        let c = TrainConfig::from_file(&p).unwrap();
+        assert_eq!(c.mix, vec![MixSource { data: dir.path().join("b"), share: 0.4 }]);
+        let s = c.sources();
+        assert_eq!((s[0].0, s[1].0), (dir.path().join("a").as_path(), dir.path().join("b").as_path()));
+        assert!((s[0].1 - 0.6).abs() < 1e-12 && s[1].1 == 0.4);
+        let text = toml::to_string(&c).unwrap();
+        assert_eq!(toml::from_str::<TrainConfig>(&text).unwrap(), c, "{text}");
+        std::fs::write(&p, "[[mix]]\ndata = \"b\"\nweight = 0.4\n").unwrap();
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("weight"), "{e}");
     }
 
     #[test]
@@ -283,6 +329,14 @@ mod tests {
             ("beta1", TrainConfig { beta1: 2.0, ..Default::default() }),
             ("clip", TrainConfig { clip: Some(-1.0), ..Default::default() }),
             ("d_model", TrainConfig { width: 1_000_000, ..Default::default() }),
+            ("share", TrainConfig { mix: vec![MixSource { data: "b".into(), share: 1.5 }], ..Default::default() }),
+            (
+                "add up to",
+                TrainConfig {
+                    mix: vec![MixSource { data: "b".into(), share: 0.5 }, MixSource { data: "c".into(), share: 0.5 }],
+                    ..Default::default()
+                },
+            ),
         ] {
             let e = cfg.check().unwrap_err().to_string();
             assert!(e.contains(key), "{key}: {e}");

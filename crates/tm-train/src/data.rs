@@ -172,6 +172,50 @@ pub fn normalise_pair(target: &[Point], source: &[Point], truth: Option<&[Point]
 /// Draws of a pair before a batch gives up on shapes that cannot be normalised.
 const MAX_DRAWS: usize = 64;
 
+/// Where the pairs of a batch come from: one or more sources, each with the shapes a pair may
+/// be drawn from (training or held-out ids) and its share of the pairs. Both shapes of a pair
+/// come from one source, so sources need not correspond with each other.
+pub struct Mixture<'a> {
+    parts: Vec<(&'a Shapes, &'a [usize])>,
+    /// Cumulative shares, the last one 1.
+    cumulative: Vec<f64>,
+}
+
+impl<'a> Mixture<'a> {
+    /// One source.
+    pub fn single(shapes: &'a Shapes, ids: &'a [usize]) -> Mixture<'a> {
+        Mixture { parts: vec![(shapes, ids)], cumulative: vec![1.0] }
+    }
+
+    /// Sources with their shares (normalised to add up to 1); those without ids or share are
+    /// left out. `None` when none is left.
+    pub fn new(parts: impl IntoIterator<Item = (&'a Shapes, &'a [usize], f64)>) -> Option<Mixture<'a>> {
+        let parts: Vec<_> = parts.into_iter().filter(|(_, ids, w)| !ids.is_empty() && *w > 0.0).collect();
+        let total: f64 = parts.iter().map(|p| p.2).sum();
+        let mut acc = 0.0;
+        let cumulative: Vec<f64> = parts
+            .iter()
+            .map(|p| {
+                acc += p.2 / total;
+                acc
+            })
+            .collect();
+        let mut m = Mixture { parts: parts.into_iter().map(|(s, ids, _)| (s, ids)).collect(), cumulative };
+        *m.cumulative.last_mut()? = 1.0;
+        Some(m)
+    }
+
+    /// Draws a source; a single source takes nothing from `rng` (so a one-source run draws the
+    /// batches it drew before mixtures existed).
+    fn pick(&self, rng: &mut impl Rng) -> usize {
+        if self.parts.len() == 1 {
+            return 0;
+        }
+        let u: f64 = rng.random();
+        self.cumulative.iter().position(|&c| u < c).unwrap_or(self.parts.len() - 1)
+    }
+}
+
 /// Draws and prepares the pairs of one batch: pairs `k` of step `step` use their own RNG, so
 /// the batch does not depend on anything but `(seed, step)`.
 ///
@@ -179,8 +223,7 @@ const MAX_DRAWS: usize = 64;
 /// When [`MAX_DRAWS`] draws in a row give shapes that cannot be normalised (zero height,
 /// non-finite points); [`Shapes::open`] refuses such sets, so this only guards other callers.
 pub fn make_batch(
-    shapes: &Shapes,
-    train_ids: &[usize],
+    mixture: &Mixture,
     n_pairs: usize,
     points: usize,
     rotation_deg: f32,
@@ -192,14 +235,16 @@ pub fn make_batch(
         .into_par_iter()
         .map(|k| {
             let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(seed, (step as u64) << 8 | k as u64));
-            let mut last = (0, 0);
+            let mut last = (0, 0, 0);
             for _ in 0..MAX_DRAWS {
+                let source = mixture.pick(&mut rng);
+                let (shapes, train_ids) = mixture.parts[source];
                 let t = train_ids[rng.random_range(0..train_ids.len())];
                 let mut s = train_ids[rng.random_range(0..train_ids.len())];
                 if s == t && train_ids.len() > 1 {
                     s = train_ids[(train_ids.iter().position(|&x| x == t).unwrap_or(0) + 1) % train_ids.len()];
                 }
-                last = (t, s);
+                last = (source, t, s);
                 let (tp, sp) = (shapes.points(t), shapes.points(s));
                 let ids_t = tm_geom::sampling::random_subset(tp.len(), points, &mut rng);
                 let ids_s = tm_geom::sampling::random_subset(sp.len(), points, &mut rng);
@@ -220,7 +265,9 @@ pub fn make_batch(
                     return Ok(p);
                 }
             }
-            Err(TrainError::Data(format!("{MAX_DRAWS} draws in a row gave shapes that cannot be normalised (last: shapes {} and {}); check the data for degenerate shapes", last.0, last.1)))
+            let (source, t, s) = last;
+            let of = if mixture.parts.len() > 1 { format!(" of source {source}") } else { String::new() };
+            Err(TrainError::Data(format!("{MAX_DRAWS} draws in a row gave shapes that cannot be normalised (last: shapes {t} and {s}{of}); check the data for degenerate shapes")))
         })
         .collect()
 }
@@ -249,7 +296,7 @@ mod tests {
         let mut values: Vec<f32> = (0..count * pool * 3).map(|i| (i % 97) as f32 * 0.01).collect();
         write_set(dir.path(), &values, count, pool);
         let shapes = Shapes::open(dir.path()).unwrap();
-        assert!(make_batch(&shapes, &[0, 1, 2], 2, 16, 0.0, 1, 0).is_ok());
+        assert!(make_batch(&Mixture::single(&shapes, &[0, 1, 2]), 2, 16, 0.0, 1, 0).is_ok());
         values[pool * 3 + 4] = f32::NAN;
         write_set(dir.path(), &values, count, pool);
         let e = Shapes::open(dir.path()).err().expect("NaN refused").to_string();
@@ -259,5 +306,35 @@ mod tests {
         write_set(dir.path(), &flat, count, pool);
         let e = Shapes::open(dir.path()).err().expect("flat refused").to_string();
         assert!(e.contains("zero height"), "{e}");
+    }
+
+    #[test]
+    fn a_mixture_draws_each_pair_from_one_source_at_its_share() {
+        let (dir_a, dir_b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        // Source a: flat shapes (z = 0), 32 points; source b: solid ones, 48 points.
+        let cloud = |count: usize, pool: usize, flat: bool| -> Vec<f32> {
+            (0..count * pool * 3).map(|i| if flat && i % 3 == 2 { 0.0 } else { ((i * 37 + i / 3) % 101) as f32 * 0.01 }).collect()
+        };
+        write_set(dir_a.path(), &cloud(4, 32, true), 4, 32);
+        write_set(dir_b.path(), &cloud(5, 48, false), 5, 48);
+        let (a, b) = (Shapes::open(dir_a.path()).unwrap(), Shapes::open(dir_b.path()).unwrap());
+        let (ids_a, ids_b): (Vec<usize>, Vec<usize>) = ((0..4).collect(), (0..5).collect());
+        let mix = Mixture::new([(&a, &ids_a[..], 0.3), (&b, &ids_b[..], 0.7)]).unwrap();
+        let flat = |p: &[Point]| p.iter().all(|q| q[2].abs() < 1e-6);
+        let mut from_a = 0;
+        for step in 0..50 {
+            for pair in make_batch(&mix, 4, 16, 0.0, 3, step).unwrap() {
+                assert_eq!(flat(&pair.target), flat(&pair.source), "step {step}: a pair mixes the sources");
+                from_a += usize::from(flat(&pair.target));
+            }
+        }
+        // 200 pairs at 0.3: 60 expected, σ ≈ 6.5.
+        assert!((35..=85).contains(&from_a), "{from_a} of 200 pairs from the 0.3 source");
+        // Deterministic in (seed, step), and a source without ids is never drawn.
+        let again = make_batch(&mix, 4, 16, 0.0, 3, 7).unwrap();
+        assert_eq!(again[1].target, make_batch(&mix, 4, 16, 0.0, 3, 7).unwrap()[1].target);
+        let only_b = Mixture::new([(&a, &[][..], 0.5), (&b, &ids_b[..], 0.5)]).unwrap();
+        assert!(make_batch(&only_b, 8, 16, 0.0, 3, 0).unwrap().iter().all(|p| !flat(&p.target)));
+        assert!(Mixture::new([(&a, &[][..], 1.0)]).is_none());
     }
 }

@@ -10,7 +10,7 @@ pub mod network_run;
 mod run_dir;
 pub mod trainer;
 
-pub use config::TrainConfig;
+pub use config::{MixSource, TrainConfig};
 pub use run_dir::{publish_checkpoint, RunLock};
 pub use trainer::{train, LogLine, Progress, RunSummary, Trainer};
 

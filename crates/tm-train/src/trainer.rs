@@ -18,7 +18,7 @@ use tm_model::TransMatch;
 use tm_pipeline::registrar::{Registrar, RegistrarOptions};
 
 use crate::config::{LossKind, TrainConfig};
-use crate::data::{make_batch, PreparedPair, Shapes};
+use crate::data::{make_batch, Mixture, PreparedPair, Shapes};
 use crate::run_dir::{RunDir, State};
 use crate::TrainError;
 
@@ -255,7 +255,7 @@ impl<'a> Trainer<'a> {
     ///
     /// # Errors
     /// A bad config, an unusable run directory or checkpoint, unreadable validation data.
-    pub fn open(cfg: &'a TrainConfig, shapes: &Shapes, device: &Device, resume: bool) -> Result<Trainer<'a>, TrainError> {
+    pub fn open(cfg: &'a TrainConfig, sources: &[Shapes], device: &Device, resume: bool) -> Result<Trainer<'a>, TrainError> {
         let run = RunDir::open(cfg, resume)?;
         let ad = device.clone().autodiff();
         let mut adam = AdamConfig::new().with_beta_1(cfg.beta1).with_beta_2(cfg.beta2).with_epsilon(cfg.eps);
@@ -274,10 +274,10 @@ impl<'a> Trainer<'a> {
             Some(set) => load_pairs(set, cfg.validation_pairs.max(1))?,
             None => Vec::new(),
         };
-        let split = Split::of(cfg, shapes);
-        let holdout = (split.hold.len() >= 2)
-            .then(|| make_batch(shapes, &split.hold, split.n_pairs.min(8), split.points, cfg.rotation(), cfg.seed ^ 0x7a1, 0).ok())
-            .flatten();
+        let split = Split::of(cfg, sources);
+        let holdout = split
+            .mixture(sources, &split.hold)
+            .and_then(|m| make_batch(&m, split.n_pairs.min(8), split.points, cfg.rotation(), cfg.seed ^ 0x7a1, 0).ok());
         Ok(Trainer {
             cfg,
             device: device.clone(),
@@ -390,10 +390,12 @@ fn fresh_model(cfg: &TrainConfig, ad: &Device) -> Result<TransMatch, TrainError>
     Ok(m.train())
 }
 
-/// Which shapes train and which are held out (the last ones), and the batch geometry.
+/// Per source, which shapes train and which are held out (the last ones), and the batch geometry.
 struct Split {
-    train: Vec<usize>,
-    hold: Vec<usize>,
+    train: Vec<Vec<usize>>,
+    hold: Vec<Vec<usize>>,
+    /// Shares of the pairs, per source.
+    shares: Vec<f64>,
     /// Points per cloud (the config's, at most the smallest shape's).
     points: usize,
     /// Pairs per batch.
@@ -401,16 +403,26 @@ struct Split {
 }
 
 impl Split {
-    fn of(cfg: &TrainConfig, shapes: &Shapes) -> Split {
-        let n = shapes.len();
-        let n_hold = ((n as f64 * cfg.holdout).round() as usize).min(n.saturating_sub(2));
-        let min_len = (0..n.min(64)).map(|i| shapes.points(i).len()).min().unwrap_or(cfg.points);
-        Split {
-            train: (0..n - n_hold).collect(),
-            hold: (n - n_hold..n).collect(),
-            points: cfg.points.min(min_len),
-            n_pairs: cfg.batch_size / 2,
+    fn of(cfg: &TrainConfig, sources: &[Shapes]) -> Split {
+        let (mut train, mut hold, mut points) = (Vec::new(), Vec::new(), cfg.points);
+        for shapes in sources {
+            let n = shapes.len();
+            let n_hold = ((n as f64 * cfg.holdout).round() as usize).min(n.saturating_sub(2));
+            train.push((0..n - n_hold).collect());
+            hold.push((n - n_hold..n).collect());
+            points = (0..n.min(64)).map(|i| shapes.points(i).len()).fold(points, usize::min);
         }
+        Split { train, hold, shares: cfg.sources().iter().map(|s| s.1).collect(), points, n_pairs: cfg.batch_size / 2 }
+    }
+
+    /// The mixture over `ids` (the training or the held-out shapes); a source needs 2 shapes.
+    fn mixture<'s>(&self, sources: &'s [Shapes], ids: &'s [Vec<usize>]) -> Option<Mixture<'s>> {
+        if let ([shapes], [ids]) = (sources, ids) {
+            return (ids.len() >= 2).then(|| Mixture::single(shapes, ids));
+        }
+        Mixture::new(
+            sources.iter().zip(ids).zip(&self.shares).filter(|((_, ids), _)| ids.len() >= 2).map(|((s, ids), &w)| (s, &ids[..], w)),
+        )
     }
 }
 
@@ -427,29 +439,35 @@ pub fn train(
     stop: &dyn Fn(usize) -> bool,
 ) -> Result<RunSummary, TrainError> {
     cfg.check()?;
-    let shapes = Shapes::open(&cfg.data)?;
-    if matches!(cfg.loss, LossKind::Supervised | LossKind::Mixed) && !shapes.corresponding() {
-        return Err(TrainError::Config(format!(
-            "{}: shapes have different point counts, so there is no correspondence for the `{:?}` loss; use loss = \"chamfer\"",
-            cfg.data.display(),
-            cfg.loss
-        )));
+    let sources = cfg.sources().into_iter().map(|(path, _)| Shapes::open(path)).collect::<Result<Vec<_>, _>>()?;
+    if matches!(cfg.loss, LossKind::Supervised | LossKind::Mixed) {
+        if let Some((path, _)) = cfg.sources().into_iter().zip(&sources).find(|(_, s)| !s.corresponding()).map(|p| p.0) {
+            return Err(TrainError::Config(format!(
+                "{}: shapes have different point counts, so there is no correspondence for the `{:?}` loss; use loss = \"chamfer\"",
+                path.display(),
+                cfg.loss
+            )));
+        }
     }
-    let mut trainer = Trainer::open(cfg, &shapes, device, resume)?;
+    let mut trainer = Trainer::open(cfg, &sources, device, resume)?;
     if trainer.steps_done() > 0 {
         progress.message(&format!("resuming from step {}", trainer.steps_done()));
     }
-    let split = Split::of(cfg, &shapes);
+    let split = Split::of(cfg, &sources);
     let first = trainer.steps_done();
     // Background batch preparation: batch k+1 is made while step k runs.
     let (tx, rx) = mpsc::sync_channel::<(usize, Result<Vec<PreparedPair>, TrainError>)>(2);
     let mut train_time = 0.0f64;
     let mut trained_pairs = 0usize;
     std::thread::scope(|scope| -> Result<(), TrainError> {
-        let (shapes, split) = (&shapes, &split);
+        let (sources, split) = (&sources, &split);
         scope.spawn(move || {
+            let Some(mixture) = split.mixture(sources, &split.train) else {
+                let _ = tx.send((first, Err(TrainError::Data("every training source needs at least 2 shapes outside the holdout".into()))));
+                return;
+            };
             for step in first..cfg.steps {
-                let batch = make_batch(shapes, &split.train, split.n_pairs, split.points, cfg.rotation(), cfg.seed, step);
+                let batch = make_batch(&mixture, split.n_pairs, split.points, cfg.rotation(), cfg.seed, step);
                 if tx.send((step, batch)).is_err() {
                     break;
                 }

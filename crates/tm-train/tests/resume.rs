@@ -5,7 +5,7 @@ use std::sync::Mutex;
 use burn::prelude::Device;
 use tm_data::dataset::{generate_pairs, generate_train, PairOptions, TrainOptions};
 use tm_data::procedural::ProceduralBody;
-use tm_train::{train, Progress, TrainConfig};
+use tm_train::{train, MixSource, Progress, TrainConfig};
 
 /// Autodiff graphs of concurrent tests interfere; run them one at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -45,13 +45,12 @@ fn losses(run: &Path) -> Vec<f32> {
 }
 
 fn dataset(dir: &Path) {
-    generate_train(
-        &ProceduralBody::new(),
-        dir,
-        &TrainOptions { count: 10, pool: 128, max_yaw: 0.3, seed: 1, ..Default::default() },
-        &|_| {},
-    )
-    .unwrap();
+    dataset_of(dir, 128, 1);
+}
+
+fn dataset_of(dir: &Path, pool: usize, seed: u64) {
+    generate_train(&ProceduralBody::new(), dir, &TrainOptions { count: 10, pool, max_yaw: 0.3, seed, ..Default::default() }, &|_| {})
+        .unwrap();
 }
 
 #[test]
@@ -77,6 +76,40 @@ fn interrupted_run_resumes_exactly() {
         assert!((x - y).abs() <= 1e-5 * x.abs().max(1.0), "{a:?} vs {b:?}");
     }
     assert!(split.run_dir.join("loss.png").is_file() && split.run_dir.join("last.safetensors").is_file());
+}
+
+#[test]
+fn a_mixed_run_resumes_exactly_and_reads_both_sets() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    dataset(&a);
+    // Another pool size and other bodies: its vertex ids do not match a's.
+    dataset_of(&b, 96, 2);
+    let device = Device::flex();
+    let mixed = |run: &str| TrainConfig { mix: vec![MixSource { data: b.clone(), share: 0.5 }], ..tiny(&a, &tmp.path().join(run)) };
+    let whole = mixed("whole");
+    train(&whole, &device, false, &mut Quiet, &|_| false).unwrap();
+    let split = mixed("split");
+    assert_eq!(train(&split, &device, false, &mut Quiet, &|step| step >= 2).unwrap().step, 2);
+    assert_eq!(train(&split, &device, true, &mut Quiet, &|_| false).unwrap().step, 6);
+    let (x, y) = (losses(&whole.run_dir), losses(&split.run_dir));
+    assert_eq!(x.len(), 6);
+    for (p, q) in x.iter().zip(&y) {
+        assert!((p - q).abs() <= 1e-5 * p.abs().max(1.0), "{x:?} vs {y:?}");
+    }
+    // The same seed on a alone draws other batches: b's pairs are in the mixed run.
+    let alone = tiny(&a, &tmp.path().join("alone"));
+    train(&alone, &device, false, &mut Quiet, &|_| false).unwrap();
+    let z = losses(&alone.run_dir);
+    assert!(x.iter().chain(&z).all(|l| l.is_finite()));
+    assert!(x.iter().zip(&z).filter(|(p, q)| (*p - *q).abs() > 1e-6 * p.abs()).count() >= 3, "{x:?} vs {z:?}");
+    // A missing mix set is named before anything is written.
+    let missing =
+        TrainConfig { mix: vec![MixSource { data: tmp.path().join("nowhere"), share: 0.3 }], ..tiny(&a, &tmp.path().join("missing")) };
+    let e = train(&missing, &device, false, &mut Quiet, &|_| false).unwrap_err().to_string();
+    assert!(e.contains("nowhere"), "{e}");
+    assert!(!tmp.path().join("missing").exists(), "no run directory for a run that cannot start");
 }
 
 #[test]
