@@ -161,6 +161,9 @@ pub struct MethodOutput {
     pub a_to_b: Vec<usize>,
     /// A registered onto B, `[n_A, 3]`.
     pub registered: Vec<Point>,
+    /// How far TransMatching's two registrations disagree on each match (`[n_A]`,
+    /// [`tm_pipeline::MatchResult::disagreement`]); ZoomOut moves only the disagreeing points.
+    pub disagreement: Option<Vec<f32>>,
 }
 
 impl Method {
@@ -195,15 +198,15 @@ impl Method {
                     Some(p) => p,
                     None => r.register(a, b).map_err(|e| e.to_string())?.registered,
                 };
-                MethodOutput { a_to_b: m.a_to_b, registered }
+                MethodOutput { a_to_b: m.a_to_b, registered, disagreement: m.disagreement }
             }
             Method::Cpd(o) => {
                 let r = baselines::cpd(a, b, up, o).map_err(|e| e.to_string())?;
-                MethodOutput { a_to_b: r.a_to_b, registered: r.registered }
+                MethodOutput { a_to_b: r.a_to_b, registered: r.registered, disagreement: None }
             }
             Method::Nn => {
                 let r = baselines::nearest_neighbour(a, b, up).map_err(|e| e.to_string())?;
-                MethodOutput { a_to_b: r.a_to_b, registered: r.registered }
+                MethodOutput { a_to_b: r.a_to_b, registered: r.registered, disagreement: None }
             }
             Method::Learned(_, m) => m.match_pair(a, b, up)?,
         })
@@ -405,8 +408,9 @@ pub fn evaluate_pair(
     let t0 = Instant::now();
     let mut out = method.run(&pair.a, &pair.b, up).map_err(|reason| EvalError::Invalid { path: pair.dir.clone(), reason })?;
     if let Some(z) = zoomout {
-        out.a_to_b = tm_spectral::refine_map(&pair.a, &pair.b, &out.a_to_b, z)
+        let refined = tm_spectral::refine_map(&pair.a, &pair.b, &out.a_to_b, z)
             .map_err(|e| EvalError::Invalid { path: pair.dir.clone(), reason: format!("ZoomOut: {e}") })?;
+        out.a_to_b = tm_pipeline::registrar::keep_agreed(&out.a_to_b, refined, out.disagreement.as_deref());
     }
     let seconds = t0.elapsed().as_secs_f64();
     let (metrics, errors) = pair_metrics(pair, geo, &out.a_to_b, &out.registered, seconds)?;

@@ -116,6 +116,10 @@ pub const CONSISTENT_NEIGHBOURHOOD: usize = 48;
 /// Weight of the normal term in the local step's cost on meshes: a length in the model frame
 /// (bodies [`MODEL_HEIGHT`] tall), so opposite normals cost as much as `2 × NORMAL_WEIGHT` apart.
 pub const NORMAL_WEIGHT: f32 = 0.03;
+/// Where both registrations of [`Matching::Consistent`] agree on a point's match to within this
+/// length in the model frame (the root of the consistent cost), a map refinement (ZoomOut) keeps
+/// the match; it moves only the others ([`MatchResult::take_refined`]).
+pub const AGREED_DISTANCE: f32 = 0.06;
 /// A point of [`Matching::Consistent`] leaves the best direction's match only for a candidate
 /// whose cost is below this fraction of that match's: where the two registrations disagree
 /// about a whole part (a left–right swap), the costs tie and the part stays whole.
@@ -163,6 +167,37 @@ pub struct MatchResult {
     pub a_on_b: Option<Vec<Point>>,
     /// Far outliers of A and of B, set aside (see [`Prepared::far`]).
     pub far_outliers: (usize, usize),
+    /// Per A point (`[n_A]`), how far the two registrations disagree on its match `j`: the root
+    /// of the consistent cost `|A_i→B − B_j|² + |B_j→A − A_i|²` in the model frame
+    /// ([`Matching::Consistent`] only).
+    pub disagreement: Option<Vec<f32>>,
+}
+
+impl MatchResult {
+    /// Takes a refined map (ZoomOut's, `[n_A]`) by [`keep_agreed`].
+    ///
+    /// # Panics
+    /// When `refined` does not have one row per A point.
+    pub fn take_refined(&mut self, refined: Vec<usize>) {
+        self.a_to_b = keep_agreed(&self.a_to_b, refined, self.disagreement.as_deref());
+    }
+}
+
+/// A refined map (ZoomOut's, `[n]`) where the registrations disagree on a point's match by more
+/// than [`AGREED_DISTANCE`] (`disagreement`, `[n]`, as [`MatchResult::disagreement`]), `map`'s
+/// match elsewhere; without `disagreement`, `refined` whole.
+///
+/// # Panics
+/// When the three do not have one row per point.
+pub fn keep_agreed(map: &[usize], refined: Vec<usize>, disagreement: Option<&[f32]>) -> Vec<usize> {
+    assert_eq!(refined.len(), map.len(), "a refined map of another length");
+    match disagreement {
+        Some(d) => {
+            assert_eq!(d.len(), map.len(), "a disagreement of another length");
+            map.iter().zip(refined).zip(d).map(|((&kept, new), &d)| if d <= AGREED_DISTANCE { kept } else { new }).collect()
+        }
+        None => refined,
+    }
 }
 
 /// A shape in the model frame: points, their area estimate and the frame that maps back.
@@ -469,6 +504,7 @@ impl Registrar {
                 used_b_onto_a: true,
                 a_on_b: None,
                 far_outliers,
+                disagreement: None,
             });
         }
         let (a_on_b, _sa, tb) = a_on_b.expect("both directions unless one_way");
@@ -482,6 +518,7 @@ impl Registrar {
                 used_b_onto_a: true,
                 a_on_b: a_on_b_user,
                 far_outliers,
+                disagreement: None,
             }
         } else {
             // Registered A lies on B: each A point takes its nearest B point (S→T).
@@ -491,6 +528,7 @@ impl Registrar {
                 used_b_onto_a: false,
                 a_on_b: a_on_b_user,
                 far_outliers,
+                disagreement: None,
             }
         };
         if self.options.matching == Matching::Consistent {
@@ -506,6 +544,8 @@ impl Registrar {
                 }
             });
             result.a_to_b = local_consistent_map(a, b, &a_on_b, &b_on_a, normals.as_ref(), &global, CONSISTENT_NEIGHBOURHOOD);
+            let cost = |i: usize, j: usize| tm_geom::mesh::dist_sq(&a_on_b[i], &b[j]) + tm_geom::mesh::dist_sq(&a[i], &b_on_a[j]);
+            result.disagreement = Some(result.a_to_b.iter().enumerate().map(|(i, &j)| cost(i, j).sqrt()).collect());
         }
         Ok(result)
     }

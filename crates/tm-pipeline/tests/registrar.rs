@@ -3,7 +3,7 @@ use burn::prelude::*;
 use tm_geom::fixtures;
 use tm_geom::Point;
 use tm_model::TransMatchConfig;
-use tm_pipeline::{Decoding, Registrar, RegistrarOptions};
+use tm_pipeline::{Decoding, Matching, Registrar, RegistrarOptions};
 
 /// Seeding and initialising take turns: the device's generator is shared by the tests.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -155,7 +155,6 @@ fn consistent_matching_separates_touching_parts() {
 /// nearest-neighbour map of the direction it reports.
 #[test]
 fn matching_rules_through_the_registrar() {
-    use tm_pipeline::Matching;
     let net = model();
     let (a, b) = (body(300, 5), body(280, 6));
     let best =
@@ -277,4 +276,29 @@ fn meshes_match_like_clouds_and_bad_triangles_are_named() {
     mb.faces = vec![[0, 1, 280]];
     let err = r.match_meshes(&ma, &mb, false).unwrap_err().to_string();
     assert!(err.starts_with("B:") && err.contains("280"), "{err}");
+}
+
+#[test]
+fn a_refined_map_moves_only_the_points_the_registrations_disagree_on() {
+    use tm_pipeline::registrar::{keep_agreed, AGREED_DISTANCE};
+    let map = vec![0, 1, 2, 3];
+    let refined = vec![10, 11, 12, 13];
+    let d = [0.0, AGREED_DISTANCE, AGREED_DISTANCE * 1.01, 1.0];
+    assert_eq!(keep_agreed(&map, refined.clone(), Some(&d)), vec![0, 1, 12, 13]);
+    assert_eq!(keep_agreed(&map, refined.clone(), None), refined);
+    // The consistent matching measures the disagreement of every match; the best direction does not.
+    let net = model();
+    let (a, b) = (body(300, 5), body(280, 6));
+    let mut m = registrar(&net, RegistrarOptions::default()).match_pair(&a, &b, false).unwrap();
+    let d = m.disagreement.clone().expect("consistent matching measures it");
+    assert_eq!(d.len(), a.len());
+    assert!(d.iter().all(|x| x.is_finite() && *x >= 0.0));
+    let far: Vec<usize> = (0..a.len()).filter(|&i| d[i] > AGREED_DISTANCE).collect();
+    let before = m.a_to_b.clone();
+    m.take_refined(vec![7; a.len()]);
+    for (i, (&got, &was)) in m.a_to_b.iter().zip(&before).enumerate() {
+        assert_eq!(got, if far.contains(&i) { 7 } else { was }, "point {i}");
+    }
+    let best = RegistrarOptions { matching: Matching::BestDirection, ..Default::default() };
+    assert!(registrar(&net, best).match_pair(&a, &b, false).unwrap().disagreement.is_none());
 }

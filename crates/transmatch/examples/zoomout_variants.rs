@@ -1,0 +1,80 @@
+//! ZoomOut and the consistent matching combined, varied: `cargo run --release -p transmatch
+//! --example zoomout_variants SET [PAIRS]` scores, on the first PAIRS pairs of SET with the
+//! default model, the consistent map, ZoomOut of it, and the local consistent step after ZoomOut
+//! (mean geodesic error; hands, forearms, torso, feet, legs).
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use burn::prelude::Device;
+use tm_eval::report::load_pairs;
+use tm_geom::mesh::vertex_normals;
+use tm_pipeline::registrar::{consistent_map, local_consistent_map, CONSISTENT_CANDIDATES, CONSISTENT_NEIGHBOURHOOD};
+use tm_pipeline::{Matching, Registrar, RegistrarOptions, SurfaceNormals};
+use tm_spectral::ZoomOutOptions;
+
+const REGIONS: [&str; 5] = ["hands", "forearms", "torso", "feet", "legs"];
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let set = Path::new(args.get(1).map(String::as_str).unwrap_or("data/eval-wide-full"));
+    let limit = args.get(2).map_or(Ok(10), |s| s.parse())?;
+    let device = Device::flex();
+    let (model, _) =
+        tm_model::load_checkpoint(Path::new(args.get(3).map(String::as_str).unwrap_or("models/paper.safetensors")), None, &device)?;
+    let options = RegistrarOptions { matching: Matching::BestDirection, ..Default::default() };
+    let registrar = Registrar::new(model, device, options);
+    let pairs = load_pairs(set, limit)?;
+    let mut sums: BTreeMap<String, [f64; 6]> = BTreeMap::new();
+    for lp in &pairs {
+        let p = &lp.pair;
+        let (a, b) = (&p.a.points, &p.b.points);
+        let base = registrar.match_pair(a, b, false)?;
+        let a_on_b = base.a_on_b.clone().expect("both directions");
+        let b_on_a = registrar.register(b, a)?.registered;
+        let global = consistent_map(a, b, &a_on_b, &b_on_a, &base.a_to_b, CONSISTENT_CANDIDATES);
+        let normals = SurfaceNormals {
+            a: vertex_normals(a, &p.a.faces),
+            b: vertex_normals(b, &p.b.faces),
+            a_on_b: vertex_normals(&a_on_b, &p.a.faces),
+            b_on_a: vertex_normals(&b_on_a, &p.b.faces),
+        };
+        let local = |m: &[usize], k: usize| local_consistent_map(a, b, &a_on_b, &b_on_a, Some(&normals), m, k);
+        let consistent = local(&global, CONSISTENT_NEIGHBOURHOOD);
+        let (ba, bb) =
+            rayon::join(|| tm_spectral::zoomout::shape_basis(a, &p.a.faces, 100), || tm_spectral::zoomout::shape_basis(b, &p.b.faces, 100));
+        let (ba, bb) = (ba?, bb?);
+        let zo = |m: &[usize], o: ZoomOutOptions| tm_spectral::zoomout::zoomout(&ba, &bb, m, &o);
+        let z = zo(&consistent, ZoomOutOptions::default())?;
+        // Where both registrations agree on the consistent match, keep it; elsewhere take ZoomOut's.
+        let cost = |i: usize, j: usize| tm_geom::mesh::dist_sq(&a_on_b[i], &b[j]) + tm_geom::mesh::dist_sq(&a[i], &b_on_a[j]);
+        let mut maps = vec![("a consistent".to_string(), consistent.clone()), ("b zoomout".into(), z.clone())];
+        for cm in [4.0f32, 6.0, 8.0, 12.0, 16.0, 24.0] {
+            let t = (cm * 0.01).powi(2);
+            let m: Vec<usize> = (0..a.len()).map(|i| if cost(i, consistent[i]) <= t { consistent[i] } else { z[i] }).collect();
+            maps.push((format!("c keep where cost <= ({cm:>2} cm)^2"), m));
+        }
+        let m: Vec<usize> = (0..a.len()).map(|i| if cost(i, consistent[i]) <= cost(i, z[i]) { consistent[i] } else { z[i] }).collect();
+        maps.push(("d cheaper of the two".into(), m));
+        for (name, map) in maps {
+            let errors = lp.geo.errors(p, &map)?;
+            let labels = p.regions.as_deref().unwrap_or(&[]);
+            let rows: Vec<usize> = p.gt.iter().enumerate().filter_map(|(i, g)| g.map(|_| i)).collect();
+            let region = |r: &str| {
+                let e: Vec<f32> =
+                    rows.iter().zip(&errors).filter(|(i, _)| labels.get(**i).is_some_and(|l| l == r)).map(|(_, e)| *e).collect();
+                e.iter().sum::<f32>() as f64 / e.len().max(1) as f64
+            };
+            let s = sums.entry(name).or_default();
+            s[0] += tm_eval::mean(&errors) as f64;
+            for (k, r) in REGIONS.iter().enumerate() {
+                s[k + 1] += region(r);
+            }
+        }
+    }
+    let n = pairs.len() as f64;
+    println!("{} ({} pairs): mean geodesic error, {}", set.display(), pairs.len(), REGIONS.join(", "));
+    for (name, s) in &sums {
+        println!("{name:32} {}", s.iter().map(|v| format!("{:.4}", v / n)).collect::<Vec<_>>().join("  "));
+    }
+    Ok(())
+}
