@@ -1,7 +1,9 @@
 //! ZoomOut and the consistent matching combined, varied: `cargo run --release -p transmatch
-//! --example zoomout_variants SET [PAIRS]` scores, on the first PAIRS pairs of SET with the
-//! default model, the consistent map, ZoomOut of it, and the local consistent step after ZoomOut
-//! (mean geodesic error; hands, forearms, torso, feet, legs).
+//! --example zoomout_variants SET [PAIRS] [MODEL]` scores, on the first PAIRS pairs of SET, the
+//! consistent map, ZoomOut of it, ZoomOut taken only where the two registrations disagree by
+//! more than a distance (the rule `--zoomout` uses, at `AGREED_DISTANCE`), the cheaper of the
+//! two maps per point, and the local consistent step after ZoomOut (mean geodesic error; hands,
+//! forearms, torso, feet, legs). The costs are in the shapes' own frames (metres for bodies).
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -51,10 +53,11 @@ fn main() -> anyhow::Result<()> {
         for cm in [4.0f32, 6.0, 8.0, 12.0, 16.0, 24.0] {
             let t = (cm * 0.01).powi(2);
             let m: Vec<usize> = (0..a.len()).map(|i| if cost(i, consistent[i]) <= t { consistent[i] } else { z[i] }).collect();
-            maps.push((format!("c keep where cost <= ({cm:>2} cm)^2"), m));
+            maps.push((format!("c keep agreed within {cm:>2} cm"), m));
         }
         let m: Vec<usize> = (0..a.len()).map(|i| if cost(i, consistent[i]) <= cost(i, z[i]) { consistent[i] } else { z[i] }).collect();
         maps.push(("d cheaper of the two".into(), m));
+        maps.push(("e zoomout, then the local step".into(), local(&z, CONSISTENT_NEIGHBOURHOOD)));
         for (name, map) in maps {
             let errors = lp.geo.errors(p, &map)?;
             let labels = p.regions.as_deref().unwrap_or(&[]);
