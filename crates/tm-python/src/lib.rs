@@ -123,8 +123,11 @@ impl Registrar {
     /// point i of `a`. `bidirectional`: register both ways and read the map from both (as the CLI's
     /// default `--matching consistent`); `False` registers `b` onto `a` only. `a_faces`, `b_faces`
     /// (`[m, 3]` integer indices): the shapes' triangles; with both, the bidirectional map also
-    /// compares surface normals, as the CLI does for meshes.
-    #[pyo3(name = "match", signature = (a, b, bidirectional=true, refine=0, a_faces=None, b_faces=None))]
+    /// compares surface normals, as the CLI does for meshes. `zoomout` K > 0: refine the map with
+    /// ZoomOut up to K eigenfunctions (the CLI's `--zoomout K`: cotangent Laplacians of meshes,
+    /// point-cloud Laplacians otherwise; with the bidirectional map, only the points the two
+    /// registrations disagree on move).
+    #[pyo3(name = "match", signature = (a, b, bidirectional=true, refine=0, a_faces=None, b_faces=None, zoomout=0))]
     #[allow(clippy::too_many_arguments)]
     fn match_shapes<'py>(
         &self,
@@ -135,6 +138,7 @@ impl Registrar {
         refine: usize,
         a_faces: Option<&Bound<'py, PyAny>>,
         b_faces: Option<&Bound<'py, PyAny>>,
+        zoomout: usize,
     ) -> PyResult<Bound<'py, PyArray1<i64>>> {
         let (pa, pb) = (points_of("a", a)?, points_of("b", b)?);
         let ma = Mesh { faces: faces_of("a_faces", a_faces, pa.len())?, points: pa, ..Default::default() };
@@ -143,7 +147,13 @@ impl Registrar {
             guarded(|| {
                 let mut r = self.inner.lock().unwrap_or_else(|e| e.into_inner());
                 r.set_refine(refinement(refine, self.seed));
-                r.match_meshes(&ma, &mb, !bidirectional).map(|m| m.a_to_b).map_err(|e| PyValueError::new_err(e.to_string()))
+                let mut m = r.match_meshes(&ma, &mb, !bidirectional).map_err(|e| PyValueError::new_err(e.to_string()))?;
+                if zoomout > 0 {
+                    let refined = tm_spectral::refine_map(&ma, &mb, &m.a_to_b, &tm_spectral::ZoomOutOptions::up_to(zoomout))
+                        .map_err(|e| PyValueError::new_err(format!("ZoomOut: {e}")))?;
+                    m.take_refined(refined);
+                }
+                Ok(m.a_to_b)
             })
         })?;
         Ok(map.into_iter().map(|i| i as i64).collect::<Vec<_>>().into_pyarray(py))

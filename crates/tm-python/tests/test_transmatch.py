@@ -41,6 +41,11 @@ def test_register_and_match_equal_the_cli(demo, registrar, tmp_path):
     map_file = tmp_path / "map.txt"
     subprocess.run([CLI, "match", str(DEMO / "A.ply"), str(DEMO / "B.ply"), "-o", str(map_file)], check=True, capture_output=True)
     np.testing.assert_array_equal(m, np.loadtxt(map_file, dtype=np.int64))
+    zoomed = registrar.match(a, b, a_faces=fa, b_faces=fb, zoomout=60)
+    cli = [CLI, "match", str(DEMO / "A.ply"), str(DEMO / "B.ply"), "-o", str(map_file), "--zoomout", "60"]
+    subprocess.run(cli, check=True, capture_output=True)
+    np.testing.assert_array_equal(zoomed, np.loadtxt(map_file, dtype=np.int64))
+    assert (zoomed != m).any(), "ZoomOut moved no point"
     with pytest.raises(ValueError, match="b_faces: index"):
         registrar.match(a, b, a_faces=fa, b_faces=np.array([[0, 1, len(b)]]))
 

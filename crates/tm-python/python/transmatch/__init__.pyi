@@ -24,9 +24,13 @@ class Registrar:
         refine: int = 0,
         a_faces: Optional[npt.ArrayLike] = None,
         b_faces: Optional[npt.ArrayLike] = None,
+        zoomout: int = 0,
     ) -> npt.NDArray[np.int64]:
         """Row i: the index in `b` of the point matching point i of `a`; [n_a] int64. With both
-        shapes' triangles ([m, 3] indices), the bidirectional map also compares surface normals."""
+        shapes' triangles ([m, 3] indices), the bidirectional map also compares surface normals.
+        `zoomout` K > 0 refines the map with ZoomOut up to K eigenfunctions (the CLI's
+        `--zoomout K`; with the bidirectional map only the points the registrations disagree on
+        move)."""
     def latents(self, target: _Points) -> npt.NDArray[np.float32]:
         """The encoder's latents of `target`: [n_latents, d_model] float32."""
 
