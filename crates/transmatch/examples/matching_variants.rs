@@ -4,14 +4,15 @@
 //! normal weight W (0: positions only), as `eval` would (mean geodesic error, hands, torso). The
 //! steps run on the shapes' own coordinates rather than the model frame: on bodies in metres the
 //! two differ by the scale to a 1.7-unit height, so the scores are within noise of `eval`'s.
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use burn::prelude::Device;
 use tm_eval::report::load_pairs;
 use tm_geom::mesh::vertex_normals;
-use tm_pipeline::registrar::{consistent_map, local_consistent_map, CONSISTENT_CANDIDATES, NORMAL_WEIGHT};
-use tm_pipeline::{Matching, Registrar, RegistrarOptions, SurfaceNormals};
+use tm_pipeline::registrar::{local_consistent_map, NORMAL_WEIGHT};
+use tm_pipeline::SurfaceNormals;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
@@ -26,20 +27,14 @@ fn main() -> anyhow::Result<()> {
             Ok((k.parse()?, w.parse()?))
         })
         .collect::<anyhow::Result<_>>()?;
-    let device = Device::flex();
-    let (model, _) = tm_model::load_checkpoint(Path::new("models/paper.safetensors"), None, &device)?;
-    let options = RegistrarOptions { matching: Matching::BestDirection, ..Default::default() };
-    let registrar = Registrar::new(model, device, options);
+    let registrar = common::registrar(Path::new("models/paper.safetensors"))?;
     let pairs = load_pairs(set, limit)?;
     let mut sums: BTreeMap<String, [f64; 3]> = BTreeMap::new();
     for lp in &pairs {
         let p = &lp.pair;
         let (a, b) = (&p.a.points, &p.b.points);
         // Both registrations in the shapes' own frames; the best direction's map as the CLI reads it.
-        let base = registrar.match_pair(a, b, false)?;
-        let a_on_b = base.a_on_b.clone().expect("both directions");
-        let b_on_a = registrar.register(b, a)?.registered;
-        let global = consistent_map(a, b, &a_on_b, &b_on_a, &base.a_to_b, CONSISTENT_CANDIDATES);
+        let common::Registrations { a_on_b, b_on_a, global } = common::register_both(&registrar, a, b)?;
         let mut maps = vec![("global step".to_string(), global.clone())];
         for &(k, w) in &variants {
             // The step's normal term is NORMAL_WEIGHT² |Δn|²: normals scaled by w / NORMAL_WEIGHT weigh w.
@@ -53,18 +48,10 @@ fn main() -> anyhow::Result<()> {
             maps.push((format!("local {k} points, w {w}"), local_consistent_map(a, b, &a_on_b, &b_on_a, normals.as_ref(), &global, k)));
         }
         for (name, map) in maps {
-            let errors = lp.geo.errors(p, &map)?;
-            let labels = p.regions.as_deref().unwrap_or(&[]);
-            let rows: Vec<usize> = p.gt.iter().enumerate().filter_map(|(i, g)| g.map(|_| i)).collect();
-            let region = |r: &str| {
-                let e: Vec<f32> =
-                    rows.iter().zip(&errors).filter(|(i, _)| labels.get(**i).is_some_and(|l| l == r)).map(|(_, e)| *e).collect();
-                e.iter().sum::<f32>() as f64 / e.len().max(1) as f64
-            };
-            let s = sums.entry(name).or_default();
-            s[0] += tm_eval::mean(&errors) as f64;
-            s[1] += region("hands");
-            s[2] += region("torso");
+            let scores = common::score(lp, &map, &["hands", "torso"])?;
+            for (sum, v) in sums.entry(name).or_default().iter_mut().zip(scores) {
+                *sum += v;
+            }
         }
     }
     let n = pairs.len() as f64;

@@ -4,14 +4,15 @@
 //! more than a distance (the rule `--zoomout` uses, at `AGREED_DISTANCE`), the cheaper of the
 //! two maps per point, and the local consistent step after ZoomOut (mean geodesic error; hands,
 //! forearms, torso, feet, legs). The costs are in the shapes' own frames (metres for bodies).
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use burn::prelude::Device;
 use tm_eval::report::load_pairs;
 use tm_geom::mesh::vertex_normals;
-use tm_pipeline::registrar::{consistent_map, local_consistent_map, CONSISTENT_CANDIDATES, CONSISTENT_NEIGHBOURHOOD};
-use tm_pipeline::{Matching, Registrar, RegistrarOptions, SurfaceNormals};
+use tm_pipeline::registrar::{local_consistent_map, CONSISTENT_NEIGHBOURHOOD};
+use tm_pipeline::SurfaceNormals;
 use tm_spectral::ZoomOutOptions;
 
 const REGIONS: [&str; 5] = ["hands", "forearms", "torso", "feet", "legs"];
@@ -20,20 +21,13 @@ fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let set = Path::new(args.get(1).map(String::as_str).unwrap_or("data/eval-wide-full"));
     let limit = args.get(2).map_or(Ok(10), |s| s.parse())?;
-    let device = Device::flex();
-    let (model, _) =
-        tm_model::load_checkpoint(Path::new(args.get(3).map(String::as_str).unwrap_or("models/paper.safetensors")), None, &device)?;
-    let options = RegistrarOptions { matching: Matching::BestDirection, ..Default::default() };
-    let registrar = Registrar::new(model, device, options);
+    let registrar = common::registrar(Path::new(args.get(3).map(String::as_str).unwrap_or("models/paper.safetensors")))?;
     let pairs = load_pairs(set, limit)?;
     let mut sums: BTreeMap<String, [f64; 6]> = BTreeMap::new();
     for lp in &pairs {
         let p = &lp.pair;
         let (a, b) = (&p.a.points, &p.b.points);
-        let base = registrar.match_pair(a, b, false)?;
-        let a_on_b = base.a_on_b.clone().expect("both directions");
-        let b_on_a = registrar.register(b, a)?.registered;
-        let global = consistent_map(a, b, &a_on_b, &b_on_a, &base.a_to_b, CONSISTENT_CANDIDATES);
+        let common::Registrations { a_on_b, b_on_a, global } = common::register_both(&registrar, a, b)?;
         let normals = SurfaceNormals {
             a: vertex_normals(a, &p.a.faces),
             b: vertex_normals(b, &p.b.faces),
@@ -59,18 +53,9 @@ fn main() -> anyhow::Result<()> {
         maps.push(("d cheaper of the two".into(), m));
         maps.push(("e zoomout, then the local step".into(), local(&z, CONSISTENT_NEIGHBOURHOOD)));
         for (name, map) in maps {
-            let errors = lp.geo.errors(p, &map)?;
-            let labels = p.regions.as_deref().unwrap_or(&[]);
-            let rows: Vec<usize> = p.gt.iter().enumerate().filter_map(|(i, g)| g.map(|_| i)).collect();
-            let region = |r: &str| {
-                let e: Vec<f32> =
-                    rows.iter().zip(&errors).filter(|(i, _)| labels.get(**i).is_some_and(|l| l == r)).map(|(_, e)| *e).collect();
-                e.iter().sum::<f32>() as f64 / e.len().max(1) as f64
-            };
-            let s = sums.entry(name).or_default();
-            s[0] += tm_eval::mean(&errors) as f64;
-            for (k, r) in REGIONS.iter().enumerate() {
-                s[k + 1] += region(r);
+            let scores = common::score(lp, &map, &REGIONS)?;
+            for (sum, v) in sums.entry(name).or_default().iter_mut().zip(scores) {
+                *sum += v;
             }
         }
     }
