@@ -90,6 +90,9 @@ pub struct Aggregate {
     /// Eigenfunctions of the ZoomOut refinement of each map (none: the method's map as is).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub zoomout: Option<usize>,
+    /// Geodesic landmarks of the ZoomOut refinement (`ZoomOutOptions::landmarks`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zoomout_landmarks: Option<usize>,
     /// How the network's map was read from its two registrations (`consistent`,
     /// `best-direction`; transmatch only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -408,9 +411,9 @@ pub fn evaluate_pair(
     let t0 = Instant::now();
     let mut out = method.run(&pair.a, &pair.b, up).map_err(|reason| EvalError::Invalid { path: pair.dir.clone(), reason })?;
     if let Some(z) = zoomout {
-        let refined = tm_spectral::refine_map(&pair.a, &pair.b, &out.a_to_b, z)
+        let agreed = out.disagreement.as_deref().map(tm_pipeline::registrar::agreed);
+        out.a_to_b = tm_spectral::refine_disagreeing(&pair.a, &pair.b, &out.a_to_b, agreed.as_deref(), z)
             .map_err(|e| EvalError::Invalid { path: pair.dir.clone(), reason: format!("ZoomOut: {e}") })?;
-        out.a_to_b = tm_pipeline::registrar::keep_agreed(&out.a_to_b, refined, out.disagreement.as_deref());
     }
     let seconds = t0.elapsed().as_secs_f64();
     let (metrics, errors) = pair_metrics(pair, geo, &out.a_to_b, &out.registered, seconds)?;
@@ -501,6 +504,7 @@ fn aggregate(method: &str, matching: Option<&str>, rows: &[PairMetrics], opts: &
         seconds_per_pair: method_time / rows.len().max(1) as f64,
         refine_steps: opts.refine_steps,
         zoomout: opts.zoomout.map(|z| z.k_end),
+        zoomout_landmarks: opts.zoomout.map(|z| z.landmarks),
         matching: matching.map(String::from),
         set: opts.set.display().to_string(),
         overhead_seconds: overhead,
@@ -535,12 +539,13 @@ pub fn misplaced_text(to: Option<&BTreeMap<String, f32>>) -> String {
 pub fn summary_markdown(e: &Evaluation) -> String {
     let a = &e.aggregate;
     let mut md = format!(
-        "# Evaluation: {}\n\nSet `{}`, {} pairs, refinement {} steps{}.\n\n| metric | value |\n|---|---|\n| mean geodesic error | {:.4} |\n| area-weighted mean geodesic error | {:.4} |\n| Chamfer | {:.4} |\n| Max EU | {:.4} |\n| Mean EU | {:.4} |\n| seconds per pair | {:.3} |\n\n![curve](curve.png)\n\n",
+        "# Evaluation: {}\n\nSet `{}`, {} pairs, refinement {} steps{}{}.\n\n| metric | value |\n|---|---|\n| mean geodesic error | {:.4} |\n| area-weighted mean geodesic error | {:.4} |\n| Chamfer | {:.4} |\n| Max EU | {:.4} |\n| Mean EU | {:.4} |\n| seconds per pair | {:.3} |\n\n![curve](curve.png)\n\n",
         a.method,
         a.set,
         a.pairs,
         a.refine_steps,
         a.matching.as_deref().map_or(String::new(), |m| format!(", {m} matching")),
+        a.zoomout.map_or(String::new(), |k| format!(", ZoomOut to {k} eigenfunctions ({} geodesic landmarks)", a.zoomout_landmarks.unwrap_or(0))),
         a.mean_geodesic_error, a.area_weighted_geodesic_error, a.chamfer, a.max_eu, a.mean_eu, a.seconds_per_pair
     );
     let regions = ordered_regions(a.regions.keys().cloned());

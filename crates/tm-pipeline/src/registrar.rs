@@ -118,7 +118,7 @@ pub const CONSISTENT_NEIGHBOURHOOD: usize = 48;
 pub const NORMAL_WEIGHT: f32 = 0.03;
 /// Where both registrations of [`Matching::Consistent`] agree on a point's match to within this
 /// length in the model frame (the root of the consistent cost), a map refinement (ZoomOut) keeps
-/// the match; it moves only the others ([`MatchResult::take_refined`]).
+/// the match; it moves only the others ([`MatchResult::agreed`]).
 pub const AGREED_DISTANCE: f32 = 0.06;
 /// A point of [`Matching::Consistent`] leaves the best direction's match only for a candidate
 /// whose cost is below this fraction of that match's: where the two registrations disagree
@@ -174,30 +174,17 @@ pub struct MatchResult {
 }
 
 impl MatchResult {
-    /// Takes a refined map (ZoomOut's, `[n_A]`) by [`keep_agreed`].
-    ///
-    /// # Panics
-    /// When `refined` does not have one row per A point.
-    pub fn take_refined(&mut self, refined: Vec<usize>) {
-        self.a_to_b = keep_agreed(&self.a_to_b, refined, self.disagreement.as_deref());
+    /// Per A point (`[n_A]`), whether the two registrations agree on its match ([`agreed`]):
+    /// the rows a map refinement keeps. `None` without [`MatchResult::disagreement`].
+    pub fn agreed(&self) -> Option<Vec<bool>> {
+        self.disagreement.as_deref().map(agreed)
     }
 }
 
-/// A refined map (ZoomOut's, `[n]`) where the registrations disagree on a point's match by more
-/// than [`AGREED_DISTANCE`] (`disagreement`, `[n]`, as [`MatchResult::disagreement`]), `map`'s
-/// match elsewhere; without `disagreement`, `refined` whole.
-///
-/// # Panics
-/// When the three do not have one row per point.
-pub fn keep_agreed(map: &[usize], refined: Vec<usize>, disagreement: Option<&[f32]>) -> Vec<usize> {
-    assert_eq!(refined.len(), map.len(), "a refined map of another length");
-    match disagreement {
-        Some(d) => {
-            assert_eq!(d.len(), map.len(), "a disagreement of another length");
-            map.iter().zip(refined).zip(d).map(|((&kept, new), &d)| if d <= AGREED_DISTANCE { kept } else { new }).collect()
-        }
-        None => refined,
-    }
+/// Per point of a disagreement (`[n]`, as [`MatchResult::disagreement`]), whether it is within
+/// [`AGREED_DISTANCE`]: the points whose match a refinement (ZoomOut) keeps.
+pub fn agreed(disagreement: &[f32]) -> Vec<bool> {
+    disagreement.iter().map(|&d| d <= AGREED_DISTANCE).collect()
 }
 
 /// A shape in the model frame: points, their area estimate and the frame that maps back.

@@ -279,26 +279,19 @@ fn meshes_match_like_clouds_and_bad_triangles_are_named() {
 }
 
 #[test]
-fn a_refined_map_moves_only_the_points_the_registrations_disagree_on() {
-    use tm_pipeline::registrar::{keep_agreed, AGREED_DISTANCE};
-    let map = vec![0, 1, 2, 3];
-    let refined = vec![10, 11, 12, 13];
+fn a_refinement_keeps_the_matches_the_registrations_agree_on() {
+    use tm_pipeline::registrar::{agreed, AGREED_DISTANCE};
     let d = [0.0, AGREED_DISTANCE, AGREED_DISTANCE * 1.01, 1.0];
-    assert_eq!(keep_agreed(&map, refined.clone(), Some(&d)), vec![0, 1, 12, 13]);
-    assert_eq!(keep_agreed(&map, refined.clone(), None), refined);
+    assert_eq!(agreed(&d), vec![true, true, false, false]);
     // The consistent matching measures the disagreement of every match; the best direction does not.
     let net = model();
     let (a, b) = (body(300, 5), body(280, 6));
-    let mut m = registrar(&net, RegistrarOptions::default()).match_pair(&a, &b, false).unwrap();
+    let m = registrar(&net, RegistrarOptions::default()).match_pair(&a, &b, false).unwrap();
     let d = m.disagreement.clone().expect("consistent matching measures it");
     assert_eq!(d.len(), a.len());
     assert!(d.iter().all(|x| x.is_finite() && *x >= 0.0));
-    let far: Vec<usize> = (0..a.len()).filter(|&i| d[i] > AGREED_DISTANCE).collect();
-    let before = m.a_to_b.clone();
-    m.take_refined(vec![7; a.len()]);
-    for (i, (&got, &was)) in m.a_to_b.iter().zip(&before).enumerate() {
-        assert_eq!(got, if far.contains(&i) { 7 } else { was }, "point {i}");
-    }
+    let kept = m.agreed().expect("with a disagreement");
+    assert_eq!(kept, d.iter().map(|&x| x <= AGREED_DISTANCE).collect::<Vec<_>>());
     let best = RegistrarOptions { matching: Matching::BestDirection, ..Default::default() };
     assert!(registrar(&net, best).match_pair(&a, &b, false).unwrap().disagreement.is_none());
 }

@@ -126,7 +126,8 @@ impl Registrar {
     /// compares surface normals, as the CLI does for meshes. `zoomout` K > 0: refine the map with
     /// ZoomOut up to K eigenfunctions (the CLI's `--zoomout K`: cotangent Laplacians of meshes,
     /// point-cloud Laplacians otherwise; with the bidirectional map, only the points the two
-    /// registrations disagree on move).
+    /// registrations disagree on move, the grossly wrong ones first rematched by geodesic
+    /// landmarks).
     #[pyo3(name = "match", signature = (a, b, bidirectional=true, refine=0, a_faces=None, b_faces=None, zoomout=0))]
     #[allow(clippy::too_many_arguments)]
     fn match_shapes<'py>(
@@ -149,9 +150,9 @@ impl Registrar {
                 r.set_refine(refinement(refine, self.seed));
                 let mut m = r.match_meshes(&ma, &mb, !bidirectional).map_err(|e| PyValueError::new_err(e.to_string()))?;
                 if zoomout > 0 {
-                    let refined = tm_spectral::refine_map(&ma, &mb, &m.a_to_b, &tm_spectral::ZoomOutOptions::up_to(zoomout))
+                    let opts = tm_spectral::ZoomOutOptions::up_to(zoomout);
+                    m.a_to_b = tm_spectral::refine_disagreeing(&ma, &mb, &m.a_to_b, m.agreed().as_deref(), &opts)
                         .map_err(|e| PyValueError::new_err(format!("ZoomOut: {e}")))?;
-                    m.take_refined(refined);
                 }
                 Ok(m.a_to_b)
             })

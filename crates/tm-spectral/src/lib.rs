@@ -1,13 +1,15 @@
 //! Spectral refinement of correspondences (docs/method.md, "Spectral refinement"): the first
 //! eigenpairs of a shape's Laplace–Beltrami operator ([`eigen`]) and ZoomOut, which sharpens a
-//! point map by alternating between it and a functional map in growing eigenbases ([`zoomout`]).
+//! point map by alternating between it and a functional map in growing eigenbases ([`zoomout`]);
+//! before it, geodesic landmark signatures put grossly wrong matches back ([`landmarks`]).
 #![warn(missing_docs)]
 
 pub mod eigen;
+pub mod landmarks;
 pub mod zoomout;
 
 pub use eigen::{eigenbasis, Eigenbasis};
-pub use zoomout::{refine_map, zoomout, ZoomOutOptions};
+pub use zoomout::{refine_disagreeing, refine_map, zoomout, ZoomOutOptions};
 
 /// Errors of the spectral tools.
 #[derive(Debug, thiserror::Error)]

@@ -29,6 +29,10 @@ pub struct ZoomOutOptions {
     /// last round maps every point of A onto all of B.
     #[serde(default = "default_samples")]
     pub samples: usize,
+    /// Geodesic landmarks that rematch the grossly wrong untrusted points before ZoomOut
+    /// ([`refine_disagreeing`], [`crate::landmarks`]; 0: none).
+    #[serde(default = "default_landmarks")]
+    pub landmarks: usize,
 }
 
 /// Samples per shape of the intermediate rounds by default: past this, a round's cost
@@ -39,9 +43,13 @@ fn default_samples() -> usize {
     DEFAULT_SAMPLES
 }
 
+fn default_landmarks() -> usize {
+    crate::landmarks::DEFAULT_LANDMARKS
+}
+
 impl Default for ZoomOutOptions {
     fn default() -> Self {
-        ZoomOutOptions { k_start: 40, k_end: 100, step: 5, samples: DEFAULT_SAMPLES }
+        ZoomOutOptions { k_start: 40, k_end: 100, step: 5, samples: DEFAULT_SAMPLES, landmarks: crate::landmarks::DEFAULT_LANDMARKS }
     }
 }
 
@@ -184,6 +192,27 @@ pub fn refine_map(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> R
     zoomout(&ba?, &bb?, map, opts)
 }
 
+/// The refinement of a map of which only some rows are in doubt: `trusted` (`[n_A]`, where the
+/// two registrations agree) rows keep their match; the others are first rematched by geodesic
+/// landmarks where their match is grossly wrong ([`crate::landmarks::rematch`], over
+/// `opts.samples` candidates of B), then take ZoomOut's match. Without `trusted`, ZoomOut of the
+/// whole map ([`refine_map`]).
+///
+/// # Errors
+/// As [`refine_map`] and [`crate::landmarks::rematch`].
+pub fn refine_disagreeing(
+    a: &Mesh,
+    b: &Mesh,
+    map: &[usize],
+    trusted: Option<&[bool]>,
+    opts: &ZoomOutOptions,
+) -> Result<Vec<usize>, SpectralError> {
+    let Some(trusted) = trusted else { return refine_map(a, b, map, opts) };
+    let start = crate::landmarks::rematch(a, b, map, trusted, opts.landmarks, opts.samples)?;
+    let refined = refine_map(a, b, &start, opts)?;
+    Ok(map.iter().zip(trusted).zip(refined).map(|((&kept, &t), new)| if t { kept } else { new }).collect())
+}
+
 #[cfg(test)]
 #[allow(clippy::needless_range_loop)]
 mod tests {
@@ -218,11 +247,56 @@ mod tests {
         // Noisy start: each point mapped to a random one of its 12 nearest neighbours.
         let start: Vec<usize> = pts.iter().enumerate().map(|(i, p)| index.k_nearest(p, 12)[(i * 7) % 12].0).collect();
         let right = |m: &[usize]| m.iter().enumerate().filter(|(i, &j)| *i == j).count() as f64 / m.len() as f64;
-        let refined = refine_map(&a, &moved, &start, &ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 0 }).unwrap();
+        let refined =
+            refine_map(&a, &moved, &start, &ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 0, landmarks: 0 }).unwrap();
         assert!(right(&start) < 0.2, "{}", right(&start));
         assert!(right(&refined) > 0.8, "{} of the points mapped home after ZoomOut", right(&refined));
         // The intermediate rounds on a third of the points do nearly as well.
-        let sampled = refine_map(&a, &moved, &start, &ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 200 }).unwrap();
+        let sampled =
+            refine_map(&a, &moved, &start, &ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 200, landmarks: 0 }).unwrap();
         assert!(right(&sampled) > 0.75, "{} of the points mapped home after sampled ZoomOut", right(&sampled));
+    }
+
+    #[test]
+    fn only_untrusted_rows_move_and_a_swapped_end_comes_home() {
+        // The squashed sphere against a rotated copy: half the rows trusted and right, the other
+        // half noisy, and the +x end swapped onto the −x end (untrusted).
+        let sphere = tm_geom::fixtures::icosphere(3);
+        let pts: Vec<Point> = sphere.points.iter().map(|p| [p[0] * 1.4, p[1] * 0.9, p[2] * 0.6]).collect();
+        let rot = tm_geom::rigid::rotation(tm_geom::rigid::Axis::Y, 1.1);
+        let moved = Mesh {
+            points: pts.iter().map(|p| tm_geom::rigid::apply(&rot, p)).collect(),
+            faces: sphere.faces.clone(),
+            ..Default::default()
+        };
+        let a = Mesh { points: pts.clone(), faces: sphere.faces.clone(), ..Default::default() };
+        let index = tm_geom::spatial::PointIndex::new(&pts);
+        let end = |i: usize| pts[i][0] > 1.0;
+        let start: Vec<usize> = (0..pts.len())
+            .map(|i| {
+                let p = pts[i];
+                if end(i) {
+                    index.nearest(&[-p[0], p[1], p[2]]).0
+                } else if i % 2 == 0 {
+                    i
+                } else {
+                    index.k_nearest(&p, 12)[(i * 7) % 12].0
+                }
+            })
+            .collect();
+        let trusted: Vec<bool> = (0..pts.len()).map(|i| !end(i) && i % 2 == 0).collect();
+        let ends: Vec<usize> = (0..pts.len()).filter(|&i| end(i)).collect();
+        let home = |m: &[usize]| {
+            ends.iter().filter(|&&i| tm_geom::mesh::dist_sq(&pts[m[i]], &pts[i]) < 0.2f32.powi(2)).count() as f64 / ends.len() as f64
+        };
+        let opts = ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 0, landmarks: 32 };
+        let got = refine_disagreeing(&a, &moved, &start, Some(&trusted), &opts).unwrap();
+        assert!((0..pts.len()).all(|i| !trusted[i] || got[i] == start[i]), "a trusted row moved");
+        let untrusted_right =
+            (0..pts.len()).filter(|&i| !trusted[i] && got[i] == i).count() as f64 / trusted.iter().filter(|t| !**t).count() as f64;
+        assert!(untrusted_right > 0.6, "{untrusted_right} of the untrusted rows mapped home");
+        assert!(home(&start) == 0.0 && home(&got) > 0.9, "{} of the swapped end came home", home(&got));
+        // Without a mask it is ZoomOut of the whole map.
+        assert_eq!(refine_disagreeing(&a, &moved, &start, None, &opts).unwrap(), refine_map(&a, &moved, &start, &opts).unwrap());
     }
 }

@@ -30,7 +30,7 @@ class Registrar:
         shapes' triangles ([m, 3] indices), the bidirectional map also compares surface normals.
         `zoomout` K > 0 refines the map with ZoomOut up to K eigenfunctions (the CLI's
         `--zoomout K`; with the bidirectional map only the points the registrations disagree on
-        move)."""
+        move, those whose match is grossly wrong first rematched by geodesic landmarks)."""
     def latents(self, target: _Points) -> npt.NDArray[np.float32]:
         """The encoder's latents of `target`: [n_latents, d_model] float32."""
 

@@ -127,9 +127,8 @@ pub fn match_shapes(
     let start = Instant::now();
     let mut result = registrar.match_meshes(a_mesh, b_mesh, one_way).map_err(|e| describe(e, a, b))?;
     if let Some(opts) = zoomout {
-        let refined = tm_spectral::refine_map(a_mesh, b_mesh, &result.a_to_b, &opts)
+        result.a_to_b = tm_spectral::refine_disagreeing(a_mesh, b_mesh, &result.a_to_b, result.agreed().as_deref(), &opts)
             .map_err(|e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", a.display(), b.display()))?;
-        result.take_refined(refined);
     }
     let report = MatchReport {
         chamfer: result.chamfer,

@@ -19,6 +19,10 @@ pub struct ZoomOutArgs {
     /// area; 0: all); the last round maps every point.
     #[arg(long, value_name = "N", default_value_t = tm_spectral::zoomout::DEFAULT_SAMPLES, requires = "zoomout")]
     pub zoomout_samples: usize,
+    /// Geodesic landmarks that first rematch the points the two registrations disagree on where
+    /// their match is grossly wrong (`match`, `batch match`, `eval`; 0: none)
+    #[arg(long, value_name = "L", default_value_t = tm_spectral::landmarks::DEFAULT_LANDMARKS, requires = "zoomout")]
+    pub zoomout_landmarks: usize,
 }
 
 impl ZoomOutArgs {
@@ -29,6 +33,7 @@ impl ZoomOutArgs {
             k_end: k,
             step: self.zoomout_step,
             samples: self.zoomout_samples,
+            landmarks: self.zoomout_landmarks,
         })
     }
 }

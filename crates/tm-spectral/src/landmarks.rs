@@ -1,0 +1,170 @@
+//! Geodesic landmark signatures: where a point map is grossly wrong (a hand matched onto the hip
+//! it rests on, onto the forearm of a heavier body, or onto the other hand), the point's geodesic
+//! distances to matches that are known to be right contradict its match's, whatever the two
+//! shapes look like in space.
+//!
+//! Landmarks `l_k` are `L` farthest-point samples among A's points whose match `T(l_k)` is
+//! trusted (the two registrations agree on it). A point `a` has the signature `d_A(a, l_k)`,
+//! a point `b` of B the signature `d_B(b, T(l_k))` (graph geodesics: the mesh's edges, or a
+//! k-nearest-neighbour graph for a cloud). Two signatures are compared term by term relative to
+//! the distances' size, `r_k = (x_k − y_k) / (x_k + y_k + c)` with `c` a fraction of A's mean
+//! landmark distance, so the stretch of a heavier body's girth counts little and a jump across
+//! the body counts fully. An untrusted point whose match's RMS residual exceeds
+//! [`RESIDUAL_THRESHOLD`] takes the B point whose signature is nearest, when that one's residual
+//! is below [`GUARD`] times its match's.
+use rayon::prelude::*;
+use tm_geom::geodesic::Graph;
+use tm_geom::sampling::farthest_point_sampling;
+use tm_geom::Mesh;
+
+use crate::SpectralError;
+
+/// Landmarks by default: enough that each limb carries several, few enough that the signature
+/// search (`n_moved × n_candidates × L`) stays well under ZoomOut's cost.
+pub const DEFAULT_LANDMARKS: usize = 32;
+/// The RMS relative residual above which a match counts as grossly wrong.
+pub const RESIDUAL_THRESHOLD: f32 = 0.15;
+/// A grossly wrong match is replaced only by a candidate whose residual is below this fraction
+/// of its own.
+pub const GUARD: f32 = 1.0;
+/// The offset `c` of the relative residual, as a fraction of A's mean landmark distance: on a
+/// body about 0.1 m, so distances of a few centimetres (near a landmark) do not dominate.
+pub const OFFSET: f32 = 0.15;
+/// Neighbours per point of the geodesic graph of a cloud without faces.
+pub const CLOUD_NEIGHBOURS: usize = 8;
+/// Fewest trusted points that make landmarks; below it the map is returned as it is.
+pub const MIN_LANDMARKS: usize = 4;
+
+fn graph(mesh: &Mesh) -> Result<Graph, SpectralError> {
+    Ok(if mesh.faces.is_empty() { Graph::knn(&mesh.points, CLOUD_NEIGHBOURS)? } else { Graph::from_mesh(mesh)? })
+}
+
+/// One relative residual term; an unreachable landmark on one side only counts fully, on both
+/// sides not at all (a scan in pieces).
+fn term(x: f32, y: f32, c: f32) -> f32 {
+    match (x.is_finite(), y.is_finite()) {
+        (true, true) => (x - y) / (x + y + c),
+        (false, false) => 0.0,
+        _ => 1.0,
+    }
+}
+
+/// Signatures row by row, `[n, l]` from distances `[l, n]`.
+fn transpose(d: &[f32], n: usize, l: usize) -> Vec<f32> {
+    let mut s = vec![0f32; n * l];
+    for (k, row) in d.chunks_exact(n.max(1)).enumerate() {
+        for (i, &v) in row.iter().enumerate() {
+            s[i * l + k] = v;
+        }
+    }
+    s
+}
+
+/// `map` (`[n_A]`, row i: the B point matched to A's point i) with the grossly wrong matches of
+/// the points outside `trusted` (`[n_A]`) replaced by signature matches (module doc). `landmarks`
+/// is `L`; `candidates` caps the B points searched (farthest-point samples of B; 0: all of them).
+/// Trusted rows never change.
+///
+/// # Errors
+/// A map or mask of another length, a match outside B, or a shape whose graph cannot be built
+/// (a cloud of fewer than [`CLOUD_NEIGHBOURS`] + 1 points, faces out of range).
+pub fn rematch(
+    a: &Mesh,
+    b: &Mesh,
+    map: &[usize],
+    trusted: &[bool],
+    landmarks: usize,
+    candidates: usize,
+) -> Result<Vec<usize>, SpectralError> {
+    let (na, nb) = (a.points.len(), b.points.len());
+    if map.len() != na || trusted.len() != na {
+        return Err(SpectralError::Invalid(format!(
+            "a map of {} rows and a mask of {} for a shape of {na} points",
+            map.len(),
+            trusted.len()
+        )));
+    }
+    if let Some(&bad) = map.iter().find(|&&j| j >= nb) {
+        return Err(SpectralError::Invalid(format!("map index {bad} outside a shape of {nb} points")));
+    }
+    let trusted_ids: Vec<usize> = (0..na).filter(|&i| trusted[i]).collect();
+    if landmarks == 0 || trusted_ids.len() < MIN_LANDMARKS.max(1) || trusted_ids.len() == na {
+        return Ok(map.to_vec());
+    }
+    let trusted_points: Vec<_> = trusted_ids.iter().map(|&i| a.points[i]).collect();
+    let la: Vec<usize> = farthest_point_sampling(&trusted_points, landmarks, 0).into_iter().map(|k| trusted_ids[k]).collect();
+    let lb: Vec<usize> = la.iter().map(|&i| map[i]).collect();
+    let l = la.len();
+    let (ga, gb) = rayon::join(|| graph(a), || graph(b));
+    let (ga, gb) = (ga?, gb?);
+    let (da, db) = rayon::join(|| ga.distances_from(&la), || gb.distances_from(&lb));
+    let finite: Vec<f32> = da.iter().copied().filter(|d| d.is_finite()).collect();
+    let c = OFFSET * finite.iter().sum::<f32>() / finite.len().max(1) as f32;
+    let (sa, sb) = (transpose(&da, na, l), transpose(&db, nb, l));
+    let residual = |i: usize, j: usize| {
+        let (x, y) = (&sa[i * l..(i + 1) * l], &sb[j * l..(j + 1) * l]);
+        (x.iter().zip(y).map(|(&x, &y)| term(x, y, c).powi(2)).sum::<f32>() / l as f32).sqrt()
+    };
+    let pool: Vec<usize> =
+        if candidates == 0 || candidates >= nb { (0..nb).collect() } else { farthest_point_sampling(&b.points, candidates, 0) };
+    Ok((0..na)
+        .into_par_iter()
+        .map(|i| {
+            let current = residual(i, map[i]);
+            if trusted[i] || current <= RESIDUAL_THRESHOLD {
+                return map[i];
+            }
+            let (best, r) = pool.iter().map(|&j| (j, residual(i, j))).min_by(|p, q| p.1.total_cmp(&q.1)).unwrap_or((map[i], current));
+            if r < GUARD * current {
+                best
+            } else {
+                map[i]
+            }
+        })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tm_geom::fixtures::icosphere;
+
+    /// A capsule-like body: a sphere stretched along y, with two "hands" (its ±x ends). The
+    /// untrusted points of the +x end are mapped onto the −x end (a left–right hand swap); the
+    /// landmarks, trusted everywhere else, put them back.
+    #[test]
+    fn a_swapped_end_is_put_back_and_trusted_rows_never_move() {
+        let sphere = icosphere(4);
+        let pts: Vec<_> = sphere.points.iter().map(|p| [p[0] * 1.6, p[1] * 0.8, p[2] * 0.5]).collect();
+        let mesh = Mesh { points: pts.clone(), faces: sphere.faces.clone(), normals: None, colors: None, uvs: None };
+        let n = pts.len();
+        // The mirror image of each point across x = 0.
+        let mirror = |i: usize| {
+            let q = [-pts[i][0], pts[i][1], pts[i][2]];
+            (0..n).min_by(|&p, &r| tm_geom::mesh::dist_sq(&pts[p], &q).total_cmp(&tm_geom::mesh::dist_sq(&pts[r], &q))).unwrap()
+        };
+        let end = |i: usize| pts[i][0] > 1.2;
+        let map: Vec<usize> = (0..n).map(|i| if end(i) { mirror(i) } else { i }).collect();
+        let trusted: Vec<bool> = (0..n).map(|i| !end(i)).collect();
+        let swapped = (0..n).filter(|&i| end(i)).count();
+        assert!(swapped > 20, "{swapped} points at the end");
+        let fixed = rematch(&mesh, &mesh, &map, &trusted, DEFAULT_LANDMARKS, 0).unwrap();
+        let err = |m: &[usize]| {
+            (0..n).filter(|&i| end(i)).map(|i| tm_geom::mesh::dist_sq(&pts[m[i]], &pts[i]).sqrt()).sum::<f32>() / swapped as f32
+        };
+        assert!(err(&map) > 2.0, "the swap moves the end {} away", err(&map));
+        assert!(err(&fixed) < 0.15, "after the landmarks the end is {} away", err(&fixed));
+        assert!((0..n).all(|i| !trusted[i] || fixed[i] == map[i]), "a trusted row moved");
+        // As a cloud (k-NN geodesics) and over a candidate subset it still comes back.
+        let cloud = Mesh { faces: Vec::new(), ..mesh.clone() };
+        let fixed = rematch(&cloud, &cloud, &map, &trusted, DEFAULT_LANDMARKS, n / 2).unwrap();
+        assert!(err(&fixed) < 0.25, "as a cloud the end is {} away", err(&fixed));
+        // A right map is left alone, and so is a map with no trusted points.
+        let identity: Vec<usize> = (0..n).collect();
+        assert_eq!(rematch(&mesh, &mesh, &identity, &trusted, DEFAULT_LANDMARKS, 0).unwrap(), identity);
+        assert_eq!(rematch(&mesh, &mesh, &map, &vec![false; n], DEFAULT_LANDMARKS, 0).unwrap(), map);
+        // Bad input is refused.
+        assert!(rematch(&mesh, &mesh, &map[1..], &trusted, DEFAULT_LANDMARKS, 0).is_err());
+        assert!(rematch(&mesh, &mesh, &vec![n; n], &trusted, DEFAULT_LANDMARKS, 0).is_err());
+    }
+}

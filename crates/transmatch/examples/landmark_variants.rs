@@ -1,0 +1,73 @@
+//! Geodesic landmarks before ZoomOut, varied: `cargo run --release -p transmatch --example
+//! landmark_variants SET [PAIRS] [MODEL]` scores, on the first PAIRS pairs of SET, the consistent
+//! map and its refinement where the two registrations disagree by more than 6 cm
+//! (`refine_disagreeing`, the rule of `--zoomout`) with 0, 16, 32 and 64 landmarks (mean
+//! geodesic error; hands, forearms, torso, feet, legs), and the share of points the landmarks
+//! rematch. The costs are in the shapes' own frames (metres for bodies).
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use tm_eval::report::load_pairs;
+use tm_geom::mesh::{dist_sq, vertex_normals};
+use tm_geom::Mesh;
+use tm_pipeline::registrar::{local_consistent_map, CONSISTENT_NEIGHBOURHOOD};
+use tm_pipeline::SurfaceNormals;
+use tm_spectral::ZoomOutOptions;
+
+const REGIONS: [&str; 5] = ["hands", "forearms", "torso", "feet", "legs"];
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let set = Path::new(args.get(1).map(String::as_str).unwrap_or("data/eval-wide-full"));
+    let limit = args.get(2).map_or(Ok(10), |s| s.parse())?;
+    let registrar = common::registrar(Path::new(args.get(3).map(String::as_str).unwrap_or("models/paper.safetensors")))?;
+    let pairs = load_pairs(set, limit)?;
+    let mut sums: BTreeMap<String, [f64; 6]> = BTreeMap::new();
+    for lp in &pairs {
+        let p = &lp.pair;
+        let (a, b) = (&p.a.points, &p.b.points);
+        let common::Registrations { a_on_b, b_on_a, global } = common::register_both(&registrar, a, b)?;
+        let normals = SurfaceNormals {
+            a: vertex_normals(a, &p.a.faces),
+            b: vertex_normals(b, &p.b.faces),
+            a_on_b: vertex_normals(&a_on_b, &p.a.faces),
+            b_on_a: vertex_normals(&b_on_a, &p.b.faces),
+        };
+        let consistent = local_consistent_map(a, b, &a_on_b, &b_on_a, Some(&normals), &global, CONSISTENT_NEIGHBOURHOOD);
+        let trusted: Vec<bool> = (0..a.len())
+            .map(|i| dist_sq(&a_on_b[i], &b[consistent[i]]) + dist_sq(&a[i], &b_on_a[consistent[i]]) <= 0.06f32.powi(2))
+            .collect();
+        let (ma, mb) = (
+            Mesh { points: a.clone(), faces: p.a.faces.clone(), ..Default::default() },
+            Mesh { points: b.clone(), faces: p.b.faces.clone(), ..Default::default() },
+        );
+        let mut maps = vec![("consistent".to_string(), consistent.clone())];
+        for landmarks in [0usize, 16, 32, 64] {
+            let opts = ZoomOutOptions { landmarks, ..Default::default() };
+            maps.push((
+                format!("{landmarks:>2} landmarks, then ZoomOut"),
+                tm_spectral::refine_disagreeing(&ma, &mb, &consistent, Some(&trusted), &opts)?,
+            ));
+            if landmarks > 0 {
+                let moved = tm_spectral::landmarks::rematch(&ma, &mb, &consistent, &trusted, landmarks, opts.samples)?;
+                let share = moved.iter().zip(&consistent).filter(|(x, y)| x != y).count() as f64 / a.len() as f64;
+                sums.entry(format!("{landmarks:>2} landmarks: share rematched")).or_default()[0] += share;
+            }
+        }
+        for (name, map) in maps {
+            let scores = common::score(lp, &map, &REGIONS)?;
+            for (sum, v) in sums.entry(name).or_default().iter_mut().zip(scores) {
+                *sum += v;
+            }
+        }
+    }
+    let n = pairs.len() as f64;
+    println!("{} ({} pairs): mean geodesic error, {}", set.display(), pairs.len(), REGIONS.join(", "));
+    for (name, s) in &sums {
+        let shown = if name.ends_with("share rematched") { &s[..1] } else { &s[..] };
+        println!("{name:32} {}", shown.iter().map(|v| format!("{:.4}", v / n)).collect::<Vec<_>>().join("  "));
+    }
+    Ok(())
+}
