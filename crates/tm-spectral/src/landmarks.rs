@@ -5,13 +5,18 @@
 //!
 //! Landmarks `l_k` are `L` farthest-point samples among A's points whose match `T(l_k)` is
 //! trusted (the two registrations agree on it). A point `a` has the signature `d_A(a, l_k)`,
-//! a point `b` of B the signature `d_B(b, T(l_k))` (graph geodesics: the mesh's edges, or a
-//! k-nearest-neighbour graph for a cloud). Two signatures are compared term by term relative to
+//! a point `b` of B the signature `d_B(b, T(l_k))` (graph geodesics on the mesh's edges). Two
+//! signatures are compared term by term relative to
 //! the distances' size, `r_k = (x_k − y_k) / (x_k + y_k + c)` with `c` a fraction of A's mean
 //! landmark distance, so the stretch of a heavier body's girth counts little and a jump across
 //! the body counts fully. An untrusted point whose match's RMS residual exceeds
 //! [`RESIDUAL_THRESHOLD`] takes the B point whose signature is nearest, when that one's residual
 //! is below [`GUARD`] times its match's.
+//!
+//! Meshes only: on clouds (1 000-point samples of bodies) geodesics on a k-nearest-neighbour
+//! graph cut across touching and nearby parts, and the rematch made the maps worse (heavy vs
+//! slim 0.0333 → 0.0389, touching hands 0.0393 → 0.0442 after ZoomOut), so a cloud's map is
+//! left as it is.
 use rayon::prelude::*;
 use tm_geom::geodesic::Graph;
 use tm_geom::sampling::farthest_point_sampling;
@@ -30,14 +35,8 @@ pub const GUARD: f32 = 1.0;
 /// The offset `c` of the relative residual, as a fraction of A's mean landmark distance: on a
 /// body about 0.1 m, so distances of a few centimetres (near a landmark) do not dominate.
 pub const OFFSET: f32 = 0.15;
-/// Neighbours per point of the geodesic graph of a cloud without faces.
-pub const CLOUD_NEIGHBOURS: usize = 8;
 /// Fewest trusted points that make landmarks; below it the map is returned as it is.
 pub const MIN_LANDMARKS: usize = 4;
-
-fn graph(mesh: &Mesh) -> Result<Graph, SpectralError> {
-    Ok(if mesh.faces.is_empty() { Graph::knn(&mesh.points, CLOUD_NEIGHBOURS)? } else { Graph::from_mesh(mesh)? })
-}
 
 /// One relative residual term; an unreachable landmark on one side only counts fully, on both
 /// sides not at all (a scan in pieces).
@@ -63,11 +62,10 @@ fn transpose(d: &[f32], n: usize, l: usize) -> Vec<f32> {
 /// `map` (`[n_A]`, row i: the B point matched to A's point i) with the grossly wrong matches of
 /// the points outside `trusted` (`[n_A]`) replaced by signature matches (module doc). `landmarks`
 /// is `L`; `candidates` caps the B points searched (farthest-point samples of B; 0: all of them).
-/// Trusted rows never change.
+/// Trusted rows never change; when either shape has no faces, none does (module doc).
 ///
 /// # Errors
-/// A map or mask of another length, a match outside B, or a shape whose graph cannot be built
-/// (a cloud of fewer than [`CLOUD_NEIGHBOURS`] + 1 points, faces out of range).
+/// A map or mask of another length, a match outside B, or faces out of range.
 pub fn rematch(
     a: &Mesh,
     b: &Mesh,
@@ -88,14 +86,14 @@ pub fn rematch(
         return Err(SpectralError::Invalid(format!("map index {bad} outside a shape of {nb} points")));
     }
     let trusted_ids: Vec<usize> = (0..na).filter(|&i| trusted[i]).collect();
-    if landmarks == 0 || trusted_ids.len() < MIN_LANDMARKS.max(1) || trusted_ids.len() == na {
+    if landmarks == 0 || a.faces.is_empty() || b.faces.is_empty() || trusted_ids.len() < MIN_LANDMARKS.max(1) || trusted_ids.len() == na {
         return Ok(map.to_vec());
     }
     let trusted_points: Vec<_> = trusted_ids.iter().map(|&i| a.points[i]).collect();
     let la: Vec<usize> = farthest_point_sampling(&trusted_points, landmarks, 0).into_iter().map(|k| trusted_ids[k]).collect();
     let lb: Vec<usize> = la.iter().map(|&i| map[i]).collect();
     let l = la.len();
-    let (ga, gb) = rayon::join(|| graph(a), || graph(b));
+    let (ga, gb) = rayon::join(|| Graph::from_mesh(a), || Graph::from_mesh(b));
     let (ga, gb) = (ga?, gb?);
     let (da, db) = rayon::join(|| ga.distances_from(&la), || gb.distances_from(&lb));
     let finite: Vec<f32> = da.iter().copied().filter(|d| d.is_finite()).collect();
@@ -155,10 +153,11 @@ mod tests {
         assert!(err(&map) > 2.0, "the swap moves the end {} away", err(&map));
         assert!(err(&fixed) < 0.15, "after the landmarks the end is {} away", err(&fixed));
         assert!((0..n).all(|i| !trusted[i] || fixed[i] == map[i]), "a trusted row moved");
-        // As a cloud (k-NN geodesics) and over a candidate subset it still comes back.
+        // Over a candidate subset it still comes back; clouds are left alone.
+        let fixed = rematch(&mesh, &mesh, &map, &trusted, DEFAULT_LANDMARKS, n / 2).unwrap();
+        assert!(err(&fixed) < 0.25, "over half of B the end is {} away", err(&fixed));
         let cloud = Mesh { faces: Vec::new(), ..mesh.clone() };
-        let fixed = rematch(&cloud, &cloud, &map, &trusted, DEFAULT_LANDMARKS, n / 2).unwrap();
-        assert!(err(&fixed) < 0.25, "as a cloud the end is {} away", err(&fixed));
+        assert_eq!(rematch(&cloud, &mesh, &map, &trusted, DEFAULT_LANDMARKS, 0).unwrap(), map);
         // A right map is left alone, and so is a map with no trusted points.
         let identity: Vec<usize> = (0..n).collect();
         assert_eq!(rematch(&mesh, &mesh, &identity, &trusted, DEFAULT_LANDMARKS, 0).unwrap(), identity);

@@ -20,7 +20,7 @@ pub struct ZoomOutArgs {
     #[arg(long, value_name = "N", default_value_t = tm_spectral::zoomout::DEFAULT_SAMPLES, requires = "zoomout")]
     pub zoomout_samples: usize,
     /// Geodesic landmarks that first rematch the points the two registrations disagree on where
-    /// their match is grossly wrong (`match`, `batch match`, `eval`; 0: none)
+    /// their match is grossly wrong (meshes; `match`, `batch match`, `eval`; 0: none)
     #[arg(long, value_name = "L", default_value_t = tm_spectral::landmarks::DEFAULT_LANDMARKS, requires = "zoomout")]
     pub zoomout_landmarks: usize,
 }
