@@ -230,10 +230,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_scrambled_map_between_a_shape_and_itself_is_repaired() {
-        // A squashed sphere (no symmetric eigenfunctions) against a rotated copy of itself, with
-        // a map that is right only up to a few rings: ZoomOut brings most points home.
+    /// A squashed sphere (no symmetric eigenfunctions) and a rotated copy of it: the identity is
+    /// the right map.
+    fn squashed_and_turned() -> (Mesh, Mesh) {
         let sphere = tm_geom::fixtures::icosphere(3);
         let pts: Vec<Point> = sphere.points.iter().map(|p| [p[0] * 1.4, p[1] * 0.9, p[2] * 0.6]).collect();
         let rot = tm_geom::rigid::rotation(tm_geom::rigid::Axis::Y, 1.1);
@@ -242,8 +241,15 @@ mod tests {
             faces: sphere.faces.clone(),
             ..Default::default()
         };
-        let a = Mesh { points: pts.clone(), faces: sphere.faces.clone(), ..Default::default() };
-        let index = tm_geom::spatial::PointIndex::new(&pts);
+        (Mesh { points: pts, faces: sphere.faces, ..Default::default() }, moved)
+    }
+
+    #[test]
+    fn a_scrambled_map_between_a_shape_and_itself_is_repaired() {
+        // A map that is right only up to a few rings: ZoomOut brings most points home.
+        let (a, moved) = squashed_and_turned();
+        let pts = &a.points;
+        let index = tm_geom::spatial::PointIndex::new(pts);
         // Noisy start: each point mapped to a random one of its 12 nearest neighbours.
         let start: Vec<usize> = pts.iter().enumerate().map(|(i, p)| index.k_nearest(p, 12)[(i * 7) % 12].0).collect();
         let right = |m: &[usize]| m.iter().enumerate().filter(|(i, &j)| *i == j).count() as f64 / m.len() as f64;
@@ -259,18 +265,11 @@ mod tests {
 
     #[test]
     fn only_untrusted_rows_move_and_a_swapped_end_comes_home() {
-        // The squashed sphere against a rotated copy: half the rows trusted and right, the other
-        // half noisy, and the +x end swapped onto the −x end (untrusted).
-        let sphere = tm_geom::fixtures::icosphere(3);
-        let pts: Vec<Point> = sphere.points.iter().map(|p| [p[0] * 1.4, p[1] * 0.9, p[2] * 0.6]).collect();
-        let rot = tm_geom::rigid::rotation(tm_geom::rigid::Axis::Y, 1.1);
-        let moved = Mesh {
-            points: pts.iter().map(|p| tm_geom::rigid::apply(&rot, p)).collect(),
-            faces: sphere.faces.clone(),
-            ..Default::default()
-        };
-        let a = Mesh { points: pts.clone(), faces: sphere.faces.clone(), ..Default::default() };
-        let index = tm_geom::spatial::PointIndex::new(&pts);
+        // Half the rows trusted and right, the other half noisy, and the +x end swapped onto the
+        // −x end (untrusted).
+        let (a, moved) = squashed_and_turned();
+        let pts = &a.points;
+        let index = tm_geom::spatial::PointIndex::new(pts);
         let end = |i: usize| pts[i][0] > 1.0;
         let start: Vec<usize> = (0..pts.len())
             .map(|i| {

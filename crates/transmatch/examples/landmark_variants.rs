@@ -7,35 +7,19 @@
 mod common;
 
 use std::collections::BTreeMap;
-use std::path::Path;
-
-use tm_eval::report::load_pairs;
-use tm_geom::mesh::{dist_sq, vertex_normals};
+use tm_geom::mesh::dist_sq;
 use tm_geom::Mesh;
-use tm_pipeline::registrar::{local_consistent_map, CONSISTENT_NEIGHBOURHOOD};
-use tm_pipeline::SurfaceNormals;
 use tm_spectral::ZoomOutOptions;
 
 const REGIONS: [&str; 5] = ["hands", "forearms", "torso", "feet", "legs"];
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().collect();
-    let set = Path::new(args.get(1).map(String::as_str).unwrap_or("data/eval-wide-full"));
-    let limit = args.get(2).map_or(Ok(10), |s| s.parse())?;
-    let registrar = common::registrar(Path::new(args.get(3).map(String::as_str).unwrap_or("models/paper.safetensors")))?;
-    let pairs = load_pairs(set, limit)?;
+    let (set, registrar, pairs) = common::set_and_registrar()?;
     let mut sums: BTreeMap<String, [f64; 6]> = BTreeMap::new();
     for lp in &pairs {
         let p = &lp.pair;
         let (a, b) = (&p.a.points, &p.b.points);
-        let common::Registrations { a_on_b, b_on_a, global } = common::register_both(&registrar, a, b)?;
-        let normals = SurfaceNormals {
-            a: vertex_normals(a, &p.a.faces),
-            b: vertex_normals(b, &p.b.faces),
-            a_on_b: vertex_normals(&a_on_b, &p.a.faces),
-            b_on_a: vertex_normals(&b_on_a, &p.b.faces),
-        };
-        let consistent = local_consistent_map(a, b, &a_on_b, &b_on_a, Some(&normals), &global, CONSISTENT_NEIGHBOURHOOD);
+        let (common::Registrations { a_on_b, b_on_a, .. }, _, consistent) = common::consistent(&registrar, lp)?;
         let trusted: Vec<bool> = (0..a.len())
             .map(|i| dist_sq(&a_on_b[i], &b[consistent[i]]) + dist_sq(&a[i], &b_on_a[consistent[i]]) <= 0.06f32.powi(2))
             .collect();

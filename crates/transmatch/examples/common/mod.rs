@@ -1,18 +1,49 @@
 //! What the matching examples share: the registrar, both registrations of a pair with the
 //! consistent matching's global step, and the score of a map (mean geodesic error and per region).
+// Each example compiles this module on its own and uses only part of it.
+#![allow(dead_code)]
 use std::path::Path;
 
 use burn::prelude::Device;
+use tm_eval::report::load_pairs;
 use tm_eval::report::LoadedPair;
+use tm_geom::mesh::vertex_normals;
 use tm_geom::Point;
-use tm_pipeline::registrar::{consistent_map, CONSISTENT_CANDIDATES};
-use tm_pipeline::{Matching, Registrar, RegistrarOptions};
+use tm_pipeline::registrar::{consistent_map, local_consistent_map, CONSISTENT_CANDIDATES, CONSISTENT_NEIGHBOURHOOD};
+use tm_pipeline::{Matching, Registrar, RegistrarOptions, SurfaceNormals};
 
 /// The model at `path` read with the best-direction rule (the examples build the consistent maps).
 pub fn registrar(path: &Path) -> anyhow::Result<Registrar> {
     let device = Device::flex();
     let (model, _) = tm_model::load_checkpoint(path, None, &device)?;
     Ok(Registrar::new(model, device, RegistrarOptions { matching: Matching::BestDirection, ..Default::default() }))
+}
+
+/// The command line `SET [PAIRS] [MODEL]` (defaults: the wide full-resolution set, 10 pairs, the
+/// default model): the registrar and the first PAIRS pairs of SET with their geodesics.
+pub fn set_and_registrar() -> anyhow::Result<(std::path::PathBuf, Registrar, Vec<LoadedPair>)> {
+    let args: Vec<String> = std::env::args().collect();
+    let set = Path::new(args.get(1).map(String::as_str).unwrap_or("data/eval-wide-full")).to_path_buf();
+    let limit = args.get(2).map_or(Ok(10), |s| s.parse())?;
+    let registrar = registrar(Path::new(args.get(3).map(String::as_str).unwrap_or("models/paper.safetensors")))?;
+    let pairs = load_pairs(&set, limit)?;
+    Ok((set, registrar, pairs))
+}
+
+/// Both registrations of a pair, the meshes' surface normals (A, B and both registrations) and
+/// the consistent map with both steps, as `match` reads it.
+pub fn consistent(registrar: &Registrar, lp: &LoadedPair) -> anyhow::Result<(Registrations, SurfaceNormals, Vec<usize>)> {
+    let p = &lp.pair;
+    let (a, b) = (&p.a.points, &p.b.points);
+    let regs = register_both(registrar, a, b)?;
+    let normals = SurfaceNormals {
+        a: vertex_normals(a, &p.a.faces),
+        b: vertex_normals(b, &p.b.faces),
+        a_on_b: vertex_normals(&regs.a_on_b, &p.a.faces),
+        b_on_a: vertex_normals(&regs.b_on_a, &p.b.faces),
+    };
+    let map = local_consistent_map(a, b, &regs.a_on_b, &regs.b_on_a, Some(&normals), &regs.global, CONSISTENT_NEIGHBOURHOOD);
+    Ok((regs, normals, map))
 }
 
 /// Both registrations of a pair in the shapes' own frames, and the global step's map.
