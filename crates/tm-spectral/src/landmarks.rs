@@ -108,8 +108,11 @@ pub fn rematch(
     Ok((0..na)
         .into_par_iter()
         .map(|i| {
+            if trusted[i] {
+                return map[i];
+            }
             let current = residual(i, map[i]);
-            if trusted[i] || current <= RESIDUAL_THRESHOLD {
+            if current <= RESIDUAL_THRESHOLD {
                 return map[i];
             }
             let (best, r) = pool.iter().map(|&j| (j, residual(i, j))).min_by(|p, q| p.1.total_cmp(&q.1)).unwrap_or((map[i], current));
