@@ -6,7 +6,6 @@
 //! rematch. The costs are in the shapes' own frames (metres for bodies).
 mod common;
 
-use std::collections::BTreeMap;
 use tm_geom::mesh::dist_sq;
 use tm_geom::Mesh;
 use tm_spectral::ZoomOutOptions;
@@ -15,7 +14,7 @@ const REGIONS: [&str; 5] = ["hands", "forearms", "torso", "feet", "legs"];
 
 fn main() -> anyhow::Result<()> {
     let (set, registrar, pairs) = common::set_and_registrar()?;
-    let mut sums: BTreeMap<String, [f64; 6]> = BTreeMap::new();
+    let mut sums = common::Sums::new();
     for lp in &pairs {
         let p = &lp.pair;
         let (a, b) = (&p.a.points, &p.b.points);
@@ -37,21 +36,11 @@ fn main() -> anyhow::Result<()> {
             if landmarks > 0 {
                 let moved = tm_spectral::landmarks::rematch(&ma, &mb, &consistent, &trusted, landmarks, opts.samples)?;
                 let share = moved.iter().zip(&consistent).filter(|(x, y)| x != y).count() as f64 / a.len() as f64;
-                sums.entry(format!("{landmarks:>2} landmarks: share rematched")).or_default()[0] += share;
+                sums.entry(format!("{landmarks:>2} landmarks: share rematched")).or_insert_with(|| vec![0.0])[0] += share;
             }
         }
-        for (name, map) in maps {
-            let scores = common::score(lp, &map, &REGIONS)?;
-            for (sum, v) in sums.entry(name).or_default().iter_mut().zip(scores) {
-                *sum += v;
-            }
-        }
+        common::add_scores(&mut sums, lp, maps, &REGIONS)?;
     }
-    let n = pairs.len() as f64;
-    println!("{} ({} pairs): mean geodesic error, {}", set.display(), pairs.len(), REGIONS.join(", "));
-    for (name, s) in &sums {
-        let shown = if name.ends_with("share rematched") { &s[..1] } else { &s[..] };
-        println!("{name:32} {}", shown.iter().map(|v| format!("{:.4}", v / n)).collect::<Vec<_>>().join("  "));
-    }
+    common::print_means(&set, pairs.len(), &sums, &REGIONS);
     Ok(())
 }

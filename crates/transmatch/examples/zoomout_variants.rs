@@ -6,7 +6,6 @@
 //! forearms, torso, feet, legs). The costs are in the shapes' own frames (metres for bodies).
 mod common;
 
-use std::collections::BTreeMap;
 use tm_pipeline::registrar::{local_consistent_map, CONSISTENT_NEIGHBOURHOOD};
 use tm_spectral::ZoomOutOptions;
 
@@ -14,7 +13,7 @@ const REGIONS: [&str; 5] = ["hands", "forearms", "torso", "feet", "legs"];
 
 fn main() -> anyhow::Result<()> {
     let (set, registrar, pairs) = common::set_and_registrar()?;
-    let mut sums: BTreeMap<String, [f64; 6]> = BTreeMap::new();
+    let mut sums = common::Sums::new();
     for lp in &pairs {
         let p = &lp.pair;
         let (a, b) = (&p.a.points, &p.b.points);
@@ -36,17 +35,8 @@ fn main() -> anyhow::Result<()> {
         let m: Vec<usize> = (0..a.len()).map(|i| if cost(i, consistent[i]) <= cost(i, z[i]) { consistent[i] } else { z[i] }).collect();
         maps.push(("d cheaper of the two".into(), m));
         maps.push(("e zoomout, then the local step".into(), local(&z, CONSISTENT_NEIGHBOURHOOD)));
-        for (name, map) in maps {
-            let scores = common::score(lp, &map, &REGIONS)?;
-            for (sum, v) in sums.entry(name).or_default().iter_mut().zip(scores) {
-                *sum += v;
-            }
-        }
+        common::add_scores(&mut sums, lp, maps, &REGIONS)?;
     }
-    let n = pairs.len() as f64;
-    println!("{} ({} pairs): mean geodesic error, {}", set.display(), pairs.len(), REGIONS.join(", "));
-    for (name, s) in &sums {
-        println!("{name:32} {}", s.iter().map(|v| format!("{:.4}", v / n)).collect::<Vec<_>>().join("  "));
-    }
+    common::print_means(&set, pairs.len(), &sums, &REGIONS);
     Ok(())
 }

@@ -2,6 +2,7 @@
 //! consistent matching's global step, and the score of a map (mean geodesic error and per region).
 // Each example compiles this module on its own and uses only part of it.
 #![allow(dead_code)]
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use burn::prelude::Device;
@@ -76,4 +77,27 @@ pub fn score(lp: &LoadedPair, map: &[usize], regions: &[&str]) -> anyhow::Result
         e.iter().sum::<f32>() as f64 / e.len().max(1) as f64
     };
     Ok(std::iter::once(tm_eval::mean(&errors) as f64).chain(regions.iter().map(|r| region(r))).collect())
+}
+
+/// Per named map, the sums over pairs of its scores (as [`score`]: the mean, then each region).
+pub type Sums = BTreeMap<String, Vec<f64>>;
+
+/// Adds each of `maps`' scores on `lp` to `sums`.
+pub fn add_scores(sums: &mut Sums, lp: &LoadedPair, maps: Vec<(String, Vec<usize>)>, regions: &[&str]) -> anyhow::Result<()> {
+    for (name, map) in maps {
+        let scores = score(lp, &map, regions)?;
+        let sum = sums.entry(name).or_insert_with(|| vec![0.0; scores.len()]);
+        for (s, v) in sum.iter_mut().zip(scores) {
+            *s += v;
+        }
+    }
+    Ok(())
+}
+
+/// Prints the table of means over `pairs` pairs of `set`.
+pub fn print_means(set: &Path, pairs: usize, sums: &Sums, regions: &[&str]) {
+    println!("{} ({pairs} pairs): mean geodesic error, {}", set.display(), regions.join(", "));
+    for (name, s) in sums {
+        println!("{name:32} {}", s.iter().map(|v| format!("{:.4}", v / pairs as f64)).collect::<Vec<_>>().join("  "));
+    }
 }
