@@ -118,7 +118,8 @@ pub const CONSISTENT_NEIGHBOURHOOD: usize = 48;
 pub const NORMAL_WEIGHT: f32 = 0.03;
 /// Where both registrations of [`Matching::Consistent`] agree on a point's match to within this
 /// length in the model frame (the root of the consistent cost), a map refinement (ZoomOut) keeps
-/// the match; it moves only the others ([`MatchResult::agreed`]).
+/// the match unless geodesic landmarks contradict it; it moves only the others
+/// ([`MatchResult::agreed`], `tm_spectral::refine_disagreeing`).
 pub const AGREED_DISTANCE: f32 = 0.06;
 /// A point of [`Matching::Consistent`] leaves the best direction's match only for a candidate
 /// whose cost is below this fraction of that match's: where the two registrations disagree

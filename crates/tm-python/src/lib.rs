@@ -126,8 +126,8 @@ impl Registrar {
     /// compares surface normals, as the CLI does for meshes. `zoomout` K > 0: refine the map with
     /// ZoomOut up to K eigenfunctions (the CLI's `--zoomout K`: cotangent Laplacians of meshes,
     /// point-cloud Laplacians otherwise; with the bidirectional map, only the points the two
-    /// registrations disagree on move, the grossly wrong ones first rematched by geodesic
-    /// landmarks).
+    /// registrations disagree on (or agree on against geodesic landmarks) move, the grossly
+    /// wrong ones first rematched by the landmarks).
     #[pyo3(name = "match", signature = (a, b, bidirectional=true, refine=0, a_faces=None, b_faces=None, zoomout=0))]
     #[allow(clippy::too_many_arguments)]
     fn match_shapes<'py>(

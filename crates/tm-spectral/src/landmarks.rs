@@ -13,6 +13,13 @@
 //! [`RESIDUAL_THRESHOLD`] takes the B point whose signature is nearest, when that one's residual
 //! is below [`GUARD`] times its match's.
 //!
+//! Agreement is not proof: both registrations can put a hand resting on the hip onto the hip,
+//! or swap the hands alike. So the landmarks are first checked against each other (one whose
+//! match the others contradict, residual above [`LANDMARK_THRESHOLD`], is left out), a trusted
+//! point whose residual exceeds [`TRUSTED_THRESHOLD`] loses its trust, and after a refinement
+//! (ZoomOut) from the rematched map the landmarks have the last word where the refinement made a
+//! match grossly wrong again ([`Rematch::settle`]).
+//!
 //! Meshes only: on clouds (1 000-point samples of bodies) geodesics on a k-nearest-neighbour
 //! graph cut across touching and nearby parts, and the rematch made the maps worse (heavy vs
 //! slim 0.0333 → 0.0389, touching hands 0.0393 → 0.0442 after ZoomOut), so a cloud's map is
@@ -35,6 +42,10 @@ pub const GUARD: f32 = 1.0;
 /// The offset `c` of the relative residual, as a fraction of A's mean landmark distance: on a
 /// body about 0.1 m, so distances of a few centimetres (near a landmark) do not dominate.
 pub const OFFSET: f32 = 0.15;
+/// The RMS residual over the other landmarks above which a landmark's own match is contradicted.
+pub const LANDMARK_THRESHOLD: f32 = 0.25;
+/// The RMS residual above which a trusted point's match is contradicted by the landmarks.
+pub const TRUSTED_THRESHOLD: f32 = 0.2;
 /// Fewest trusted points that make landmarks; below it the map is returned as it is.
 pub const MIN_LANDMARKS: usize = 4;
 
@@ -59,21 +70,83 @@ fn transpose(d: &[f32], n: usize, l: usize) -> Vec<f32> {
     s
 }
 
-/// `map` (`[n_A]`, row i: the B point matched to A's point i) with the grossly wrong matches of
-/// the points outside `trusted` (`[n_A]`) replaced by signature matches (module doc). `landmarks`
-/// is `L`; `candidates` caps the B points searched (farthest-point samples of B; 0: all of them).
-/// Trusted rows never change; when either shape has no faces, none does (module doc).
+/// Landmark signatures of A's and B's points (module doc), with the landmarks the others do
+/// not contradict.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Signatures {
+    /// A's signatures row by row, `[n_A, L]`.
+    a: Vec<f32>,
+    /// B's signatures row by row, `[n_B, L]`.
+    b: Vec<f32>,
+    /// Landmarks `L`.
+    l: usize,
+    /// The landmark columns that count.
+    keep: Vec<usize>,
+    /// The offset `c` of the relative terms.
+    c: f32,
+}
+
+impl Signatures {
+    /// The RMS relative residual of A's point `i` matched to B's point `j`.
+    pub fn residual(&self, i: usize, j: usize) -> f32 {
+        let (x, y) = (&self.a[i * self.l..(i + 1) * self.l], &self.b[j * self.l..(j + 1) * self.l]);
+        (self.keep.iter().map(|&k| term(x[k], y[k], self.c).powi(2)).sum::<f32>() / self.keep.len().max(1) as f32).sqrt()
+    }
+}
+
+/// A map after [`rematch`], the rows still trusted, and the signatures that judged it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rematch {
+    /// Row i: the B point matched to A's point i, `[n_A]`.
+    pub map: Vec<usize>,
+    /// The rows trusted on the way in whose match the landmarks do not contradict, `[n_A]`.
+    pub trusted: Vec<bool>,
+    /// The signatures; `None` when there were none to make (clouds, too few trusted points).
+    pub signatures: Option<Signatures>,
+}
+
+impl Rematch {
+    /// The map a later refinement `refined` (`[n_A]`, e.g. ZoomOut from [`Rematch::map`]) leaves:
+    /// trusted rows keep their match; the others take `refined`'s unless the landmarks find it
+    /// grossly wrong (residual above [`RESIDUAL_THRESHOLD`]) and this rematch's match less wrong.
+    /// A refinement from a rematched map can pull a small part back where its neighbours'
+    /// spectra say (a hand onto the arm it lay on).
+    pub fn settle(&self, refined: &[usize]) -> Vec<usize> {
+        (0..self.map.len())
+            .map(|i| {
+                if self.trusted[i] {
+                    return self.map[i];
+                }
+                match &self.signatures {
+                    Some(s) => {
+                        let r = s.residual(i, refined[i]);
+                        if r > RESIDUAL_THRESHOLD && s.residual(i, self.map[i]) < r {
+                            self.map[i]
+                        } else {
+                            refined[i]
+                        }
+                    }
+                    None => refined[i],
+                }
+            })
+            .collect()
+    }
+}
+
+/// `map` (`[n_A]`, row i: the B point matched to A's point i) with its grossly wrong matches
+/// replaced by signature matches (module doc). `landmarks` is `L`; `candidates` caps the B
+/// points searched (farthest-point samples of B; 0: all of them).
+///
+/// Points outside `trusted` (`[n_A]`) are rematched where their residual exceeds
+/// [`RESIDUAL_THRESHOLD`]. Both registrations can agree on a wrong match too (a hand resting on
+/// the hip matched onto the hip in both directions), so the landmarks are checked against each
+/// other first ([`LANDMARK_THRESHOLD`]), and a trusted point whose residual over the landmarks
+/// that pass exceeds [`TRUSTED_THRESHOLD`] loses its trust and is rematched like the others.
+/// When either shape has no faces, nothing changes (module doc).
 ///
 /// # Errors
 /// A map or mask of another length, a match outside B, or faces out of range.
-pub fn rematch(
-    a: &Mesh,
-    b: &Mesh,
-    map: &[usize],
-    trusted: &[bool],
-    landmarks: usize,
-    candidates: usize,
-) -> Result<Vec<usize>, SpectralError> {
+pub fn rematch(a: &Mesh, b: &Mesh, map: &[usize], trusted: &[bool], landmarks: usize, candidates: usize) -> Result<Rematch, SpectralError> {
     let (na, nb) = (a.points.len(), b.points.len());
     if map.len() != na || trusted.len() != na {
         return Err(SpectralError::Invalid(format!(
@@ -85,9 +158,10 @@ pub fn rematch(
     if let Some(&bad) = map.iter().find(|&&j| j >= nb) {
         return Err(SpectralError::Invalid(format!("map index {bad} outside a shape of {nb} points")));
     }
+    let unchanged = || Rematch { map: map.to_vec(), trusted: trusted.to_vec(), signatures: None };
     let trusted_ids: Vec<usize> = (0..na).filter(|&i| trusted[i]).collect();
-    if landmarks == 0 || a.faces.is_empty() || b.faces.is_empty() || trusted_ids.len() < MIN_LANDMARKS.max(1) || trusted_ids.len() == na {
-        return Ok(map.to_vec());
+    if landmarks == 0 || a.faces.is_empty() || b.faces.is_empty() || trusted_ids.len() < MIN_LANDMARKS.max(1) {
+        return Ok(unchanged());
     }
     let trusted_points: Vec<_> = trusted_ids.iter().map(|&i| a.points[i]).collect();
     let la: Vec<usize> = farthest_point_sampling(&trusted_points, landmarks, 0).into_iter().map(|k| trusted_ids[k]).collect();
@@ -98,31 +172,39 @@ pub fn rematch(
     let (da, db) = rayon::join(|| ga.distances_from(&la), || gb.distances_from(&lb));
     let finite: Vec<f32> = da.iter().copied().filter(|d| d.is_finite()).collect();
     let c = OFFSET * finite.iter().sum::<f32>() / finite.len().max(1) as f32;
-    let (sa, sb) = (transpose(&da, na, l), transpose(&db, nb, l));
-    let residual = |i: usize, j: usize| {
-        let (x, y) = (&sa[i * l..(i + 1) * l], &sb[j * l..(j + 1) * l]);
-        (x.iter().zip(y).map(|(&x, &y)| term(x, y, c).powi(2)).sum::<f32>() / l as f32).sqrt()
-    };
+    let all: Vec<usize> = (0..l).collect();
+    let mut sig = Signatures { a: transpose(&da, na, l), b: transpose(&db, nb, l), l, keep: all.clone(), c };
+    // Landmarks whose own match the others contradict (checked against all, then against the
+    // ones that passed) are left out.
+    for _ in 0..2 {
+        let passed: Vec<usize> = all.iter().copied().filter(|&k| sig.residual(la[k], lb[k]) <= LANDMARK_THRESHOLD).collect();
+        if passed.len() < MIN_LANDMARKS {
+            return Ok(unchanged());
+        }
+        sig.keep = passed;
+    }
+    let still: Vec<bool> = (0..na).map(|i| trusted[i] && sig.residual(i, map[i]) <= TRUSTED_THRESHOLD).collect();
     let pool: Vec<usize> =
         if candidates == 0 || candidates >= nb { (0..nb).collect() } else { farthest_point_sampling(&b.points, candidates, 0) };
-    Ok((0..na)
+    let map = (0..na)
         .into_par_iter()
         .map(|i| {
-            if trusted[i] {
+            if still[i] {
                 return map[i];
             }
-            let current = residual(i, map[i]);
+            let current = sig.residual(i, map[i]);
             if current <= RESIDUAL_THRESHOLD {
                 return map[i];
             }
-            let (best, r) = pool.iter().map(|&j| (j, residual(i, j))).min_by(|p, q| p.1.total_cmp(&q.1)).unwrap_or((map[i], current));
+            let (best, r) = pool.iter().map(|&j| (j, sig.residual(i, j))).min_by(|p, q| p.1.total_cmp(&q.1)).unwrap_or((map[i], current));
             if r < GUARD * current {
                 best
             } else {
                 map[i]
             }
         })
-        .collect())
+        .collect();
+    Ok(Rematch { map, trusted: still, signatures: Some(sig) })
 }
 
 #[cfg(test)]
@@ -154,19 +236,50 @@ mod tests {
             (0..n).filter(|&i| end(i)).map(|i| tm_geom::mesh::dist_sq(&pts[m[i]], &pts[i]).sqrt()).sum::<f32>() / swapped as f32
         };
         assert!(err(&map) > 2.0, "the swap moves the end {} away", err(&map));
-        assert!(err(&fixed) < 0.15, "after the landmarks the end is {} away", err(&fixed));
-        assert!((0..n).all(|i| !trusted[i] || fixed[i] == map[i]), "a trusted row moved");
+        assert!(err(&fixed.map) < 0.15, "after the landmarks the end is {} away", err(&fixed.map));
+        assert!((0..n).all(|i| !fixed.trusted[i] || fixed.map[i] == map[i]), "a trusted row moved");
+        assert_eq!(fixed.trusted, trusted, "a right trusted match lost its trust");
         // Over a candidate subset it still comes back; clouds are left alone.
         let fixed = rematch(&mesh, &mesh, &map, &trusted, DEFAULT_LANDMARKS, n / 2).unwrap();
-        assert!(err(&fixed) < 0.25, "over half of B the end is {} away", err(&fixed));
+        assert!(err(&fixed.map) < 0.25, "over half of B the end is {} away", err(&fixed.map));
         let cloud = Mesh { faces: Vec::new(), ..mesh.clone() };
-        assert_eq!(rematch(&cloud, &mesh, &map, &trusted, DEFAULT_LANDMARKS, 0).unwrap(), map);
+        let unchanged = Rematch { map: map.clone(), trusted: trusted.clone(), signatures: None };
+        assert_eq!(rematch(&cloud, &mesh, &map, &trusted, DEFAULT_LANDMARKS, 0).unwrap(), unchanged);
         // A right map is left alone, and so is a map with no trusted points.
         let identity: Vec<usize> = (0..n).collect();
-        assert_eq!(rematch(&mesh, &mesh, &identity, &trusted, DEFAULT_LANDMARKS, 0).unwrap(), identity);
-        assert_eq!(rematch(&mesh, &mesh, &map, &vec![false; n], DEFAULT_LANDMARKS, 0).unwrap(), map);
+        assert_eq!(rematch(&mesh, &mesh, &identity, &trusted, DEFAULT_LANDMARKS, 0).unwrap().map, identity);
+        let none = vec![false; n];
+        assert_eq!(
+            rematch(&mesh, &mesh, &map, &none, DEFAULT_LANDMARKS, 0).unwrap(),
+            Rematch { map: map.clone(), trusted: none, signatures: None }
+        );
         // Bad input is refused.
         assert!(rematch(&mesh, &mesh, &map[1..], &trusted, DEFAULT_LANDMARKS, 0).is_err());
         assert!(rematch(&mesh, &mesh, &vec![n; n], &trusted, DEFAULT_LANDMARKS, 0).is_err());
+    }
+
+    /// The same swap with every row trusted (both registrations agreeing on it): the landmarks
+    /// on the swapped end are outvoted, the end loses its trust and comes back, and the rest
+    /// keeps its trust and its matches.
+    #[test]
+    fn a_trusted_swap_loses_its_trust_and_comes_back() {
+        let sphere = icosphere(4);
+        let pts: Vec<_> = sphere.points.iter().map(|p| [p[0] * 1.6, p[1] * 0.8, p[2] * 0.5]).collect();
+        let mesh = Mesh { points: pts.clone(), faces: sphere.faces.clone(), normals: None, colors: None, uvs: None };
+        let n = pts.len();
+        let mirror = |i: usize| {
+            let q = [-pts[i][0], pts[i][1], pts[i][2]];
+            (0..n).min_by(|&p, &r| tm_geom::mesh::dist_sq(&pts[p], &q).total_cmp(&tm_geom::mesh::dist_sq(&pts[r], &q))).unwrap()
+        };
+        let end = |i: usize| pts[i][0] > 1.2;
+        let map: Vec<usize> = (0..n).map(|i| if end(i) { mirror(i) } else { i }).collect();
+        let fixed = rematch(&mesh, &mesh, &map, &vec![true; n], DEFAULT_LANDMARKS, 0).unwrap();
+        let ends: Vec<usize> = (0..n).filter(|&i| end(i)).collect();
+        let err = |m: &[usize]| ends.iter().map(|&i| tm_geom::mesh::dist_sq(&pts[m[i]], &pts[i]).sqrt()).sum::<f32>() / ends.len() as f32;
+        assert!(err(&fixed.map) < 0.15, "after the landmarks the trusted swapped end is {} away", err(&fixed.map));
+        assert!(ends.iter().all(|&i| !fixed.trusted[i]), "a swapped point kept its trust");
+        let kept = (0..n).filter(|&i| !end(i) && fixed.trusted[i]).count() as f64 / (n - ends.len()) as f64;
+        assert!(kept > 0.95, "{kept} of the right matches kept their trust");
+        assert!((0..n).all(|i| !fixed.trusted[i] || fixed.map[i] == map[i]), "a trusted row moved");
     }
 }

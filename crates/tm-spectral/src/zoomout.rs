@@ -193,9 +193,10 @@ pub fn refine_map(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> R
 }
 
 /// The refinement of a map of which only some rows are in doubt: `trusted` (`[n_A]`, where the
-/// two registrations agree) rows keep their match; the others are first rematched by geodesic
-/// landmarks where their match is grossly wrong ([`crate::landmarks::rematch`], over
-/// `opts.samples` candidates of B), then take ZoomOut's match. Without `trusted`, ZoomOut of the
+/// two registrations agree) rows keep their match unless the geodesic landmarks contradict it;
+/// the others are first rematched by the landmarks where their match is grossly wrong
+/// ([`crate::landmarks::rematch`], over `opts.samples` candidates of B), then take ZoomOut's
+/// match where the landmarks do not find it worse ([`crate::landmarks::Rematch::settle`]). Without `trusted`, ZoomOut of the
 /// whole map ([`refine_map`]).
 ///
 /// # Errors
@@ -209,8 +210,8 @@ pub fn refine_disagreeing(
 ) -> Result<Vec<usize>, SpectralError> {
     let Some(trusted) = trusted else { return refine_map(a, b, map, opts) };
     let start = crate::landmarks::rematch(a, b, map, trusted, opts.landmarks, opts.samples)?;
-    let refined = refine_map(a, b, &start, opts)?;
-    Ok(map.iter().zip(trusted).zip(refined).map(|((&kept, &t), new)| if t { kept } else { new }).collect())
+    let refined = refine_map(a, b, &start.map, opts)?;
+    Ok(start.settle(&refined))
 }
 
 #[cfg(test)]

@@ -2,8 +2,10 @@
 //! --example zoomout_variants SET [PAIRS] [MODEL]` scores, on the first PAIRS pairs of SET, the
 //! consistent map, ZoomOut of it, ZoomOut taken only where the two registrations disagree by
 //! more than a distance (the rule `--zoomout` uses, at `AGREED_DISTANCE`), the cheaper of the
-//! two maps per point, and the local consistent step after ZoomOut (mean geodesic error; hands,
-//! forearms, torso, feet, legs). The costs are in the shapes' own frames (metres for bodies).
+//! two maps per point, the local consistent step after ZoomOut, ZoomOut up to 200
+//! eigenfunctions, and ZoomOut of the ground-truth map (what ZoomOut's own recovery loses
+//! between bodies that are not isometric) (mean geodesic error; hands, forearms, torso, feet,
+//! legs). The costs are in the shapes' own frames (metres for bodies).
 mod common;
 
 use tm_pipeline::registrar::{local_consistent_map, CONSISTENT_NEIGHBOURHOOD};
@@ -20,7 +22,7 @@ fn main() -> anyhow::Result<()> {
         let (common::Registrations { a_on_b, b_on_a, .. }, normals, consistent) = common::consistent(&registrar, lp)?;
         let local = |m: &[usize], k: usize| local_consistent_map(a, b, &a_on_b, &b_on_a, Some(&normals), m, k);
         let (ba, bb) =
-            rayon::join(|| tm_spectral::zoomout::shape_basis(a, &p.a.faces, 100), || tm_spectral::zoomout::shape_basis(b, &p.b.faces, 100));
+            rayon::join(|| tm_spectral::zoomout::shape_basis(a, &p.a.faces, 200), || tm_spectral::zoomout::shape_basis(b, &p.b.faces, 200));
         let (ba, bb) = (ba?, bb?);
         let zo = |m: &[usize], o: ZoomOutOptions| tm_spectral::zoomout::zoomout(&ba, &bb, m, &o);
         let z = zo(&consistent, ZoomOutOptions::default())?;
@@ -35,6 +37,11 @@ fn main() -> anyhow::Result<()> {
         let m: Vec<usize> = (0..a.len()).map(|i| if cost(i, consistent[i]) <= cost(i, z[i]) { consistent[i] } else { z[i] }).collect();
         maps.push(("d cheaper of the two".into(), m));
         maps.push(("e zoomout, then the local step".into(), local(&z, CONSISTENT_NEIGHBOURHOOD)));
+        maps.push(("f zoomout up to 200".into(), zo(&consistent, ZoomOutOptions::up_to(200))?));
+        if p.gt.iter().all(Option::is_some) {
+            let truth: Vec<usize> = p.gt.iter().map(|g| g.unwrap_or(0)).collect();
+            maps.push(("g zoomout of the ground truth".into(), zo(&truth, ZoomOutOptions::default())?));
+        }
         common::add_scores(&mut sums, lp, maps, &REGIONS)?;
     }
     common::print_means(&set, pairs.len(), &sums, &REGIONS);

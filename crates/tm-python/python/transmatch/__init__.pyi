@@ -29,8 +29,9 @@ class Registrar:
         """Row i: the index in `b` of the point matching point i of `a`; [n_a] int64. With both
         shapes' triangles ([m, 3] indices), the bidirectional map also compares surface normals.
         `zoomout` K > 0 refines the map with ZoomOut up to K eigenfunctions (the CLI's
-        `--zoomout K`; with the bidirectional map only the points the registrations disagree on
-        move, those whose match is grossly wrong first rematched by geodesic landmarks)."""
+        `--zoomout K`; with the bidirectional map only the points the registrations disagree on,
+        or agree on against geodesic landmarks, move, those whose match is grossly wrong first
+        rematched by the landmarks)."""
     def latents(self, target: _Points) -> npt.NDArray[np.float32]:
         """The encoder's latents of `target`: [n_latents, d_model] float32."""
 
