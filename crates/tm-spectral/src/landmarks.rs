@@ -212,29 +212,39 @@ mod tests {
     use super::*;
     use tm_geom::fixtures::icosphere;
 
-    /// A capsule-like body: a sphere stretched along y, with two "hands" (its ±x ends). The
-    /// untrusted points of the +x end are mapped onto the −x end (a left–right hand swap); the
-    /// landmarks, trusted everywhere else, put them back.
-    #[test]
-    fn a_swapped_end_is_put_back_and_trusted_rows_never_move() {
+    /// A capsule-like body: a sphere stretched along x, whose +x end (a "hand") is mapped onto
+    /// the −x end (a left–right hand swap); elsewhere the identity. The mesh, the map and which
+    /// points are at the swapped end.
+    fn capsule_with_a_swapped_end() -> (Mesh, Vec<usize>, Vec<bool>) {
         let sphere = icosphere(4);
         let pts: Vec<_> = sphere.points.iter().map(|p| [p[0] * 1.6, p[1] * 0.8, p[2] * 0.5]).collect();
-        let mesh = Mesh { points: pts.clone(), faces: sphere.faces.clone(), normals: None, colors: None, uvs: None };
         let n = pts.len();
         // The mirror image of each point across x = 0.
         let mirror = |i: usize| {
             let q = [-pts[i][0], pts[i][1], pts[i][2]];
             (0..n).min_by(|&p, &r| tm_geom::mesh::dist_sq(&pts[p], &q).total_cmp(&tm_geom::mesh::dist_sq(&pts[r], &q))).unwrap()
         };
-        let end = |i: usize| pts[i][0] > 1.2;
-        let map: Vec<usize> = (0..n).map(|i| if end(i) { mirror(i) } else { i }).collect();
-        let trusted: Vec<bool> = (0..n).map(|i| !end(i)).collect();
-        let swapped = (0..n).filter(|&i| end(i)).count();
+        let end: Vec<bool> = pts.iter().map(|p| p[0] > 1.2).collect();
+        let map: Vec<usize> = (0..n).map(|i| if end[i] { mirror(i) } else { i }).collect();
+        (Mesh { points: pts, faces: sphere.faces, normals: None, colors: None, uvs: None }, map, end)
+    }
+
+    /// Mean distance of the swapped end's matches from home.
+    fn end_error(mesh: &Mesh, map: &[usize], end: &[bool]) -> f32 {
+        let ends: Vec<usize> = (0..end.len()).filter(|&i| end[i]).collect();
+        ends.iter().map(|&i| tm_geom::mesh::dist_sq(&mesh.points[map[i]], &mesh.points[i]).sqrt()).sum::<f32>() / ends.len() as f32
+    }
+
+    /// The end's points untrusted: the landmarks, trusted everywhere else, put them back.
+    #[test]
+    fn a_swapped_end_is_put_back_and_trusted_rows_never_move() {
+        let (mesh, map, end) = capsule_with_a_swapped_end();
+        let n = map.len();
+        let trusted: Vec<bool> = end.iter().map(|e| !e).collect();
+        let swapped = end.iter().filter(|e| **e).count();
         assert!(swapped > 20, "{swapped} points at the end");
         let fixed = rematch(&mesh, &mesh, &map, &trusted, DEFAULT_LANDMARKS, 0).unwrap();
-        let err = |m: &[usize]| {
-            (0..n).filter(|&i| end(i)).map(|i| tm_geom::mesh::dist_sq(&pts[m[i]], &pts[i]).sqrt()).sum::<f32>() / swapped as f32
-        };
+        let err = |m: &[usize]| end_error(&mesh, m, &end);
         assert!(err(&map) > 2.0, "the swap moves the end {} away", err(&map));
         assert!(err(&fixed.map) < 0.15, "after the landmarks the end is {} away", err(&fixed.map));
         assert!((0..n).all(|i| !fixed.trusted[i] || fixed.map[i] == map[i]), "a trusted row moved");
@@ -263,23 +273,27 @@ mod tests {
     /// keeps its trust and its matches.
     #[test]
     fn a_trusted_swap_loses_its_trust_and_comes_back() {
-        let sphere = icosphere(4);
-        let pts: Vec<_> = sphere.points.iter().map(|p| [p[0] * 1.6, p[1] * 0.8, p[2] * 0.5]).collect();
-        let mesh = Mesh { points: pts.clone(), faces: sphere.faces.clone(), normals: None, colors: None, uvs: None };
-        let n = pts.len();
-        let mirror = |i: usize| {
-            let q = [-pts[i][0], pts[i][1], pts[i][2]];
-            (0..n).min_by(|&p, &r| tm_geom::mesh::dist_sq(&pts[p], &q).total_cmp(&tm_geom::mesh::dist_sq(&pts[r], &q))).unwrap()
-        };
-        let end = |i: usize| pts[i][0] > 1.2;
-        let map: Vec<usize> = (0..n).map(|i| if end(i) { mirror(i) } else { i }).collect();
+        let (mesh, map, end) = capsule_with_a_swapped_end();
+        let n = map.len();
         let fixed = rematch(&mesh, &mesh, &map, &vec![true; n], DEFAULT_LANDMARKS, 0).unwrap();
-        let ends: Vec<usize> = (0..n).filter(|&i| end(i)).collect();
-        let err = |m: &[usize]| ends.iter().map(|&i| tm_geom::mesh::dist_sq(&pts[m[i]], &pts[i]).sqrt()).sum::<f32>() / ends.len() as f32;
-        assert!(err(&fixed.map) < 0.15, "after the landmarks the trusted swapped end is {} away", err(&fixed.map));
-        assert!(ends.iter().all(|&i| !fixed.trusted[i]), "a swapped point kept its trust");
-        let kept = (0..n).filter(|&i| !end(i) && fixed.trusted[i]).count() as f64 / (n - ends.len()) as f64;
+        let err = end_error(&mesh, &fixed.map, &end);
+        assert!(err < 0.15, "after the landmarks the trusted swapped end is {err} away");
+        assert!((0..n).all(|i| !end[i] || !fixed.trusted[i]), "a swapped point kept its trust");
+        let kept = (0..n).filter(|&i| !end[i] && fixed.trusted[i]).count() as f64 / end.iter().filter(|e| !**e).count() as f64;
         assert!(kept > 0.95, "{kept} of the right matches kept their trust");
         assert!((0..n).all(|i| !fixed.trusted[i] || fixed.map[i] == map[i]), "a trusted row moved");
+    }
+
+    /// A refinement that pulls the rematched end back onto the swap is overruled; one that is
+    /// right is taken.
+    #[test]
+    fn settle_overrules_a_refinement_that_undoes_the_rematch() {
+        let (mesh, map, end) = capsule_with_a_swapped_end();
+        let trusted: Vec<bool> = end.iter().map(|e| !e).collect();
+        let rm = rematch(&mesh, &mesh, &map, &trusted, DEFAULT_LANDMARKS, 0).unwrap();
+        let settled = rm.settle(&map);
+        assert!(end_error(&mesh, &settled, &end) < 0.15, "the end went back to the swap: {}", end_error(&mesh, &settled, &end));
+        let identity: Vec<usize> = (0..map.len()).collect();
+        assert_eq!(rm.settle(&identity), identity);
     }
 }
