@@ -196,8 +196,8 @@ pub fn refine_map(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> R
 /// two registrations agree) rows keep their match unless the geodesic landmarks contradict it;
 /// the others are first rematched by the landmarks where their match is grossly wrong
 /// ([`crate::landmarks::rematch`], over `opts.samples` candidates of B), then take ZoomOut's
-/// match where the landmarks do not find it worse ([`crate::landmarks::Rematch::settle`]). Without `trusted`, ZoomOut of the
-/// whole map ([`refine_map`]).
+/// match where the landmarks do not find it worse ([`crate::landmarks::Rematch::settle`]).
+/// Without `trusted`, ZoomOut of the whole map ([`refine_map`]).
 ///
 /// # Errors
 /// As [`refine_map`] and [`crate::landmarks::rematch`].
