@@ -184,6 +184,10 @@ pub fn rematch(a: &Mesh, b: &Mesh, map: &[usize], trusted: &[bool], landmarks: u
         sig.keep = passed;
     }
     let still: Vec<bool> = (0..na).map(|i| trusted[i] && sig.residual(i, map[i]) <= TRUSTED_THRESHOLD).collect();
+    if still.iter().all(|&t| t) {
+        // Nothing to rematch: B's candidates need not be drawn.
+        return Ok(Rematch { map: map.to_vec(), trusted: still, signatures: Some(sig) });
+    }
     let pool: Vec<usize> =
         if candidates == 0 || candidates >= nb { (0..nb).collect() } else { farthest_point_sampling(&b.points, candidates, 0) };
     let map = (0..na)
