@@ -127,8 +127,9 @@ impl Registrar {
     /// ZoomOut up to K eigenfunctions (the CLI's `--zoomout K`: cotangent Laplacians of meshes,
     /// point-cloud Laplacians otherwise; with the bidirectional map, only the points the two
     /// registrations disagree on (or agree on against geodesic landmarks) move, the grossly
-    /// wrong ones first rematched by the landmarks).
-    #[pyo3(name = "match", signature = (a, b, bidirectional=true, refine=0, a_faces=None, b_faces=None, zoomout=0))]
+    /// wrong ones first rematched by the landmarks, and with both faces A's surface then fitted
+    /// onto B as rigidly as possible unless `surface_fit` is false).
+    #[pyo3(name = "match", signature = (a, b, bidirectional=true, refine=0, a_faces=None, b_faces=None, zoomout=0, surface_fit=true))]
     #[allow(clippy::too_many_arguments)]
     fn match_shapes<'py>(
         &self,
@@ -140,6 +141,7 @@ impl Registrar {
         a_faces: Option<&Bound<'py, PyAny>>,
         b_faces: Option<&Bound<'py, PyAny>>,
         zoomout: usize,
+        surface_fit: bool,
     ) -> PyResult<Bound<'py, PyArray1<i64>>> {
         let (pa, pb) = (points_of("a", a)?, points_of("b", b)?);
         let ma = Mesh { faces: faces_of("a_faces", a_faces, pa.len())?, points: pa, ..Default::default() };
@@ -150,7 +152,7 @@ impl Registrar {
                 r.set_refine(refinement(refine, self.seed));
                 let mut m = r.match_meshes(&ma, &mb, !bidirectional).map_err(|e| PyValueError::new_err(e.to_string()))?;
                 if zoomout > 0 {
-                    let opts = tm_spectral::ZoomOutOptions::up_to(zoomout);
+                    let opts = tm_spectral::ZoomOutOptions { surface_fit, ..tm_spectral::ZoomOutOptions::up_to(zoomout) };
                     m.a_to_b = tm_spectral::refine_disagreeing(&ma, &mb, &m.a_to_b, m.agreed().as_deref(), &opts)
                         .map_err(|e| PyValueError::new_err(format!("ZoomOut: {e}")))?;
                 }

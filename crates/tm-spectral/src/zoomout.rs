@@ -33,6 +33,11 @@ pub struct ZoomOutOptions {
     /// ([`refine_disagreeing`], [`crate::landmarks`]; 0: none).
     #[serde(default = "default_landmarks")]
     pub landmarks: usize,
+    /// After ZoomOut, fit A's surface onto B as rigidly as possible, its matched ends pulled onto
+    /// B's, and take each fitted vertex's nearest B vertex ([`refine_disagreeing`],
+    /// [`crate::deform`], [`crate::extremities`]; meshes with landmarks only).
+    #[serde(default = "default_surface_fit")]
+    pub surface_fit: bool,
 }
 
 /// Samples per shape of the intermediate rounds by default: past this, a round's cost
@@ -47,9 +52,20 @@ fn default_landmarks() -> usize {
     crate::landmarks::DEFAULT_LANDMARKS
 }
 
+fn default_surface_fit() -> bool {
+    true
+}
+
 impl Default for ZoomOutOptions {
     fn default() -> Self {
-        ZoomOutOptions { k_start: 40, k_end: 100, step: 5, samples: DEFAULT_SAMPLES, landmarks: crate::landmarks::DEFAULT_LANDMARKS }
+        ZoomOutOptions {
+            k_start: 40,
+            k_end: 100,
+            step: 5,
+            samples: DEFAULT_SAMPLES,
+            landmarks: crate::landmarks::DEFAULT_LANDMARKS,
+            surface_fit: true,
+        }
     }
 }
 
@@ -197,6 +213,9 @@ pub fn refine_map(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> R
 /// the others are first rematched by the landmarks where their match is grossly wrong
 /// ([`crate::landmarks::rematch`], over `opts.samples` candidates of B), then take ZoomOut's
 /// match where the landmarks do not find it worse ([`crate::landmarks::Rematch::settle`]).
+/// With `opts.surface_fit`, A's surface is then fitted onto B from that map, every row alike,
+/// its ends pulled onto the ends of B they match ([`crate::extremities::match_ends`]), the
+/// landmarks barring matches they find grossly wrong ([`crate::deform::deform_map`]).
 /// Without `trusted`, ZoomOut of the whole map ([`refine_map`]).
 ///
 /// # Errors
@@ -211,7 +230,16 @@ pub fn refine_disagreeing(
     let Some(trusted) = trusted else { return refine_map(a, b, map, opts) };
     let start = crate::landmarks::rematch(a, b, map, trusted, opts.landmarks, opts.samples)?;
     let refined = refine_map(a, b, &start.map, opts)?;
-    Ok(start.settle(&refined))
+    let settled = start.settle(&refined);
+    match &start.signatures {
+        // Without the landmarks' judgement a fit can pull a hand onto the thigh it touches.
+        Some(judge) if opts.surface_fit => {
+            let weights = vec![1.0; settled.len()];
+            let ends = crate::extremities::match_ends(a, b, &settled)?;
+            Ok(crate::deform::deform_map(a, b, &settled, &weights, Some(judge), &ends, &crate::deform::DeformOptions::default())?.1)
+        }
+        _ => Ok(settled),
+    }
 }
 
 #[cfg(test)]
@@ -254,13 +282,23 @@ mod tests {
         // Noisy start: each point mapped to a random one of its 12 nearest neighbours.
         let start: Vec<usize> = pts.iter().enumerate().map(|(i, p)| index.k_nearest(p, 12)[(i * 7) % 12].0).collect();
         let right = |m: &[usize]| m.iter().enumerate().filter(|(i, &j)| *i == j).count() as f64 / m.len() as f64;
-        let refined =
-            refine_map(&a, &moved, &start, &ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 0, landmarks: 0 }).unwrap();
+        let refined = refine_map(
+            &a,
+            &moved,
+            &start,
+            &ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 0, landmarks: 0, surface_fit: false },
+        )
+        .unwrap();
         assert!(right(&start) < 0.2, "{}", right(&start));
         assert!(right(&refined) > 0.8, "{} of the points mapped home after ZoomOut", right(&refined));
         // The intermediate rounds on a third of the points do nearly as well.
-        let sampled =
-            refine_map(&a, &moved, &start, &ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 200, landmarks: 0 }).unwrap();
+        let sampled = refine_map(
+            &a,
+            &moved,
+            &start,
+            &ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 200, landmarks: 0, surface_fit: false },
+        )
+        .unwrap();
         assert!(right(&sampled) > 0.75, "{} of the points mapped home after sampled ZoomOut", right(&sampled));
     }
 
@@ -289,13 +327,18 @@ mod tests {
         let home = |m: &[usize]| {
             ends.iter().filter(|&&i| tm_geom::mesh::dist_sq(&pts[m[i]], &pts[i]) < 0.2f32.powi(2)).count() as f64 / ends.len() as f64
         };
-        let opts = ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 0, landmarks: 32 };
+        let opts = ZoomOutOptions { k_start: 10, k_end: 40, step: 2, samples: 0, landmarks: 32, surface_fit: false };
         let got = refine_disagreeing(&a, &moved, &start, Some(&trusted), &opts).unwrap();
         assert!((0..pts.len()).all(|i| !trusted[i] || got[i] == start[i]), "a trusted row moved");
         let untrusted_right =
             (0..pts.len()).filter(|&i| !trusted[i] && got[i] == i).count() as f64 / trusted.iter().filter(|t| !**t).count() as f64;
         assert!(untrusted_right > 0.6, "{untrusted_right} of the untrusted rows mapped home");
         assert!(home(&start) == 0.0 && home(&got) > 0.9, "{} of the swapped end came home", home(&got));
+        // The surface fit may move every row, and keeps them home.
+        let fitted = refine_disagreeing(&a, &moved, &start, Some(&trusted), &ZoomOutOptions { surface_fit: true, ..opts }).unwrap();
+        let right = |m: &[usize]| m.iter().enumerate().filter(|(i, j)| i == *j).count() as f64 / m.len() as f64;
+        assert!(right(&fitted) >= right(&got) - 0.01, "{} of the rows home after the fit, {} before", right(&fitted), right(&got));
+        assert!(home(&fitted) > 0.9, "{} of the swapped end home after the fit", home(&fitted));
         // Without a mask it is ZoomOut of the whole map.
         assert_eq!(refine_disagreeing(&a, &moved, &start, None, &opts).unwrap(), refine_map(&a, &moved, &start, &opts).unwrap());
     }

@@ -368,6 +368,15 @@ fn zoomout_refines_match_and_register_and_is_reported() {
     let reg = tm_geom::io::read_shape(&out).unwrap();
     assert!(reg.points.iter().all(|p| target.points.contains(p)));
     tm().arg("match").arg(golden("source_b.ply")).arg(golden("target_b.ply")).arg("-o").arg(&map).args(["--zoomout", "0"]).assert().code(1);
+    // The surface fit can be left out, only with ZoomOut.
+    let pair = |extra: &[&str]| {
+        let mut c = tm();
+        c.arg("match").arg(golden("source_b.ply")).arg(golden("target_b.ply")).arg("-o").arg(&map).arg("--model").arg(&model);
+        c.args(extra).assert()
+    };
+    pair(&["--zoomout", "30", "--no-surface-fit"]).code(0);
+    assert_eq!(std::fs::read_to_string(&map).unwrap().lines().count(), rows);
+    pair(&["--no-surface-fit"]).code(1);
 }
 
 /// Messages that cannot be printed neither abort nor lose the output: a closed stderr (its reader

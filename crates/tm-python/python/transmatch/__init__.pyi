@@ -25,13 +25,15 @@ class Registrar:
         a_faces: Optional[npt.ArrayLike] = None,
         b_faces: Optional[npt.ArrayLike] = None,
         zoomout: int = 0,
+        surface_fit: bool = True,
     ) -> npt.NDArray[np.int64]:
         """Row i: the index in `b` of the point matching point i of `a`; [n_a] int64. With both
         shapes' triangles ([m, 3] indices), the bidirectional map also compares surface normals.
         `zoomout` K > 0 refines the map with ZoomOut up to K eigenfunctions (the CLI's
         `--zoomout K`; with the bidirectional map only the points the registrations disagree on,
         or agree on against geodesic landmarks, move, those whose match is grossly wrong first
-        rematched by the landmarks)."""
+        rematched by the landmarks, and with both shapes' triangles A's surface then fitted onto
+        B as rigidly as possible unless `surface_fit` is False)."""
     def latents(self, target: _Points) -> npt.NDArray[np.float32]:
         """The encoder's latents of `target`: [n_latents, d_model] float32."""
 

@@ -150,13 +150,14 @@ fn body_like(n: usize, seed: u64) -> Vec<Point> {
 }
 
 /// Every figure `bench` can measure, in the order it runs them.
-pub const FIGURES: [&str; 19] = [
+pub const FIGURES: [&str; 20] = [
     "area_200k",
     "nn_200k",
     "ply_read_1m",
     "dijkstra_7k_1k",
     "eigen_7k_100",
     "zoomout_12k",
+    "surface_fit_12k",
     "eigen_100k_100",
     "attention_1k",
     "attention_7k",
@@ -287,6 +288,29 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
                 "ZoomOut 40 → 100 (step 5, rounds on {} samples) on a 12 320-vertex torus pair, both eigenbases included",
                 tm_spectral::zoomout::DEFAULT_SAMPLES
             ),
+        );
+    }
+    if wanted("surface_fit_12k") {
+        // The same twisted pair and jittered map: the ends matched, then the surface fit.
+        let mesh = torus_mesh(140, 88);
+        let twisted =
+            tm_geom::Mesh { points: mesh.points.iter().map(|p| [p[0] * (1.0 + 0.2 * p[2]), p[1], p[2] * 0.8]).collect(), ..mesh.clone() };
+        let index = tm_geom::spatial::PointIndex::new(&twisted.points);
+        let start: Vec<usize> = twisted.points.iter().enumerate().map(|(i, p)| index.k_nearest(p, 8)[i % 8].0).collect();
+        let ones = vec![1.0; start.len()];
+        reset_peak_rss();
+        let t = median(
+            reps.min(3),
+            || (),
+            |_| {
+                let ends = tm_spectral::extremities::match_ends(&mesh, &twisted, &start).unwrap_or_default();
+                drop(tm_spectral::deform::deform_map(&mesh, &twisted, &start, &ones, None, &ends, &Default::default()))
+            },
+        );
+        record("surface_fit_12k", t, &mut timings);
+        notes.insert(
+            "surface_fit_12k".into(),
+            "ends matched, then the as-rigid-as-possible surface fit (10 rounds) on the 12 320-vertex torus pair".into(),
         );
     }
     if wanted("eigen_100k_100") {

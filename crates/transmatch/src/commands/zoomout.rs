@@ -23,6 +23,12 @@ pub struct ZoomOutArgs {
     /// their match is grossly wrong (meshes; `match`, `batch match`, `eval`; 0: none)
     #[arg(long, value_name = "L", default_value_t = tm_spectral::landmarks::DEFAULT_LANDMARKS, requires = "zoomout")]
     pub zoomout_landmarks: usize,
+    /// Leave out the surface fit after ZoomOut (A's surface fitted onto B as rigidly as
+    /// possible, its ends such as fingertips pulled onto the ends of B they match, each vertex
+    /// then matched to its nearest B vertex; meshes with landmarks; `match`, `batch match`,
+    /// `eval`).
+    #[arg(long, requires = "zoomout")]
+    pub no_surface_fit: bool,
 }
 
 impl ZoomOutArgs {
@@ -34,6 +40,7 @@ impl ZoomOutArgs {
             step: self.zoomout_step,
             samples: self.zoomout_samples,
             landmarks: self.zoomout_landmarks,
+            surface_fit: !self.no_surface_fit,
         })
     }
 }

@@ -1,0 +1,435 @@
+//! As-rigid-as-possible refinement of a point map between two meshes: A's surface is deformed
+//! onto B, first towards the map's matches, then onto B's surface (non-rigid ICP), while each
+//! vertex's ring stays as close to a rotation of its rest shape as it can; the refined map is the
+//! nearest B vertex of each deformed vertex.
+//!
+//! A map can be right where a part starts and drift along it: a hand matched a few centimetres
+//! up the forearm, its fingers compressed into the palm. A point map cannot see that; a surface
+//! deformed to follow it must stretch, and the rigidity term lets the part keep its own length
+//! while the surface term pulls it onto B, so the fingertips land on B's fingertips.
+//!
+//! Energy over A's deformed vertices `x` (rest positions `p`, edges `(i, j)` of A's faces):
+//! `Σ_ij |(x_i − x_j) − R_i (p_i − p_j)|² + Σ_i μ_i |x_i − t_i|²`, minimised by alternating the
+//! rotations `R_i` (polar decomposition of each ring's covariance) and a sparse linear solve
+//! (`(L + diag μ) x = …`, `L` the graph Laplacian of A's edges, factorised once per round).
+//! The targets `t_i` are the map's matches in the first round; afterwards the foot of `x_i` on the
+//! tangent plane of its nearest B vertex, where their normals agree, blended with the map's match
+//! at a lower weight so the map keeps anchoring where the surfaces slide.
+use faer::linalg::solvers::Solve;
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{Mat, Side};
+use rayon::prelude::*;
+use tm_geom::linalg::{cross, dot, symmetric_eigen};
+use tm_geom::mesh::vertex_normals;
+use tm_geom::spatial::PointIndex;
+use tm_geom::{Mesh, Point};
+
+use crate::landmarks::{Signatures, RESIDUAL_THRESHOLD};
+use crate::SpectralError;
+
+/// The schedule of the refinement.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DeformOptions {
+    /// Weight of the map's matches against the rigidity, first round, per unit area: a pull of
+    /// weight `μ` lets the surface bend over lengths of about `1 / √μ` (in the shapes' frame;
+    /// 100 is 10 cm on a body in metres).
+    pub map_weight: f64,
+    /// Weight of the map's matches in the surface rounds.
+    pub anchor_weight: f64,
+    /// Weight of the surface (nearest B vertex's tangent plane) in the last surface round.
+    pub surface_weight: f64,
+    /// Weight of the surface in the first surface round; the rounds between grow geometrically
+    /// (stiff first, so a part settles where it fits as a whole before its details do).
+    pub first_surface_weight: f64,
+    /// Surface rounds (each: new nearest points, a factorisation, `iterations` solves).
+    pub rounds: usize,
+    /// Local–global iterations per round.
+    pub iterations: usize,
+    /// Weight of each matched end (fingertip, toe: [`crate::extremities`]) pulling towards its
+    /// match, in every round.
+    pub end_weight: f64,
+    /// Within this geodesic distance of a matched end, the map's pull fades (as the square of
+    /// the distance), so the part follows its end rigidly rather than the map.
+    pub end_reach: f32,
+    /// Cosine between a deformed vertex's normal and its nearest B vertex's below which the
+    /// surface does not pull it (the back of a hand against a thigh).
+    pub normal_cosine: f32,
+}
+
+impl Default for DeformOptions {
+    fn default() -> Self {
+        DeformOptions {
+            map_weight: 100.0,
+            anchor_weight: 10.0,
+            surface_weight: 1000.0,
+            first_surface_weight: 1000.0,
+            rounds: 10,
+            iterations: 4,
+            end_weight: 10.0,
+            end_reach: 0.15,
+            normal_cosine: 0.5,
+        }
+    }
+}
+
+/// Each vertex's neighbours with their edge weights.
+type Rings = Vec<Vec<(usize, f64)>>;
+
+/// A's rings from its cotangent Laplacian: vertex i's neighbours with their edge weights
+/// `(cot α + cot β) / 2`, floored at a small fraction of the mean (obtuse triangles give negative
+/// ones, which would make the system indefinite), and the lumped mass of each vertex.
+fn rings(a: &Mesh) -> Result<(Rings, Vec<f64>), SpectralError> {
+    let lap = tm_geom::laplacian::cotan_laplacian(&a.points, &a.faces)?;
+    let mut rings: Rings = vec![Vec::new(); lap.n];
+    for &(i, j, v) in lap.stiffness.iter().filter(|(i, j, _)| i != j) {
+        rings[i as usize].push((j as usize, -v));
+    }
+    for r in &mut rings {
+        r.sort_unstable_by_key(|e| e.0);
+        r.dedup_by(|e, kept| {
+            if e.0 == kept.0 {
+                kept.1 += e.1;
+                true
+            } else {
+                false
+            }
+        });
+    }
+    let positive: Vec<f64> = rings.iter().flatten().map(|e| e.1).filter(|w| *w > 0.0).collect();
+    let floor = 0.01 * positive.iter().sum::<f64>() / positive.len().max(1) as f64;
+    rings.iter_mut().flatten().for_each(|e| e.1 = e.1.max(floor));
+    Ok((rings, lap.mass))
+}
+
+type M3 = [[f64; 3]; 3];
+
+/// The rotation nearest `s` (`argmax_R tr(Rᵀ s)`, proper), or the identity when `s` has rank < 2.
+fn nearest_rotation(s: &M3) -> M3 {
+    // sᵀ s = V Σ² Vᵀ; u_k = s v_k / σ_k for the two largest, u_3 = u_1 × u_2, v_3 = v_1 × v_2.
+    let mut sts = [[0.0; 3]; 3];
+    for (r, row) in sts.iter_mut().enumerate() {
+        for (c, x) in row.iter_mut().enumerate() {
+            *x = (0..3).map(|k| s[k][r] * s[k][c]).sum();
+        }
+    }
+    let (values, vectors) = symmetric_eigen(&sts);
+    let (v1, v2) = (vectors[2], vectors[1]);
+    if !(values[1] > 1e-12 * values[2].max(1e-300)) {
+        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    }
+    let sv = |v: &[f64; 3]| [dot(&s[0], v), dot(&s[1], v), dot(&s[2], v)];
+    let unit = |u: [f64; 3]| {
+        let n = dot(&u, &u).sqrt();
+        [u[0] / n, u[1] / n, u[2] / n]
+    };
+    let u1 = unit(sv(&v1));
+    let u2 = sv(&v2);
+    let along = dot(&u2, &u1);
+    let u2 = unit([u2[0] - along * u1[0], u2[1] - along * u1[1], u2[2] - along * u1[2]]);
+    let (u3, v3) = (cross(&u1, &u2), cross(&v1, &v2));
+    let mut r = [[0.0; 3]; 3];
+    for (u, v) in [(u1, v1), (u2, v2), (u3, v3)] {
+        for a in 0..3 {
+            for b in 0..3 {
+                r[a][b] += u[a] * v[b];
+            }
+        }
+    }
+    r
+}
+
+fn to64(p: &Point) -> [f64; 3] {
+    [p[0] as f64, p[1] as f64, p[2] as f64]
+}
+
+/// The factorised system `L + diag(μ)` of one round.
+struct System {
+    llt: faer::sparse::linalg::solvers::Llt<usize, f64>,
+}
+
+impl System {
+    fn new(rings: &[Vec<(usize, f64)>], weights: &[f64]) -> Result<Self, SpectralError> {
+        let n = rings.len();
+        let mut t: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(n + rings.iter().map(Vec::len).sum::<usize>() / 2);
+        let floor = 1e-9 * weights.iter().sum::<f64>() / n.max(1) as f64;
+        for (i, ring) in rings.iter().enumerate() {
+            // A tiny weight keeps vertices without edges or data (and parts without either) definite.
+            t.push(Triplet::new(i, i, ring.iter().map(|e| e.1).sum::<f64>() + weights[i].max(floor).max(1e-300)));
+            t.extend(ring.iter().filter(|e| e.0 < i).map(|&(j, w)| Triplet::new(i, j, -w)));
+        }
+        let k = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &t).map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
+        let llt = k.sp_cholesky(Side::Lower).map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
+        Ok(System { llt })
+    }
+}
+
+/// `iterations` local–global steps from `x` towards `targets` with `weights` (module doc).
+fn arap(
+    rest: &[[f64; 3]],
+    rings: &[Vec<(usize, f64)>],
+    system: &System,
+    targets: &[[f64; 3]],
+    weights: &[f64],
+    x: &mut [[f64; 3]],
+    iterations: usize,
+) {
+    let n = rest.len();
+    for _ in 0..iterations {
+        let rotations: Vec<M3> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut s = [[0.0; 3]; 3];
+                for &(j, w) in &rings[i] {
+                    let e = [rest[i][0] - rest[j][0], rest[i][1] - rest[j][1], rest[i][2] - rest[j][2]];
+                    let d = [x[i][0] - x[j][0], x[i][1] - x[j][1], x[i][2] - x[j][2]];
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            s[a][b] += w * d[a] * e[b];
+                        }
+                    }
+                }
+                nearest_rotation(&s)
+            })
+            .collect();
+        let mut rhs = Mat::<f64>::zeros(n, 3);
+        for i in 0..n {
+            let mut b = [weights[i] * targets[i][0], weights[i] * targets[i][1], weights[i] * targets[i][2]];
+            for &(j, w) in &rings[i] {
+                let e = [rest[i][0] - rest[j][0], rest[i][1] - rest[j][1], rest[i][2] - rest[j][2]];
+                for (a, bv) in b.iter_mut().enumerate() {
+                    *bv += 0.5 * w * (0..3).map(|c| (rotations[i][a][c] + rotations[j][a][c]) * e[c]).sum::<f64>();
+                }
+            }
+            for c in 0..3 {
+                rhs[(i, c)] = b[c];
+            }
+        }
+        system.llt.solve_in_place(rhs.as_mut());
+        for (i, xi) in x.iter_mut().enumerate() {
+            *xi = [rhs[(i, 0)], rhs[(i, 1)], rhs[(i, 2)]];
+        }
+    }
+}
+
+/// A deformed onto B (`[n_A]`) and the refined map (`[n_A]`, each deformed vertex's nearest B
+/// vertex whose normal agrees; its old match where none of the nearest does), from `map`
+/// (`[n_A]`, row i: the B point matched to A's point i). `weights` (`[n_A]`, e.g. 1 where the
+/// match is trusted, less where it is in doubt) scales each row's pull towards its match.
+///
+/// # Errors
+/// A map or weights of another length, a match outside B, a shape without faces, or a system
+/// that cannot be factorised.
+pub fn deform_map(
+    a: &Mesh,
+    b: &Mesh,
+    map: &[usize],
+    weights: &[f64],
+    judge: Option<&Signatures>,
+    ends: &[(usize, usize)],
+    opts: &DeformOptions,
+) -> Result<(Vec<Point>, Vec<usize>), SpectralError> {
+    let (na, nb) = (a.points.len(), b.points.len());
+    if map.len() != na || weights.len() != na {
+        return Err(SpectralError::Invalid(format!(
+            "a map of {} rows and {} weights for a shape of {na} points",
+            map.len(),
+            weights.len()
+        )));
+    }
+    if let Some(&bad) = map.iter().find(|&&j| j >= nb) {
+        return Err(SpectralError::Invalid(format!("map index {bad} outside a shape of {nb} points")));
+    }
+    if a.faces.is_empty() || b.faces.is_empty() {
+        return Err(SpectralError::Invalid("the deformation refinement needs two meshes with faces".into()));
+    }
+    tm_geom::mesh::check_faces(&a.faces, na)?;
+    tm_geom::mesh::check_faces(&b.faces, nb)?;
+    if let Some(&(i, j)) = ends.iter().find(|&&(i, j)| i >= na || j >= nb) {
+        return Err(SpectralError::Invalid(format!("an end matched {i} → {j} outside shapes of {na} and {nb} points")));
+    }
+    // A B vertex the landmarks find grossly wrong for A's vertex i (a hand's vertex on the thigh
+    // it touches), and worse than i's match, is never its surface.
+    let allowed = |i: usize, j: usize| {
+        judge.is_none_or(|s| {
+            let r = s.residual(i, j);
+            r <= RESIDUAL_THRESHOLD || r <= s.residual(i, map[i])
+        })
+    };
+    // Ends the landmarks find grossly wrong are left out too.
+    let ends: Vec<(usize, usize)> = ends.iter().copied().filter(|&(i, j)| allowed(i, j)).collect();
+    let ends = &ends[..];
+    let mut weights = weights.to_vec();
+    if !ends.is_empty() && opts.end_reach > 0.0 {
+        let sources: Vec<usize> = ends.iter().map(|e| e.0).collect();
+        let d = tm_geom::geodesic::Graph::from_mesh(a)?.distances_from(&sources);
+        for (i, w) in weights.iter_mut().enumerate() {
+            let near = (0..sources.len()).map(|k| d[k * na + i]).fold(f32::INFINITY, f32::min);
+            *w *= ((near / opts.end_reach).min(1.0) as f64).powi(2);
+        }
+    }
+    let weights = &weights[..];
+    let add_ends = |targets: &mut [[f64; 3]], w: &mut [f64]| {
+        for &(i, j) in ends {
+            let q = to64(&b.points[j]);
+            let total = w[i] + opts.end_weight;
+            targets[i] = [0, 1, 2].map(|c| (targets[i][c] * w[i] + q[c] * opts.end_weight) / total);
+            w[i] = total;
+        }
+    };
+    let rest: Vec<[f64; 3]> = a.points.iter().map(to64).collect();
+    let (rings, mass) = rings(a)?;
+    let matched: Vec<[f64; 3]> = map.iter().map(|&j| to64(&b.points[j])).collect();
+    let mut x = matched.clone();
+    let mut w0: Vec<f64> = (0..na).map(|i| opts.map_weight * mass[i] * weights[i].max(0.0)).collect();
+    let mut t0 = matched.clone();
+    add_ends(&mut t0, &mut w0);
+    arap(&rest, &rings, &System::new(&rings, &w0)?, &t0, &w0, &mut x, opts.iterations);
+
+    let index = PointIndex::new(&b.points);
+    let b_normals = vertex_normals(&b.points, &b.faces);
+    let near = |x: &[[f64; 3]]| -> Vec<Option<usize>> {
+        let xf: Vec<Point> = x.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect();
+        let normals = vertex_normals(&xf, &a.faces);
+        (0..na)
+            .into_par_iter()
+            .map(|i| {
+                index
+                    .k_nearest(&xf[i], 8)
+                    .into_iter()
+                    .map(|(j, _)| j)
+                    .find(|&j| dot(&normals[i], &b_normals[j]) >= opts.normal_cosine && allowed(i, j))
+            })
+            .collect()
+    };
+    for round in 0..opts.rounds {
+        let f = if opts.rounds > 1 { round as f64 / (opts.rounds - 1) as f64 } else { 1.0 };
+        let surface = opts.first_surface_weight.max(1e-300).powf(1.0 - f) * opts.surface_weight.max(1e-300).powf(f);
+        let nearest = near(&x);
+        let mut targets = vec![[0.0; 3]; na];
+        let mut w = vec![0.0; na];
+        for i in 0..na {
+            let anchor = opts.anchor_weight * mass[i] * weights[i].max(0.0);
+            let (mut t, mut total) = ([anchor * matched[i][0], anchor * matched[i][1], anchor * matched[i][2]], anchor);
+            if let Some(j) = nearest[i] {
+                let (q, nrm) = (to64(&b.points[j]), to64(&b_normals[j]));
+                let off = (0..3).map(|c| (x[i][c] - q[c]) * nrm[c]).sum::<f64>();
+                for c in 0..3 {
+                    t[c] += surface * mass[i] * (x[i][c] - off * nrm[c]);
+                }
+                total += surface * mass[i];
+            }
+            w[i] = total;
+            targets[i] = if total > 0.0 { [t[0] / total, t[1] / total, t[2] / total] } else { x[i] };
+        }
+        add_ends(&mut targets, &mut w);
+        arap(&rest, &rings, &System::new(&rings, &w)?, &targets, &w, &mut x, opts.iterations);
+    }
+    let refined: Vec<usize> = near(&x).into_iter().zip(map).map(|(j, &m)| j.unwrap_or(m)).collect();
+    Ok((x.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect(), refined))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tm_geom::fixtures::icosphere;
+
+    /// A squashed sphere (no symmetries to slide along) and the same shape stretched by `stretch`
+    /// along x, then turned: the identity is the right map.
+    fn squashed_and_moved(stretch: f32) -> (Mesh, Mesh) {
+        let sphere = icosphere(4);
+        let pts: Vec<Point> = sphere.points.iter().map(|p| [p[0] * 1.4, p[1] * 0.9, p[2] * 0.6]).collect();
+        let rot = tm_geom::rigid::rotation(tm_geom::rigid::Axis::Y, 1.1);
+        let moved: Vec<Point> = pts.iter().map(|p| tm_geom::rigid::apply(&rot, &[p[0] * stretch, p[1], p[2]])).collect();
+        (
+            Mesh { points: pts, faces: sphere.faces.clone(), ..Default::default() },
+            Mesh { points: moved, faces: sphere.faces, ..Default::default() },
+        )
+    }
+
+    /// Each point matched to one of its 16 nearest neighbours, picked by a fixed rule: a map right
+    /// in the large and wrong by a few rings everywhere (as ZoomOut's between bodies of different
+    /// build).
+    fn jittered_map(a: &Mesh) -> Vec<usize> {
+        let index = PointIndex::new(&a.points);
+        a.points.iter().enumerate().map(|(i, p)| index.k_nearest(p, 16)[(i * 7) % 16].0).collect()
+    }
+
+    fn mean_distance(b: &Mesh, map: &[usize]) -> f32 {
+        map.iter().enumerate().map(|(i, &j)| tm_geom::mesh::dist_sq(&b.points[i], &b.points[j]).sqrt()).sum::<f32>() / map.len() as f32
+    }
+
+    #[test]
+    fn a_jittered_map_between_a_shape_and_its_moved_copy_comes_home() {
+        for stretch in [1.0f32, 1.15] {
+            let (a, b) = squashed_and_moved(stretch);
+            let start = jittered_map(&a);
+            let ones = vec![1.0; start.len()];
+            let (deformed, map) = deform_map(&a, &b, &start, &ones, None, &[], &DeformOptions::default()).unwrap();
+            let (before, after) = (mean_distance(&b, &start), mean_distance(&b, &map));
+            assert!(before > 0.05, "the jittered map is {before} off");
+            assert!(after < 0.1 * before, "stretch {stretch}: {before} → {after}");
+            // The deformed surface lies on B.
+            let on_b = PointIndex::new(&b.points).nearest_dist_sq(&deformed);
+            let gap = on_b.iter().map(|d| d.sqrt()).sum::<f32>() / on_b.len() as f32;
+            assert!(gap < 0.02, "the deformed surface is {gap} from B");
+            // The right map stays right.
+            let identity: Vec<usize> = (0..start.len()).collect();
+            let (_, kept) = deform_map(&a, &b, &identity, &ones, None, &[], &DeformOptions::default()).unwrap();
+            let home = kept.iter().enumerate().filter(|(i, j)| i == *j).count() as f64 / kept.len() as f64;
+            assert!(home > 0.95 && mean_distance(&b, &kept) < 0.01, "stretch {stretch}: {home} of a right map kept");
+        }
+    }
+
+    /// Two fingers swapped by the map: without the ends the fit keeps them swapped; with the
+    /// matched fingertips pulling, they come home.
+    #[test]
+    fn matched_ends_bring_swapped_fingers_home() {
+        let (a, b, tips) = crate::extremities::tests::hand_and_turned();
+        let map = crate::extremities::tests::swapped_fingers(&a, &tips);
+        let moved: Vec<usize> = (0..map.len()).filter(|&i| map[i] != i).collect();
+        assert!(moved.len() > 50, "{} points swapped", moved.len());
+        let off = |m: &[usize]| {
+            moved.iter().map(|&i| tm_geom::mesh::dist_sq(&b.points[i], &b.points[m[i]]).sqrt()).sum::<f32>() / moved.len() as f32
+        };
+        let ones = vec![1.0; map.len()];
+        let o = DeformOptions::default();
+        let (_, without) = deform_map(&a, &b, &map, &ones, None, &[], &o).unwrap();
+        let ends = crate::extremities::match_ends(&a, &b, &map).unwrap();
+        let (_, with) = deform_map(&a, &b, &map, &ones, None, &ends, &o).unwrap();
+        assert!(off(&map) > 0.03 && off(&without) > 0.02, "swapped by {}, {} after a fit without the ends", off(&map), off(&without));
+        assert!(off(&with) < 0.2 * off(&map), "{} → {} with the ends", off(&map), off(&with));
+        let bad = [(0, b.points.len())];
+        assert!(deform_map(&a, &b, &map, &ones, None, &bad, &o).is_err());
+    }
+
+    #[test]
+    fn bad_input_is_refused() {
+        let (a, b) = squashed_and_moved(1.0);
+        let n = a.points.len();
+        let (map, ones) = ((0..n).collect::<Vec<_>>(), vec![1.0; n]);
+        let o = DeformOptions::default();
+        assert!(deform_map(&a, &b, &map[1..], &ones, None, &[], &o).is_err());
+        assert!(deform_map(&a, &b, &map, &ones[1..], None, &[], &o).is_err());
+        assert!(deform_map(&a, &b, &vec![n; n], &ones, None, &[], &o).is_err());
+        let cloud = Mesh { faces: Vec::new(), ..b.clone() };
+        assert!(deform_map(&a, &cloud, &map, &ones, None, &[], &o).is_err());
+    }
+
+    #[test]
+    fn the_nearest_rotation_of_a_rotation_is_itself() {
+        let r = tm_geom::linalg::euler_xyz(&[0.3f64, -1.1, 2.0]);
+        // A rotation scaled anisotropically on the right: s = R diag(3, 2, 0.5).
+        let s: M3 = std::array::from_fn(|a| std::array::from_fn(|b| r[a][b] * [3.0, 2.0, 0.5][b]));
+        let got = nearest_rotation(&s);
+        for a in 0..3 {
+            for b in 0..3 {
+                assert!((got[a][b] - r[a][b]).abs() < 1e-9, "{got:?} vs {r:?}");
+            }
+        }
+        // A reflection gives a proper rotation.
+        let m: M3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]];
+        let got = nearest_rotation(&m);
+        let det = dot(&got[0], &cross(&got[1], &got[2]));
+        assert!((det - 1.0).abs() < 1e-9, "det {det}");
+    }
+}

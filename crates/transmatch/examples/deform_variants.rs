@@ -1,0 +1,76 @@
+//! The surface fit after ZoomOut, varied: `cargo run --release -p transmatch --example
+//! deform_variants SET [PAIRS] [MODEL]` scores, on the first PAIRS pairs of SET, the map
+//! `--zoomout` had before the fit (landmarks, then ZoomOut where the registrations disagree), the
+//! fit without the matched ends, and the fit with them (`tm_spectral::deform`,
+//! `tm_spectral::extremities`) under several schedules (mean geodesic error; hands, forearms,
+//! torso, feet, legs), with the seconds each took, the ends matched and the share of them within
+//! 2 cm of the truth (next to the share the map had right), and the fit from the ground truth.
+mod common;
+
+use std::time::Instant;
+
+use tm_geom::mesh::dist_sq;
+use tm_geom::Mesh;
+use tm_spectral::deform::{deform_map, DeformOptions};
+use tm_spectral::ZoomOutOptions;
+
+const REGIONS: [&str; 5] = ["hands", "forearms", "torso", "feet", "legs"];
+
+fn main() -> anyhow::Result<()> {
+    let (set, registrar, pairs) = common::set_and_registrar()?;
+    let mut sums = common::Sums::new();
+    let d = DeformOptions::default();
+    let variants = [
+        ("default", d),
+        ("end reach 0.08", DeformOptions { end_reach: 0.08, ..d }),
+        ("end reach 0", DeformOptions { end_reach: 0.0, ..d }),
+        ("end weight 1", DeformOptions { end_weight: 1.0, ..d }),
+        ("rounds 6", DeformOptions { rounds: 6, ..d }),
+        ("surface 300", DeformOptions { surface_weight: 300.0, first_surface_weight: 300.0, ..d }),
+    ];
+    let mut count = |name: &str, v: f64| sums.entry(name.to_string()).or_insert_with(|| vec![0.0])[0] += v;
+    let mut scored = Vec::new();
+    for lp in &pairs {
+        let p = &lp.pair;
+        let (a, b) = (&p.a.points, &p.b.points);
+        let (common::Registrations { a_on_b, b_on_a, .. }, _, consistent) = common::consistent(&registrar, lp)?;
+        let trusted: Vec<bool> = (0..a.len())
+            .map(|i| dist_sq(&a_on_b[i], &b[consistent[i]]) + dist_sq(&a[i], &b_on_a[consistent[i]]) <= 0.06f32.powi(2))
+            .collect();
+        let (ma, mb) = (
+            Mesh { points: a.clone(), faces: p.a.faces.clone(), ..Default::default() },
+            Mesh { points: b.clone(), faces: p.b.faces.clone(), ..Default::default() },
+        );
+        // `refine_disagreeing` without its fit.
+        let zopts = ZoomOutOptions::default();
+        let start = tm_spectral::landmarks::rematch(&ma, &mb, &consistent, &trusted, zopts.landmarks, zopts.samples)?;
+        let zo = start.settle(&tm_spectral::refine_map(&ma, &mb, &start.map, &zopts)?);
+        let judge = start.signatures.as_ref();
+        let ones = vec![1.0; a.len()];
+        let t = Instant::now();
+        let ends = tm_spectral::extremities::match_ends(&ma, &mb, &zo)?;
+        count("s matching the ends: seconds", t.elapsed().as_secs_f64());
+        let within = |i: usize, j: usize| p.gt[i].is_some_and(|g| dist_sq(&b[g], &b[j]) < 0.02f32.powi(2));
+        count("t ends matched", ends.len() as f64);
+        count("t share of them right", ends.iter().filter(|&&(i, j)| within(i, j)).count() as f64 / ends.len().max(1) as f64);
+        count("t share the map had right", ends.iter().filter(|&&(i, _)| within(i, zo[i])).count() as f64 / ends.len().max(1) as f64);
+        let mut maps = vec![("a zoomout, no fit".to_string(), zo.clone())];
+        maps.push(("b fit without the ends".into(), deform_map(&ma, &mb, &zo, &ones, judge, &[], &d)?.1));
+        for (name, o) in &variants {
+            let t = Instant::now();
+            let (_, m) = deform_map(&ma, &mb, &zo, &ones, judge, &ends, o)?;
+            count(&format!("s fit {name}: seconds"), t.elapsed().as_secs_f64());
+            maps.push((format!("c fit {name}"), m));
+        }
+        if p.gt.iter().all(Option::is_some) {
+            let truth: Vec<usize> = p.gt.iter().map(|g| g.unwrap_or(0)).collect();
+            maps.push(("g fit from the truth".into(), deform_map(&ma, &mb, &truth, &ones, None, &[], &d)?.1));
+        }
+        scored.push((lp, maps));
+    }
+    for (lp, maps) in scored {
+        common::add_scores(&mut sums, lp, maps, &REGIONS)?;
+    }
+    common::print_means(&set, pairs.len(), &sums, &REGIONS);
+    Ok(())
+}
