@@ -257,7 +257,64 @@ pub fn deform_map(
     };
     // Ends the landmarks find grossly wrong are left out too.
     let ends: Vec<(usize, usize)> = ends.iter().copied().filter(|&(i, j)| allowed(i, j)).collect();
-    let ends = &ends[..];
+    let matched: Vec<[f64; 3]> = map.iter().map(|&j| to64(&b.points[j])).collect();
+    let (x, nearest) = fit(a, b, matched, weights, &allowed, &ends, opts)?;
+    let refined: Vec<usize> = nearest.into_iter().zip(map).map(|(j, &m)| j.unwrap_or(m)).collect();
+    Ok((x, refined))
+}
+
+/// A (`a`, with faces) fitted onto the surface of B (`b`, with faces) from the network's
+/// registration `start` (`[n_A]`, A's vertices placed on B, e.g. a template registered onto a
+/// scan): the registration pulls as a map's matches do in [`deform_map`], A's ends are matched
+/// to B's from the B vertices nearest the registration, and the fitted vertices (`[n_A]`) are
+/// returned as they lie, on B's surface where it is near.
+///
+/// # Errors
+/// A registration of another length or with non-finite points, a shape without faces, or a
+/// system that cannot be factorised.
+pub fn fit_onto(a: &Mesh, b: &Mesh, start: &[Point], opts: &DeformOptions) -> Result<Vec<Point>, SpectralError> {
+    let na = a.points.len();
+    if start.len() != na {
+        return Err(SpectralError::Invalid(format!("a registration of {} points for a shape of {na}", start.len())));
+    }
+    tm_geom::mesh::check_finite(start)?;
+    if a.faces.is_empty() || b.faces.is_empty() {
+        return Err(SpectralError::Invalid("the surface fit needs two meshes with faces".into()));
+    }
+    tm_geom::mesh::check_faces(&a.faces, na)?;
+    tm_geom::mesh::check_faces(&b.faces, b.points.len())?;
+    let map = PointIndex::new(&b.points).nearest_map(start);
+    let ends = crate::extremities::match_ends(a, b, &map)?;
+    let weights = vec![1.0; na];
+    let (x, nearest) = fit(a, b, start.iter().map(to64).collect(), &weights, &|_, _| true, &ends, opts)?;
+    // Each fitted vertex onto the tangent plane of its nearest agreeing B vertex: the rigidity
+    // keeps the fit a little off B where the shapes differ in build.
+    let normals = vertex_normals(&b.points, &b.faces);
+    Ok(x.iter()
+        .zip(nearest)
+        .map(|(p, j)| match j {
+            Some(j) => {
+                let (q, n) = (b.points[j], normals[j]);
+                let off = (0..3).map(|c| (p[c] - q[c]) * n[c]).sum::<f32>();
+                [0, 1, 2].map(|c| p[c] - off * n[c])
+            }
+            None => *p,
+        })
+        .collect())
+}
+
+/// The fit of [`deform_map`] from the targets `matched` (`[n_A]`): the fitted vertices and each
+/// one's nearest B vertex whose normal agrees and that `allowed` lets it take.
+fn fit(
+    a: &Mesh,
+    b: &Mesh,
+    matched: Vec<[f64; 3]>,
+    weights: &[f64],
+    allowed: &(dyn Fn(usize, usize) -> bool + Sync),
+    ends: &[(usize, usize)],
+    opts: &DeformOptions,
+) -> Result<(Vec<Point>, Vec<Option<usize>>), SpectralError> {
+    let na = a.points.len();
     let mut weights = weights.to_vec();
     if !ends.is_empty() && opts.end_reach > 0.0 {
         let sources: Vec<usize> = ends.iter().map(|e| e.0).collect();
@@ -278,7 +335,6 @@ pub fn deform_map(
     };
     let rest: Vec<[f64; 3]> = a.points.iter().map(to64).collect();
     let (rings, mass) = rings(a)?;
-    let matched: Vec<[f64; 3]> = map.iter().map(|&j| to64(&b.points[j])).collect();
     let mut x = matched.clone();
     let mut w0: Vec<f64> = (0..na).map(|i| opts.map_weight * mass[i] * weights[i].max(0.0)).collect();
     let mut t0 = matched.clone();
@@ -324,8 +380,8 @@ pub fn deform_map(
         add_ends(&mut targets, &mut w);
         arap(&rest, &rings, &System::new(&rings, &w)?, &targets, &w, &mut x, opts.iterations);
     }
-    let refined: Vec<usize> = near(&x).into_iter().zip(map).map(|(j, &m)| j.unwrap_or(m)).collect();
-    Ok((x.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect(), refined))
+    let nearest = near(&x);
+    Ok((x.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect(), nearest))
 }
 
 #[cfg(test)]
@@ -400,6 +456,46 @@ mod tests {
         assert!(off(&with) < 0.2 * off(&map), "{} → {} with the ends", off(&map), off(&with));
         let bad = [(0, b.points.len())];
         assert!(deform_map(&a, &b, &map, &ones, None, &bad, &o).is_err());
+    }
+
+    /// A registration right in the large, a little off the surface and a few rings off along it
+    /// (as the network's of a template onto a scan): the fit lies on B, at the right places.
+    #[test]
+    fn a_registration_is_fitted_onto_the_surface() {
+        let (a, b) = squashed_and_moved(1.15);
+        let jitter = jittered_map(&a);
+        let start: Vec<Point> = (0..a.points.len())
+            .map(|i| {
+                let (p, q) = (b.points[jitter[i]], b.points[i]);
+                // Off the surface by 3 % of its distance from the centre, half-way towards the
+                // jittered point.
+                [0, 1, 2].map(|c| 1.03 * (0.5 * p[c] + 0.5 * q[c]))
+            })
+            .collect();
+        let fitted = fit_onto(&a, &b, &start, &DeformOptions::default()).unwrap();
+        let gap = |x: &[Point]| {
+            let d = PointIndex::new(&b.points).nearest_dist_sq(x);
+            d.iter().map(|d| d.sqrt()).sum::<f32>() / d.len() as f32
+        };
+        // The share of points whose nearest B vertex is their own.
+        let home = |x: &[Point]| {
+            PointIndex::new(&b.points).nearest_map(x).iter().enumerate().filter(|(i, j)| i == *j).count() as f64 / x.len() as f64
+        };
+        assert!(
+            gap(&start) > 0.03 && gap(&fitted) < 0.6 * gap(&start),
+            "the fit is {} off B's vertices, the start {}",
+            gap(&fitted),
+            gap(&start)
+        );
+        assert!(
+            home(&start) < 0.3 && home(&fitted) > 0.8,
+            "{} of the fitted points nearest their own vertex, {} before",
+            home(&fitted),
+            home(&start)
+        );
+        assert!(fit_onto(&a, &b, &start[1..], &DeformOptions::default()).is_err());
+        let cloud = Mesh { faces: Vec::new(), ..b.clone() };
+        assert!(fit_onto(&a, &cloud, &start, &DeformOptions::default()).is_err());
     }
 
     #[test]

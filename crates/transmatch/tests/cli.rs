@@ -225,6 +225,26 @@ fn whole_workflow_on_procedural_bodies() {
     let fitted = tm_geom::io::read_shape(&tmp.path().join("fit.ply")).unwrap();
     assert_eq!(fitted.faces, template.faces);
     assert_eq!(fitted.colors, template.colors);
+    // The surface fit puts the fitted template on the scan: a lower Chamfer distance; a scan
+    // without faces is refused.
+    let (scan, fit_out, tmpl) = (p("pairs/001/B_full.off"), p("fit.ply"), p("template.ply"));
+    let chamfer = |extra: &[&str]| {
+        let mut args = vec!["fit", &scan, "-o", &fit_out, "--template", &tmpl, "--model", &model, "--json"];
+        args.extend(extra);
+        let j: serde_json::Value = serde_json::from_str(&run_ok(&args)).unwrap();
+        j["chamfer"].as_f64().unwrap()
+    };
+    let (plain, surface) = (chamfer(&[]), chamfer(&["--surface-fit"]));
+    assert!(surface < 0.75 * plain, "Chamfer {plain} → {surface} with --surface-fit");
+    assert_eq!(tm_geom::io::read_shape(&tmp.path().join("fit.ply")).unwrap().faces, template.faces);
+    let cloud = tm_geom::Mesh::from_points(tm_geom::io::read_shape(&tmp.path().join("pairs/001/B_full.off")).unwrap().points);
+    tm_geom::io::write_shape(&tmp.path().join("cloud.ply"), &cloud).unwrap();
+    fails_with(
+        &["fit", &p("cloud.ply"), "-o", &p("fit2.ply"), "--template", &p("template.ply"), "--model", &model, "--surface-fit"],
+        1,
+        "no faces",
+    );
+    assert!(!tmp.path().join("fit2.ply").exists());
     run_ok(&["transfer", &p("template.ply"), &p("pairs/002/A.off"), "-o", &p("transfer.ply"), "--model", &model]);
     assert_eq!(tm_geom::io::read_shape(&tmp.path().join("transfer.ply")).unwrap().colors.unwrap().len(), 150);
     run_ok(&[

@@ -31,6 +31,11 @@ pub struct FitArgs {
     /// Template mesh (default: the shipped body template).
     #[arg(long)]
     pub template: Option<PathBuf>,
+    /// Fit the template's surface onto the scan's after the registration (as rigidly as
+    /// possible, its ends such as fingertips pulled onto the scan's; docs/method.md, "Surface
+    /// fit"): the fitted template lies on the scan. The scan must be a mesh.
+    #[arg(long)]
+    pub surface_fit: bool,
     #[command(flatten)]
     pub model: ModelArgs,
     #[command(flatten)]
@@ -62,10 +67,19 @@ pub fn run(args: FitArgs, g: &Globals) -> CmdResult {
     }
     let tmpl = read_shape(&template_path)?;
     let scan_mesh = read_shape(scan)?;
+    if args.surface_fit && (scan_mesh.faces.is_empty() || tmpl.faces.is_empty()) {
+        let which = if scan_mesh.faces.is_empty() { scan } else { template_path.as_path() };
+        return Err(anyhow!("{}: no faces; --surface-fit needs the template and the scan as meshes", which.display()).into());
+    }
     let r = registrar(&args.model, g)?;
     let start = std::time::Instant::now();
     let regions = template_regions(&template_path, tmpl.len())?;
-    let reg = r.register(&tmpl.points, &scan_mesh.points).map_err(|e| describe(e, &template_path, scan))?;
+    let mut reg = r.register(&tmpl.points, &scan_mesh.points).map_err(|e| describe(e, &template_path, scan))?;
+    if args.surface_fit {
+        reg.registered = tm_spectral::deform::fit_onto(&tmpl, &scan_mesh, &reg.registered, &Default::default())
+            .map_err(|e| anyhow!("{} onto {}: surface fit: {e}", template_path.display(), scan.display()))?;
+        reg.chamfer = tm_geom::chamfer::chamfer_distance(&reg.registered, &scan_mesh.points);
+    }
     // The fit's Chamfer per body region of the template, in the scan's units.
     let by_region =
         regions.map(|labels| tm_geom::chamfer::chamfer_by_label(&reg.registered, &labels, &scan_mesh.points)).unwrap_or_default();
