@@ -46,6 +46,9 @@ def test_register_and_match_equal_the_cli(demo, registrar, tmp_path):
     subprocess.run(cli, check=True, capture_output=True)
     np.testing.assert_array_equal(zoomed, np.loadtxt(map_file, dtype=np.int64))
     assert (zoomed != m).any(), "ZoomOut moved no point"
+    unfitted = registrar.match(a, b, a_faces=fa, b_faces=fb, zoomout=60, surface_fit=False)
+    subprocess.run(cli + ["--no-surface-fit"], check=True, capture_output=True)
+    np.testing.assert_array_equal(unfitted, np.loadtxt(map_file, dtype=np.int64))
     with pytest.raises(ValueError, match="b_faces: index"):
         registrar.match(a, b, a_faces=fa, b_faces=np.array([[0, 1, len(b)]]))
 
