@@ -1,20 +1,24 @@
-//! As-rigid-as-possible refinement of a point map between two meshes: A's surface is deformed
-//! onto B, first towards the map's matches, then onto B's surface (non-rigid ICP), while each
-//! vertex's ring stays as close to a rotation of its rest shape as it can; the refined map is the
-//! nearest B vertex of each deformed vertex.
+//! As-rigid-as-possible refinement of a point map between two meshes (the surface fit): A's
+//! surface is deformed onto B, first towards the map's matches, then onto B's surface
+//! (non-rigid ICP), while each vertex's ring stays as close to a rotation of its rest shape as it
+//! can; the refined map is the nearest B vertex of each deformed vertex ([`deform_map`]). The
+//! same fit from a registration places a template on a scan ([`fit_onto`]).
 //!
-//! A map can be right where a part starts and drift along it: a hand matched a few centimetres
-//! up the forearm, its fingers compressed into the palm. A point map cannot see that; a surface
-//! deformed to follow it must stretch, and the rigidity term lets the part keep its own length
-//! while the surface term pulls it onto B, so the fingertips land on B's fingertips.
+//! A map that is right in the large and a few rings off everywhere (ZoomOut's between bodies of
+//! different build or pose) is smoothed and pulled onto the right places. A map that slides
+//! along a part (a hand matched a few centimetres up the forearm, a thumb onto the index finger)
+//! is not: the surface lies under the slid part as well. Matched ends ([`crate::extremities`])
+//! pull the part's tips onto B's, and near them the map's pull fades, so the part follows.
 //!
-//! Energy over A's deformed vertices `x` (rest positions `p`, edges `(i, j)` of A's faces):
-//! `Σ_ij |(x_i − x_j) − R_i (p_i − p_j)|² + Σ_i μ_i |x_i − t_i|²`, minimised by alternating the
-//! rotations `R_i` (polar decomposition of each ring's covariance) and a sparse linear solve
-//! (`(L + diag μ) x = …`, `L` the graph Laplacian of A's edges, factorised once per round).
-//! The targets `t_i` are the map's matches in the first round; afterwards the foot of `x_i` on the
-//! tangent plane of its nearest B vertex, where their normals agree, blended with the map's match
-//! at a lower weight so the map keeps anchoring where the surfaces slide.
+//! Energy over A's deformed vertices `x` (rest positions `p`, edges `(i, j)` of A's faces,
+//! cotangent weights `w_ij`): `Σ_ij w_ij |(x_i − x_j) − R_i (p_i − p_j)|² + Σ_i μ_i |x_i − t_i|²`,
+//! minimised by alternating the rotations `R_i` (the proper rotation nearest each ring's
+//! covariance) and a sparse Cholesky solve of `(L + diag μ) x = …` (`L` the weighted graph
+//! Laplacian of A's edges, factorised once per round). The data weights `μ_i` scale with each
+//! vertex's area. The targets `t_i` are the map's matches in the first round; afterwards the
+//! foot of `x_i` on the tangent plane of its nearest B vertex, where their normals agree, blended
+//! with the map's match at a lower weight so the map keeps anchoring where the surfaces slide;
+//! matched ends pull towards their partners in every round.
 use faer::linalg::solvers::Solve;
 use faer::sparse::{SparseColMat, Triplet};
 use faer::{Mat, Side};
@@ -215,6 +219,9 @@ fn arap(
 /// vertex whose normal agrees; its old match where none of the nearest does), from `map`
 /// (`[n_A]`, row i: the B point matched to A's point i). `weights` (`[n_A]`, e.g. 1 where the
 /// match is trusted, less where it is in doubt) scales each row's pull towards its match.
+/// `judge`: landmark signatures that bar any B vertex (and any end pair) they find grossly
+/// wrong and worse than the row's match. `ends`: matched ends `(A vertex, B vertex)`
+/// ([`crate::extremities::match_ends`]).
 ///
 /// # Errors
 /// A map or weights of another length, a match outside B, a shape without faces, or a system

@@ -1,6 +1,6 @@
 //! Spectral refinement of correspondences (docs/method.md, "Spectral refinement"): the first
 //! eigenpairs of a shape's Laplace–Beltrami operator ([`eigen`]) and ZoomOut, which sharpens a
-//! point map by alternating between it and a functional map in growing eigenbases ([`zoomout`]);
+//! point map by alternating between it and a functional map in growing eigenbases ([`zoomout`](mod@zoomout));
 //! before it, geodesic landmark signatures put grossly wrong matches back ([`landmarks`]); after
 //! it, A's surface is fitted onto B as rigidly as possible ([`deform`]), its ends (fingertips,
 //! toes) pulled onto the ends of B they match ([`extremities`]).

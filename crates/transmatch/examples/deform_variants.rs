@@ -10,7 +10,6 @@ mod common;
 use std::time::Instant;
 
 use tm_geom::mesh::dist_sq;
-use tm_geom::Mesh;
 use tm_spectral::deform::{deform_map, DeformOptions};
 use tm_spectral::ZoomOutOptions;
 
@@ -33,14 +32,8 @@ fn main() -> anyhow::Result<()> {
     for lp in &pairs {
         let p = &lp.pair;
         let (a, b) = (&p.a.points, &p.b.points);
-        let (common::Registrations { a_on_b, b_on_a, .. }, _, consistent) = common::consistent(&registrar, lp)?;
-        let trusted: Vec<bool> = (0..a.len())
-            .map(|i| dist_sq(&a_on_b[i], &b[consistent[i]]) + dist_sq(&a[i], &b_on_a[consistent[i]]) <= 0.06f32.powi(2))
-            .collect();
-        let (ma, mb) = (
-            Mesh { points: a.clone(), faces: p.a.faces.clone(), ..Default::default() },
-            Mesh { points: b.clone(), faces: p.b.faces.clone(), ..Default::default() },
-        );
+        let (regs, _, consistent) = common::consistent(&registrar, lp)?;
+        let (trusted, ma, mb) = common::agreed_and_meshes(lp, &regs, &consistent);
         // `refine_disagreeing` without its fit.
         let zopts = ZoomOutOptions::default();
         let start = tm_spectral::landmarks::rematch(&ma, &mb, &consistent, &trusted, zopts.landmarks, zopts.samples)?;

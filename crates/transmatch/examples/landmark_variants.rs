@@ -1,14 +1,12 @@
 //! Geodesic landmarks before ZoomOut, varied: `cargo run --release -p transmatch --example
 //! landmark_variants SET [PAIRS] [MODEL]` scores, on the first PAIRS pairs of SET, the consistent
 //! map and its refinement where the two registrations disagree by more than 6 cm
-//! (`refine_disagreeing`, the rule of `--zoomout`) with 0, 16, 32 and 64 landmarks (mean
-//! geodesic error; hands, forearms, torso, feet, legs), the share of points the landmarks
+//! (`refine_disagreeing`, the rule of `--zoomout` without its surface fit) with 0, 16, 32 and 64
+//! landmarks (mean geodesic error; hands, forearms, torso, feet, legs), the share of points the landmarks
 //! rematch and of the agreed ones they distrust, and with 32 landmarks ZoomOut's map taken
 //! without `Rematch::settle`. The costs are in the shapes' own frames (metres for bodies).
 mod common;
 
-use tm_geom::mesh::dist_sq;
-use tm_geom::Mesh;
 use tm_spectral::ZoomOutOptions;
 
 const REGIONS: [&str; 5] = ["hands", "forearms", "torso", "feet", "legs"];
@@ -18,18 +16,12 @@ fn main() -> anyhow::Result<()> {
     let mut sums = common::Sums::new();
     for lp in &pairs {
         let p = &lp.pair;
-        let (a, b) = (&p.a.points, &p.b.points);
-        let (common::Registrations { a_on_b, b_on_a, .. }, _, consistent) = common::consistent(&registrar, lp)?;
-        let trusted: Vec<bool> = (0..a.len())
-            .map(|i| dist_sq(&a_on_b[i], &b[consistent[i]]) + dist_sq(&a[i], &b_on_a[consistent[i]]) <= 0.06f32.powi(2))
-            .collect();
-        let (ma, mb) = (
-            Mesh { points: a.clone(), faces: p.a.faces.clone(), ..Default::default() },
-            Mesh { points: b.clone(), faces: p.b.faces.clone(), ..Default::default() },
-        );
+        let a = &p.a.points;
+        let (regs, _, consistent) = common::consistent(&registrar, lp)?;
+        let (trusted, ma, mb) = common::agreed_and_meshes(lp, &regs, &consistent);
         let mut maps = vec![("consistent".to_string(), consistent.clone())];
         for landmarks in [0usize, 16, 32, 64] {
-            let opts = ZoomOutOptions { landmarks, ..Default::default() };
+            let opts = ZoomOutOptions { landmarks, surface_fit: false, ..Default::default() };
             maps.push((
                 format!("{landmarks:>2} landmarks, then ZoomOut"),
                 tm_spectral::refine_disagreeing(&ma, &mb, &consistent, Some(&trusted), &opts)?,

@@ -47,6 +47,17 @@ pub fn consistent(registrar: &Registrar, lp: &LoadedPair) -> anyhow::Result<(Reg
     Ok((regs, normals, map))
 }
 
+/// The rows of `map` both registrations agree on within 6 cm (the rule of `--zoomout`), and the
+/// pair's two meshes.
+pub fn agreed_and_meshes(lp: &LoadedPair, regs: &Registrations, map: &[usize]) -> (Vec<bool>, tm_geom::Mesh, tm_geom::Mesh) {
+    let p = &lp.pair;
+    let (a, b) = (&p.a.points, &p.b.points);
+    let d = tm_geom::mesh::dist_sq;
+    let trusted = (0..a.len()).map(|i| d(&regs.a_on_b[i], &b[map[i]]) + d(&a[i], &regs.b_on_a[map[i]]) <= 0.06f32.powi(2)).collect();
+    let mesh = |m: &tm_geom::Mesh| tm_geom::Mesh { points: m.points.clone(), faces: m.faces.clone(), ..Default::default() };
+    (trusted, mesh(&p.a), mesh(&p.b))
+}
+
 /// Both registrations of a pair in the shapes' own frames, and the global step's map.
 pub struct Registrations {
     /// A registered onto B, `[n_A]`.

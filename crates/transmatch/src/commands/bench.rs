@@ -149,6 +149,17 @@ fn body_like(n: usize, seed: u64) -> Vec<Point> {
     fixtures::sphere(n, seed).into_iter().map(|p| [p[0] * 0.25, p[1] * 0.85, p[2] * 0.15]).collect()
 }
 
+/// A 12 320-vertex torus, a twisted copy of it (a different embedding, same connectivity) and a
+/// map between them off by a few rings.
+fn twisted_torus_pair() -> (tm_geom::Mesh, tm_geom::Mesh, Vec<usize>) {
+    let mesh = torus_mesh(140, 88);
+    let twisted =
+        tm_geom::Mesh { points: mesh.points.iter().map(|p| [p[0] * (1.0 + 0.2 * p[2]), p[1], p[2] * 0.8]).collect(), ..mesh.clone() };
+    let index = tm_geom::spatial::PointIndex::new(&twisted.points);
+    let start = twisted.points.iter().enumerate().map(|(i, p)| index.k_nearest(p, 8)[i % 8].0).collect();
+    (mesh, twisted, start)
+}
+
 /// Every figure `bench` can measure, in the order it runs them.
 pub const FIGURES: [&str; 20] = [
     "area_200k",
@@ -271,13 +282,8 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
         notes.insert("eigen_7k_100".into(), "first 100 eigenpairs of the cotangent Laplacian, 7 000-vertex torus".into());
     }
     if wanted("zoomout_12k") {
-        // A twisted copy (a different embedding, same connectivity) and a map off by a few rings,
-        // refined 40 → 100 eigenfunctions in steps of 5, both eigenbases included.
-        let mesh = torus_mesh(140, 88);
-        let twisted =
-            tm_geom::Mesh { points: mesh.points.iter().map(|p| [p[0] * (1.0 + 0.2 * p[2]), p[1], p[2] * 0.8]).collect(), ..mesh.clone() };
-        let index = tm_geom::spatial::PointIndex::new(&twisted.points);
-        let start: Vec<usize> = twisted.points.iter().enumerate().map(|(i, p)| index.k_nearest(p, 8)[i % 8].0).collect();
+        // Refined 40 → 100 eigenfunctions in steps of 5, both eigenbases included.
+        let (mesh, twisted, start) = twisted_torus_pair();
         reset_peak_rss();
         let t =
             median(reps.min(3), || (), |_| drop(tm_spectral::refine_map(&mesh, &twisted, &start, &tm_spectral::ZoomOutOptions::default())));
@@ -291,12 +297,8 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
         );
     }
     if wanted("surface_fit_12k") {
-        // The same twisted pair and jittered map: the ends matched, then the surface fit.
-        let mesh = torus_mesh(140, 88);
-        let twisted =
-            tm_geom::Mesh { points: mesh.points.iter().map(|p| [p[0] * (1.0 + 0.2 * p[2]), p[1], p[2] * 0.8]).collect(), ..mesh.clone() };
-        let index = tm_geom::spatial::PointIndex::new(&twisted.points);
-        let start: Vec<usize> = twisted.points.iter().enumerate().map(|(i, p)| index.k_nearest(p, 8)[i % 8].0).collect();
+        // The ends matched, then the surface fit.
+        let (mesh, twisted, start) = twisted_torus_pair();
         let ones = vec![1.0; start.len()];
         reset_peak_rss();
         let t = median(
