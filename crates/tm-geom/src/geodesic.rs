@@ -149,7 +149,29 @@ impl Graph {
     /// # Panics
     /// If `source` is not a node.
     pub fn dijkstra(&self, source: usize) -> Vec<f32> {
-        self.search(source, |_| false)
+        self.search(source, |_, _| false)
+    }
+
+    /// Whether `pred` holds for a node within `radius` of `source` (along the graph); the nodes
+    /// are tried nearest first and the search stops at the first that passes.
+    ///
+    /// # Panics
+    /// If `source` is not a node.
+    pub fn any_within(&self, source: usize, radius: f32, mut pred: impl FnMut(usize) -> bool) -> bool {
+        let mut found = false;
+        self.search(source, |u, d| {
+            found = d <= radius && pred(u);
+            found || d > radius
+        });
+        found
+    }
+
+    /// The neighbours of node `u`.
+    ///
+    /// # Panics
+    /// If `u` is not a node.
+    pub fn neighbours(&self, u: usize) -> impl Iterator<Item = usize> + '_ {
+        self.neighbors[self.offsets[u]..self.offsets[u + 1]].iter().map(|&v| v as usize)
     }
 
     /// Shortest-path distances from `source` to each of `targets` (`f32::INFINITY` if
@@ -166,7 +188,7 @@ impl Graph {
                 left += 1;
             }
         }
-        let dist = self.search(source, |u| {
+        let dist = self.search(source, |u, _| {
             if std::mem::take(&mut wanted[u]) {
                 left -= 1;
             }
@@ -175,10 +197,10 @@ impl Graph {
         targets.iter().map(|&t| dist[t]).collect()
     }
 
-    /// Dijkstra from `source`; `settled(u)` is told each node as its distance becomes final and
-    /// stops the search by returning true. Distances of nodes not settled by then are upper
+    /// Dijkstra from `source`; `settled(u, d)` is told each node and its distance as it becomes
+    /// final and stops the search by returning true. Distances of nodes not settled by then are upper
     /// bounds (or infinite).
-    fn search(&self, source: usize, mut settled: impl FnMut(usize) -> bool) -> Vec<f32> {
+    fn search(&self, source: usize, mut settled: impl FnMut(usize, f32) -> bool) -> Vec<f32> {
         let mut dist = vec![f32::INFINITY; self.len()];
         let mut heap = BinaryHeap::new();
         dist[source] = 0.0;
@@ -188,7 +210,7 @@ impl Graph {
             if d > dist[u] {
                 continue;
             }
-            if settled(u) {
+            if settled(u, d) {
                 break;
             }
             for e in self.offsets[u]..self.offsets[u + 1] {

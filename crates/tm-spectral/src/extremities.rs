@@ -7,9 +7,6 @@
 //! assignment chosen so that the ends' geodesic distances to each other agree on both shapes
 //! (the thumb's tip is farther from the little finger's than the ring finger's is), and an end
 //! whose distances to its neighbours the other ends contradict is left out.
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-
 use tm_geom::geodesic::Graph;
 use tm_geom::Mesh;
 
@@ -33,62 +30,6 @@ const DISTANCE_OFFSET: f32 = 0.02;
 /// [`MATCH_RADIUS`] away from its end's match.
 const PAIR_SCALE: f32 = 0.05;
 
-/// Edges of a mesh with their lengths, per vertex.
-fn adjacency(mesh: &Mesh) -> Vec<Vec<(usize, f32)>> {
-    let mut adj = vec![Vec::new(); mesh.points.len()];
-    for f in &mesh.faces {
-        for (u, v) in [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])] {
-            let (u, v) = (u as usize, v as usize);
-            if u != v {
-                let d = tm_geom::mesh::dist_sq(&mesh.points[u], &mesh.points[v]).sqrt();
-                adj[u].push((v, d));
-                adj[v].push((u, d));
-            }
-        }
-    }
-    adj
-}
-
-/// Whether no vertex within `radius` (along the edges) of `source` is farther than it from the
-/// centre (`from_centre`).
-fn is_local_maximum(adj: &[Vec<(usize, f32)>], from_centre: &[f32], source: usize, radius: f32) -> bool {
-    let mut dist = std::collections::HashMap::new();
-    let mut heap = BinaryHeap::new();
-    dist.insert(source, 0.0f32);
-    heap.push(Reverse((ordered(0.0), source)));
-    while let Some(Reverse((d, v))) = heap.pop() {
-        let d = d.0;
-        if d > dist.get(&v).copied().unwrap_or(f32::INFINITY) {
-            continue;
-        }
-        if from_centre[v] > from_centre[source] {
-            return false;
-        }
-        for &(w, l) in &adj[v] {
-            let nd = d + l;
-            if nd <= radius && nd < dist.get(&w).copied().unwrap_or(f32::INFINITY) {
-                dist.insert(w, nd);
-                heap.push(Reverse((ordered(nd), w)));
-            }
-        }
-    }
-    true
-}
-
-/// An `f32` ordered for the heap (distances are finite and non-negative).
-#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
-struct Ordered(f32);
-impl Eq for Ordered {}
-#[allow(clippy::derive_ord_xor_partial_ord)]
-impl Ord for Ordered {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        self.0.total_cmp(&other.0)
-    }
-}
-fn ordered(x: f32) -> Ordered {
-    Ordered(x)
-}
-
 /// The ends of a mesh (module doc): the vertices farthest from its centre (the vertex nearest
 /// its mean point) within [`END_RADIUS`] around them, farthest first.
 ///
@@ -106,10 +47,14 @@ pub fn ends(mesh: &Mesh) -> Result<Vec<usize>, SpectralError> {
         .min_by(|&i, &j| tm_geom::mesh::dist_sq(&mesh.points[i], &mean).total_cmp(&tm_geom::mesh::dist_sq(&mesh.points[j], &mean)))
         .unwrap_or(0);
     let from_centre = graph.dijkstra(centre);
-    let adj = adjacency(mesh);
+    // Local maxima over the ring first (cheap), then over the ball.
     let mut found: Vec<usize> = (0..n)
-        .filter(|&i| from_centre[i].is_finite() && !adj[i].is_empty() && adj[i].iter().all(|&(j, _)| from_centre[j] <= from_centre[i]))
-        .filter(|&i| is_local_maximum(&adj, &from_centre, i, END_RADIUS))
+        .filter(|&i| {
+            from_centre[i].is_finite()
+                && graph.neighbours(i).next().is_some()
+                && graph.neighbours(i).all(|j| from_centre[j] <= from_centre[i])
+        })
+        .filter(|&i| !graph.any_within(i, END_RADIUS, |j| from_centre[j] > from_centre[i]))
         .collect();
     found.sort_by(|&i, &j| from_centre[j].total_cmp(&from_centre[i]));
     // Plateaus give ties: keep one vertex per end.
