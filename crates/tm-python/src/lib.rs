@@ -99,21 +99,40 @@ impl Registrar {
 
     /// Deforms `source` `[n, 3]` onto `target` `[m, 3]`: `[n, 3]` float32, the source's points in
     /// its order, on the target. `refine`: latent refinement steps (the CLI's fast rule, with the tear guard; 40 reach
-    /// the paper rule's 100).
-    #[pyo3(signature = (source, target, refine=0))]
+    /// the paper rule's 100). `surface_fit`: then fit the source's surface onto the target's as
+    /// rigidly as possible, its ends (fingertips, toes) pulled onto the target's, so that it lies
+    /// on the target (the CLI's `fit --surface-fit` / `register --surface-fit`); it needs both
+    /// shapes' triangles, `source_faces` and `target_faces` (`[k, 3]` integer indices).
+    #[pyo3(signature = (source, target, refine=0, source_faces=None, target_faces=None, surface_fit=false))]
+    #[allow(clippy::too_many_arguments)]
     fn register<'py>(
         &self,
         py: Python<'py>,
         source: &Bound<'py, PyAny>,
         target: &Bound<'py, PyAny>,
         refine: usize,
+        source_faces: Option<&Bound<'py, PyAny>>,
+        target_faces: Option<&Bound<'py, PyAny>>,
+        surface_fit: bool,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let (s, t) = (points_of("source", source)?, points_of("target", target)?);
+        let ms = Mesh { faces: faces_of("source_faces", source_faces, s.len())?, points: s, ..Default::default() };
+        let mt = Mesh { faces: faces_of("target_faces", target_faces, t.len())?, points: t, ..Default::default() };
+        if surface_fit && (ms.faces.is_empty() || mt.faces.is_empty()) {
+            let which = if ms.faces.is_empty() { "source_faces" } else { "target_faces" };
+            return Err(PyValueError::new_err(format!("surface_fit needs both shapes' triangles: {which} is missing")));
+        }
         let registered = py.detach(|| {
             guarded(|| {
                 let mut r = self.inner.lock().unwrap_or_else(|e| e.into_inner());
                 r.set_refine(refinement(refine, self.seed));
-                r.register(&s, &t).map(|reg| reg.registered).map_err(|e| PyValueError::new_err(e.to_string()))
+                let registered =
+                    r.register(&ms.points, &mt.points).map(|reg| reg.registered).map_err(|e| PyValueError::new_err(e.to_string()))?;
+                if !surface_fit {
+                    return Ok(registered);
+                }
+                tm_spectral::deform::fit_onto(&ms, &mt, &registered, &Default::default())
+                    .map_err(|e| PyValueError::new_err(format!("surface fit: {e}")))
             })
         })?;
         points_array(py, &registered)

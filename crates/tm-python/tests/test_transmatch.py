@@ -53,6 +53,20 @@ def test_register_and_match_equal_the_cli(demo, registrar, tmp_path):
         registrar.match(a, b, a_faces=fa, b_faces=np.array([[0, 1, len(b)]]))
 
 
+def test_surface_fit_equals_the_cli_and_needs_triangles(demo, registrar, tmp_path):
+    a, b = demo
+    _, fa = transmatch.read_shape(str(DEMO / "A.ply"))
+    _, fb = transmatch.read_shape(str(DEMO / "B.ply"))
+    fitted = registrar.register(a, b, source_faces=fa, target_faces=fb, surface_fit=True)
+    out = tmp_path / "fitted.ply"
+    cli = [CLI, "register", str(DEMO / "A.ply"), str(DEMO / "B.ply"), "-o", str(out), "--surface-fit"]
+    subprocess.run(cli, check=True, capture_output=True)
+    np.testing.assert_array_equal(fitted, transmatch.read_shape(str(out))[0])
+    assert np.abs(fitted - registrar.register(a, b)).max() > 1e-3, "the fit moved no point"
+    with pytest.raises(ValueError, match="target_faces is missing"):
+        registrar.register(a, b, source_faces=fa, surface_fit=True)
+
+
 def test_any_float_layout_gives_the_same_result(demo, registrar):
     a, b = demo
     plain = registrar.register(a, b)

@@ -8,7 +8,11 @@
 //! different build or pose) is smoothed and pulled onto the right places. A map that slides
 //! along a part (a hand matched a few centimetres up the forearm, a thumb onto the index finger)
 //! is not: the surface lies under the slid part as well. Matched ends ([`crate::extremities`])
-//! pull the part's tips onto B's, and near them the map's pull fades, so the part follows.
+//! pull the part's tips onto B's, and near them the map's pull fades, so the part follows: with
+//! the distance to the nearest end, and with the residual of the match against the ends'
+//! distances ([`crate::extremities::EndFrame`]), so a hand the map put on the other hand or
+//! 25 cm up the arm lets go of that match. Near the ends a B vertex those distances contradict
+//! is never a vertex's surface or match.
 //!
 //! Energy over A's deformed vertices `x` (rest positions `p`, edges `(i, j)` of A's faces,
 //! cotangent weights `w_ij`): `Σ_ij w_ij |(x_i − x_j) − R_i (p_i − p_j)|² + Σ_i μ_i |x_i − t_i|²`,
@@ -28,8 +32,13 @@ use tm_geom::mesh::vertex_normals;
 use tm_geom::spatial::PointIndex;
 use tm_geom::{Mesh, Point};
 
+use crate::extremities::{EndFrame, END_JUDGE, END_TRUST};
 use crate::landmarks::{Signatures, RESIDUAL_THRESHOLD};
-use crate::SpectralError;
+use crate::{SpectralError, Surface};
+
+/// Passes of the surface fit (after ZoomOut and onto a scan), each from the one before with its
+/// ends matched anew: a part the first brings home gives the ends around it rings that agree.
+pub const FIT_PASSES: usize = 2;
 
 /// The schedule of the refinement.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -55,6 +64,13 @@ pub struct DeformOptions {
     /// Within this geodesic distance of a matched end, the map's pull fades (as the square of
     /// the distance), so the part follows its end rigidly rather than the map.
     pub end_reach: f32,
+    /// Near matched ends, the map's pull fades as `1 − (r / end_consistency)²` with the residual
+    /// `r` of the match's distances to the ends' partners ([`EndFrame::residual`]): a hand the
+    /// map slid up the forearm lets go of it (0: no fade).
+    pub end_consistency: f32,
+    /// Near matched ends, a B vertex whose residual exceeds this is never a vertex's surface
+    /// or match ([`crate::extremities::END_JUDGE`]; ∞: no judgement).
+    pub end_judge: f32,
     /// Cosine between a deformed vertex's normal and its nearest B vertex's below which the
     /// surface does not pull it (the back of a hand against a thigh).
     pub normal_cosine: f32,
@@ -71,6 +87,8 @@ impl Default for DeformOptions {
             iterations: 4,
             end_weight: 10.0,
             end_reach: 0.15,
+            end_consistency: 0.3,
+            end_judge: END_JUDGE,
             normal_cosine: 0.5,
         }
     }
@@ -216,12 +234,13 @@ fn arap(
 }
 
 /// A deformed onto B (`[n_A]`) and the refined map (`[n_A]`, each deformed vertex's nearest B
-/// vertex whose normal agrees; its old match where none of the nearest does), from `map`
-/// (`[n_A]`, row i: the B point matched to A's point i). `weights` (`[n_A]`, e.g. 1 where the
-/// match is trusted, less where it is in doubt) scales each row's pull towards its match.
-/// `judge`: landmark signatures that bar any B vertex (and any end pair) they find grossly
-/// wrong and worse than the row's match. `ends`: matched ends `(A vertex, B vertex)`
-/// ([`crate::extremities::match_ends`]).
+/// vertex whose normal agrees; where none of the nearest does, its old match, or the nearest B
+/// vertex the ends allow when they bar the old one), from `map` (`[n_A]`, row i: the B point
+/// matched to A's point i). `weights` (`[n_A]`, e.g. 1 where the match is trusted, less where
+/// it is in doubt) scales each row's pull towards its match. `judge`: landmark signatures that
+/// bar any B vertex they find grossly wrong and worse than the row's match, except near matched
+/// ends whose distances agree closely ([`crate::extremities::END_TRUST`]). `ends`: matched ends
+/// `(A vertex, B vertex)` ([`crate::extremities::match_ends`]).
 ///
 /// # Errors
 /// A map or weights of another length, a match outside B, a shape without faces, or a system
@@ -235,6 +254,27 @@ pub fn deform_map(
     ends: &[(usize, usize)],
     opts: &DeformOptions,
 ) -> Result<(Vec<Point>, Vec<usize>), SpectralError> {
+    if a.faces.is_empty() || b.faces.is_empty() {
+        return Err(SpectralError::Invalid("the deformation refinement needs two meshes with faces".into()));
+    }
+    let (sa, sb) = rayon::join(|| Surface::new(a), || Surface::new(b));
+    deform_map_on(&sa?, &sb?, map, weights, judge, ends, opts)
+}
+
+/// [`deform_map`] between two meshes whose edge graphs are built.
+///
+/// # Errors
+/// As [`deform_map`].
+pub fn deform_map_on(
+    sa: &Surface<'_>,
+    sb: &Surface<'_>,
+    map: &[usize],
+    weights: &[f64],
+    judge: Option<&Signatures>,
+    ends: &[(usize, usize)],
+    opts: &DeformOptions,
+) -> Result<(Vec<Point>, Vec<usize>), SpectralError> {
+    let (a, b) = (sa.mesh(), sb.mesh());
     let (na, nb) = (a.points.len(), b.points.len());
     if map.len() != na || weights.len() != na {
         return Err(SpectralError::Invalid(format!(
@@ -262,11 +302,29 @@ pub fn deform_map(
             r <= RESIDUAL_THRESHOLD || r <= s.residual(i, map[i])
         })
     };
-    // Ends the landmarks find grossly wrong are left out too.
-    let ends: Vec<(usize, usize)> = ends.iter().copied().filter(|&(i, j)| allowed(i, j)).collect();
+    // Near matched ends their distances judge too, and where they agree closely they overrule
+    // the landmarks, which can find both hands equally right where the ends tell them apart.
+    let frame = EndFrame::new(sa, sb, ends);
+    let allowed = |i: usize, j: usize| match frame.residual(i, j) {
+        Some(r) => r <= opts.end_judge && (r <= END_TRUST || allowed(i, j)),
+        None => allowed(i, j),
+    };
+    let weights = faded(weights, &frame, map, opts);
     let matched: Vec<[f64; 3]> = map.iter().map(|&j| to64(&b.points[j])).collect();
-    let (x, nearest) = fit(a, b, matched, weights, &allowed, &ends, opts)?;
-    let refined: Vec<usize> = nearest.into_iter().zip(map).map(|(j, &m)| j.unwrap_or(m)).collect();
+    let (x, nearest) = fit(sa, b, matched, &weights, &allowed, ends, opts)?;
+    // A vertex with no agreeing B vertex near keeps its match, unless the ends bar that: then
+    // it takes the nearest B vertex they allow, whatever its normal.
+    let index = PointIndex::new(&b.points);
+    let refined: Vec<usize> = (0..na)
+        .into_par_iter()
+        .map(|i| match nearest[i] {
+            Some(j) => j,
+            None if frame.residual(i, map[i]).is_some_and(|r| r > opts.end_judge) => {
+                index.k_nearest(&x[i], 32).into_iter().map(|(j, _)| j).find(|&j| allowed(i, j)).unwrap_or(map[i])
+            }
+            None => map[i],
+        })
+        .collect();
     Ok((x, refined))
 }
 
@@ -290,10 +348,19 @@ pub fn fit_onto(a: &Mesh, b: &Mesh, start: &[Point], opts: &DeformOptions) -> Re
     }
     tm_geom::mesh::check_faces(&a.faces, na)?;
     tm_geom::mesh::check_faces(&b.faces, b.points.len())?;
-    let map = PointIndex::new(&b.points).nearest_map(start);
-    let ends = crate::extremities::match_ends(a, b, &map)?;
-    let weights = vec![1.0; na];
-    let (x, nearest) = fit(a, b, start.iter().map(to64).collect(), &weights, &|_, _| true, &ends, opts)?;
+    let index = PointIndex::new(&b.points);
+    let (sa, sb) = rayon::join(|| Surface::new(a), || Surface::new(b));
+    let (sa, sb) = (sa?, sb?);
+    // Each pass from the last one's fit, its ends matched anew (as after ZoomOut).
+    let (mut x, mut nearest) = (start.to_vec(), vec![None; na]);
+    for _ in 0..FIT_PASSES {
+        let map = index.nearest_map(&x);
+        let ends = crate::extremities::match_ends_on(&sa, &sb, &map)?;
+        let frame = EndFrame::new(&sa, &sb, &ends);
+        let allowed = |i: usize, j: usize| frame.residual(i, j).is_none_or(|r| r <= opts.end_judge);
+        let weights = faded(&vec![1.0; na], &frame, &map, opts);
+        (x, nearest) = fit(&sa, b, x.iter().map(to64).collect(), &weights, &allowed, &ends, opts)?;
+    }
     // Each fitted vertex onto the tangent plane of its nearest agreeing B vertex: the rigidity
     // keeps the fit a little off B where the shapes differ in build.
     let normals = vertex_normals(&b.points, &b.faces);
@@ -310,10 +377,31 @@ pub fn fit_onto(a: &Mesh, b: &Mesh, start: &[Point], opts: &DeformOptions) -> Re
         .collect())
 }
 
+/// The map's weights (`[n_A]`) faded near the matched ends: by the distance to the nearest
+/// ([`DeformOptions::end_reach`]) and by the residual of the match `map` (`[n_A]`) against them
+/// ([`DeformOptions::end_consistency`]).
+fn faded(weights: &[f64], frame: &EndFrame, map: &[usize], opts: &DeformOptions) -> Vec<f64> {
+    (0..weights.len())
+        .into_par_iter()
+        .map(|i| {
+            let mut w = weights[i];
+            if opts.end_reach > 0.0 {
+                w *= ((frame.nearest(i) / opts.end_reach).min(1.0) as f64).powi(2);
+            }
+            if opts.end_consistency > 0.0 {
+                if let Some(r) = frame.residual(i, map[i]) {
+                    w *= (1.0 - (r / opts.end_consistency).powi(2)).max(0.0) as f64;
+                }
+            }
+            w
+        })
+        .collect()
+}
+
 /// The fit of [`deform_map`] from the targets `matched` (`[n_A]`): the fitted vertices and each
 /// one's nearest B vertex whose normal agrees and that `allowed` lets it take.
 fn fit(
-    a: &Mesh,
+    sa: &Surface<'_>,
     b: &Mesh,
     matched: Vec<[f64; 3]>,
     weights: &[f64],
@@ -321,17 +409,8 @@ fn fit(
     ends: &[(usize, usize)],
     opts: &DeformOptions,
 ) -> Result<(Vec<Point>, Vec<Option<usize>>), SpectralError> {
+    let a = sa.mesh();
     let na = a.points.len();
-    let mut weights = weights.to_vec();
-    if !ends.is_empty() && opts.end_reach > 0.0 {
-        let sources: Vec<usize> = ends.iter().map(|e| e.0).collect();
-        let d = tm_geom::geodesic::Graph::from_mesh(a)?.distances_from(&sources);
-        for (i, w) in weights.iter_mut().enumerate() {
-            let near = (0..sources.len()).map(|k| d[k * na + i]).fold(f32::INFINITY, f32::min);
-            *w *= ((near / opts.end_reach).min(1.0) as f64).powi(2);
-        }
-    }
-    let weights = &weights[..];
     let add_ends = |targets: &mut [[f64; 3]], w: &mut [f64]| {
         for &(i, j) in ends {
             let q = to64(&b.points[j]);
@@ -463,6 +542,61 @@ mod tests {
         assert!(off(&with) < 0.2 * off(&map), "{} → {} with the ends", off(&map), off(&with));
         let bad = [(0, b.points.len())];
         assert!(deform_map(&a, &b, &map, &ones, None, &bad, &o).is_err());
+    }
+
+    /// The body model's assets, fetched once per test binary (as tm-data's tests do: with pip,
+    /// into `target/anny-assets`, or `$TRANSMATCH_ASSETS`).
+    fn body_model() -> &'static tm_data::body::BodyModel {
+        static MODEL: std::sync::OnceLock<tm_data::body::BodyModel> = std::sync::OnceLock::new();
+        MODEL.get_or_init(|| {
+            let dir = std::env::var_os(tm_data::assets::ASSETS_ENV)
+                .map(std::path::PathBuf::from)
+                .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/anny-assets"));
+            tm_data::assets::fetch(&dir, &mut |m| eprintln!("{m}")).expect("fetching the anny wheel with pip (needs PyPI)");
+            tm_data::body::BodyModel::load(&dir).expect("the body model")
+        })
+    }
+
+    /// A body standing at rest and the same body with its arms crossed (the hands beside each
+    /// other on the upper arms; the identity is the right map), and a map right everywhere but
+    /// on the +x hand, which is mapped onto the other hand (each vertex onto its mirror image).
+    /// The ends' own matches point at the wrong hand; their rings (the arm, the shoulder) at the
+    /// right one, and the fit, judged by them, brings the hand home.
+    #[test]
+    fn a_hand_mapped_onto_the_other_hand_comes_home() {
+        use rand::SeedableRng;
+        use tm_data::pose::{PoseFamily, PoseParams};
+        let model = body_model();
+        let shape = tm_data::shape::ShapeParams::default();
+        let body = |family: PoseFamily, seed: u64| {
+            let pose = PoseParams::sample(family, 0.0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
+            let b = model.generate(&shape, &pose.angles(model)).unwrap();
+            Mesh { points: b.vertices, faces: model.faces.clone(), ..Default::default() }
+        };
+        let (a, b) = (body(PoseFamily::Rest, 0), body(PoseFamily::CrossedArms, 3));
+        let regions = model.regions();
+        let hand: Vec<usize> =
+            (0..a.points.len()).filter(|&i| regions[i] == tm_data::region::Region::Hands && a.points[i][0] > 0.0).collect();
+        let index = PointIndex::new(&a.points);
+        let mut map: Vec<usize> = (0..a.points.len()).collect();
+        for &i in &hand {
+            let p = a.points[i];
+            map[i] = index.nearest(&[-p[0], p[1], p[2]]).0;
+        }
+        let off = |m: &[usize]| {
+            hand.iter().map(|&i| tm_geom::mesh::dist_sq(&b.points[i], &b.points[m[i]]).sqrt()).sum::<f32>() / hand.len() as f32
+        };
+        assert!(hand.len() > 500 && off(&map) > 0.1, "{} hand vertices, {} off", hand.len(), off(&map));
+        let ends = crate::extremities::match_ends(&a, &b, &map).unwrap();
+        let home = |&(i, j): &(usize, usize)| tm_geom::mesh::dist_sq(&b.points[i], &b.points[j]) < 0.02f32.powi(2);
+        let tips: Vec<&(usize, usize)> = ends.iter().filter(|(i, _)| hand.contains(i)).collect();
+        assert!(tips.len() >= 3 && tips.iter().all(|e| home(e)), "the hand's ends matched: {tips:?}");
+        let ones = vec![1.0; map.len()];
+        let (_, fitted) = deform_map(&a, &b, &map, &ones, None, &ends, &DeformOptions::default()).unwrap();
+        assert!(off(&fitted) < 0.1 * off(&map), "the hand {} → {} off", off(&map), off(&fitted));
+        // Without its ends the fit keeps the hand on the other one.
+        let (_, unfitted) = deform_map(&a, &b, &map, &ones, None, &[], &DeformOptions::default()).unwrap();
+        assert!(off(&unfitted) > 0.5 * off(&map), "the hand {} → {} off without the ends", off(&map), off(&unfitted));
     }
 
     /// A registration right in the large, a little off the surface and a few rings off along it

@@ -2,23 +2,47 @@
 //! distance from the shape's centre) and their matching between two shapes given a rough map.
 //!
 //! A map can be right where a part starts and slide along it (a hand matched a few centimetres
-//! up the forearm, a thumb onto the index finger). The ends do not slide: a fingertip is a
-//! fingertip whatever the pose. Each end of A is matched to an end of B near its match, the
-//! assignment chosen so that the ends' geodesic distances to each other agree on both shapes
-//! (the thumb's tip is farther from the little finger's than the ring finger's is), and an end
-//! whose distances to its neighbours the other ends contradict is left out.
-use tm_geom::geodesic::Graph;
+//! up the forearm, a thumb onto the index finger), or put a whole hand on the other one where the
+//! two lie side by side (arms crossed or raised). The ends do not slide: a fingertip is a
+//! fingertip whatever the pose. Ends within [`NEIGHBOURHOOD`] of each other form groups (a
+//! hand's fingertips, a foot's toes), and each group of A is matched to the group of B whose
+//! ends agree with it best on the end's *ring*: the A vertices 10–80 cm from the end (the palm,
+//! the arm, the shoulder), whose matches' distances to a right partner are the ring's own
+//! distances to the end. Where the map slid the hand, or sent it to the other hand, the arm and
+//! shoulder are still matched right in the large, and the median over the ring follows them.
+//! Inside the pair of groups the assignment is the one whose ends' geodesic distances to each
+//! other agree best on both shapes (the thumb's tip is farther from the little finger's than
+//! the ring finger's is), nearest the map's matches; an end whose ring or whose neighbours'
+//! distances contradict its match is left out. Matched ends then serve as a local frame
+//! ([`EndFrame`]) in which any match near them can be judged.
+use rayon::prelude::*;
 use tm_geom::Mesh;
 
-use crate::SpectralError;
+use crate::{SpectralError, Surface};
 
 /// Radius of the geodesic ball over which an end is the farthest point from the centre, in the
 /// shape's frame (4 cm on a body in metres: a fingertip, not a knuckle).
 pub const END_RADIUS: f32 = 0.04;
-/// How far (geodesically, on B) an end's match may lie from an end of B for that end's group to
-/// get its vote (20 cm: a hand matched most of a hand's length up the arm); a pair farther apart
-/// than twice this is never kept.
+/// The inner and outer geodesic radius of an end's ring: the A vertices whose matches judge the
+/// end's candidates (a fingertip's palm, wrist and forearm), far enough for a map that slid the
+/// end itself to be right there in the large.
+pub const RING: (f32, f32) = (0.1, 0.8);
+/// Vertices of a ring used (about; as many in each of [`RING_BANDS`] bands of distance).
+const RING_SAMPLES: usize = 96;
+/// The ring residual of a pair (the root of the median squared relative residual over the
+/// ring) above which it is never kept; a group whose pairs' RMS exceeds it is not matched.
+pub const RING_THRESHOLD: f32 = 0.4;
+/// How far (geodesically, on B) an end of B may lie from the match of an end of A, in the
+/// assignment's score, as much as a ring residual of [`RING_SCALE`] or a pairwise residual of
+/// [`PAIR_SCALE`] (20 cm: a hand matched most of a hand's length up the arm).
 pub const MATCH_RADIUS: f32 = 0.2;
+/// The ring residual that weighs as much as a match [`MATCH_RADIUS`] from the map's in the
+/// assignment inside a pair of groups.
+const RING_SCALE: f32 = 0.3;
+/// Groups of more ends than this are not matched (the assignment is exhaustive).
+const MAX_GROUP: usize = 7;
+/// Two groups are matched only when one has at most this many ends more than the other.
+const MAX_SHORTFALL: usize = 3;
 /// Ends within this geodesic distance of each other check each other's matches (a hand's
 /// fingertips, a foot's toes).
 pub const NEIGHBOURHOOD: f32 = 0.3;
@@ -27,7 +51,7 @@ pub const END_THRESHOLD: f32 = 0.2;
 /// The offset `c` of the relative residual `(x − y) / (x + y + c)` between two ends' distances.
 const DISTANCE_OFFSET: f32 = 0.02;
 /// The relative residual of two ends' distances that weighs as much as a match
-/// [`MATCH_RADIUS`] away from its end's match.
+/// [`MATCH_RADIUS`] from the map's.
 const PAIR_SCALE: f32 = 0.05;
 
 /// The ends of a mesh (module doc): the vertices farthest from its centre (the vertex nearest
@@ -36,11 +60,19 @@ const PAIR_SCALE: f32 = 0.05;
 /// # Errors
 /// A mesh whose faces are out of range.
 pub fn ends(mesh: &Mesh) -> Result<Vec<usize>, SpectralError> {
-    let n = mesh.points.len();
-    if n == 0 || mesh.faces.is_empty() {
+    if mesh.points.is_empty() || mesh.faces.is_empty() {
         return Ok(Vec::new());
     }
-    let graph = Graph::from_mesh(mesh)?;
+    Ok(ends_on(&Surface::new(mesh)?))
+}
+
+/// [`ends`] of a mesh whose edge graph is built.
+pub fn ends_on(surface: &Surface<'_>) -> Vec<usize> {
+    let (mesh, graph) = (surface.mesh(), surface.graph());
+    let n = mesh.points.len();
+    if n == 0 {
+        return Vec::new();
+    }
     let mean = mesh.points.iter().fold([0f64; 3], |s, p| [s[0] + p[0] as f64, s[1] + p[1] as f64, s[2] + p[2] as f64]);
     let mean = [(mean[0] / n as f64) as f32, (mean[1] / n as f64) as f32, (mean[2] / n as f64) as f32];
     let centre = (0..n)
@@ -64,7 +96,30 @@ pub fn ends(mesh: &Mesh) -> Result<Vec<usize>, SpectralError> {
             kept.push(i);
         }
     }
-    Ok(kept)
+    kept
+}
+
+/// Bands of an end's ring, each of which gives the ring the same number of vertices.
+const RING_BANDS: usize = 14;
+
+/// The ring of an end with distances `d` (`[n_A]`) to it: about [`RING_SAMPLES`] vertices between
+/// [`RING`]`.0` and [`RING`]`.1` from it, as many in each band of distance (a hand has more
+/// vertices per centimetre than an arm; the arm must count as much).
+fn ring_samples(d: &[f32]) -> Vec<usize> {
+    let mut bands: Vec<Vec<usize>> = vec![Vec::new(); RING_BANDS];
+    for (v, &x) in d.iter().enumerate() {
+        if (RING.0..RING.1).contains(&x) {
+            bands[(((x - RING.0) / (RING.1 - RING.0)) * RING_BANDS as f32) as usize % RING_BANDS].push(v);
+        }
+    }
+    let per_band = RING_SAMPLES.div_ceil(RING_BANDS);
+    bands
+        .into_iter()
+        .flat_map(|b| {
+            let stride = b.len().div_ceil(per_band).max(1);
+            b.into_iter().step_by(stride)
+        })
+        .collect()
 }
 
 /// Groups of ends within [`NEIGHBOURHOOD`] of each other (single linkage), from their mutual
@@ -122,6 +177,14 @@ fn injections(small: usize, large: usize) -> Vec<Vec<usize>> {
 /// # Errors
 /// A map of another length, a match outside B, or faces out of range.
 pub fn match_ends(a: &Mesh, b: &Mesh, map: &[usize]) -> Result<Vec<(usize, usize)>, SpectralError> {
+    if a.faces.is_empty() || b.faces.is_empty() {
+        check_map(a, b, map)?;
+        return Ok(Vec::new());
+    }
+    match_ends_on(&Surface::new(a)?, &Surface::new(b)?, map)
+}
+
+fn check_map(a: &Mesh, b: &Mesh, map: &[usize]) -> Result<(), SpectralError> {
     if map.len() != a.points.len() || map.iter().any(|&j| j >= b.points.len()) {
         return Err(SpectralError::Invalid(format!(
             "a map of {} rows for shapes of {} and {} points",
@@ -130,67 +193,105 @@ pub fn match_ends(a: &Mesh, b: &Mesh, map: &[usize]) -> Result<Vec<(usize, usize
             b.points.len()
         )));
     }
-    let (ea, eb) = (ends(a)?, ends(b)?);
+    Ok(())
+}
+
+/// [`match_ends`] between two meshes whose edge graphs are built.
+///
+/// # Errors
+/// A map of another length or a match outside B.
+pub fn match_ends_on(sa: &Surface<'_>, sb: &Surface<'_>, map: &[usize]) -> Result<Vec<(usize, usize)>, SpectralError> {
+    let (a, b) = (sa.mesh(), sb.mesh());
+    check_map(a, b, map)?;
+    let (ea, eb) = (ends_on(sa), ends_on(sb));
     if ea.is_empty() || eb.is_empty() {
         return Ok(Vec::new());
     }
-    let (ga, gb) = (Graph::from_mesh(a)?, Graph::from_mesh(b)?);
+    let (ga, gb) = (sa.graph(), sb.graph());
     let (na, nb) = (a.points.len(), b.points.len());
     let (da, db) = (ga.distances_from(&ea), gb.distances_from(&eb));
     let dist_a = |k: usize, k2: usize| da[k * na + ea[k2]];
     let dist_b = |l: usize, l2: usize| db[l * nb + eb[l2]];
+    let (c, na_ends, nb_ends) = (DISTANCE_OFFSET, ea.len(), eb.len());
+    let rel = |x: f32, y: f32| (x - y) / (x + y + c);
+    // Each A end's ring (A vertices between RING.0 and RING.1 from it, evenly over the distance),
+    // and ring[k][l]:
+    // the median squared residual between end k's distances to its ring and B end l's to the
+    // ring's matches (the median: the part of the ring on the end's own part may be matched
+    // wrong with it).
+    let ring: Vec<f32> = (0..na_ends)
+        .into_par_iter()
+        .flat_map_iter(|k| {
+            let r = ring_samples(&da[k * na..(k + 1) * na]);
+            (0..nb_ends)
+                .map(|l| {
+                    if r.is_empty() {
+                        return f32::INFINITY;
+                    }
+                    let mut sq: Vec<f32> = r.iter().map(|&v| rel(da[k * na + v], db[l * nb + map[v]]).powi(2)).collect();
+                    let mid = sq.len() / 2;
+                    *sq.select_nth_unstable_by(mid, f32::total_cmp).1
+                })
+                .collect::<Vec<f32>>()
+        })
+        .collect();
+    let ring = |k: usize, l: usize| ring[k * nb_ends + l];
+    let (groups_a, groups_b) = (groups(na_ends, dist_a), groups(nb_ends, dist_b));
     // How far B's end l lies from the match of A's end k.
     let cost = |k: usize, l: usize| db[l * nb + map[ea[k]]];
-    let (radius, c) = (MATCH_RADIUS, DISTANCE_OFFSET);
-    let rel = |x: f32, y: f32| (x - y) / (x + y + c);
-    let (groups_a, groups_b) = (groups(ea.len(), dist_a), groups(eb.len(), dist_b));
-    let group_of_b: Vec<usize> = {
-        let mut g = vec![0; eb.len()];
-        for (gi, members) in groups_b.iter().enumerate() {
-            for &l in members {
-                g[l] = gi;
+    // Every A group against every B group: the injective assignment (from the smaller group
+    // into the larger) whose distances between ends agree best, nearest the map's matches and
+    // the rings.
+    let score = |pairs: &[(usize, usize)]| -> f32 {
+        let mut j = 0.0;
+        for (x, &(k, l)) in pairs.iter().enumerate() {
+            j += (cost(k, l) / MATCH_RADIUS).powi(2) + ring(k, l) / RING_SCALE.powi(2);
+            for &(k2, l2) in &pairs[x + 1..] {
+                j += (rel(dist_a(k, k2), dist_b(l, l2)) / PAIR_SCALE).powi(2) / pairs.len() as f32;
             }
         }
-        g
+        j
     };
-    let mut matched: Vec<(usize, usize)> = Vec::new();
-    for ga_members in &groups_a {
-        // The B group most of this group's ends' matches lie nearest.
-        let mut votes = vec![0usize; groups_b.len()];
-        for &k in ga_members {
-            if let Some(l) = (0..eb.len()).filter(|&l| cost(k, l) <= radius).min_by(|&l, &l2| cost(k, l).total_cmp(&cost(k, l2))) {
-                votes[group_of_b[l]] += 1;
+    // (ring residual, A group, B group, the pairs of ends).
+    type Candidate = (f32, usize, usize, Vec<(usize, usize)>);
+    let mut candidates: Vec<Candidate> = Vec::new();
+    for (gi, ga_members) in groups_a.iter().enumerate() {
+        for (hi, gb_members) in groups_b.iter().enumerate() {
+            let (fewer, more) = (ga_members.len().min(gb_members.len()), ga_members.len().max(gb_members.len()));
+            // An elbow's lone end is no hand's five fingertips (a fist's two or three may be).
+            if more > MAX_GROUP || fewer + MAX_SHORTFALL < more {
+                continue;
             }
-        }
-        let Some((gb_index, _)) = votes.iter().enumerate().filter(|(_, v)| **v > 0).max_by_key(|(_, v)| **v) else { continue };
-        let gb_members = &groups_b[gb_index];
-        if ga_members.len().max(gb_members.len()) > 7 {
-            continue;
-        }
-        // The assignment (injective, from the smaller group into the larger) whose distances
-        // between ends, shortfalls and distances from the map agree best.
-        let a_small = ga_members.len() <= gb_members.len();
-        let (small, large) = if a_small { (ga_members.len(), gb_members.len()) } else { (gb_members.len(), ga_members.len()) };
-        let pairs_of = |inj: &[usize]| -> Vec<(usize, usize)> {
-            inj.iter()
-                .enumerate()
-                .map(|(s, &t)| if a_small { (ga_members[s], gb_members[t]) } else { (ga_members[t], gb_members[s]) })
-                .collect()
-        };
-        let score = |pairs: &[(usize, usize)]| -> f32 {
-            let mut j = 0.0;
-            for (x, &(k, l)) in pairs.iter().enumerate() {
-                j += (cost(k, l) / radius).powi(2);
-                for &(k2, l2) in &pairs[x + 1..] {
-                    j += (rel(dist_a(k, k2), dist_b(l, l2)) / PAIR_SCALE).powi(2) / pairs.len() as f32;
+            let a_small = ga_members.len() <= gb_members.len();
+            let (small, large) = if a_small { (ga_members.len(), gb_members.len()) } else { (gb_members.len(), ga_members.len()) };
+            let pairs_of = |inj: &[usize]| -> Vec<(usize, usize)> {
+                inj.iter()
+                    .enumerate()
+                    .map(|(s, &t)| if a_small { (ga_members[s], gb_members[t]) } else { (ga_members[t], gb_members[s]) })
+                    .collect()
+            };
+            let best =
+                injections(small, large).into_iter().map(|inj| pairs_of(&inj)).map(|p| (score(&p), p)).min_by(|p, q| p.0.total_cmp(&q.0));
+            if let Some((_, pairs)) = best {
+                let rms = (pairs.iter().map(|&(k, l)| ring(k, l)).sum::<f32>() / pairs.len() as f32).sqrt();
+                if rms <= RING_THRESHOLD {
+                    candidates.push((rms, gi, hi, pairs));
                 }
             }
-            j
-        };
-        let best = injections(small, large).into_iter().map(|inj| pairs_of(&inj)).min_by(|p, q| score(p).total_cmp(&score(q)));
-        matched.extend(best.unwrap_or_default());
+        }
     }
-    // Left out: an end too far from its match, or whose neighbours' distances contradict it.
+    // Each group to one group at most, the best-agreeing rings first.
+    candidates.sort_by(|p, q| p.0.total_cmp(&q.0));
+    let (mut taken_a, mut taken_b) = (vec![false; groups_a.len()], vec![false; groups_b.len()]);
+    let mut matched: Vec<(usize, usize)> = Vec::new();
+    for (_, gi, hi, pairs) in candidates {
+        if !taken_a[gi] && !taken_b[hi] {
+            taken_a[gi] = true;
+            taken_b[hi] = true;
+            matched.extend(pairs);
+        }
+    }
+    // Left out: an end whose ring or whose neighbours' distances contradict its match.
     let kept = matched
         .iter()
         .filter(|&&(k, l)| {
@@ -199,11 +300,63 @@ pub fn match_ends(a: &Mesh, b: &Mesh, map: &[usize]) -> Result<Vec<(usize, usize
                 .filter(|&&(k2, _)| k2 != k && dist_a(k, k2) <= NEIGHBOURHOOD)
                 .map(|&(k2, l2)| rel(dist_a(k, k2), dist_b(l, l2)).powi(2))
                 .collect();
-            cost(k, l) <= 2.0 * radius && (terms.is_empty() || (terms.iter().sum::<f32>() / terms.len() as f32).sqrt() <= END_THRESHOLD)
+            ring(k, l).sqrt() <= RING_THRESHOLD
+                && (terms.is_empty() || (terms.iter().sum::<f32>() / terms.len() as f32).sqrt() <= END_THRESHOLD)
         })
         .map(|&(k, l)| (ea[k], eb[l]))
         .collect();
     Ok(kept)
+}
+
+/// The RMS residual over the matched ends near an A vertex above which a B vertex is never its
+/// match in the surface fit ([`EndFrame::residual`]: the other hand, a palm 20 cm up the forearm).
+pub const END_JUDGE: f32 = 0.5;
+/// The RMS residual over the matched ends near an A vertex below which a B vertex is allowed as
+/// its match whatever the landmarks say ([`EndFrame::residual`]).
+pub const END_TRUST: f32 = 0.15;
+
+/// Matched ends as a local frame: every vertex's geodesic distances to A's matched ends and to
+/// their partners on B. Near the ends a match is judged by how well its distances to the
+/// partners agree with the vertex's own to the ends: a hand matched 25 cm up the forearm, or
+/// onto the other hand beside it, contradicts its fingertips.
+pub struct EndFrame {
+    /// `[k, n_A]`: A's vertices' distances to the k matched ends.
+    da: Vec<f32>,
+    /// `[k, n_B]`: B's vertices' distances to the partners.
+    db: Vec<f32>,
+    k: usize,
+    na: usize,
+    nb: usize,
+}
+
+impl EndFrame {
+    /// The frame of `ends` (`(end of A, end of B)` pairs) on the two meshes.
+    pub fn new(sa: &Surface<'_>, sb: &Surface<'_>, ends: &[(usize, usize)]) -> EndFrame {
+        let (ea, eb): (Vec<usize>, Vec<usize>) = ends.iter().copied().unzip();
+        let (da, db) = rayon::join(|| sa.graph().distances_from(&ea), || sb.graph().distances_from(&eb));
+        EndFrame { da, db, k: ends.len(), na: sa.mesh().points.len(), nb: sb.mesh().points.len() }
+    }
+
+    /// The geodesic distance from A's vertex `i` to its nearest matched end (∞ without ends).
+    pub fn nearest(&self, i: usize) -> f32 {
+        (0..self.k).map(|e| self.da[e * self.na + i]).fold(f32::INFINITY, f32::min)
+    }
+
+    /// The RMS relative residual `(x − y) / (x + y + c)` between A's vertex `i`'s distances to
+    /// the matched ends within [`RING`]`.1` of it and B's vertex `j`'s to their partners;
+    /// `None` when no matched end is that near `i`.
+    pub fn residual(&self, i: usize, j: usize) -> Option<f32> {
+        let (mut sum, mut count) = (0.0f32, 0usize);
+        for e in 0..self.k {
+            let x = self.da[e * self.na + i];
+            if x <= RING.1 {
+                let y = self.db[e * self.nb + j];
+                sum += ((x - y) / (x + y + DISTANCE_OFFSET)).powi(2);
+                count += 1;
+            }
+        }
+        (count > 0).then(|| (sum / count as f32).sqrt())
+    }
 }
 
 #[cfg(test)]
@@ -269,6 +422,20 @@ pub(crate) mod tests {
                 index.nearest(&[r * to.cos(), r * to.sin(), p[2]]).0
             })
             .collect()
+    }
+
+    #[test]
+    fn the_frame_of_matched_ends_agrees_at_home_and_not_on_another_finger() {
+        let (a, b, tips) = hand_and_turned();
+        let (sa, sb) = (Surface::new(&a).unwrap(), Surface::new(&b).unwrap());
+        let frame = EndFrame::new(&sa, &sb, &tips.iter().map(|&t| (t, t)).collect::<Vec<_>>());
+        // A turned copy: every vertex's distances to the ends are its partner's.
+        assert!((0..a.points.len()).all(|i| frame.residual(i, i).is_some_and(|r| r < 1e-4)));
+        assert!(tips.iter().all(|&t| frame.nearest(t) == 0.0));
+        // A fingertip's match on the next finger contradicts the tips.
+        assert!(frame.residual(tips[1], tips[2]).is_some_and(|r| r > 0.3), "{:?}", frame.residual(tips[1], tips[2]));
+        // No ends, no judgement.
+        assert_eq!(EndFrame::new(&sa, &sb, &[]).residual(0, 0), None);
     }
 
     #[test]

@@ -25,11 +25,10 @@
 //! slim 0.0333 → 0.0389, touching hands 0.0393 → 0.0442 after ZoomOut), so a cloud's map is
 //! left as it is.
 use rayon::prelude::*;
-use tm_geom::geodesic::Graph;
 use tm_geom::sampling::farthest_point_sampling;
 use tm_geom::Mesh;
 
-use crate::SpectralError;
+use crate::{SpectralError, Surface};
 
 /// Landmarks by default: enough that each limb carries several, few enough that the signature
 /// search (`n_moved × n_candidates × L`) stays well under ZoomOut's cost.
@@ -147,6 +146,40 @@ impl Rematch {
 /// # Errors
 /// A map or mask of another length, a match outside B, or faces out of range.
 pub fn rematch(a: &Mesh, b: &Mesh, map: &[usize], trusted: &[bool], landmarks: usize, candidates: usize) -> Result<Rematch, SpectralError> {
+    let surfaces = if a.faces.is_empty() || b.faces.is_empty() || landmarks == 0 {
+        None
+    } else {
+        let (sa, sb) = rayon::join(|| Surface::new(a), || Surface::new(b));
+        Some((sa?, sb?))
+    };
+    rematch_inner(a, b, surfaces.as_ref().map(|(sa, sb)| (sa, sb)), map, trusted, landmarks, candidates)
+}
+
+/// [`rematch`] between two meshes whose edge graphs are built.
+///
+/// # Errors
+/// A map or mask of another length or a match outside B.
+pub fn rematch_on(
+    sa: &Surface<'_>,
+    sb: &Surface<'_>,
+    map: &[usize],
+    trusted: &[bool],
+    landmarks: usize,
+    candidates: usize,
+) -> Result<Rematch, SpectralError> {
+    rematch_inner(sa.mesh(), sb.mesh(), Some((sa, sb)), map, trusted, landmarks, candidates)
+}
+
+/// [`rematch`] over the shapes' surfaces when both are meshes (`None`: clouds, nothing changes).
+fn rematch_inner(
+    a: &Mesh,
+    b: &Mesh,
+    surfaces: Option<(&Surface<'_>, &Surface<'_>)>,
+    map: &[usize],
+    trusted: &[bool],
+    landmarks: usize,
+    candidates: usize,
+) -> Result<Rematch, SpectralError> {
     let (na, nb) = (a.points.len(), b.points.len());
     if map.len() != na || trusted.len() != na {
         return Err(SpectralError::Invalid(format!(
@@ -160,15 +193,14 @@ pub fn rematch(a: &Mesh, b: &Mesh, map: &[usize], trusted: &[bool], landmarks: u
     }
     let unchanged = || Rematch { map: map.to_vec(), trusted: trusted.to_vec(), signatures: None };
     let trusted_ids: Vec<usize> = (0..na).filter(|&i| trusted[i]).collect();
-    if landmarks == 0 || a.faces.is_empty() || b.faces.is_empty() || trusted_ids.len() < MIN_LANDMARKS.max(1) {
+    let Some((sa, sb)) = surfaces.filter(|_| landmarks > 0 && trusted_ids.len() >= MIN_LANDMARKS.max(1)) else {
         return Ok(unchanged());
-    }
+    };
     let trusted_points: Vec<_> = trusted_ids.iter().map(|&i| a.points[i]).collect();
     let la: Vec<usize> = farthest_point_sampling(&trusted_points, landmarks, 0).into_iter().map(|k| trusted_ids[k]).collect();
     let lb: Vec<usize> = la.iter().map(|&i| map[i]).collect();
     let l = la.len();
-    let (ga, gb) = rayon::join(|| Graph::from_mesh(a), || Graph::from_mesh(b));
-    let (ga, gb) = (ga?, gb?);
+    let (ga, gb) = (sa.graph(), sb.graph());
     let (da, db) = rayon::join(|| ga.distances_from(&la), || gb.distances_from(&lb));
     let finite: Vec<f32> = da.iter().copied().filter(|d| d.is_finite()).collect();
     let c = OFFSET * finite.iter().sum::<f32>() / finite.len().max(1) as f32;

@@ -13,7 +13,36 @@ pub mod landmarks;
 pub mod zoomout;
 
 pub use eigen::{eigenbasis, Eigenbasis};
+use tm_geom::geodesic::Graph;
+use tm_geom::Mesh;
 pub use zoomout::{refine_disagreeing, refine_map, zoomout, ZoomOutOptions};
+
+/// A mesh with its edge graph, built once for every step that measures geodesics on it (the
+/// landmarks, the ends, the surface fit's reach around them).
+pub struct Surface<'a> {
+    mesh: &'a Mesh,
+    graph: Graph,
+}
+
+impl<'a> Surface<'a> {
+    /// The mesh's edge graph ([`Graph::from_mesh`]).
+    ///
+    /// # Errors
+    /// A mesh without faces, or faces out of range.
+    pub fn new(mesh: &'a Mesh) -> Result<Surface<'a>, SpectralError> {
+        Ok(Surface { mesh, graph: Graph::from_mesh(mesh)? })
+    }
+
+    /// The mesh.
+    pub fn mesh(&self) -> &'a Mesh {
+        self.mesh
+    }
+
+    /// Its edge graph.
+    pub fn graph(&self) -> &Graph {
+        &self.graph
+    }
+}
 
 /// Errors of the spectral tools.
 #[derive(Debug, thiserror::Error)]

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use tm_geom::{Mesh, Point};
 
 use crate::eigen::{eigenbasis, Eigenbasis};
-use crate::SpectralError;
+use crate::{SpectralError, Surface};
 
 /// Sizes of a ZoomOut run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -215,7 +215,8 @@ pub fn refine_map(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> R
 /// match where the landmarks do not find it worse ([`crate::landmarks::Rematch::settle`]).
 /// With `opts.surface_fit`, A's surface is then fitted onto B from that map, every row alike,
 /// its ends pulled onto the ends of B they match ([`crate::extremities::match_ends`]), the
-/// landmarks barring matches they find grossly wrong ([`crate::deform::deform_map`]).
+/// landmarks and the ends barring matches they find grossly wrong ([`crate::deform::deform_map`]),
+/// in [`crate::deform::FIT_PASSES`] passes, each from the last one's map.
 /// Without `trusted`, ZoomOut of the whole map ([`refine_map`]).
 ///
 /// # Errors
@@ -228,15 +229,29 @@ pub fn refine_disagreeing(
     opts: &ZoomOutOptions,
 ) -> Result<Vec<usize>, SpectralError> {
     let Some(trusted) = trusted else { return refine_map(a, b, map, opts) };
-    let start = crate::landmarks::rematch(a, b, map, trusted, opts.landmarks, opts.samples)?;
+    // Each mesh's edge graph, built once for the landmarks, the ends and the fit.
+    let surfaces = if a.faces.is_empty() || b.faces.is_empty() || opts.landmarks == 0 {
+        None
+    } else {
+        let (sa, sb) = rayon::join(|| Surface::new(a), || Surface::new(b));
+        Some((sa?, sb?))
+    };
+    let start = match &surfaces {
+        Some((sa, sb)) => crate::landmarks::rematch_on(sa, sb, map, trusted, opts.landmarks, opts.samples)?,
+        None => crate::landmarks::rematch(a, b, map, trusted, opts.landmarks, opts.samples)?,
+    };
     let refined = refine_map(a, b, &start.map, opts)?;
     let settled = start.settle(&refined);
-    match &start.signatures {
+    match (&start.signatures, &surfaces) {
         // Without the landmarks' judgement a fit can pull a hand onto the thigh it touches.
-        Some(judge) if opts.surface_fit => {
+        (Some(judge), Some((sa, sb))) if opts.surface_fit => {
             let weights = vec![1.0; settled.len()];
-            let ends = crate::extremities::match_ends(a, b, &settled)?;
-            Ok(crate::deform::deform_map(a, b, &settled, &weights, Some(judge), &ends, &crate::deform::DeformOptions::default())?.1)
+            let mut map = settled;
+            for _ in 0..crate::deform::FIT_PASSES {
+                let ends = crate::extremities::match_ends_on(sa, sb, &map)?;
+                map = crate::deform::deform_map_on(sa, sb, &map, &weights, Some(judge), &ends, &crate::deform::DeformOptions::default())?.1;
+            }
+            Ok(map)
         }
         _ => Ok(settled),
     }

@@ -245,6 +245,14 @@ fn whole_workflow_on_procedural_bodies() {
         "no faces",
     );
     assert!(!tmp.path().join("fit2.ply").exists());
+    // `register --surface-fit` of the template onto the scan is the same fit, and refuses a cloud too.
+    run_ok(&["register", &tmpl, &scan, "-o", &p("reg_fit.ply"), "--model", &model, "--surface-fit"]);
+    assert_eq!(
+        tm_geom::io::read_shape(&tmp.path().join("reg_fit.ply")).unwrap().points,
+        tm_geom::io::read_shape(&tmp.path().join("fit.ply")).unwrap().points
+    );
+    fails_with(&["register", &tmpl, &p("cloud.ply"), "-o", &p("reg2.ply"), "--model", &model, "--surface-fit"], 1, "no faces");
+    assert!(!tmp.path().join("reg2.ply").exists());
     run_ok(&["transfer", &p("template.ply"), &p("pairs/002/A.off"), "-o", &p("transfer.ply"), "--model", &model]);
     assert_eq!(tm_geom::io::read_shape(&tmp.path().join("transfer.ply")).unwrap().colors.unwrap().len(), 150);
     run_ok(&[

@@ -14,8 +14,17 @@ class Registrar:
     """Registration and matching with a TransMatching model (the shipped default if `model` is None)."""
 
     def __init__(self, model: Optional[_Path] = None, device: str = "cpu", decoding: str = "anchored", seed: int = 0) -> None: ...
-    def register(self, source: _Points, target: _Points, refine: int = 0) -> npt.NDArray[np.float32]:
-        """`source` [n, 3] deformed onto `target` [m, 3]: [n, 3] float32."""
+    def register(
+        self,
+        source: _Points,
+        target: _Points,
+        refine: int = 0,
+        source_faces: Optional[npt.ArrayLike] = None,
+        target_faces: Optional[npt.ArrayLike] = None,
+        surface_fit: bool = False,
+    ) -> npt.NDArray[np.float32]:
+        """`source` [n, 3] deformed onto `target` [m, 3]: [n, 3] float32. `surface_fit` (both
+        faces needed): the source's surface then fitted onto the target's."""
     def match(
         self,
         a: _Points,

@@ -13,7 +13,7 @@ use crate::commands::matching::{match_shapes, write_map};
 use crate::commands::model::{registrar, ModelArgs};
 use crate::commands::output::{print_json, JsonArg};
 use crate::commands::progress::Progress;
-use crate::commands::register::register_shapes;
+use crate::commands::register::{register_shapes, Refinements};
 use crate::commands::shard::ShardArgs;
 use crate::commands::zoomout::ZoomOutArgs;
 use crate::failure::CmdResult;
@@ -29,9 +29,36 @@ pub struct BatchArgs {
 #[derive(clap::Subcommand, Debug)]
 pub enum BatchAction {
     /// Register each source onto its target (as `register`).
-    Register(BatchCommon),
+    Register(BatchRegisterArgs),
     /// Match each A to its B (as `match`).
     Match(BatchMatchArgs),
+}
+
+/// `batch register`: the common options and `--surface-fit`.
+#[derive(clap::Args, Debug)]
+pub struct BatchRegisterArgs {
+    #[command(flatten)]
+    pub common: BatchCommon,
+    /// Fit each source's surface onto its target's after the registration (as `register
+    /// --surface-fit`; both must be meshes).
+    #[arg(long)]
+    pub surface_fit: bool,
+}
+
+/// What each pair of a batch runs.
+#[derive(Debug, Clone, Copy)]
+enum Job {
+    Register { surface_fit: bool },
+    Match { one_way: bool },
+}
+
+impl Job {
+    fn name(self) -> &'static str {
+        match self {
+            Job::Register { .. } => "register",
+            Job::Match { .. } => "match",
+        }
+    }
 }
 
 /// `batch match`: the common options and `--one-way`.
@@ -181,17 +208,21 @@ pub struct BatchSummary {
 }
 
 pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
-    let (common, one_way, command) = match args.action {
-        BatchAction::Register(c) => (c, false, "register"),
-        BatchAction::Match(m) => (m.common, m.one_way, "match"),
+    let (common, job) = match args.action {
+        BatchAction::Register(r) => (r.common, Job::Register { surface_fit: r.surface_fit }),
+        BatchAction::Match(m) => (m.common, Job::Match { one_way: m.one_way }),
     };
-    let (joiner, extension) = if command == "register" { ("_on_", "ply") } else { ("_to_", "txt") };
+    let command = job.name();
+    let (joiner, extension) = match job {
+        Job::Register { .. } => ("_on_", "ply"),
+        Job::Match { .. } => ("_to_", "txt"),
+    };
     let shard = common.shard.resolve()?;
     let out_dir = common.output.as_path();
     let all = read_pair_list(&common.pairs, out_dir, joiner, extension)?;
     let rows: Vec<PairRow> = all.into_iter().enumerate().filter(|(i, _)| shard.takes(*i)).map(|(_, r)| r).collect();
     for r in &rows {
-        if command == "register" {
+        if let Job::Register { .. } = job {
             io::Format::from_path(&r.output).with_context(|| format!("{} line {}", common.pairs.display(), r.line))?;
         } else {
             crate::commands::output::text_only(&r.output)?;
@@ -255,7 +286,7 @@ pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
                 move || {
                     for &i in run {
                         // A closed channel only means the caller stopped listening.
-                        let _ = sender.send((i, run_pair(registrar, &rows[i], command, one_way, common)));
+                        let _ = sender.send((i, run_pair(registrar, &rows[i], job, common)));
                     }
                 }
             })
@@ -265,7 +296,7 @@ pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
     }
     if !ran {
         for &i in &pending {
-            record(i, run_pair(&registrar, &rows[i], command, one_way, &common));
+            record(i, run_pair(&registrar, &rows[i], job, &common));
         }
     }
     progress.finish();
@@ -312,33 +343,30 @@ pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
 }
 
 /// Runs one pair and writes its output: its Chamfer distance and seconds.
-fn run_pair(
-    registrar: &tm_pipeline::Registrar,
-    row: &PairRow,
-    command: &str,
-    one_way: bool,
-    common: &BatchCommon,
-) -> anyhow::Result<(f32, f64)> {
+fn run_pair(registrar: &tm_pipeline::Registrar, row: &PairRow, job: Job, common: &BatchCommon) -> anyhow::Result<(f32, f64)> {
     let source = io::read_shape(&row.source)?;
     let target = io::read_shape(&row.target)?;
     if let Some(parent) = row.output.parent() {
         std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
     }
-    if command == "register" {
-        let (out, report) = register_shapes(
-            registrar,
-            (&source, &row.source),
-            (&target, &row.target),
-            common.zoomout.options(),
-            common.model.refine,
-            &mut |_, _| {},
-        )?;
-        io::write_shape(&row.output, &out).with_context(|| format!("writing {}", row.output.display()))?;
-        Ok((report.chamfer, report.seconds))
-    } else {
-        let (map, report) = match_shapes(registrar, (&source, &row.source), (&target, &row.target), one_way, common.zoomout.options())?;
-        write_map(&row.output, &map)?;
-        Ok((report.chamfer, report.seconds))
+    match job {
+        Job::Register { surface_fit } => {
+            let (out, report) = register_shapes(
+                registrar,
+                (&source, &row.source),
+                (&target, &row.target),
+                Refinements { zoomout: common.zoomout.options(), surface_fit },
+                common.model.refine,
+                &mut |_, _| {},
+            )?;
+            io::write_shape(&row.output, &out).with_context(|| format!("writing {}", row.output.display()))?;
+            Ok((report.chamfer, report.seconds))
+        }
+        Job::Match { one_way } => {
+            let (map, report) = match_shapes(registrar, (&source, &row.source), (&target, &row.target), one_way, common.zoomout.options())?;
+            write_map(&row.output, &map)?;
+            Ok((report.chamfer, report.seconds))
+        }
     }
 }
 

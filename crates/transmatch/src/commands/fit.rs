@@ -67,9 +67,8 @@ pub fn run(args: FitArgs, g: &Globals) -> CmdResult {
     }
     let tmpl = read_shape(&template_path)?;
     let scan_mesh = read_shape(scan)?;
-    if args.surface_fit && (scan_mesh.faces.is_empty() || tmpl.faces.is_empty()) {
-        let which = if scan_mesh.faces.is_empty() { scan } else { template_path.as_path() };
-        return Err(anyhow!("{}: no faces; --surface-fit needs the template and the scan as meshes", which.display()).into());
+    if args.surface_fit {
+        crate::commands::register::check_meshes_for_fit((&tmpl, &template_path), (&scan_mesh, scan))?;
     }
     let r = registrar(&args.model, g)?;
     let start = std::time::Instant::now();

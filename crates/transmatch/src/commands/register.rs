@@ -24,6 +24,11 @@ pub struct RegisterArgs {
     pub output: PathBuf,
     #[command(flatten)]
     pub zoomout: crate::commands::zoomout::ZoomOutArgs,
+    /// Fit the source's surface onto the target's after the registration (and ZoomOut), as
+    /// rigidly as possible, its ends such as fingertips pulled onto the target's (docs/method.md,
+    /// "Surface fit"): the result lies on the target. Both must be meshes.
+    #[arg(long)]
+    pub surface_fit: bool,
     #[command(flatten)]
     pub model: ModelArgs,
     #[command(flatten)]
@@ -69,7 +74,7 @@ pub fn run(args: RegisterArgs, g: &Globals) -> CmdResult {
         &registrar,
         (&source_mesh, source),
         (&target_mesh, target),
-        args.zoomout.options(),
+        Refinements { zoomout: args.zoomout.options(), surface_fit: args.surface_fit },
         args.model.refine,
         &mut |_, loss| {
             bar.inc(1);
@@ -96,29 +101,56 @@ pub fn run(args: RegisterArgs, g: &Globals) -> CmdResult {
     Ok(())
 }
 
-/// Registers `source` onto `target` (each with the path its errors name), ZoomOut after it if
-/// asked: the source mesh with its points moved (faces kept, normals dropped) and the report.
+/// What follows the network's registration in [`register_shapes`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Refinements {
+    /// ZoomOut of the registration read as a nearest-point map.
+    pub zoomout: Option<tm_spectral::ZoomOutOptions>,
+    /// The source's surface fitted onto the target's ([`tm_spectral::deform::fit_onto`]).
+    pub surface_fit: bool,
+}
+
+/// `--surface-fit` needs two meshes: an error naming the one without faces.
+pub fn check_meshes_for_fit(first: (&tm_geom::Mesh, &Path), second: (&tm_geom::Mesh, &Path)) -> anyhow::Result<()> {
+    match [first, second].into_iter().find(|(m, _)| m.faces.is_empty()) {
+        Some((_, path)) => anyhow::bail!("{}: no faces; --surface-fit needs both shapes as meshes", path.display()),
+        None => Ok(()),
+    }
+}
+
+/// Registers `source` onto `target` (each with the path its errors name), ZoomOut and the
+/// surface fit after it if asked: the source mesh with its points moved (faces kept, normals
+/// dropped) and the report.
 ///
 /// # Errors
-/// The registrar's or ZoomOut's failures, naming the files.
+/// A shape without faces for the surface fit, the registrar's, ZoomOut's or the fit's
+/// failures, naming the files.
 pub fn register_shapes(
     registrar: &tm_pipeline::Registrar,
     (source_mesh, source): (&tm_geom::Mesh, &Path),
     (target_mesh, target): (&tm_geom::Mesh, &Path),
-    zoomout: Option<tm_spectral::ZoomOutOptions>,
+    refinements: Refinements,
     refine_steps: usize,
     progress: &mut dyn FnMut(usize, f32),
 ) -> anyhow::Result<(tm_geom::Mesh, RegisterReport)> {
+    if refinements.surface_fit {
+        check_meshes_for_fit((source_mesh, source), (target_mesh, target))?;
+    }
     let start = Instant::now();
     let mut reg =
         registrar.register_with_progress(&source_mesh.points, &target_mesh.points, progress).map_err(|e| describe(e, source, target))?;
-    if let Some(opts) = zoomout {
+    if let Some(opts) = refinements.zoomout {
         // The registration read as a map (each source point to its nearest target point),
         // sharpened, and turned back into positions on the target.
         let map = tm_geom::spatial::PointIndex::new(&target_mesh.points).nearest_map(&reg.registered);
         let map = tm_spectral::refine_map(source_mesh, target_mesh, &map, &opts)
             .map_err(|e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", source.display(), target.display()))?;
         reg.registered = map.iter().map(|&j| target_mesh.points[j]).collect();
+        reg.chamfer = tm_geom::chamfer::chamfer_distance(&reg.registered, &target_mesh.points);
+    }
+    if refinements.surface_fit {
+        reg.registered = tm_spectral::deform::fit_onto(source_mesh, target_mesh, &reg.registered, &Default::default())
+            .map_err(|e| anyhow::anyhow!("{} onto {}: surface fit: {e}", source.display(), target.display()))?;
         reg.chamfer = tm_geom::chamfer::chamfer_distance(&reg.registered, &target_mesh.points);
     }
     let report = RegisterReport {
