@@ -53,14 +53,16 @@ def test_register_and_match_equal_the_cli(demo, registrar, tmp_path):
         registrar.match(a, b, a_faces=fa, b_faces=np.array([[0, 1, len(b)]]))
 
 
-def test_surface_fit_equals_the_cli_and_needs_triangles(demo, registrar, tmp_path):
-    a, b = demo
-    _, fa = transmatch.read_shape(str(DEMO / "A.ply"))
-    _, fb = transmatch.read_shape(str(DEMO / "B.ply"))
+def test_surface_fit_equals_the_cli_and_needs_triangles(registrar, tmp_path):
+    # A full-resolution procedural pair: meshes (the demo pair is clouds).
+    generate = [CLI, "data", "generate", "--generator", "procedural", "--kind", "pairs", "--count", "1", "--points", "0"]
+    subprocess.run(generate + ["--out", str(tmp_path / "set")], check=True, capture_output=True)
+    pa, pb = tmp_path / "set" / "000" / "A.off", tmp_path / "set" / "000" / "B.off"
+    (a, fa), (b, fb) = transmatch.read_shape(str(pa)), transmatch.read_shape(str(pb))
+    assert fa is not None and fb is not None
     fitted = registrar.register(a, b, source_faces=fa, target_faces=fb, surface_fit=True)
     out = tmp_path / "fitted.ply"
-    cli = [CLI, "register", str(DEMO / "A.ply"), str(DEMO / "B.ply"), "-o", str(out), "--surface-fit"]
-    subprocess.run(cli, check=True, capture_output=True)
+    subprocess.run([CLI, "register", str(pa), str(pb), "-o", str(out), "--surface-fit"], check=True, capture_output=True)
     np.testing.assert_array_equal(fitted, transmatch.read_shape(str(out))[0])
     assert np.abs(fitted - registrar.register(a, b)).max() > 1e-3, "the fit moved no point"
     with pytest.raises(ValueError, match="target_faces is missing"):
