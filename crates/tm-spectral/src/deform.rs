@@ -286,11 +286,6 @@ pub fn deform_map_on(
     if let Some(&bad) = map.iter().find(|&&j| j >= nb) {
         return Err(SpectralError::Invalid(format!("map index {bad} outside a shape of {nb} points")));
     }
-    if a.faces.is_empty() || b.faces.is_empty() {
-        return Err(SpectralError::Invalid("the deformation refinement needs two meshes with faces".into()));
-    }
-    tm_geom::mesh::check_faces(&a.faces, na)?;
-    tm_geom::mesh::check_faces(&b.faces, nb)?;
     if let Some(&(i, j)) = ends.iter().find(|&&(i, j)| i >= na || j >= nb) {
         return Err(SpectralError::Invalid(format!("an end matched {i} → {j} outside shapes of {na} and {nb} points")));
     }

@@ -203,13 +203,11 @@ fn check_map(a: &Mesh, b: &Mesh, map: &[usize]) -> Result<(), SpectralError> {
 pub fn match_ends_on(sa: &Surface<'_>, sb: &Surface<'_>, map: &[usize]) -> Result<Vec<(usize, usize)>, SpectralError> {
     let (a, b) = (sa.mesh(), sb.mesh());
     check_map(a, b, map)?;
-    let (ea, eb) = (ends_on(sa), ends_on(sb));
+    let ((ea, da), (eb, db)) = (sa.ends(), sb.ends());
     if ea.is_empty() || eb.is_empty() {
         return Ok(Vec::new());
     }
-    let (ga, gb) = (sa.graph(), sb.graph());
     let (na, nb) = (a.points.len(), b.points.len());
-    let (da, db) = (ga.distances_from(&ea), gb.distances_from(&eb));
     let dist_a = |k: usize, k2: usize| da[k * na + ea[k2]];
     let dist_b = |l: usize, l2: usize| db[l * nb + eb[l2]];
     let (c, na_ends, nb_ends) = (DISTANCE_OFFSET, ea.len(), eb.len());
@@ -333,7 +331,7 @@ impl EndFrame {
     /// The frame of `ends` (`(end of A, end of B)` pairs) on the two meshes.
     pub fn new(sa: &Surface<'_>, sb: &Surface<'_>, ends: &[(usize, usize)]) -> EndFrame {
         let (ea, eb): (Vec<usize>, Vec<usize>) = ends.iter().copied().unzip();
-        let (da, db) = rayon::join(|| sa.graph().distances_from(&ea), || sb.graph().distances_from(&eb));
+        let (da, db) = rayon::join(|| sa.distances_from(&ea), || sb.distances_from(&eb));
         EndFrame { da, db, k: ends.len(), na: sa.mesh().points.len(), nb: sb.mesh().points.len() }
     }
 

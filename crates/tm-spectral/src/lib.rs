@@ -13,6 +13,8 @@ pub mod landmarks;
 pub mod zoomout;
 
 pub use eigen::{eigenbasis, Eigenbasis};
+use std::sync::OnceLock;
+
 use tm_geom::geodesic::Graph;
 use tm_geom::Mesh;
 pub use zoomout::{refine_disagreeing, refine_map, zoomout, ZoomOutOptions};
@@ -22,6 +24,9 @@ pub use zoomout::{refine_disagreeing, refine_map, zoomout, ZoomOutOptions};
 pub struct Surface<'a> {
     mesh: &'a Mesh,
     graph: Graph,
+    /// Its ends ([`extremities::ends_on`]) and their distances (`[n_ends × n]`), found the
+    /// first time they are asked for: they do not depend on any map.
+    ends: OnceLock<(Vec<usize>, Vec<f32>)>,
 }
 
 impl<'a> Surface<'a> {
@@ -30,7 +35,7 @@ impl<'a> Surface<'a> {
     /// # Errors
     /// A mesh without faces, or faces out of range.
     pub fn new(mesh: &'a Mesh) -> Result<Surface<'a>, SpectralError> {
-        Ok(Surface { mesh, graph: Graph::from_mesh(mesh)? })
+        Ok(Surface { mesh, graph: Graph::from_mesh(mesh)?, ends: OnceLock::new() })
     }
 
     /// The mesh.
@@ -41,6 +46,29 @@ impl<'a> Surface<'a> {
     /// Its edge graph.
     pub fn graph(&self) -> &Graph {
         &self.graph
+    }
+
+    /// Its ends ([`extremities::ends_on`]) and each one's geodesic distances to every vertex
+    /// (`[n_ends × n]`, row k for end k), computed once.
+    pub fn ends(&self) -> (&[usize], &[f32]) {
+        let (ends, distances) = self.ends.get_or_init(|| {
+            let ends = extremities::ends_on(self);
+            let distances = if ends.is_empty() { Vec::new() } else { self.graph.distances_from(&ends) };
+            (ends, distances)
+        });
+        (ends, distances)
+    }
+
+    /// The geodesic distances from each of `vertices` to every vertex (`[len × n]`), copied from
+    /// [`Surface::ends`]' when all of them are ends.
+    pub fn distances_from(&self, vertices: &[usize]) -> Vec<f32> {
+        let (ends, distances) = self.ends();
+        let n = self.mesh.points.len();
+        let rows: Option<Vec<usize>> = vertices.iter().map(|v| ends.iter().position(|e| e == v)).collect();
+        match rows {
+            Some(rows) => rows.iter().flat_map(|&k| distances[k * n..(k + 1) * n].iter().copied()).collect(),
+            None => self.graph.distances_from(vertices),
+        }
     }
 }
 

@@ -3,15 +3,17 @@
 //! `--zoomout` had before the fit (landmarks, then ZoomOut where the registrations disagree), the
 //! fit without the matched ends, and the fit with them (`tm_spectral::deform`,
 //! `tm_spectral::extremities`) under several schedules (mean geodesic error; hands, forearms,
-//! torso, feet, legs), with the seconds each took, the ends matched and the share of them within
-//! 2 cm of the truth (next to the share the map had right), and the fit from the ground truth.
+//! torso, feet, legs), each over [`FIT_PASSES`] passes as `--zoomout` runs it unless named
+//! otherwise, with the seconds each took, the ends matched and the share of them within 2 cm of
+//! the truth (next to the share the map had right), and the fit from the ground truth.
 mod common;
 
 use std::time::Instant;
 
 use tm_geom::mesh::dist_sq;
-use tm_spectral::deform::{deform_map, DeformOptions};
-use tm_spectral::ZoomOutOptions;
+use tm_spectral::deform::{deform_map, deform_map_on, DeformOptions, FIT_PASSES};
+use tm_spectral::landmarks::Signatures;
+use tm_spectral::{Surface, ZoomOutOptions};
 
 const REGIONS: [&str; 5] = ["hands", "forearms", "torso", "feet", "legs"];
 
@@ -20,12 +22,16 @@ fn main() -> anyhow::Result<()> {
     let mut sums = common::Sums::new();
     let d = DeformOptions::default();
     let variants = [
-        ("default", d),
-        ("end reach 0.08", DeformOptions { end_reach: 0.08, ..d }),
-        ("end reach 0", DeformOptions { end_reach: 0.0, ..d }),
-        ("end weight 1", DeformOptions { end_weight: 1.0, ..d }),
-        ("rounds 6", DeformOptions { rounds: 6, ..d }),
-        ("surface 300", DeformOptions { surface_weight: 300.0, first_surface_weight: 300.0, ..d }),
+        ("default", d, FIT_PASSES),
+        ("one pass", d, 1),
+        ("three passes", d, 3),
+        ("surface 3000", DeformOptions { surface_weight: 3000.0, ..d }, FIT_PASSES),
+        ("surface 300", DeformOptions { surface_weight: 300.0, first_surface_weight: 300.0, ..d }, FIT_PASSES),
+        ("rounds 16", DeformOptions { rounds: 16, ..d }, FIT_PASSES),
+        ("end weight 30", DeformOptions { end_weight: 30.0, ..d }, FIT_PASSES),
+        ("end reach 0.25", DeformOptions { end_reach: 0.25, ..d }, FIT_PASSES),
+        ("anchor 3", DeformOptions { anchor_weight: 3.0, ..d }, FIT_PASSES),
+        ("normal cosine 0.2", DeformOptions { normal_cosine: 0.2, ..d }, FIT_PASSES),
     ];
     let mut count = |name: &str, v: f64| sums.entry(name.to_string()).or_insert_with(|| vec![0.0])[0] += v;
     let mut scored = Vec::new();
@@ -49,9 +55,10 @@ fn main() -> anyhow::Result<()> {
         count("t share the map had right", ends.iter().filter(|&&(i, _)| within(i, zo[i])).count() as f64 / ends.len().max(1) as f64);
         let mut maps = vec![("a zoomout, no fit".to_string(), zo.clone())];
         maps.push(("b fit without the ends".into(), deform_map(&ma, &mb, &zo, &ones, judge, &[], &d)?.1));
-        for (name, o) in &variants {
+        let (sa, sb) = (Surface::new(&ma)?, Surface::new(&mb)?);
+        for (name, o, passes) in &variants {
             let t = Instant::now();
-            let (_, m) = deform_map(&ma, &mb, &zo, &ones, judge, &ends, o)?;
+            let m = fit_passes(&sa, &sb, &zo, judge, o, *passes)?;
             count(&format!("s fit {name}: seconds"), t.elapsed().as_secs_f64());
             maps.push((format!("c fit {name}"), m));
         }
@@ -66,4 +73,23 @@ fn main() -> anyhow::Result<()> {
     }
     common::print_means(&set, pairs.len(), &sums, &REGIONS);
     Ok(())
+}
+
+/// The surface fit of `map` run `passes` times, its ends matched anew each time (as
+/// `refine_disagreeing`).
+fn fit_passes(
+    sa: &Surface<'_>,
+    sb: &Surface<'_>,
+    map: &[usize],
+    judge: Option<&Signatures>,
+    opts: &DeformOptions,
+    passes: usize,
+) -> anyhow::Result<Vec<usize>> {
+    let ones = vec![1.0; map.len()];
+    let mut map = map.to_vec();
+    for _ in 0..passes {
+        let ends = tm_spectral::extremities::match_ends_on(sa, sb, &map)?;
+        map = deform_map_on(sa, sb, &map, &ones, judge, &ends, opts)?.1;
+    }
+    Ok(map)
 }

@@ -253,6 +253,16 @@ fn whole_workflow_on_procedural_bodies() {
     );
     fails_with(&["register", &tmpl, &p("cloud.ply"), "-o", &p("reg2.ply"), "--model", &model, "--surface-fit"], 1, "no faces");
     assert!(!tmp.path().join("reg2.ply").exists());
+    // `batch register --surface-fit` gives the same fit; its cloud row fails alone, named.
+    let cloud_path = p("cloud.ply");
+    std::fs::write(tmp.path().join("fits.csv"), format!("source,target,output\n{tmpl},{scan},fitted.ply\n{tmpl},{cloud_path},cloud_fit.ply\n"))
+        .unwrap();
+    fails_with(&["batch", "register", "--pairs", &p("fits.csv"), "-o", &p("batch"), "--model", &model, "--surface-fit"], 1, "cloud.ply");
+    assert_eq!(
+        tm_geom::io::read_shape(&tmp.path().join("batch/fitted.ply")).unwrap().points,
+        tm_geom::io::read_shape(&tmp.path().join("reg_fit.ply")).unwrap().points
+    );
+    assert!(!tmp.path().join("batch/cloud_fit.ply").exists());
     run_ok(&["transfer", &p("template.ply"), &p("pairs/002/A.off"), "-o", &p("transfer.ply"), "--model", &model]);
     assert_eq!(tm_geom::io::read_shape(&tmp.path().join("transfer.ply")).unwrap().colors.unwrap().len(), 150);
     run_ok(&[
