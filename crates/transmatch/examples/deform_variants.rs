@@ -5,7 +5,9 @@
 //! `tm_spectral::extremities`) under several schedules (mean geodesic error; hands, forearms,
 //! torso, feet, legs), each over [`FIT_PASSES`] passes as `--zoomout` runs it unless named
 //! otherwise, with the seconds each took, the ends matched and the share of them within 2 cm of
-//! the truth (next to the share the map had right), and the fit from the ground truth.
+//! the truth (next to the share the map had right), the default fit read out near the ends by
+//! their frame (each vertex's match among the B vertices near its fitted position, the one whose
+//! distances to the ends' partners agree best), and the fit from the ground truth.
 mod common;
 
 use std::time::Instant;
@@ -22,16 +24,13 @@ fn main() -> anyhow::Result<()> {
     let mut sums = common::Sums::new();
     let d = DeformOptions::default();
     let variants = [
-        ("default", d, FIT_PASSES),
-        ("one pass", d, 1),
-        ("three passes", d, 3),
-        ("surface 3000", DeformOptions { surface_weight: 3000.0, ..d }, FIT_PASSES),
-        ("surface 300", DeformOptions { surface_weight: 300.0, first_surface_weight: 300.0, ..d }, FIT_PASSES),
-        ("rounds 16", DeformOptions { rounds: 16, ..d }, FIT_PASSES),
-        ("end weight 30", DeformOptions { end_weight: 30.0, ..d }, FIT_PASSES),
-        ("end reach 0.25", DeformOptions { end_reach: 0.25, ..d }, FIT_PASSES),
-        ("anchor 3", DeformOptions { anchor_weight: 3.0, ..d }, FIT_PASSES),
-        ("normal cosine 0.2", DeformOptions { normal_cosine: 0.2, ..d }, FIT_PASSES),
+        ("default", d, FIT_PASSES, false),
+        ("one pass", d, 1, false),
+        ("three passes", d, 3, false),
+        ("passes re-match only the ends", d, FIT_PASSES, true),
+        ("end weight 0.3", DeformOptions { end_weight: 0.3, ..d }, FIT_PASSES, false),
+        ("first surface 100", DeformOptions { first_surface_weight: 100.0, ..d }, FIT_PASSES, false),
+        ("surface 1000 → 10000, 16 rounds", DeformOptions { surface_weight: 10000.0, rounds: 16, ..d }, FIT_PASSES, false),
     ];
     let mut count = |name: &str, v: f64| sums.entry(name.to_string()).or_insert_with(|| vec![0.0])[0] += v;
     let mut scored = Vec::new();
@@ -56,11 +55,19 @@ fn main() -> anyhow::Result<()> {
         let mut maps = vec![("a zoomout, no fit".to_string(), zo.clone())];
         maps.push(("b fit without the ends".into(), deform_map(&ma, &mb, &zo, &ones, judge, &[], &d)?.1));
         let (sa, sb) = (Surface::new(&ma)?, Surface::new(&mb)?);
-        for (name, o, passes) in &variants {
+        for (name, o, passes, ends_only) in &variants {
             let t = Instant::now();
-            let m = fit_passes(&sa, &sb, &zo, judge, o, *passes)?;
+            let m = fit_passes(&sa, &sb, &zo, judge, o, *passes, *ends_only)?;
             count(&format!("s fit {name}: seconds"), t.elapsed().as_secs_f64());
             maps.push((format!("c fit {name}"), m));
+        }
+        // The default fit read out near the ends by the frame of its last pass's ends.
+        let last = fit_passes(&sa, &sb, &zo, judge, &d, FIT_PASSES - 1, false)?;
+        let ends = tm_spectral::extremities::match_ends_on(&sa, &sb, &last)?;
+        let (x, fitted) = deform_map_on(&sa, &sb, &last, &ones, judge, &ends, &d)?;
+        let frame = tm_spectral::extremities::EndFrame::new(&sa, &sb, &ends);
+        for (reach, k, scale) in [(0.2f32, 256usize, 0.05f32), (0.3, 256, 0.05)] {
+            maps.push((format!("d frame readout {reach} {k} {scale}"), frame_readout(&mb, &frame, &x, &fitted, reach, k, scale)));
         }
         if p.gt.iter().all(Option::is_some) {
             let truth: Vec<usize> = p.gt.iter().map(|g| g.unwrap_or(0)).collect();
@@ -75,8 +82,8 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The surface fit of `map` run `passes` times, its ends matched anew each time (as
-/// `refine_disagreeing`).
+/// The surface fit of `map` run `passes` times, its ends matched anew each time from the last
+/// pass's map (as `refine_disagreeing`), and the fit from that map or (`ends_only`) from `map`.
 fn fit_passes(
     sa: &Surface<'_>,
     sb: &Surface<'_>,
@@ -84,12 +91,45 @@ fn fit_passes(
     judge: Option<&Signatures>,
     opts: &DeformOptions,
     passes: usize,
+    ends_only: bool,
 ) -> anyhow::Result<Vec<usize>> {
     let ones = vec![1.0; map.len()];
-    let mut map = map.to_vec();
+    let mut last = map.to_vec();
     for _ in 0..passes {
-        let ends = tm_spectral::extremities::match_ends_on(sa, sb, &map)?;
-        map = deform_map_on(sa, sb, &map, &ones, judge, &ends, opts)?.1;
+        let ends = tm_spectral::extremities::match_ends_on(sa, sb, &last)?;
+        let from = if ends_only { map } else { &last };
+        last = deform_map_on(sa, sb, from, &ones, judge, &ends, opts)?.1;
     }
-    Ok(map)
+    Ok(last)
+}
+
+/// Near the matched ends (within `reach` of the nearest), each A vertex's match is the B vertex
+/// among the `k` nearest its fitted position `x` whose distances to the ends' partners agree
+/// best with its own (the frame residual plus its distance from `x` over `scale`); elsewhere the
+/// fit's `fitted` match.
+fn frame_readout(
+    b: &tm_geom::Mesh,
+    frame: &tm_spectral::extremities::EndFrame,
+    x: &[tm_geom::Point],
+    fitted: &[usize],
+    reach: f32,
+    k: usize,
+    scale: f32,
+) -> Vec<usize> {
+    use rayon::prelude::*;
+    let index = tm_geom::spatial::PointIndex::new(&b.points);
+    (0..x.len())
+        .into_par_iter()
+        .map(|i| {
+            if frame.nearest(i) > reach {
+                return fitted[i];
+            }
+            index
+                .k_nearest(&x[i], k)
+                .into_iter()
+                .filter_map(|(j, d2)| frame.residual(i, j).map(|r| (j, r + d2.sqrt() / scale)))
+                .min_by(|p, q| p.1.total_cmp(&q.1))
+                .map_or(fitted[i], |(j, _)| j)
+        })
+        .collect()
 }

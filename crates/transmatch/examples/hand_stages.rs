@@ -99,8 +99,20 @@ fn main() -> anyhow::Result<()> {
             }
             println!("    end {i:5} {side} → {j:5} ({}): {truth:.3} from the truth (the map's match {map_off:.3})", b_label(j));
         }
-        let hand_ends = tm_spectral::extremities::ends(&ma)?.into_iter().filter(|&i| labels[i] == "hands").count();
-        println!("  hand ends of A: {hand_ends}, matched: {}", ends.iter().filter(|e| labels[e.0] == "hands").count());
+        let a_ends: Vec<usize> = tm_spectral::extremities::ends(&ma)?.into_iter().filter(|&i| labels[i] == "hands").collect();
+        let b_ends = tm_spectral::extremities::ends(&mb)?;
+        // How far each hand end of A's true counterpart lies from B's nearest end.
+        let off: Vec<String> = a_ends
+            .iter()
+            .filter_map(|&i| p.gt[i])
+            .map(|g| format!("{:.3}", b_ends.iter().map(|&j| dist_sq(&b[g], &b[j]).sqrt()).fold(f32::INFINITY, f32::min)))
+            .collect();
+        println!(
+            "  hand ends of A: {}, matched: {}; their truths' nearest B end: {}",
+            a_ends.len(),
+            ends.iter().filter(|e| labels[e.0] == "hands").count(),
+            off.join(" ")
+        );
     }
     Ok(())
 }

@@ -255,8 +255,11 @@ fn whole_workflow_on_procedural_bodies() {
     assert!(!tmp.path().join("reg2.ply").exists());
     // `batch register --surface-fit` gives the same fit; its cloud row fails alone, named.
     let cloud_path = p("cloud.ply");
-    std::fs::write(tmp.path().join("fits.csv"), format!("source,target,output\n{tmpl},{scan},fitted.ply\n{tmpl},{cloud_path},cloud_fit.ply\n"))
-        .unwrap();
+    std::fs::write(
+        tmp.path().join("fits.csv"),
+        format!("source,target,output\n{tmpl},{scan},fitted.ply\n{tmpl},{cloud_path},cloud_fit.ply\n"),
+    )
+    .unwrap();
     fails_with(&["batch", "register", "--pairs", &p("fits.csv"), "-o", &p("batch"), "--model", &model, "--surface-fit"], 1, "cloud.ply");
     assert_eq!(
         tm_geom::io::read_shape(&tmp.path().join("batch/fitted.ply")).unwrap().points,
