@@ -42,6 +42,7 @@ pub const FIT_PASSES: usize = 2;
 
 /// The schedule of the refinement.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct DeformOptions {
     /// Weight of the map's matches against the rigidity, first round, per unit area: a pull of
     /// weight `μ` lets the surface bend over lengths of about `1 / √μ` (in the shapes' frame;
@@ -74,7 +75,18 @@ pub struct DeformOptions {
     /// Cosine between a deformed vertex's normal and its nearest B vertex's below which the
     /// surface does not pull it (the back of a hand against a thigh).
     pub normal_cosine: f32,
+    /// Within this geodesic distance of a matched end, a vertex's match is read out by the ends'
+    /// frame: of the [`FRAME_CANDIDATES`] B vertices nearest its fitted position, the one whose
+    /// [`EndFrame::residual`] plus its distance over [`DeformOptions::frame_scale`] is least
+    /// (the right finger of a fist, where the nearest vertex lies on the next one; 0: none).
+    pub frame_reach: f32,
+    /// The distance from the fitted position that weighs as much as a frame residual of 1.
+    pub frame_scale: f32,
 }
+
+/// B vertices nearest a fitted position among which the ends' frame reads out a match
+/// ([`DeformOptions::frame_reach`]; about 5 cm around it on a full-resolution body).
+pub const FRAME_CANDIDATES: usize = 256;
 
 impl Default for DeformOptions {
     fn default() -> Self {
@@ -90,6 +102,8 @@ impl Default for DeformOptions {
             end_consistency: 0.3,
             end_judge: END_JUDGE,
             normal_cosine: 0.5,
+            frame_reach: 0.2,
+            frame_scale: 0.05,
         }
     }
 }
@@ -307,17 +321,26 @@ pub fn deform_map_on(
     let weights = faded(weights, &frame, map, opts);
     let matched: Vec<[f64; 3]> = map.iter().map(|&j| to64(&b.points[j])).collect();
     let (x, nearest) = fit(sa, b, matched, &weights, &allowed, ends, opts)?;
-    // A vertex with no agreeing B vertex near keeps its match, unless the ends bar that: then
-    // it takes the nearest B vertex they allow, whatever its normal.
+    // Near the ends, the B vertex near the fitted position whose distances to the ends agree
+    // best. Elsewhere the nearest agreeing B vertex; a vertex with none keeps its match, unless
+    // the ends bar that: then it takes the nearest B vertex they allow, whatever its normal.
     let index = PointIndex::new(&b.points);
+    let read_out = |i: usize| -> Option<usize> {
+        if opts.frame_reach <= 0.0 || frame.nearest(i) > opts.frame_reach {
+            return None;
+        }
+        let score = |j: usize, d2: f32| frame.residual(i, j).map(|r| r + d2.sqrt() / opts.frame_scale);
+        let scored = index.k_nearest(&x[i], FRAME_CANDIDATES).into_iter().filter_map(|(j, d2)| Some((j, score(j, d2)?)));
+        scored.min_by(|p, q| p.1.total_cmp(&q.1)).map(|(j, _)| j)
+    };
     let refined: Vec<usize> = (0..na)
         .into_par_iter()
-        .map(|i| match nearest[i] {
-            Some(j) => j,
-            None if frame.residual(i, map[i]).is_some_and(|r| r > opts.end_judge) => {
+        .map(|i| match (read_out(i), nearest[i]) {
+            (Some(j), _) | (None, Some(j)) => j,
+            (None, None) if frame.residual(i, map[i]).is_some_and(|r| r > opts.end_judge) => {
                 index.k_nearest(&x[i], 32).into_iter().map(|(j, _)| j).find(|&j| allowed(i, j)).unwrap_or(map[i])
             }
-            None => map[i],
+            (None, None) => map[i],
         })
         .collect();
     Ok((x, refined))
@@ -592,6 +615,32 @@ mod tests {
         // Without its ends the fit keeps the hand on the other one.
         let (_, unfitted) = deform_map(&a, &b, &map, &ones, None, &[], &DeformOptions::default()).unwrap();
         assert!(off(&unfitted) > 0.5 * off(&map), "the hand {} → {} off without the ends", off(&map), off(&unfitted));
+    }
+
+    /// A real body at rest: its fingertips persist as ends; bumps on the torso, the buttocks or
+    /// the upper arms are maxima of the distance from the centre too, and are dropped.
+    #[test]
+    fn a_bodys_ends_keep_its_fingertips_and_drop_its_bumps() {
+        use crate::extremities::{ends_on, ends_scored, END_PERSISTENCE};
+        use tm_data::region::Region;
+        let model = body_model();
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let pose = tm_data::pose::PoseParams::sample(tm_data::pose::PoseFamily::Rest, 0.0, &mut rng);
+        let b = model.generate(&tm_data::shape::ShapeParams::default(), &pose.angles(model)).unwrap();
+        let a = Mesh { points: b.vertices, faces: model.faces.clone(), ..Default::default() };
+        let regions = model.regions();
+        let s = Surface::new(&a).unwrap();
+        let (scored, kept) = (ends_scored(&s), ends_on(&s));
+        assert_eq!(kept, scored.iter().filter(|e| e.1 >= END_PERSISTENCE).map(|e| e.0).collect::<Vec<_>>());
+        for side in [1.0f32, -1.0] {
+            let tips = kept.iter().filter(|&&i| regions[i] == Region::Hands && a.points[i][0] * side > 0.0).count();
+            assert!(tips >= 4, "{tips} ends on the hand at x·{side} > 0: {scored:?}");
+        }
+        let dropped: Vec<usize> = scored.iter().filter(|e| e.1 < END_PERSISTENCE).map(|e| e.0).collect();
+        assert!(dropped.iter().all(|&i| regions[i] != Region::Hands), "a fingertip dropped: {scored:?}");
+        let bumps = dropped.iter().filter(|&&i| !matches!(regions[i], Region::Hands | Region::Feet | Region::Head)).count();
+        assert!(bumps > 0, "no bump dropped: {scored:?}");
     }
 
     /// A registration right in the large, a little off the surface and a few rings off along it

@@ -23,6 +23,10 @@ use crate::{SpectralError, Surface};
 /// Radius of the geodesic ball over which an end is the farthest point from the centre, in the
 /// shape's frame (4 cm on a body in metres: a fingertip, not a knuckle).
 pub const END_RADIUS: f32 = 0.04;
+/// The least [`persistence`] of an end, in the shape's frame (1.5 cm on a body in metres: a
+/// fingertip's is 3–50 cm, the head's 2–20 cm; a bump on the back, the buttocks or the shoulder
+/// has 0–1 cm, and its match slides by tens of centimetres; a small toe's is about 1 cm).
+pub const END_PERSISTENCE: f32 = 0.015;
 /// The inner and outer geodesic radius of an end's ring: the A vertices whose matches judge the
 /// end's candidates (a fingertip's palm, wrist and forearm), far enough for a map that slid the
 /// end itself to be right there in the large.
@@ -66,8 +70,16 @@ pub fn ends(mesh: &Mesh) -> Result<Vec<usize>, SpectralError> {
     Ok(ends_on(&Surface::new(mesh)?))
 }
 
-/// [`ends`] of a mesh whose edge graph is built.
+/// [`ends`] of a mesh whose edge graph is built: those of [`ends_scored`] whose persistence is
+/// at least [`END_PERSISTENCE`].
 pub fn ends_on(surface: &Surface<'_>) -> Vec<usize> {
+    ends_scored(surface).into_iter().filter(|e| e.1 >= END_PERSISTENCE).map(|e| e.0).collect()
+}
+
+/// Every local maximum of the geodesic distance from the shape's centre (the vertex nearest its
+/// mean point) that is the farthest point within [`END_RADIUS`] around it, farthest first, with
+/// its [`persistence`].
+pub fn ends_scored(surface: &Surface<'_>) -> Vec<(usize, f32)> {
     let (mesh, graph) = (surface.mesh(), surface.graph());
     let n = mesh.points.len();
     if n == 0 {
@@ -96,7 +108,56 @@ pub fn ends_on(surface: &Surface<'_>) -> Vec<usize> {
             kept.push(i);
         }
     }
-    kept
+    // A plateau's kept vertex may not be the one its component peaks at: the ball's best.
+    let p = persistence(graph, &from_centre);
+    kept.into_iter()
+        .map(|i| {
+            let best = std::iter::once(i).chain(graph.neighbours(i)).map(|j| p[j]).fold(0.0f32, f32::max);
+            (i, best)
+        })
+        .collect()
+}
+
+/// The persistence of each vertex as a maximum of `f` over the edge graph (`[n]`): for a local
+/// maximum, how far `f` falls from it before a path reaches a higher one (the 0-dimensional
+/// persistence of the superlevel sets; the global maximum's is ∞), 0 for any other vertex. A
+/// fingertip's is about its finger's length, a bump on the back's a few centimetres.
+pub fn persistence(graph: &tm_geom::geodesic::Graph, f: &[f32]) -> Vec<f32> {
+    let n = f.len();
+    let mut order: Vec<usize> = (0..n).filter(|&i| f[i].is_finite()).collect();
+    order.sort_by(|&i, &j| f[j].total_cmp(&f[i]));
+    // Union–find over the vertices added so far; each root's component's highest vertex.
+    let (mut parent, mut peak) = (vec![usize::MAX; n], vec![usize::MAX; n]);
+    fn root(parent: &mut [usize], mut k: usize) -> usize {
+        while parent[k] != k {
+            parent[k] = parent[parent[k]];
+            k = parent[k];
+        }
+        k
+    }
+    let mut out = vec![0.0f32; n];
+    for &v in &order {
+        parent[v] = v;
+        peak[v] = v;
+        out[v] = f32::INFINITY;
+        for u in graph.neighbours(v) {
+            if parent[u] == usize::MAX {
+                continue;
+            }
+            let (ru, rv) = (root(&mut parent, u), root(&mut parent, v));
+            if ru == rv {
+                continue;
+            }
+            // The lower peak dies here.
+            let (high, low) = if f[peak[ru]] >= f[peak[rv]] { (ru, rv) } else { (rv, ru) };
+            out[peak[low]] = f[peak[low]] - f[v];
+            parent[low] = high;
+        }
+        if peak[root(&mut parent, v)] != v {
+            out[v] = 0.0;
+        }
+    }
+    out
 }
 
 /// Bands of an end's ring, each of which gives the ring the same number of vertices.
@@ -362,6 +423,10 @@ pub(crate) mod tests {
     use super::*;
     use tm_geom::Point;
 
+    fn dot(a: &Point, b: &Point) -> f32 {
+        a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    }
+
     /// A ball 5 cm across with five fingers 6 cm long in one plane, unevenly spaced (as a hand's),
     /// and a copy of it turned 30° about the fingers' axis: the identity is the right map. The
     /// two meshes and the index of each fingertip.
@@ -434,6 +499,25 @@ pub(crate) mod tests {
         assert!(frame.residual(tips[1], tips[2]).is_some_and(|r| r > 0.3), "{:?}", frame.residual(tips[1], tips[2]));
         // No ends, no judgement.
         assert_eq!(EndFrame::new(&sa, &sb, &[]).residual(0, 0), None);
+    }
+
+    #[test]
+    fn two_poles_give_one_maximum_for_ever_and_one_that_dies_at_the_equator() {
+        // f = (p · v)² on a sphere, v one of its vertices: maxima at ±v, the superlevel sets'
+        // two caps join at the equator, where f is 0; no other vertex is a maximum.
+        let sphere = tm_geom::fixtures::icosphere(3);
+        let v = sphere.points[0];
+        let f: Vec<f32> = sphere.points.iter().map(|p| dot(p, &v).powi(2)).collect();
+        let graph = tm_geom::geodesic::Graph::from_mesh(&sphere).unwrap();
+        let p = persistence(&graph, &f);
+        let maxima: Vec<usize> = (0..p.len()).filter(|&i| p[i] > 0.0).collect();
+        assert_eq!(maxima.len(), 2, "{maxima:?}");
+        let (forever, dies): (Vec<usize>, Vec<usize>) = maxima.iter().partition(|&&i| p[i].is_infinite());
+        assert_eq!(forever.len(), 1);
+        let (i, j) = (forever[0], dies[0]);
+        assert!(dot(&sphere.points[i], &sphere.points[j]) < -0.999, "the two maxima are not the poles");
+        // It dies where the highest path to the other pole crosses the equator: a little above 0.
+        assert!(p[j] <= f[j] && p[j] > f[j] - 0.05, "persistence {} of a maximum at {}", p[j], f[j]);
     }
 
     #[test]

@@ -5,9 +5,7 @@
 //! `tm_spectral::extremities`) under several schedules (mean geodesic error; hands, forearms,
 //! torso, feet, legs), each over [`FIT_PASSES`] passes as `--zoomout` runs it unless named
 //! otherwise, with the seconds each took, the ends matched and the share of them within 2 cm of
-//! the truth (next to the share the map had right), the default fit read out near the ends by
-//! their frame (each vertex's match among the B vertices near its fitted position, the one whose
-//! distances to the ends' partners agree best), and the fit from the ground truth.
+//! the truth (next to the share the map had right), and the fit from the ground truth.
 mod common;
 
 use std::time::Instant;
@@ -25,6 +23,7 @@ fn main() -> anyhow::Result<()> {
     let d = DeformOptions::default();
     let variants = [
         ("default", d, FIT_PASSES, false),
+        ("no frame readout", DeformOptions { frame_reach: 0.0, ..d }, FIT_PASSES, false),
         ("one pass", d, 1, false),
         ("three passes", d, 3, false),
         ("passes re-match only the ends", d, FIT_PASSES, true),
@@ -61,14 +60,6 @@ fn main() -> anyhow::Result<()> {
             count(&format!("s fit {name}: seconds"), t.elapsed().as_secs_f64());
             maps.push((format!("c fit {name}"), m));
         }
-        // The default fit read out near the ends by the frame of its last pass's ends.
-        let last = fit_passes(&sa, &sb, &zo, judge, &d, FIT_PASSES - 1, false)?;
-        let ends = tm_spectral::extremities::match_ends_on(&sa, &sb, &last)?;
-        let (x, fitted) = deform_map_on(&sa, &sb, &last, &ones, judge, &ends, &d)?;
-        let frame = tm_spectral::extremities::EndFrame::new(&sa, &sb, &ends);
-        for (reach, k, scale) in [(0.2f32, 256usize, 0.05f32), (0.3, 256, 0.05)] {
-            maps.push((format!("d frame readout {reach} {k} {scale}"), frame_readout(&mb, &frame, &x, &fitted, reach, k, scale)));
-        }
         if p.gt.iter().all(Option::is_some) {
             let truth: Vec<usize> = p.gt.iter().map(|g| g.unwrap_or(0)).collect();
             maps.push(("g fit from the truth".into(), deform_map(&ma, &mb, &truth, &ones, None, &[], &d)?.1));
@@ -101,35 +92,4 @@ fn fit_passes(
         last = deform_map_on(sa, sb, from, &ones, judge, &ends, opts)?.1;
     }
     Ok(last)
-}
-
-/// Near the matched ends (within `reach` of the nearest), each A vertex's match is the B vertex
-/// among the `k` nearest its fitted position `x` whose distances to the ends' partners agree
-/// best with its own (the frame residual plus its distance from `x` over `scale`); elsewhere the
-/// fit's `fitted` match.
-fn frame_readout(
-    b: &tm_geom::Mesh,
-    frame: &tm_spectral::extremities::EndFrame,
-    x: &[tm_geom::Point],
-    fitted: &[usize],
-    reach: f32,
-    k: usize,
-    scale: f32,
-) -> Vec<usize> {
-    use rayon::prelude::*;
-    let index = tm_geom::spatial::PointIndex::new(&b.points);
-    (0..x.len())
-        .into_par_iter()
-        .map(|i| {
-            if frame.nearest(i) > reach {
-                return fitted[i];
-            }
-            index
-                .k_nearest(&x[i], k)
-                .into_iter()
-                .filter_map(|(j, d2)| frame.residual(i, j).map(|r| (j, r + d2.sqrt() / scale)))
-                .min_by(|p, q| p.1.total_cmp(&q.1))
-                .map_or(fitted[i], |(j, _)| j)
-        })
-        .collect()
 }
