@@ -24,8 +24,9 @@ use crate::{SpectralError, Surface};
 /// shape's frame (4 cm on a body in metres: a fingertip, not a knuckle).
 pub const END_RADIUS: f32 = 0.04;
 /// The least [`persistence`] of an end, in the shape's frame (1.5 cm on a body in metres: a
-/// fingertip's is 3–50 cm, the head's 2–20 cm; a bump on the back, the buttocks or the shoulder
-/// has 0–1 cm, and its match slides by tens of centimetres; a small toe's is about 1 cm).
+/// fingertip's is 3–50 cm, the head's mostly 2–20 cm; a bump on the back, the buttocks or the
+/// shoulder mostly has 0–2 cm, and its match slides by tens of centimetres; a small toe's is
+/// about 1 cm).
 pub const END_PERSISTENCE: f32 = 0.015;
 /// The inner and outer geodesic radius of an end's ring: the A vertices whose matches judge the
 /// end's candidates (a fingertip's palm, wrist and forearm), far enough for a map that slid the
