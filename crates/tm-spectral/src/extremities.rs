@@ -122,7 +122,7 @@ pub fn ends_scored(surface: &Surface<'_>) -> Vec<(usize, f32)> {
 /// The persistence of each vertex as a maximum of `f` over the edge graph (`[n]`): for a local
 /// maximum, how far `f` falls from it before a path reaches a higher one (the 0-dimensional
 /// persistence of the superlevel sets; the global maximum's is ∞), 0 for any other vertex. A
-/// fingertip's is about its finger's length, a bump on the back's a few centimetres.
+/// fingertip's is about its finger's length, a bump on the back's 0–2 cm.
 pub fn persistence(graph: &tm_geom::geodesic::Graph, f: &[f32]) -> Vec<f32> {
     let n = f.len();
     let mut order: Vec<usize> = (0..n).filter(|&i| f[i].is_finite()).collect();
@@ -140,6 +140,7 @@ pub fn persistence(graph: &tm_geom::geodesic::Graph, f: &[f32]) -> Vec<f32> {
     for &v in &order {
         parent[v] = v;
         peak[v] = v;
+        // ∞ until it dies: at once (0) where it joins a higher neighbour's component.
         out[v] = f32::INFINITY;
         for u in graph.neighbours(v) {
             if parent[u] == usize::MAX {
@@ -153,9 +154,6 @@ pub fn persistence(graph: &tm_geom::geodesic::Graph, f: &[f32]) -> Vec<f32> {
             let (high, low) = if f[peak[ru]] >= f[peak[rv]] { (ru, rv) } else { (rv, ru) };
             out[peak[low]] = f[peak[low]] - f[v];
             parent[low] = high;
-        }
-        if peak[root(&mut parent, v)] != v {
-            out[v] = 0.0;
         }
     }
     out
@@ -422,11 +420,8 @@ impl EndFrame {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use tm_geom::linalg::dot;
     use tm_geom::Point;
-
-    fn dot(a: &Point, b: &Point) -> f32 {
-        a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-    }
 
     /// A ball 5 cm across with five fingers 6 cm long in one plane, unevenly spaced (as a hand's),
     /// and a copy of it turned 30° about the fingers' axis: the identity is the right map. The
