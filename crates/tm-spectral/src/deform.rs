@@ -11,7 +11,9 @@
 //! pull the part's tips onto B's, and near them the map's pull fades, so the part follows: with
 //! the distance to the nearest end, and with the residual of the match against the ends'
 //! distances ([`crate::extremities::EndFrame`]), so a hand the map put on the other hand or
-//! 25 cm up the arm lets go of that match. Near the ends a B vertex those distances contradict
+//! 25 cm up the arm lets go of that match. Before the fit, near the ends, a match those distances
+//! contradict moves to the B vertex near it they agree with (a whole arm the map slid along
+//! itself: the surface would hold it there). Near the ends a B vertex those distances contradict
 //! is never a vertex's surface or match.
 //!
 //! Energy over A's deformed vertices `x` (rest positions `p`, edges `(i, j)` of A's faces,
@@ -82,7 +84,28 @@ pub struct DeformOptions {
     pub frame_reach: f32,
     /// The distance from the fitted position that weighs as much as a frame residual of 1.
     pub frame_scale: f32,
+    /// Within this geodesic distance of a matched end, a match the ends' frame contradicts
+    /// (residual above [`REMATCH_RESIDUAL`], over at least [`REMATCH_ENDS`] ends) is moved before
+    /// the fit: of the
+    /// [`REMATCH_CANDIDATES`] B vertices nearest it, to the one whose [`EndFrame::residual`] plus
+    /// its distance from the match over [`DeformOptions::rematch_scale`] is least (an arm the map
+    /// slid up or down along itself; 0: none).
+    pub rematch_reach: f32,
+    /// The distance from the map's match that weighs as much as a frame residual of 1.
+    pub rematch_scale: f32,
 }
+
+/// The frame residual of a match above which it is rematched ([`DeformOptions::rematch_reach`]).
+pub const REMATCH_RESIDUAL: f32 = 0.05;
+
+/// Matched ends within [`crate::extremities::RING`]`.1` of a vertex without which its match is
+/// not rematched ([`DeformOptions::rematch_reach`]): one end's distance places a vertex on a
+/// circle around it (a foot's one end), three place it on a surface.
+pub const REMATCH_ENDS: usize = 3;
+
+/// B vertices nearest a match among which the ends' frame rematches it
+/// ([`DeformOptions::rematch_reach`]; 15–30 cm around it on a full-resolution body).
+pub const REMATCH_CANDIDATES: usize = 1024;
 
 /// B vertices nearest a fitted position among which the ends' frame reads out a match
 /// ([`DeformOptions::frame_reach`]; about 5 cm around it on a full-resolution body).
@@ -104,6 +127,8 @@ impl Default for DeformOptions {
             normal_cosine: 0.5,
             frame_reach: 0.2,
             frame_scale: 0.05,
+            rematch_reach: 0.2,
+            rematch_scale: 2.0,
         }
     }
 }
@@ -254,7 +279,8 @@ fn arap(
 /// it is in doubt) scales each row's pull towards its match. `judge`: landmark signatures that
 /// bar any B vertex they find grossly wrong and worse than the row's match, except near matched
 /// ends whose distances agree closely ([`crate::extremities::END_TRUST`]). `ends`: matched ends
-/// `(A vertex, B vertex)` ([`crate::extremities::match_ends`]).
+/// `(A vertex, B vertex)` ([`crate::extremities::match_ends`]); near them the map is first
+/// rematched by their distances ([`DeformOptions::rematch_reach`]).
 ///
 /// # Errors
 /// A map or weights of another length, a match outside B, a shape without faces, or a system
@@ -303,6 +329,10 @@ pub fn deform_map_on(
     if let Some(&(i, j)) = ends.iter().find(|&&(i, j)| i >= na || j >= nb) {
         return Err(SpectralError::Invalid(format!("an end matched {i} → {j} outside shapes of {na} and {nb} points")));
     }
+    // Near the ends, a match their distances contradict moves to one they agree with.
+    let frame = EndFrame::new(sa, sb, ends);
+    let index = PointIndex::new(&b.points);
+    let map = &rematched(&frame, &index, b, map, opts);
     // A B vertex the landmarks find grossly wrong for A's vertex i (a hand's vertex on the thigh
     // it touches), and worse than i's match, is never its surface.
     let allowed = |i: usize, j: usize| {
@@ -313,7 +343,6 @@ pub fn deform_map_on(
     };
     // Near matched ends their distances judge too, and where they agree closely they overrule
     // the landmarks, which can find both hands equally right where the ends tell them apart.
-    let frame = EndFrame::new(sa, sb, ends);
     let allowed = |i: usize, j: usize| match frame.residual(i, j) {
         Some(r) => r <= opts.end_judge && (r <= END_TRUST || allowed(i, j)),
         None => allowed(i, j),
@@ -324,7 +353,6 @@ pub fn deform_map_on(
     // Near the ends, the B vertex near the fitted position whose distances to the ends agree
     // best. Elsewhere the nearest agreeing B vertex; a vertex with none keeps its match, unless
     // the ends bar that: then it takes the nearest B vertex they allow, whatever its normal.
-    let index = PointIndex::new(&b.points);
     let read_out = |i: usize| -> Option<usize> {
         if opts.frame_reach <= 0.0 || frame.nearest(i) > opts.frame_reach {
             return None;
@@ -375,9 +403,12 @@ pub fn fit_onto(a: &Mesh, b: &Mesh, start: &[Point], opts: &DeformOptions) -> Re
         let map = index.nearest_map(&x);
         let ends = crate::extremities::match_ends_on(&sa, &sb, &map)?;
         let frame = EndFrame::new(&sa, &sb, &ends);
+        // A vertex the ends' frame rematches is pulled towards its new match instead.
+        let moved = rematched(&frame, &index, b, &map, opts);
+        let targets = (0..na).map(|i| if moved[i] == map[i] { to64(&x[i]) } else { to64(&b.points[moved[i]]) }).collect();
         let allowed = |i: usize, j: usize| frame.residual(i, j).is_none_or(|r| r <= opts.end_judge);
-        let weights = faded(&vec![1.0; na], &frame, &map, opts);
-        (x, nearest) = fit(&sa, b, x.iter().map(to64).collect(), &weights, &allowed, &ends, opts)?;
+        let weights = faded(&vec![1.0; na], &frame, &moved, opts);
+        (x, nearest) = fit(&sa, b, targets, &weights, &allowed, &ends, opts)?;
     }
     // Each fitted vertex onto the tangent plane of its nearest agreeing B vertex: the rigidity
     // keeps the fit a little off B where the shapes differ in build.
@@ -393,6 +424,31 @@ pub fn fit_onto(a: &Mesh, b: &Mesh, start: &[Point], opts: &DeformOptions) -> Re
             None => *p,
         })
         .collect())
+}
+
+/// `map` (`[n_A]`) with each match within [`DeformOptions::rematch_reach`] of a matched end that
+/// the ends' frame contradicts moved to the candidate near it the frame agrees with best.
+fn rematched(frame: &EndFrame, index: &PointIndex, b: &Mesh, map: &[usize], opts: &DeformOptions) -> Vec<usize> {
+    (0..map.len())
+        .into_par_iter()
+        .map(|i| {
+            let j0 = map[i];
+            if opts.rematch_reach <= 0.0
+                || frame.nearest(i) > opts.rematch_reach
+                || frame.ends_near(i) < REMATCH_ENDS
+                || frame.residual(i, j0).is_none_or(|r| r <= REMATCH_RESIDUAL)
+            {
+                return j0;
+            }
+            let score = |j: usize, d2: f32| frame.residual(i, j).map(|r| r + d2.sqrt() / opts.rematch_scale);
+            index
+                .k_nearest(&b.points[j0], REMATCH_CANDIDATES)
+                .into_iter()
+                .filter_map(|(j, d2)| Some((j, score(j, d2)?)))
+                .min_by(|p, q| p.1.total_cmp(&q.1))
+                .map_or(j0, |(j, _)| j)
+        })
+        .collect()
 }
 
 /// The map's weights (`[n_A]`) faded near the matched ends: by the distance to the nearest
@@ -615,6 +671,69 @@ mod tests {
         // Without its ends the fit keeps the hand on the other one.
         let (_, unfitted) = deform_map(&a, &b, &map, &ones, None, &[], &DeformOptions::default()).unwrap();
         assert!(off(&unfitted) > 0.5 * off(&map), "the hand {} → {} off without the ends", off(&map), off(&unfitted));
+    }
+
+    /// A body at rest and the same body with its arms held out (the identity is the right map),
+    /// and a map right everywhere but on the +x arm, which it slides 6 cm up along itself, hand
+    /// and all (as maps between arms down and arms out do). The surface lies under the slid
+    /// matches as well; the hand's fingertips, matched, say how far from them each vertex lies,
+    /// and the rematch brings the hand and the wrist home.
+    #[test]
+    fn an_arm_slid_along_itself_comes_home() {
+        use rand::SeedableRng;
+        use tm_data::pose::{PoseFamily, PoseParams};
+        use tm_data::region::Region;
+        let model = body_model();
+        let shape = tm_data::shape::ShapeParams::default();
+        let body = |family: PoseFamily, seed: u64| {
+            let pose = PoseParams::sample(family, 0.0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
+            let b = model.generate(&shape, &pose.angles(model)).unwrap();
+            Mesh { points: b.vertices, faces: model.faces.clone(), ..Default::default() }
+        };
+        let (a, b) = (body(PoseFamily::Rest, 0), body(PoseFamily::ArmsOut, 1));
+        let regions = model.regions();
+        let side = |r: Region| -> Vec<usize> { (0..a.points.len()).filter(|&i| regions[i] == r && a.points[i][0] > 0.0).collect() };
+        let (hand, forearm, upper) = (side(Region::Hands), side(Region::Forearms), side(Region::UpperArms));
+        let centroid = |v: &[usize]| {
+            let s = v.iter().fold([0.0f32; 3], |s, &i| [0, 1, 2].map(|c| s[c] + a.points[i][c]));
+            s.map(|x| x / v.len() as f32)
+        };
+        // Up the arm: from the forearm's centroid towards the upper arm's, on A at rest.
+        let (f, u) = (centroid(&forearm), centroid(&upper));
+        let len = tm_geom::mesh::dist_sq(&f, &u).sqrt();
+        let up = [0, 1, 2].map(|c| (u[c] - f[c]) / len);
+        let index = PointIndex::new(&a.points);
+        let truth: Vec<usize> = (0..a.points.len()).collect();
+        let mut map = truth.clone();
+        for &i in hand.iter().chain(&forearm).chain(&upper) {
+            let p = a.points[i];
+            map[i] = index.nearest(&[0, 1, 2].map(|c| p[c] + 0.06 * up[c])).0;
+        }
+        let off = |m: &[usize], part: &[usize]| {
+            part.iter().map(|&i| tm_geom::mesh::dist_sq(&b.points[i], &b.points[m[i]]).sqrt()).sum::<f32>() / part.len() as f32
+        };
+        assert!(
+            off(&map, &hand) > 0.04 && off(&map, &forearm) > 0.04,
+            "slid {} (hand), {} (forearm)",
+            off(&map, &hand),
+            off(&map, &forearm)
+        );
+        let ends = crate::extremities::match_ends(&a, &b, &truth).unwrap();
+        assert!(ends.iter().filter(|(i, _)| hand.contains(i)).count() >= 3, "ends {ends:?}");
+        let ones = vec![1.0; map.len()];
+        let fitted = |o: DeformOptions| deform_map(&a, &b, &map, &ones, None, &ends, &o).unwrap().1;
+        let (with, without) = (fitted(DeformOptions::default()), fitted(DeformOptions { rematch_reach: 0.0, ..Default::default() }));
+        let (h, fa) = ((off(&with, &hand), off(&without, &hand)), (off(&with, &forearm), off(&without, &forearm)));
+        assert!(
+            h.0 < 0.6 * h.1 && fa.0 < 0.9 * fa.1,
+            "the hand {} → {} off, {} without the rematch; the forearm {} → {}, {}",
+            off(&map, &hand),
+            h.0,
+            h.1,
+            off(&map, &forearm),
+            fa.0,
+            fa.1
+        );
     }
 
     /// A real body at rest: its fingertips persist as ends; bumps on the torso, the buttocks or

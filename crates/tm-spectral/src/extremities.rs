@@ -400,6 +400,12 @@ impl EndFrame {
         (0..self.k).map(|e| self.da[e * self.na + i]).fold(f32::INFINITY, f32::min)
     }
 
+    /// How many matched ends lie within [`RING`]`.1` of A's vertex `i` (the terms of its
+    /// [`EndFrame::residual`]).
+    pub fn ends_near(&self, i: usize) -> usize {
+        (0..self.k).filter(|&e| self.da[e * self.na + i] <= RING.1).count()
+    }
+
     /// The RMS relative residual `(x − y) / (x + y + c)` between A's vertex `i`'s distances to
     /// the matched ends within [`RING`]`.1` of it and B's vertex `j`'s to their partners;
     /// `None` when no matched end is that near `i`.

@@ -24,6 +24,9 @@ fn main() -> anyhow::Result<()> {
     let variants = [
         ("default", d, FIT_PASSES, false),
         ("no frame readout", DeformOptions { frame_reach: 0.0, ..d }, FIT_PASSES, false),
+        ("no rematch", DeformOptions { rematch_reach: 0.0, ..d }, FIT_PASSES, false),
+        ("rematch within 0.3", DeformOptions { rematch_reach: 0.3, ..d }, FIT_PASSES, false),
+        ("rematch within 0.5", DeformOptions { rematch_reach: 0.5, ..d }, FIT_PASSES, false),
         ("one pass", d, 1, false),
         ("three passes", d, 3, false),
         ("passes re-match only the ends", d, FIT_PASSES, true),
