@@ -38,8 +38,8 @@ const RING_SAMPLES: usize = 96;
 /// ring) above which it is never kept; a group whose pairs' RMS exceeds it is not matched.
 pub const RING_THRESHOLD: f32 = 0.4;
 /// How far (geodesically, on B) an end of B may lie from the match of an end of A, in the
-/// assignment's score, as much as a ring residual of [`RING_SCALE`] or a pairwise residual of
-/// [`PAIR_SCALE`] (20 cm: a hand matched most of a hand's length up the arm).
+/// assignment's score, as much as a ring residual of `RING_SCALE` (0.3) or a pairwise residual of
+/// `PAIR_SCALE` (0.05) (20 cm: a hand matched most of a hand's length up the arm).
 pub const MATCH_RADIUS: f32 = 0.2;
 /// The ring residual that weighs as much as a match [`MATCH_RADIUS`] from the map's in the
 /// assignment inside a pair of groups.
