@@ -631,6 +631,15 @@ mod tests {
         })
     }
 
+    /// The body model's default shape in a pose of `family` drawn with `seed`.
+    fn posed_body(family: tm_data::pose::PoseFamily, seed: u64) -> Mesh {
+        use rand::SeedableRng;
+        let model = body_model();
+        let pose = tm_data::pose::PoseParams::sample(family, 0.0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
+        let b = model.generate(&tm_data::shape::ShapeParams::default(), &pose.angles(model)).unwrap();
+        Mesh { points: b.vertices, faces: model.faces.clone(), ..Default::default() }
+    }
+
     /// A body standing at rest and the same body with its arms crossed (the hands beside each
     /// other on the upper arms; the identity is the right map), and a map right everywhere but
     /// on the +x hand, which is mapped onto the other hand (each vertex onto its mirror image).
@@ -638,16 +647,9 @@ mod tests {
     /// right one, and the fit, judged by them, brings the hand home.
     #[test]
     fn a_hand_mapped_onto_the_other_hand_comes_home() {
-        use rand::SeedableRng;
-        use tm_data::pose::{PoseFamily, PoseParams};
+        use tm_data::pose::PoseFamily;
         let model = body_model();
-        let shape = tm_data::shape::ShapeParams::default();
-        let body = |family: PoseFamily, seed: u64| {
-            let pose = PoseParams::sample(family, 0.0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
-            let b = model.generate(&shape, &pose.angles(model)).unwrap();
-            Mesh { points: b.vertices, faces: model.faces.clone(), ..Default::default() }
-        };
-        let (a, b) = (body(PoseFamily::Rest, 0), body(PoseFamily::CrossedArms, 3));
+        let (a, b) = (posed_body(PoseFamily::Rest, 0), posed_body(PoseFamily::CrossedArms, 3));
         let regions = model.regions();
         let hand: Vec<usize> =
             (0..a.points.len()).filter(|&i| regions[i] == tm_data::region::Region::Hands && a.points[i][0] > 0.0).collect();
@@ -680,17 +682,10 @@ mod tests {
     /// and the rematch brings the hand and the wrist home.
     #[test]
     fn an_arm_slid_along_itself_comes_home() {
-        use rand::SeedableRng;
-        use tm_data::pose::{PoseFamily, PoseParams};
+        use tm_data::pose::PoseFamily;
         use tm_data::region::Region;
         let model = body_model();
-        let shape = tm_data::shape::ShapeParams::default();
-        let body = |family: PoseFamily, seed: u64| {
-            let pose = PoseParams::sample(family, 0.0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
-            let b = model.generate(&shape, &pose.angles(model)).unwrap();
-            Mesh { points: b.vertices, faces: model.faces.clone(), ..Default::default() }
-        };
-        let (a, b) = (body(PoseFamily::Rest, 0), body(PoseFamily::ArmsOut, 1));
+        let (a, b) = (posed_body(PoseFamily::Rest, 0), posed_body(PoseFamily::ArmsOut, 1));
         let regions = model.regions();
         let side = |r: Region| -> Vec<usize> { (0..a.points.len()).filter(|&i| regions[i] == r && a.points[i][0] > 0.0).collect() };
         let (hand, forearm, upper) = (side(Region::Hands), side(Region::Forearms), side(Region::UpperArms));
@@ -743,11 +738,7 @@ mod tests {
         use crate::extremities::{ends_on, ends_scored, END_PERSISTENCE};
         use tm_data::region::Region;
         let model = body_model();
-        use rand::SeedableRng;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let pose = tm_data::pose::PoseParams::sample(tm_data::pose::PoseFamily::Rest, 0.0, &mut rng);
-        let b = model.generate(&tm_data::shape::ShapeParams::default(), &pose.angles(model)).unwrap();
-        let a = Mesh { points: b.vertices, faces: model.faces.clone(), ..Default::default() };
+        let a = posed_body(tm_data::pose::PoseFamily::Rest, 0);
         let regions = model.regions();
         let s = Surface::new(&a).unwrap();
         let (scored, kept) = (ends_scored(&s), ends_on(&s));
