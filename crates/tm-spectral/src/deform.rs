@@ -86,10 +86,9 @@ pub struct DeformOptions {
     pub frame_scale: f32,
     /// Within this geodesic distance of a matched end, a match the ends' frame contradicts
     /// (residual above [`REMATCH_RESIDUAL`], over at least [`REMATCH_ENDS`] ends) is moved before
-    /// the fit: of the
-    /// [`REMATCH_CANDIDATES`] B vertices nearest it, to the one whose [`EndFrame::residual`] plus
-    /// its distance from the match over [`DeformOptions::rematch_scale`] is least (an arm the map
-    /// slid up or down along itself; 0: none).
+    /// the fit: of the [`REMATCH_CANDIDATES`] B vertices nearest it, to the one whose
+    /// [`EndFrame::residual`] plus its distance from the match over
+    /// [`DeformOptions::rematch_scale`] is least (an arm the map slid along itself; 0: none).
     pub rematch_reach: f32,
     /// The distance from the map's match that weighs as much as a frame residual of 1.
     pub rematch_scale: f32,
@@ -357,9 +356,7 @@ pub fn deform_map_on(
         if opts.frame_reach <= 0.0 || frame.nearest(i) > opts.frame_reach {
             return None;
         }
-        let score = |j: usize, d2: f32| frame.residual(i, j).map(|r| r + d2.sqrt() / opts.frame_scale);
-        let scored = index.k_nearest(&x[i], FRAME_CANDIDATES).into_iter().filter_map(|(j, d2)| Some((j, score(j, d2)?)));
-        scored.min_by(|p, q| p.1.total_cmp(&q.1)).map(|(j, _)| j)
+        best_in_frame(&frame, &index, i, &x[i], FRAME_CANDIDATES, opts.frame_scale)
     };
     let refined: Vec<usize> = (0..na)
         .into_par_iter()
@@ -440,15 +437,18 @@ fn rematched(frame: &EndFrame, index: &PointIndex, b: &Mesh, map: &[usize], opts
             {
                 return j0;
             }
-            let score = |j: usize, d2: f32| frame.residual(i, j).map(|r| r + d2.sqrt() / opts.rematch_scale);
-            index
-                .k_nearest(&b.points[j0], REMATCH_CANDIDATES)
-                .into_iter()
-                .filter_map(|(j, d2)| Some((j, score(j, d2)?)))
-                .min_by(|p, q| p.1.total_cmp(&q.1))
-                .map_or(j0, |(j, _)| j)
+            best_in_frame(frame, index, i, &b.points[j0], REMATCH_CANDIDATES, opts.rematch_scale).unwrap_or(j0)
         })
         .collect()
+}
+
+/// Of the `candidates` B vertices nearest `around`, the one whose [`EndFrame::residual`] for A's
+/// vertex `i` plus its distance from `around` over `scale` is least (`None` where no matched end
+/// is near `i`).
+fn best_in_frame(frame: &EndFrame, index: &PointIndex, i: usize, around: &Point, candidates: usize, scale: f32) -> Option<usize> {
+    let score = |j: usize, d2: f32| frame.residual(i, j).map(|r| r + d2.sqrt() / scale);
+    let scored = index.k_nearest(around, candidates).into_iter().filter_map(|(j, d2)| Some((j, score(j, d2)?)));
+    scored.min_by(|p, q| p.1.total_cmp(&q.1)).map(|(j, _)| j)
 }
 
 /// The map's weights (`[n_A]`) faded near the matched ends: by the distance to the nearest
