@@ -131,6 +131,6 @@ impl PairMatcher for CodedMatcher {
         let t_to_b = PointIndex::new(&db.points).nearest_map(&db.template);
         let a_to_b = a_to_t.iter().map(|&t| t_to_b[t]).collect();
         let on_b: Vec<Point> = a_to_t.iter().map(|&t| db.template[t]).collect();
-        Ok(MethodOutput { a_to_b, registered: db.frame.from_model(&on_b), disagreement: None })
+        Ok(MethodOutput { a_to_b, registered: db.frame.from_model(&on_b), disagreement: None, orientation: None })
     }
 }

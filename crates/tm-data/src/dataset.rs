@@ -408,6 +408,9 @@ pub struct PairOptions {
     pub bodies: Bodies,
     /// Which pairs: any two bodies, or A and B from the two sides of a contrast.
     pub scenario: Scenario,
+    /// Each shape (A and B) turned by its own uniformly random 3D rotation, as a scan in a file
+    /// whose axes are arbitrary.
+    pub any_rotation: bool,
     /// Run seed.
     pub seed: u64,
 }
@@ -431,18 +434,40 @@ pub enum Scenario {
     /// Hands touching the body (on the hips, at the face, arms crossed, behind the back)
     /// against any scan pose.
     Contact,
+    /// Bodies off their feet (kneeling on one or both knees, sitting, crouching, bending down,
+    /// and lying on the back, the front or a side) against any scan pose.
+    OffFeet,
 }
 
 const ARMS_OUT: [(PoseFamily, f64); 1] = [(PoseFamily::ArmsOut, 1.0)];
 const ARMS_DOWN: [(PoseFamily, f64); 2] = [(PoseFamily::Rest, 0.3), (PoseFamily::Walk, 0.7)];
 const ARMS_RAISED: [(PoseFamily, f64); 1] = [(PoseFamily::ArmsRaised, 1.0)];
+/// The off-feet side: the families whose bodies stay as drawn, then [`LYING`]'s, laid down.
+const OFF_FEET: [(PoseFamily, f64); 7] = [
+    (PoseFamily::Kneel, 1.0),
+    (PoseFamily::Crouch, 1.0),
+    (PoseFamily::Sit, 1.0),
+    (PoseFamily::Bend, 0.5),
+    (PoseFamily::Rest, 0.5),
+    (PoseFamily::Random, 1.0),
+    (PoseFamily::LegRaised, 1.0),
+];
+/// Families of [`OFF_FEET`] whose bodies are laid down (on the back, the front or a side).
+const LYING: [PoseFamily; 3] = [PoseFamily::Rest, PoseFamily::Random, PoseFamily::LegRaised];
 const CONTACT: [(PoseFamily, f64); 4] =
     [(PoseFamily::HandsOnHips, 1.0), (PoseFamily::HandsToFace, 1.0), (PoseFamily::CrossedArms, 1.0), (PoseFamily::BehindBack, 1.0)];
 
 impl Scenario {
     /// Every scenario.
-    pub const ALL: [Scenario; 6] =
-        [Scenario::Mixed, Scenario::HeavySlim, Scenario::ArmsOut, Scenario::ArmsRaised, Scenario::OpenHands, Scenario::Contact];
+    pub const ALL: [Scenario; 7] = [
+        Scenario::Mixed,
+        Scenario::HeavySlim,
+        Scenario::ArmsOut,
+        Scenario::ArmsRaised,
+        Scenario::OpenHands,
+        Scenario::Contact,
+        Scenario::OffFeet,
+    ];
 
     /// The draw of a body on `side` (0 or 1) of the contrast.
     fn draw(self, side: usize, base: Draw<'static>) -> Draw<'static> {
@@ -458,6 +483,8 @@ impl Scenario {
             (Scenario::OpenHands, _) => Draw { hands: Some(HandPose::Fist), ..base },
             (Scenario::Contact, 0) => Draw { poses: Some(&CONTACT), ..base },
             (Scenario::Contact, _) => base,
+            (Scenario::OffFeet, 0) => Draw { poses: Some(&OFF_FEET), ..base },
+            (Scenario::OffFeet, _) => base,
         }
     }
 
@@ -546,7 +573,19 @@ pub fn generate_pairs(
         let body = |i: usize| {
             generator.body(draws.identity(i, opts), draws.pose(i), &opts.scenario.draw(opts.scenario.side(i, opts.poses), base_draw))
         };
-        let (sa, sb) = (body(ia)?, body(ib)?);
+        let (mut sa, mut sb) = (body(ia)?, body(ib)?);
+        for (s, i) in [(&mut sa, ia), (&mut sb, ib)] {
+            if opts.scenario == Scenario::OffFeet && opts.scenario.side(i, opts.poses) == 0 {
+                lay_down(s, item_seed(draws.pose(i), 0x11e));
+            }
+        }
+        if opts.any_rotation {
+            for s in [&mut sa, &mut sb] {
+                let turn = tm_geom::rigid::random_rotation(&mut rng);
+                s.vertices.iter_mut().for_each(|p| *p = tm_geom::rigid::apply(&turn, p));
+                record(s, "rotation", serde_json::json!(turn));
+            }
+        }
         let dir = out.join(format!("{k:03}"));
         std::fs::create_dir_all(&dir).map_err(|e| DataError::io(&dir, e))?;
         let mut pair = match opts.points {
@@ -563,6 +602,33 @@ pub fn generate_pairs(
     })?;
     write_atomic(&out.join("README.md"), readme.as_bytes())?;
     Ok(mine.len())
+}
+
+/// Adds `key: value` to a body's parameters (its `pair.json` entry).
+fn record(s: &mut Sample, key: &str, value: serde_json::Value) {
+    if let Some(map) = s.params.as_object_mut() {
+        map.insert(key.to_string(), value);
+    }
+}
+
+/// Lays a body of a [`LYING`] family down on its back, its front or a side (a quarter turn about
+/// the left–right or the front–back axis; the output frame is y up, +z front), recorded in its
+/// parameters as `"lying"`. Other bodies stay as drawn.
+fn lay_down(s: &mut Sample, seed: u64) {
+    let family = s.params.get("pose_params").and_then(|p| p.get("family")).and_then(|f| f.as_str()).and_then(PoseFamily::from_name);
+    if !family.is_some_and(|f| LYING.contains(&f)) {
+        return;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let quarter = std::f32::consts::FRAC_PI_2;
+    let (name, turn) = match rng.random_range(0..4) {
+        0 => ("back", tm_geom::linalg::rx(-quarter)),
+        1 => ("front", tm_geom::linalg::rx(quarter)),
+        2 => ("left side", tm_geom::linalg::rz(quarter)),
+        _ => ("right side", tm_geom::linalg::rz(-quarter)),
+    };
+    s.vertices.iter_mut().for_each(|p| *p = tm_geom::rigid::apply(&turn, p));
+    record(s, "lying", serde_json::json!(name));
 }
 
 /// Refuses pair-set options that cannot make a set.
@@ -815,14 +881,40 @@ fn pair_readme(generator: &str, o: &PairOptions) -> String {
            `B_full.off` + `B_vertex.txt` (each B point's vertex) let geodesics be measured on B's full surface.\n\
          - `A_region.txt`: the body part of each A point (head, torso, upper-arms, forearms, hands, legs, feet; `-` for outliers).\n\
          - Bodies: {:?}; scenario: {:?}.\n\
-         - `pair.json`: both bodies' parameters. Units: metres, Y up, +Z front.\n",
-        o.seed, o.count, o.identities, o.poses, o.max_yaw, o.noise, o.outliers, if o.partial { "A cut by a random plane, 55–80 % kept" } else { "no" }, o.bodies, o.scenario
+         - `pair.json`: both bodies' parameters. Units: metres, Y up, +Z front.\n{}",
+        o.seed, o.count, o.identities, o.poses, o.max_yaw, o.noise, o.outliers, if o.partial { "A cut by a random plane, 55–80 % kept" } else { "no" }, o.bodies, o.scenario,
+        if o.any_rotation { "- Each shape turned by its own uniformly random 3D rotation (in `pair.json`: `rotation`, row-major): up is no longer Y.\n" } else { "" }
     )
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lying_families_are_laid_down_and_others_stay() {
+        let body = |family: &str| Sample {
+            vertices: vec![[0.0, 1.0, 0.0], [0.0, 0.0, 0.2]],
+            params: serde_json::json!({ "pose_params": { "family": family } }),
+        };
+        let mut rest = body("rest");
+        lay_down(&mut rest, 3);
+        let lying = rest.params["lying"].as_str().unwrap().to_string();
+        // The head (up along y) now lies flat: along z (back or front) or x (a side).
+        assert!(rest.vertices[0][1].abs() < 1e-6, "{lying}: {:?}", rest.vertices[0]);
+        let mut kneel = body("kneel");
+        lay_down(&mut kneel, 3);
+        assert_eq!(kneel.vertices[0], [0.0, 1.0, 0.0]);
+        assert!(kneel.params.get("lying").is_none());
+        let sides: std::collections::BTreeSet<String> = (0..40)
+            .map(|seed| {
+                let mut b = body("random");
+                lay_down(&mut b, seed);
+                b.params["lying"].as_str().unwrap().to_string()
+            })
+            .collect();
+        assert_eq!(sides.len(), 4, "{sides:?}");
+    }
 
     #[test]
     fn pose_weights_scale_the_mixture_and_reject_bad_multipliers() {

@@ -111,3 +111,27 @@ fn quadruped_pairs_are_connected_meshes_with_a_permutation_as_ground_truth() {
     assert_eq!(regions.lines().count(), a.len());
     assert!(regions.lines().any(|l| l == "tail"), "the tail is a region");
 }
+
+#[test]
+fn any_rotation_turns_each_shape_rigidly_and_says_so() {
+    let gen = ProceduralBody::new();
+    let (plain, turned) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let opts = PairOptions { count: 2, identities: 2, poses: 2, seed: 6, ..Default::default() };
+    generate_pairs(&gen, plain.path(), &opts, tm_geom::shard::Shard::ALL, &|_| {}).unwrap();
+    let any = PairOptions { any_rotation: true, ..opts };
+    generate_pairs(&gen, turned.path(), &any, tm_geom::shard::Shard::ALL, &|_| {}).unwrap();
+    let a = tm_geom::io::read_shape(&plain.path().join("000/A.off")).unwrap();
+    let b = tm_geom::io::read_shape(&turned.path().join("000/A.off")).unwrap();
+    assert_eq!(a.len(), b.len());
+    // A keeps its vertex order: a rigid turn keeps every distance and moves the points.
+    let d = |m: &tm_geom::Mesh, i: usize, j: usize| tm_geom::mesh::dist_sq(&m.points[i], &m.points[j]).sqrt();
+    for (i, j) in [(0, 1), (5, 400), (17, a.len() - 1)] {
+        assert!((d(&a, i, j) - d(&b, i, j)).abs() < 1e-4, "{i}-{j}");
+    }
+    let moved = a.points.iter().zip(&b.points).map(|(p, q)| tm_geom::mesh::dist_sq(p, q)).fold(0.0f32, f32::max);
+    assert!(moved > 1e-2, "the shape was turned");
+    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(turned.path().join("000/pair.json")).unwrap()).unwrap();
+    assert!(meta["A"]["rotation"].is_array() && meta["B"]["rotation"].is_array());
+    let readme = std::fs::read_to_string(turned.path().join("README.md")).unwrap();
+    assert!(readme.contains("random 3D rotation"), "{readme}");
+}

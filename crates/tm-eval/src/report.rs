@@ -53,6 +53,56 @@ pub struct PairMetrics {
     /// Points of A with a counterpart: this pair's run of lines in `errors.txt`.
     #[serde(default)]
     pub points: usize,
+    /// The orientations A and B were registered in (transmatch with an orientation search).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<PairOrientation>,
+    /// The fraction of A's points on whose match the two registrations agree
+    /// ([`tm_pipeline::MatchResult::agreed`]; transmatch only): a confidence that needs no
+    /// ground truth. Below [`DOUBTFUL_CONFIDENCE`] the pair is flagged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<f32>,
+}
+
+/// Pairs whose [`PairMetrics::confidence`] is below this are flagged as doubtful in the summary.
+pub const DOUBTFUL_CONFIDENCE: f32 = 0.1;
+
+/// The orientations a pair's shapes were registered in (`pairs.json`, `match --json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PairOrientation {
+    /// The search: `facing` or `any`.
+    pub search: String,
+    /// A's turn about the model's up axis, degrees (`tm_pipeline::Oriented::yaw_deg`).
+    pub a_yaw_deg: f32,
+    /// B's turn, degrees.
+    pub b_yaw_deg: f32,
+    /// The direction in A's own axes found to be up.
+    pub a_up: [f32; 3],
+    /// The direction in B's own axes found to be up.
+    pub b_up: [f32; 3],
+    /// How much better A's kept orientation scored than the best one more than 60° from it
+    /// (`tm_pipeline::Oriented::margin`; about 1: doubtful).
+    pub a_margin: f32,
+    /// The same for B.
+    pub b_margin: f32,
+}
+
+impl PairOrientation {
+    /// The record of a search's choices for A and B (`None` without a search).
+    pub fn of(search: tm_pipeline::Orientation, up: Axis, a: &tm_pipeline::Oriented, b: &tm_pipeline::Oriented) -> Option<PairOrientation> {
+        if search == tm_pipeline::Orientation::AsGiven || a.hypotheses == 0 {
+            return None;
+        }
+        let round = |v: f32| (v * 1000.0).round() / 1000.0;
+        Some(PairOrientation {
+            search: search.name().to_string(),
+            a_yaw_deg: round(a.yaw_deg(up)),
+            b_yaw_deg: round(b.yaw_deg(up)),
+            a_up: a.up_direction().map(round),
+            b_up: b.up_direction().map(round),
+            a_margin: round(a.margin()),
+            b_margin: round(b.margin()),
+        })
+    }
 }
 
 /// The aggregate (`metrics.json`, `--json`).
@@ -101,6 +151,10 @@ pub struct Aggregate {
     pub set: String,
     /// Evaluation time excluding the method (geodesics, metrics, files), seconds.
     pub overhead_seconds: f64,
+    /// Pairs whose [`PairMetrics::confidence`] is below [`DOUBTFUL_CONFIDENCE`]: the ones to
+    /// look at.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub doubtful: Vec<String>,
 }
 
 /// Which method an evaluation runs.
@@ -167,6 +221,18 @@ pub struct MethodOutput {
     /// How far TransMatching's two registrations disagree on each match (`[n_A]`,
     /// [`tm_pipeline::MatchResult::disagreement`]); ZoomOut moves only the disagreeing points.
     pub disagreement: Option<Vec<f32>>,
+    /// The orientations the network registered A and B in (transmatch with a search).
+    pub orientation: Option<PairOrientation>,
+}
+
+impl MethodOutput {
+    /// The fraction of A's points whose match both registrations agree on
+    /// ([`PairMetrics::confidence`]).
+    pub fn confidence(&self) -> Option<f32> {
+        let d = self.disagreement.as_deref()?;
+        let agreed = tm_pipeline::registrar::agreed(d).iter().filter(|&&a| a).count();
+        Some(agreed as f32 / d.len().max(1) as f32)
+    }
 }
 
 impl Method {
@@ -201,15 +267,17 @@ impl Method {
                     Some(p) => p,
                     None => r.register(a, b).map_err(|e| e.to_string())?.registered,
                 };
-                MethodOutput { a_to_b: m.a_to_b, registered, disagreement: m.disagreement }
+                let o = r.options();
+                let orientation = PairOrientation::of(o.orientation, o.up, &m.orientation.0, &m.orientation.1);
+                MethodOutput { a_to_b: m.a_to_b, registered, disagreement: m.disagreement, orientation }
             }
             Method::Cpd(o) => {
                 let r = baselines::cpd(a, b, up, o).map_err(|e| e.to_string())?;
-                MethodOutput { a_to_b: r.a_to_b, registered: r.registered, disagreement: None }
+                MethodOutput { a_to_b: r.a_to_b, registered: r.registered, disagreement: None, orientation: None }
             }
             Method::Nn => {
                 let r = baselines::nearest_neighbour(a, b, up).map_err(|e| e.to_string())?;
-                MethodOutput { a_to_b: r.a_to_b, registered: r.registered, disagreement: None }
+                MethodOutput { a_to_b: r.a_to_b, registered: r.registered, disagreement: None, orientation: None }
             }
             Method::Learned(_, m) => m.match_pair(a, b, up)?,
         })
@@ -299,6 +367,8 @@ pub fn pair_metrics(
         mean_eu: crate::mean(&d),
         seconds,
         points: errors.len(),
+        orientation: None,
+        confidence: None,
     };
     Ok((m, errors))
 }
@@ -416,7 +486,9 @@ pub fn evaluate_pair(
             .map_err(|e| EvalError::Invalid { path: pair.dir.clone(), reason: format!("ZoomOut: {e}") })?;
     }
     let seconds = t0.elapsed().as_secs_f64();
-    let (metrics, errors) = pair_metrics(pair, geo, &out.a_to_b, &out.registered, seconds)?;
+    let (mut metrics, errors) = pair_metrics(pair, geo, &out.a_to_b, &out.registered, seconds)?;
+    metrics.orientation = out.orientation.clone();
+    metrics.confidence = out.confidence();
     Ok((out, metrics, errors))
 }
 
@@ -508,6 +580,7 @@ fn aggregate(method: &str, matching: Option<&str>, rows: &[PairMetrics], opts: &
         matching: matching.map(String::from),
         set: opts.set.display().to_string(),
         overhead_seconds: overhead,
+        doubtful: rows.iter().filter(|r| r.confidence.is_some_and(|c| c < DOUBTFUL_CONFIDENCE)).map(|r| r.pair.clone()).collect(),
     }
 }
 
@@ -574,6 +647,13 @@ pub fn summary_markdown(e: &Evaluation) -> String {
             md.push_str(&r.regions.get(g).map_or(" — |".to_string(), |v| format!(" {v:.4} |")));
         }
         md.push('\n');
+    }
+    if !a.doubtful.is_empty() {
+        md.push_str(&format!(
+            "\n**Doubtful pairs** (the two registrations agree on fewer than {:.0} % of the matches; look at these first): {}\n",
+            DOUBTFUL_CONFIDENCE * 100.0,
+            a.doubtful.join(", ")
+        ));
     }
     md
 }

@@ -49,6 +49,15 @@ pub fn extent(points: &[Point], axis: usize) -> f32 {
     hi - lo
 }
 
+/// Extent of the points along a unit direction (`max − min` of `p · d`).
+pub fn extent_along(points: &[Point], direction: &Point) -> f32 {
+    let (lo, hi) = points
+        .iter()
+        .map(|p| crate::linalg::dot(p, direction))
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    hi - lo
+}
+
 /// How far outside the bulk of a shape a point must lie to be a far outlier, in shape sizes
 /// (see [`far_outliers`]).
 pub const OUTLIER_FENCE: f32 = 1.0;
@@ -109,11 +118,31 @@ impl Frame {
     /// # Errors
     /// As [`Frame::fit`].
     pub fn fit_with_areas(points: &[Point], up: Axis, mode: ScaleMode) -> Result<(Frame, Vec<f32>), GeomError> {
+        Frame::fit_inner(points, up_rotation(up), ['x', 'y', 'z'][up.index()], mode, &|pts| extent(pts, up.index()))
+    }
+
+    /// [`Frame::fit_with_areas`] with any rotation `R` into the model frame (an orientation
+    /// found for the shape): the height of `ScaleMode::Height` is the extent along the direction
+    /// `R` takes to `y` (its second row); `up_name` names that direction in errors.
+    ///
+    /// # Errors
+    /// As [`Frame::fit`].
+    pub fn fit_rotated(points: &[Point], rotation: Mat3, up_name: char, mode: ScaleMode) -> Result<(Frame, Vec<f32>), GeomError> {
+        let up_dir = rotation[1];
+        Frame::fit_inner(points, rotation, up_name, mode, &|pts| extent_along(pts, &up_dir))
+    }
+
+    fn fit_inner(
+        points: &[Point],
+        rotation: Mat3,
+        up_name: char,
+        mode: ScaleMode,
+        height: &dyn Fn(&[Point]) -> f32,
+    ) -> Result<(Frame, Vec<f32>), GeomError> {
         if points.is_empty() {
             return Err(GeomError::TooFewPoints { needed: 1, got: 0 });
         }
         check_finite(points)?;
-        let rotation = up_rotation(up);
         let far = far_outliers(points);
         let inliers: std::borrow::Cow<[Point]> = match &far {
             None => std::borrow::Cow::Borrowed(points),
@@ -122,10 +151,10 @@ impl Frame {
         let scale = match mode {
             ScaleMode::Fixed(s) => s,
             ScaleMode::Height(h) => {
-                let e = extent(&inliers, up.index());
+                let e = height(&inliers);
                 if !(e > 0.0) {
                     let spread = (0..3).map(|k| extent(&inliers, k)).fold(0f32, f32::max);
-                    return Err(if spread > 0.0 { GeomError::Flat { axis: ['x', 'y', 'z'][up.index()] } } else { GeomError::Degenerate });
+                    return Err(if spread > 0.0 { GeomError::Flat { axis: up_name } } else { GeomError::Degenerate });
                 }
                 h / e
             }

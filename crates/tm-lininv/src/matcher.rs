@@ -99,6 +99,6 @@ impl PairMatcher for LinInvMatcher {
     fn match_pair(&self, a: &[Point], b: &[Point], up: Axis) -> Result<MethodOutput, String> {
         let a_to_b = self.map(a, b, up)?;
         let registered = a_to_b.iter().map(|&j| b[j]).collect();
-        Ok(MethodOutput { a_to_b, registered, disagreement: None })
+        Ok(MethodOutput { a_to_b, registered, disagreement: None, orientation: None })
     }
 }

@@ -14,6 +14,8 @@ pub const TARGET_CACHE_SIZE: usize = 4;
 pub(crate) struct TargetCache {
     pub fits: std::collections::VecDeque<(u64, (Frame, Vec<f32>))>,
     pub latents: std::collections::VecDeque<(u64, Tensor<3>)>,
+    /// Orientations found for shapes (keyed by raw points, up axis and search kind).
+    pub orientations: std::collections::VecDeque<(u64, crate::orient::Oriented)>,
     pub hits: usize,
 }
 

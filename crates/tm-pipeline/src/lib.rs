@@ -39,8 +39,10 @@
 mod cache;
 mod decoding;
 pub mod loss;
+pub mod orient;
 pub mod refine;
 pub mod registrar;
 
+pub use orient::{Orientation, Oriented, Reference};
 pub use refine::{refine_latents, refine_latents_batch, RefineOptions, RefineOutcome, RefineProblem};
 pub use registrar::{Decoding, MatchResult, Matching, PipelineError, Prepared, Registrar, RegistrarOptions, Registration, SurfaceNormals};

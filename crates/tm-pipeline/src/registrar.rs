@@ -25,7 +25,9 @@ pub use crate::cache::TARGET_CACHE_SIZE;
 use crate::cache::{cached, cloud_key, sequence_key, TargetCache};
 use crate::decoding::Decoder;
 pub use crate::decoding::{Decoding, DEFAULT_ANCHORS, DEFAULT_CHUNK};
+use crate::orient::{Orientation, Oriented, Reference, Scores, Searcher};
 use crate::refine::{refine_latents, refine_latents_batch, RefineOptions, RefineProblem};
+use tm_geom::rigid::Mat3;
 
 /// Fewest points a shape may have: below this the area estimate and attention are meaningless.
 pub const MIN_POINTS: usize = 16;
@@ -83,6 +85,10 @@ pub struct RegistrarOptions {
     pub seed: u64,
     /// How [`Registrar::match_pair`] reads the map from its two registrations.
     pub matching: Matching,
+    /// Which rotations of each shape are tried before registering it (docs/method.md,
+    /// "Orientation"); anything but [`Orientation::AsGiven`] needs a reference
+    /// ([`Registrar::with_reference`]).
+    pub orientation: Orientation,
 }
 
 /// How [`Registrar::match_pair`] reads the A → B map when both directions are registered.
@@ -137,6 +143,7 @@ impl Default for RegistrarOptions {
             surface_attention: true,
             seed: 0,
             matching: Matching::default(),
+            orientation: Orientation::AsGiven,
         }
     }
 }
@@ -153,6 +160,8 @@ pub struct Registration {
     pub refine_losses: Vec<f32>,
     /// Far outliers of the source and of the target, set aside (see [`Prepared::far`]).
     pub far_outliers: (usize, usize),
+    /// The orientations the source and the target were registered in.
+    pub orientation: (Oriented, Oriented),
 }
 
 /// A dense correspondence A → B.
@@ -172,6 +181,8 @@ pub struct MatchResult {
     /// of the consistent cost `|A_i→B − B_j|² + |B_j→A − A_i|²` in the model frame
     /// ([`Matching::Consistent`] only).
     pub disagreement: Option<Vec<f32>>,
+    /// The orientations A and B were registered in.
+    pub orientation: (Oriented, Oriented),
 }
 
 impl MatchResult {
@@ -201,13 +212,15 @@ pub struct Prepared {
     /// none: the network sees each at its nearest inlier, so a stray point neither drags the
     /// target's latents nor escapes the source's registration.
     pub far: Vec<bool>,
+    /// The orientation the shape was put in (its rotation is the frame's).
+    pub orientation: Oriented,
 }
 
 impl Prepared {
     /// A shape in the model frame; far outliers are moved onto their nearest inlier and the
     /// areas re-estimated, so every point the network sees lies on the shape.
-    fn new(raw: &[Point], points: Vec<Point>, areas: Vec<f32>, frame: Frame) -> Prepared {
-        let Some(far) = tm_geom::frame::far_outliers(raw) else { return Prepared { points, areas, frame, far: Vec::new() } };
+    fn new(raw: &[Point], points: Vec<Point>, areas: Vec<f32>, frame: Frame, orientation: Oriented) -> Prepared {
+        let Some(far) = tm_geom::frame::far_outliers(raw) else { return Prepared { points, areas, frame, far: Vec::new(), orientation } };
         let inliers: Vec<Point> = points.iter().zip(&far).filter(|(_, &f)| !f).map(|(p, _)| *p).collect();
         let (lo, hi) = inliers
             .iter()
@@ -220,7 +233,7 @@ impl Prepared {
             *p = inliers[index.nearest(&q).0];
         }
         let areas = estimate_areas(&points, AREA_RADIUS);
-        Prepared { points, areas, frame, far }
+        Prepared { points, areas, frame, far, orientation }
     }
 
     /// Number of far outliers.
@@ -243,6 +256,8 @@ pub struct Registrar {
     device: Device,
     options: RegistrarOptions,
     cache: std::sync::Mutex<TargetCache>,
+    /// The orientation search's reference and its latents.
+    reference: Option<(Reference, Tensor<3>)>,
 }
 
 fn validate(points: &[Point], which: &'static str) -> Result<(), PipelineError> {
@@ -260,7 +275,74 @@ fn validate(points: &[Point], which: &'static str) -> Result<(), PipelineError> 
 impl Registrar {
     /// A registrar using `model` on `device`.
     pub fn new(model: TransMatch, device: Device, options: RegistrarOptions) -> Self {
-        Registrar { model, device, options, cache: Default::default() }
+        Registrar { model, device, options, cache: Default::default(), reference: None }
+    }
+
+    /// This registrar with `reference` (points of a shape in canonical facing, up along `up`;
+    /// for the body models the body template) as what orientation hypotheses are registered
+    /// against (docs/method.md, "Orientation").
+    ///
+    /// # Errors
+    /// A reference that cannot be normalised.
+    pub fn with_reference(mut self, reference: &[Point], up: Axis) -> Result<Self, PipelineError> {
+        let reference = Reference::new(reference, up).map_err(|error| PipelineError::Input { which: "reference", error })?;
+        let latents = self.model.encode(points_to_tensor(&reference.points, &self.device), self.log_areas(&reference.areas));
+        self.reference = Some((reference, latents));
+        self.cache = Default::default();
+        Ok(self)
+    }
+
+    /// Whether an orientation reference is set.
+    pub fn has_reference(&self) -> bool {
+        self.reference.is_some()
+    }
+
+    /// Sets which rotations later calls try ([`RegistrarOptions::orientation`]).
+    pub fn set_orientation(&mut self, orientation: Orientation) {
+        self.options.orientation = orientation;
+    }
+
+    fn searcher(&self) -> Option<Searcher<'_>> {
+        let (reference, latents) = self.reference.as_ref()?;
+        Some(Searcher {
+            model: &self.model,
+            device: &self.device,
+            surface_attention: self.options.surface_attention,
+            reference,
+            reference_latents: latents.clone(),
+        })
+    }
+
+    /// The orientation of a shape given in the caller's axes (cached per shape): the up axis's
+    /// turn alone for [`Orientation::AsGiven`], otherwise the search's choice.
+    ///
+    /// # Errors
+    /// A search without a reference; a shape that cannot be normalised.
+    pub fn orientation_of(&self, points: &[Point]) -> Result<Oriented, GeomError> {
+        let (up, orientation) = (self.options.up, self.options.orientation);
+        if orientation == Orientation::AsGiven {
+            return Ok(Oriented::fixed(tm_geom::frame::up_rotation(up)));
+        }
+        let Some(searcher) = self.searcher() else {
+            return Err(GeomError::InvalidArgument(format!(
+                "orientation search ({}) needs a reference shape in canonical facing; none was given",
+                orientation.name()
+            )));
+        };
+        let key = sequence_key(points) ^ (up.index() as u64) ^ ((orientation as u64) << 8);
+        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        let TargetCache { orientations, hits, .. } = &mut *cache;
+        cached(orientations, key, hits, || searcher.search(points, up, orientation))
+    }
+
+    /// Every hypothesis of `orientation` for a shape with its scores, unrefined (for studying
+    /// the search; [`Registrar::orientation_of`] is what registration uses).
+    ///
+    /// # Errors
+    /// As [`Registrar::orientation_of`].
+    pub fn orientation_hypotheses(&self, points: &[Point], orientation: Orientation) -> Result<Vec<(Mat3, Scores)>, GeomError> {
+        let searcher = self.searcher().ok_or_else(|| GeomError::InvalidArgument("no orientation reference".into()))?;
+        searcher.score_all(points, self.options.up, orientation)
     }
 
     /// How often a target's frame, areas or latents came from the cache instead of being
@@ -299,27 +381,41 @@ impl Registrar {
         validate(source, "source")?;
         validate(target, "target")?;
         let up = self.options.up;
-        let fit = |pts: &[Point], which, mode| {
-            Frame::fit_with_areas(pts, up, mode).map_err(|source| PipelineError::Input { which, error: source })
-        };
-        let prep = |pts: &[Point], (frame, areas): (Frame, Vec<f32>)| Prepared::new(pts, frame.to_model(pts), areas, frame);
         if !self.options.normalize {
             let identity = Frame { center: [0.0; 3], scale: 1.0, rotation: tm_geom::frame::up_rotation(Axis::Y) };
-            let raw = |pts: &[Point]| Prepared::new(pts, pts.to_vec(), estimate_areas(pts, AREA_RADIUS), identity);
+            let raw = |pts: &[Point]| {
+                Prepared::new(pts, pts.to_vec(), estimate_areas(pts, AREA_RADIUS), identity, Oriented::fixed(identity.rotation))
+            };
             return Ok((raw(source), raw(target)));
         }
+        let as_given = self.options.orientation == Orientation::AsGiven;
+        let orient = |pts: &[Point], which| self.orientation_of(pts).map_err(|error| PipelineError::Input { which, error });
+        let (os, ot) = (orient(source, "source")?, orient(target, "target")?);
+        let fit = |pts: &[Point], which, o: &Oriented, mode| {
+            let fitted = if as_given { Frame::fit_with_areas(pts, up, mode) } else { Frame::fit_rotated(pts, o.rotation, 'y', mode) };
+            fitted.map_err(|source| PipelineError::Input { which, error: source })
+        };
+        let prep = |pts: &[Point], (frame, areas): (Frame, Vec<f32>), o: Oriented| Prepared::new(pts, frame.to_model(pts), areas, frame, o);
         // The target's frame depends on the target alone: computed once per target.
         let target_fit = {
-            let key = sequence_key(target) ^ (up.index() as u64);
+            let key = sequence_key(target) ^ (up.index() as u64) ^ ((self.options.orientation as u64) << 8);
             let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
             let TargetCache { fits, hits, .. } = &mut *cache;
-            cached(fits, key, hits, || fit(target, "target", ScaleMode::Height(MODEL_HEIGHT)))?
+            cached(fits, key, hits, || fit(target, "target", &ot, ScaleMode::Height(MODEL_HEIGHT)))?
         };
-        let (es, et) = (extent(&without_far_outliers(source), up.index()), extent(&without_far_outliers(target), up.index()));
+        let height = |pts: &[Point], o: &Oriented| {
+            let inliers = without_far_outliers(pts);
+            if as_given {
+                extent(&inliers, up.index())
+            } else {
+                tm_geom::frame::extent_along(&inliers, &o.rotation[1])
+            }
+        };
+        let (es, et) = (height(source, &os), height(target, &ot));
         let ratio = if es > 0.0 && et > 0.0 { (es / et).max(et / es) } else { f32::INFINITY };
         let mode = if ratio > UNIT_MISMATCH_RATIO { ScaleMode::Height(MODEL_HEIGHT) } else { ScaleMode::Fixed(target_fit.0.scale) };
-        let source_fit = fit(source, "source", mode)?;
-        Ok((prep(source, source_fit), prep(target, target_fit)))
+        let source_fit = fit(source, "source", &os, mode)?;
+        Ok((prep(source, source_fit, os), prep(target, target_fit, ot)))
     }
 
     fn log_areas(&self, areas: &[f32]) -> Option<Tensor<2>> {
@@ -406,7 +502,13 @@ impl Registrar {
         usable(&registered, "source registered onto the target")?;
         // Measured in the model frame, so a target in huge units does not overflow.
         let chamfer = chamfer_distance(&registered_model, &t.inliers()) / t.frame.scale;
-        Ok(Registration { registered, chamfer, refine_losses, far_outliers: (s.far_outliers(), t.far_outliers()) })
+        Ok(Registration {
+            registered,
+            chamfer,
+            refine_losses,
+            far_outliers: (s.far_outliers(), t.far_outliers()),
+            orientation: (s.orientation, t.orientation),
+        })
     }
 
     /// The decoder's cross-attention of each latent over the source points at decoder `layer`
@@ -493,6 +595,7 @@ impl Registrar {
                 a_on_b: None,
                 far_outliers,
                 disagreement: None,
+                orientation: (ta.orientation, sb.orientation),
             });
         }
         let (a_on_b, _sa, tb) = a_on_b.expect("both directions unless one_way");
@@ -507,6 +610,7 @@ impl Registrar {
                 a_on_b: a_on_b_user,
                 far_outliers,
                 disagreement: None,
+                orientation: (ta.orientation, sb.orientation),
             }
         } else {
             // Registered A lies on B: each A point takes its nearest B point (S→T).
@@ -517,6 +621,7 @@ impl Registrar {
                 a_on_b: a_on_b_user,
                 far_outliers,
                 disagreement: None,
+                orientation: (ta.orientation, sb.orientation),
             }
         };
         if self.options.matching == Matching::Consistent {

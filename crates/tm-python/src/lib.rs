@@ -8,10 +8,12 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn,
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use tm_geom::{Mesh, Point};
-use tm_pipeline::{Decoding, RefineOptions, RegistrarOptions};
+use tm_pipeline::{Decoding, Orientation, RefineOptions, RegistrarOptions};
 
 /// The default model, compiled in (the CLI's `models/paper.safetensors`).
 const DEFAULT_MODEL: &[u8] = include_bytes!("../../../models/paper.safetensors");
+/// The body template, compiled in: the orientation search's reference for the body models.
+const TEMPLATE: &[u8] = include_bytes!("../../../models/template.ply");
 
 /// `refine` steps of guarded refinement by the fast rule, the CLI's default (none for 0).
 fn refinement(refine: usize, seed: u64) -> Option<RefineOptions> {
@@ -58,7 +60,10 @@ fn points_array<'py>(py: Python<'py>, points: &[Point]) -> PyResult<Bound<'py, P
 ///
 /// `model`: a checkpoint path (ours or the authors' naming), `None` for the shipped default.
 /// `device`: `"cpu"`. `decoding`: `"anchored"` (default), `"chunked"` or `"exact"`, for
-/// sources larger than 4 096 points. `seed`: every random choice.
+/// sources larger than 4 096 points. `seed`: every random choice. `up`: the inputs' up axis,
+/// `"x"`, `"y"` (default), `"z"` or `"auto"` (unknown: any 3D rotation is searched). `orient`:
+/// how each shape's orientation is found before registering it, `"facing"` (default: any turn
+/// about the up axis, against the body template), `"any"` (any 3D rotation) or `"as-given"`.
 #[pyclass(module = "transmatch")]
 struct Registrar {
     /// Boxed: Python allocates its objects 16-byte aligned, and the registrar (its backend's
@@ -73,8 +78,8 @@ const _: () = assert!(std::mem::align_of::<Registrar>() <= 16);
 #[pymethods]
 impl Registrar {
     #[new]
-    #[pyo3(signature = (model=None, device="cpu", decoding="anchored", seed=0))]
-    fn new(model: Option<PathBuf>, device: &str, decoding: &str, seed: u64) -> PyResult<Self> {
+    #[pyo3(signature = (model=None, device="cpu", decoding="anchored", seed=0, up="y", orient="facing"))]
+    fn new(model: Option<PathBuf>, device: &str, decoding: &str, seed: u64, up: &str, orient: &str) -> PyResult<Self> {
         guarded(|| {
             if device != "cpu" {
                 return Err(PyValueError::new_err(format!("device {device:?}: this build runs on \"cpu\"")));
@@ -92,8 +97,29 @@ impl Registrar {
             };
             let (net, _) = tm_model::checkpoint::load_checkpoint_bytes(raw, &path, None, &dev)
                 .map_err(|e| PyValueError::new_err(format!("loading model {}: {e}", path.display())))?;
-            let options = RegistrarOptions { decoding, seed, ..RegistrarOptions::default() };
-            Ok(Registrar { inner: Box::new(Mutex::new(tm_pipeline::Registrar::new(net, dev, options))), seed })
+            let (axis, auto) = match up.to_ascii_lowercase().as_str() {
+                "auto" => (tm_geom::rigid::Axis::Y, true),
+                other => {
+                    (other.parse().map_err(|_| PyValueError::new_err(format!("up {up:?}: use \"x\", \"y\", \"z\" or \"auto\"")))?, false)
+                }
+            };
+            let orientation = match orient {
+                _ if auto => Orientation::Any,
+                "facing" => Orientation::Facing,
+                "any" => Orientation::Any,
+                "as-given" => Orientation::AsGiven,
+                other => return Err(PyValueError::new_err(format!("orient {other:?}: use \"facing\", \"any\" or \"as-given\""))),
+            };
+            let options = RegistrarOptions { decoding, seed, up: axis, orientation, ..RegistrarOptions::default() };
+            let mut registrar = tm_pipeline::Registrar::new(net, dev, options);
+            if orientation != Orientation::AsGiven {
+                let template = tm_geom::io::parse_shape(TEMPLATE, tm_geom::io::Format::Ply, Path::new("template.ply"))
+                    .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+                registrar = registrar
+                    .with_reference(&template.points, tm_geom::rigid::Axis::Y)
+                    .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+            }
+            Ok(Registrar { inner: Box::new(Mutex::new(registrar)), seed })
         })
     }
 
@@ -257,7 +283,7 @@ fn evaluate(
     limit: Option<usize>,
     seed: u64,
 ) -> PyResult<Py<PyAny>> {
-    let registrar = Registrar::new(model, "cpu", "anchored", seed)?;
+    let registrar = Registrar::new(model, "cpu", "anchored", seed, "y", "facing")?;
     let json = py.detach(|| {
         guarded(|| {
             let mut r = registrar.inner.into_inner().unwrap_or_else(|e| e.into_inner());

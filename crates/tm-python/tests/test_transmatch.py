@@ -140,3 +140,24 @@ def test_evaluate_a_generated_set(tmp_path):
     )
     agg = transmatch.evaluate(str(tmp_path / "set"))
     assert agg["pairs"] == 2 and 0.0 < agg["mean_geodesic_error"] < 1.0
+
+
+def test_a_turned_scan_is_matched_as_well_as_a_facing_one(demo, registrar):
+    a, b = demo
+    gt = np.loadtxt(DEMO / "gt_matching_A_to_B.txt", dtype=np.int64)
+    turn = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]], dtype=np.float32)  # 180° about y
+    turned = b @ turn.T
+
+    def error(m):
+        return float(np.linalg.norm(b[m] - b[gt], axis=1).mean())
+
+    facing = error(registrar.match(a, b))
+    searched = error(registrar.match(a, turned))
+    as_given = error(transmatch.Registrar(orient="as-given").match(a, turned))
+    assert searched < 1.15 * facing + 0.002, (searched, facing)
+    assert as_given > 2 * searched, (as_given, searched)
+    with pytest.raises(ValueError, match="orient"):
+        transmatch.Registrar(orient="sideways")
+    with pytest.raises(ValueError, match="up"):
+        transmatch.Registrar(up="w")
+    assert transmatch.Registrar(up="auto").match(a, turned).shape == (len(a),)

@@ -26,6 +26,35 @@ fn help_and_version_exit_zero_bad_usage_exits_one() {
     tm().arg("frobnicate").assert().code(1);
     tm().args(["register", "only-one.ply"]).assert().code(1);
     tm().args(["register", "a.ply", "b.ply", "-o", "c.ply", "--up", "w"]).assert().code(1);
+    tm().args(["register", "a.ply", "b.ply", "-o", "c.ply", "--orient", "sideways"]).assert().code(1);
+}
+
+#[test]
+fn register_reports_the_orientation_it_found() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let out = dir.path().join("reg.ply");
+        let assert = tm()
+            .arg("register")
+            .arg(golden("source.ply"))
+            .arg(golden("target.ply"))
+            .arg("-o")
+            .arg(&out)
+            .arg("--model")
+            .arg(golden("weights_authors_naming.safetensors"))
+            .args(extra)
+            .arg("--json")
+            .assert()
+            .code(0);
+        serde_json::from_str(String::from_utf8(assert.get_output().stdout.clone()).unwrap().trim()).unwrap()
+    };
+    let any = run(&["--up", "auto"]);
+    assert_eq!(any["orientation"]["search"], "any", "{any}");
+    let up = &any["orientation"]["b_up"];
+    let norm: f64 = (0..3).map(|k| up[k].as_f64().unwrap().powi(2)).sum::<f64>().sqrt();
+    assert!((norm - 1.0).abs() < 1e-2, "{up}");
+    assert_eq!(run(&[])["orientation"]["search"], "facing");
+    assert!(run(&["--orient", "as-given"]).get("orientation").is_none());
 }
 
 #[test]
@@ -197,6 +226,13 @@ fn whole_workflow_on_procedural_bodies() {
     run_ok(&["eval", "--set", &pairs, "--method", "transmatch", "--model", &model, "-o", &p("rep_tm"), "--renders", "1"]);
     for f in ["metrics.json", "summary.md", "curve.png", "pair_000.png", "pairs.json"] {
         assert!(tmp.path().join("rep_tm").join(f).is_file(), "{f}");
+    }
+    // Each pair records the orientations found and its confidence.
+    let rows: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp.path().join("rep_tm/pairs.json")).unwrap()).unwrap();
+    for row in rows.as_array().unwrap() {
+        assert_eq!(row["orientation"]["search"], "facing", "{row}");
+        let c = row["confidence"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&c), "{row}");
     }
     run_ok(&["compare", &p("rep_nn"), &p("rep_tm"), "-o", &p("cmp")]);
 

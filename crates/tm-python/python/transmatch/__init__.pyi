@@ -13,7 +13,17 @@ __version__: str
 class Registrar:
     """Registration and matching with a TransMatching model (the shipped default if `model` is None)."""
 
-    def __init__(self, model: Optional[_Path] = None, device: str = "cpu", decoding: str = "anchored", seed: int = 0) -> None: ...
+    def __init__(
+        self,
+        model: Optional[_Path] = None,
+        device: str = "cpu",
+        decoding: str = "anchored",
+        seed: int = 0,
+        up: str = "y",
+        orient: str = "facing",
+    ) -> None:
+        """`up`: "x", "y", "z" or "auto" (unknown up: any 3D rotation searched). `orient`:
+        "facing" (any turn about the up axis), "any" or "as-given"."""
     def register(
         self,
         source: _Points,

@@ -73,10 +73,10 @@ fn demo(output: &Path, args: &ModelArgs, json: bool, g: &Globals) -> anyhow::Res
     let geo = PairGeodesics::for_pair(&pair, false)?;
     let network = method(MethodKind::TransMatch, args, g)?;
     let t0 = Instant::now();
-    let out = network.run(&pair.a, &pair.b, args.up).map_err(anyhow::Error::msg)?;
+    let out = network.run(&pair.a, &pair.b, args.up.axis()).map_err(anyhow::Error::msg)?;
     let seconds = t0.elapsed().as_secs_f64();
     let (metrics, errors) = pair_metrics(&pair, &geo, &out.a_to_b, &out.registered, seconds)?;
-    let nn = Method::Nn.run(&pair.a, &pair.b, args.up).map_err(anyhow::Error::msg)?;
+    let nn = Method::Nn.run(&pair.a, &pair.b, args.up.axis()).map_err(anyhow::Error::msg)?;
     let (nn_metrics, _) = pair_metrics(&pair, &geo, &nn.a_to_b, &nn.registered, 0.0)?;
     let (map, registered) = (out.a_to_b, out.registered);
 

@@ -154,8 +154,15 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
         let mut bar = crate::commands::progress::Progress::new("eval", n_pairs, false);
         let mut k = 0;
         let refine_steps = if matches!(kind, MethodKind::TransMatch | MethodKind::ThreeDCoded) { args.model.refine } else { 0 };
-        let opts =
-            EvalOptions { set, limit, up: args.model.up, refine_steps, zoomout: args.zoomout.options(), output: Some(&stage), shard };
+        let opts = EvalOptions {
+            set,
+            limit,
+            up: args.model.up.axis(),
+            refine_steps,
+            zoomout: args.zoomout.options(),
+            output: Some(&stage),
+            shard,
+        };
         let evaluation = evaluate(&method, &opts, &mut |o| {
             if k < args.renders {
                 render_pair(o.pair, o.map, o.errors, &stage.join(format!("pair_{}.png", o.pair.name)), name)

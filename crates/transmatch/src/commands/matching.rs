@@ -53,6 +53,13 @@ pub struct MatchReport {
     pub mean_geodesic_error: Option<f32>,
     /// Far outlier points of A and of B, set aside (stray scan points).
     pub far_outliers: [usize; 2],
+    /// The orientations A and B were registered in (with an orientation search).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<tm_eval::report::PairOrientation>,
+    /// The fraction of A's points whose match both registrations agree on (bidirectional
+    /// matching): below 0.1 the map is doubtful (docs/method.md, "Orientation").
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<f32>,
 }
 
 pub fn run(args: MatchArgs, g: &Globals) -> CmdResult {
@@ -93,6 +100,13 @@ pub fn run(args: MatchArgs, g: &Globals) -> CmdResult {
         );
         if let Some(g) = report.mean_geodesic_error {
             eprintln!("mean geodesic error {g:.6}");
+        }
+        if let Some(c) = report.confidence.filter(|&c| c < tm_eval::report::DOUBTFUL_CONFIDENCE) {
+            eprintln!(
+                "doubtful: the two registrations agree on {:.0} % of the matches (below {:.0} %); look at this pair",
+                c * 100.0,
+                tm_eval::report::DOUBTFUL_CONFIDENCE * 100.0
+            );
         }
         crate::commands::register::note_outliers((report.far_outliers[0], report.far_outliers[1]), a, b);
     }
@@ -138,6 +152,11 @@ pub fn match_shapes(
         direction: if result.used_b_onto_a { "B onto A" } else { "A onto B" },
         mean_geodesic_error: None,
         far_outliers: [result.far_outliers.0, result.far_outliers.1],
+        orientation: {
+            let o = registrar.options();
+            tm_eval::report::PairOrientation::of(o.orientation, o.up, &result.orientation.0, &result.orientation.1)
+        },
+        confidence: result.agreed().map(|a| a.iter().filter(|&&x| x).count() as f32 / a.len().max(1) as f32),
     };
     Ok((result.a_to_b, report))
 }

@@ -3,7 +3,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use burn::prelude::Device;
-use tm_pipeline::{Decoding, Matching, RefineOptions, Registrar, RegistrarOptions};
+use tm_pipeline::{Decoding, Matching, Orientation, RefineOptions, Registrar, RegistrarOptions};
 
 use tm_geom::rigid::Axis;
 
@@ -13,6 +13,44 @@ use crate::device::select_device;
 /// Parses `--up x|y|z`.
 pub fn parse_axis(s: &str) -> Result<Axis, String> {
     s.parse()
+}
+
+/// `--up`: an axis, or `auto` (the up axis unknown: any 3D rotation is searched).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UpArg {
+    /// This axis is up.
+    Axis(Axis),
+    /// Unknown.
+    Auto,
+}
+
+impl UpArg {
+    /// The axis the inputs are read with (`y` for `auto`, whose search turns them anyway).
+    pub fn axis(self) -> Axis {
+        match self {
+            UpArg::Axis(a) => a,
+            UpArg::Auto => Axis::Y,
+        }
+    }
+}
+
+/// Parses `--up x|y|z|auto`.
+pub fn parse_up(s: &str) -> Result<UpArg, String> {
+    if s.eq_ignore_ascii_case("auto") {
+        return Ok(UpArg::Auto);
+    }
+    s.parse().map(UpArg::Axis).map_err(|_| format!("--up must be x, y, z or auto, got {s:?}"))
+}
+
+/// `--orient` values (see [`tm_pipeline::Orientation`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OrientArg {
+    /// Any facing about the up axis: 12 turns tried against the reference, the best refined.
+    Facing,
+    /// Any 3D rotation (what `--up auto` asks for).
+    Any,
+    /// The inputs as given (the network's trained range is about ±45° around facing +z).
+    AsGiven,
 }
 
 /// Options shared by the commands that run the network.
@@ -27,9 +65,23 @@ pub struct ModelArgs {
     /// Feed coordinates to the network exactly as given (no centring, scaling or up-axis turn).
     #[arg(long)]
     pub no_normalize: bool,
-    /// Up axis of the inputs.
+    /// Up axis of the inputs: x, y, z, or auto when it is not known (each shape's orientation
+    /// is then searched over any 3D rotation).
+    #[arg(long, default_value = "y", value_parser = parse_up)]
+    pub up: UpArg,
+    /// How each shape's orientation is found before registering it (docs/method.md,
+    /// "Orientation"): facing (default: any turn about the up axis, found against --reference),
+    /// any (any 3D rotation; the default with --up auto) or as-given. The default is as-given for
+    /// a model that has no shipped reference (the quadruped model) unless --reference is given.
+    #[arg(long, value_enum)]
+    pub orient: Option<OrientArg>,
+    /// The reference the orientation search registers hypotheses against: a shape of the
+    /// model's kind, up along --reference-up, facing +z (default: the shipped body template).
+    #[arg(long, value_name = "FILE")]
+    pub reference: Option<PathBuf>,
+    /// Up axis of --reference.
     #[arg(long, default_value = "y", value_parser = parse_axis)]
-    pub up: Axis,
+    pub reference_up: Axis,
     /// Latent refinement steps after the forward pass (40 with the fast rule reach the paper
     /// rule's 100-step error; docs/method.md, "Refinement").
     #[arg(long, default_value_t = 0)]
@@ -198,9 +250,11 @@ pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
     let seed = g.seed();
     let (model, device) = load(args, g)?;
     let refine = (args.refine > 0).then(|| refine_options(args, seed));
+    let orientation = orientation(args);
     let options = RegistrarOptions {
         normalize: !args.no_normalize,
-        up: args.up,
+        up: args.up.axis(),
+        orientation,
         refine,
         chunk: args.chunk as usize,
         decoding: match args.decoding {
@@ -215,7 +269,35 @@ pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
             MatchingArg::BestDirection => Matching::BestDirection,
         },
     };
-    Ok(Registrar::new(model, device, options))
+    let registrar = Registrar::new(model, device, options);
+    if orientation == Orientation::AsGiven {
+        return Ok(registrar);
+    }
+    let path = args.reference.clone().unwrap_or_else(crate::commands::fit::default_template);
+    let shape = tm_geom::io::read_shape(&path).with_context(|| format!("reading the orientation reference {}", path.display()))?;
+    registrar.with_reference(&shape.points, args.reference_up).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// Whether the model named by `--model` is one the shipped body template fits (any but the
+/// quadruped model).
+fn body_model(args: &ModelArgs) -> bool {
+    let Some(m) = &args.model else { return true };
+    let quadruped = resolve_model(Path::new("quadruped"));
+    !(m.to_str() == Some("quadruped") || resolve_model(m) == quadruped)
+}
+
+/// The orientation search `--up`, `--orient` and `--reference` ask for.
+pub fn orientation(args: &ModelArgs) -> Orientation {
+    if args.no_normalize {
+        return Orientation::AsGiven;
+    }
+    match (args.orient, args.up) {
+        (Some(OrientArg::AsGiven), _) => Orientation::AsGiven,
+        (Some(OrientArg::Any), _) | (_, UpArg::Auto) => Orientation::Any,
+        (Some(OrientArg::Facing), _) => Orientation::Facing,
+        (None, _) if args.reference.is_some() || body_model(args) => Orientation::Facing,
+        (None, _) => Orientation::AsGiven,
+    }
 }
 
 /// Names the file behind a pipeline error ("source: …" → "path: …").

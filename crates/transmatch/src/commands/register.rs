@@ -50,6 +50,10 @@ pub struct RegisterReport {
     pub refine_steps: usize,
     /// Far outlier points of the source and of the target, set aside (stray scan points).
     pub far_outliers: [usize; 2],
+    /// The orientations the source (`a_*`) and the target (`b_*`) were registered in (with an
+    /// orientation search).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<tm_eval::report::PairOrientation>,
 }
 
 /// A progress bar over refinement steps (hidden when stderr is not a terminal).
@@ -160,6 +164,10 @@ pub fn register_shapes(
         points_target: target_mesh.len(),
         refine_steps,
         far_outliers: [reg.far_outliers.0, reg.far_outliers.1],
+        orientation: {
+            let o = registrar.options();
+            tm_eval::report::PairOrientation::of(o.orientation, o.up, &reg.orientation.0, &reg.orientation.1)
+        },
     };
     let mut out = source_mesh.clone();
     out.points = reg.registered;

@@ -59,9 +59,14 @@ pub struct GenerateArgs {
     #[arg(long, value_enum, default_value = "wide")]
     pub bodies: BodiesArg,
     /// Pairs that contrast two kinds of body (pairs): heavy-slim, arms-out (vs arms down),
-    /// arms-raised (vs any), open-hands (vs fists), contact (hands on the body vs any); mixed = any two bodies.
+    /// arms-raised (vs any), open-hands (vs fists), contact (hands on the body vs any), off-feet
+    /// (kneeling, sitting, crouching, bending down or lying, vs any); mixed = any two bodies.
     #[arg(long, value_enum, default_value = "mixed")]
     pub scenario: ScenarioArg,
+    /// Turn each shape of a pair set by its own uniformly random 3D rotation (a scan whose file
+    /// axes are arbitrary; evaluate such sets with `--up auto`).
+    #[arg(long)]
+    pub any_rotation: bool,
     /// Plain farthest point sampling for the training pool (default: hands, feet, head and
     /// forearms over-sampled).
     #[arg(long)]
@@ -113,6 +118,9 @@ pub enum ScenarioArg {
     OpenHands,
     /// Hands on the body (hips, face, crossed arms, behind the back) against any pose.
     Contact,
+    /// Off their feet (kneeling, sitting, crouching, bending down, lying on the back, front or
+    /// a side) against any pose.
+    OffFeet,
 }
 
 impl From<BodiesArg> for Bodies {
@@ -133,6 +141,7 @@ impl From<ScenarioArg> for Scenario {
             ScenarioArg::ArmsRaised => Scenario::ArmsRaised,
             ScenarioArg::OpenHands => Scenario::OpenHands,
             ScenarioArg::Contact => Scenario::Contact,
+            ScenarioArg::OffFeet => Scenario::OffFeet,
         }
     }
 }
@@ -154,6 +163,7 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
         generator,
         bodies,
         scenario,
+        any_rotation,
         uniform_pool,
         pose_weights,
         assets,
@@ -224,6 +234,7 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
                 max_yaw: max_yaw.map(f64::to_radians).unwrap_or(PAIR_MAX_YAW),
                 bodies: bodies.into(),
                 scenario: scenario.into(),
+                any_rotation,
                 seed,
             };
             let n = generate_pairs(gen.as_ref(), &out, &opts, shard, &progress)?;

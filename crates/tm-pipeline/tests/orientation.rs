@@ -1,0 +1,82 @@
+//! The orientation search with the shipped model: a body turned about its up axis, or by any
+//! 3D rotation, is matched as well as the same body facing forward (docs/method.md,
+//! "Orientation").
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use tm_geom::linalg::{mul, ry};
+use tm_geom::rigid::{apply, Axis, Mat3};
+use tm_geom::Point;
+use tm_pipeline::orient::rotation_angle_deg;
+use tm_pipeline::{Orientation, Registrar, RegistrarOptions};
+
+fn repo(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
+}
+
+fn registrar(orientation: Orientation) -> Registrar {
+    let device = Device::flex();
+    let (model, _) = tm_model::load_checkpoint(&repo("models/paper.safetensors"), None, &device).unwrap();
+    let template = tm_geom::io::read_shape(&repo("models/template.ply")).unwrap();
+    Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() }).with_reference(&template.points, Axis::Y).unwrap()
+}
+
+/// The demo pair and its ground truth (row i: the B point matching A's point i).
+fn demo() -> (Vec<Point>, Vec<Point>, Vec<usize>) {
+    let read = |f: &str| tm_geom::io::read_shape(&repo(&format!("models/demo/{f}"))).unwrap().points;
+    let gt =
+        std::fs::read_to_string(repo("models/demo/gt_matching_A_to_B.txt")).unwrap().lines().map(|l| l.trim().parse().unwrap()).collect();
+    (read("A.ply"), read("B.ply"), gt)
+}
+
+/// Mean Euclidean distance on B between each match and the truth.
+fn error(b: &[Point], map: &[usize], gt: &[usize]) -> f32 {
+    map.iter().zip(gt).map(|(&j, &g)| tm_geom::mesh::dist_sq(&b[j], &b[g]).sqrt()).sum::<f32>() / gt.len() as f32
+}
+
+fn turned(points: &[Point], r: &Mat3) -> Vec<Point> {
+    points.iter().map(|p| apply(r, p)).collect()
+}
+
+#[test]
+fn a_body_turned_about_its_up_axis_is_matched_as_if_it_faced_forward() {
+    let (a, b, gt) = demo();
+    let facing = registrar(Orientation::Facing);
+    let as_given = registrar(Orientation::AsGiven);
+    let base = error(&b, &as_given.match_pair(&a, &b, false).unwrap().a_to_b, &gt);
+    for deg in [180.0f32, -100.0] {
+        let turn = ry(deg.to_radians());
+        let bt = turned(&b, &turn);
+        let m = facing.match_pair(&a, &bt, false).unwrap();
+        let e = error(&b, &m.a_to_b, &gt);
+        assert!(e < 1.15 * base + 0.002, "turned {deg}°: {e} against {base} facing forward");
+        // Without the search the same pair fails: the test can tell.
+        let plain = error(&b, &as_given.match_pair(&a, &bt, false).unwrap().a_to_b, &gt);
+        assert!(plain > 2.0 * e, "as given {plain}, searched {e}");
+        // B's orientation undoes the turn (to within the body's own facing, ±45°).
+        let undone = mul(&m.orientation.1.rotation, &turn);
+        assert!(rotation_angle_deg(&undone, &tm_geom::linalg::identity()) < 45.0, "{:?}", m.orientation.1);
+        assert!(m.orientation.1.hypotheses >= tm_pipeline::orient::FACING_HYPOTHESES);
+    }
+}
+
+#[test]
+fn with_the_up_axis_unknown_any_rotation_is_undone() {
+    let (a, b, gt) = demo();
+    let any = registrar(Orientation::Any);
+    let base = error(&b, &registrar(Orientation::AsGiven).match_pair(&a, &b, false).unwrap().a_to_b, &gt);
+    let turn = mul(&tm_geom::linalg::axis_angle(&[0.6, 0.0, 0.8], 2.0), &ry(0.7));
+    let m = any.match_pair(&turned(&a, &tm_geom::linalg::rx(1.9)), &turned(&b, &turn), false).unwrap();
+    let e = error(&b, &m.a_to_b, &gt);
+    assert!(e < 1.2 * base + 0.002, "any rotation: {e} against {base}");
+}
+
+#[test]
+fn a_search_without_a_reference_is_refused_with_a_sentence() {
+    let device = Device::flex();
+    let (model, _) = tm_model::load_checkpoint(&repo("models/paper.safetensors"), None, &device).unwrap();
+    let r = Registrar::new(model, device, RegistrarOptions { orientation: Orientation::Facing, ..Default::default() });
+    let (a, b, _) = demo();
+    let e = r.match_pair(&a, &b, true).unwrap_err().to_string();
+    assert!(e.contains("needs a reference"), "{e}");
+}

@@ -1,0 +1,54 @@
+//! The orientation search's hypotheses for one shape, with their scores:
+//! `cargo run --release -p transmatch --example orient_scores SHAPE [facing|any]`.
+use std::path::Path;
+
+use burn::prelude::Device;
+use tm_pipeline::orient::{rotation_angle_deg, Orientation};
+use tm_pipeline::{Registrar, RegistrarOptions};
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let mut shape = tm_geom::io::read_shape(Path::new(&args[1]))?;
+    let mut applied = tm_geom::linalg::identity();
+    if let Some(seed) = args.get(3) {
+        use rand::SeedableRng;
+        let turn = tm_geom::rigid::random_rotation(&mut rand::rngs::StdRng::seed_from_u64(seed.parse()?));
+        shape.points.iter_mut().for_each(|p| *p = tm_geom::rigid::apply(&turn, p));
+        println!("turned by {turn:?}");
+        applied = turn;
+    }
+    let orientation = if args.get(2).map(String::as_str) == Some("any") { Orientation::Any } else { Orientation::Facing };
+    let device = Device::flex();
+    let (model, _) = tm_model::load_checkpoint(Path::new("models/paper.safetensors"), None, &device)?;
+    let template = tm_geom::io::read_shape(Path::new("models/template.ply"))?;
+    let r = Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() })
+        .with_reference(&template.points, tm_geom::rigid::Axis::Y)?;
+    let identity = tm_geom::linalg::identity::<f32>();
+    for (rot, s) in r.orientation_hypotheses(&shape.points, orientation)? {
+        println!(
+            "up {:?} yaw {:7.1}  off-truth {:6.1}°  ref→shape {:.4}  shape→ref {:.4}  cycle {:.4}  tails {:.4} {:.4}  total {:.4}",
+            rot[1].map(|c| (c * 100.0).round() / 100.0),
+            rot[0][2].atan2(rot[0][0]).to_degrees(),
+            rotation_angle_deg(&tm_geom::linalg::mul(&rot, &applied), &identity),
+            s.reference_on_shape,
+            s.shape_on_reference,
+            s.cycle,
+            s.shape_uncovered,
+            s.reference_uncovered,
+            s.total()
+        );
+    }
+    let o = r.orientation_of(&shape.points)?;
+    println!(
+        "kept: off-truth {:.1}°",
+        rotation_angle_deg(&tm_geom::linalg::mul(&r.orientation_of(&shape.points)?.rotation, &applied), &identity)
+    );
+    println!(
+        "kept: yaw {:.1}, score {:.4}, runner-up {:.4}, {} hypotheses",
+        o.yaw_deg(tm_geom::rigid::Axis::Y),
+        o.score,
+        o.runner_up,
+        o.hypotheses
+    );
+    Ok(())
+}
