@@ -92,9 +92,9 @@ pub fn best_rotation(from: &[Point], to: &[Point], weights: Option<&[f32]>, free
     }
     let mean = |pts: &[Point]| -> [f64; 3] {
         let mut m = [0f64; 3];
-        for i in 0..n {
-            for k in 0..3 {
-                m[k] += w(i) * pts[i][k] as f64;
+        for (i, p) in pts.iter().enumerate().take(n) {
+            for (mk, &pk) in m.iter_mut().zip(p) {
+                *mk += w(i) * pk as f64;
             }
         }
         m.map(|c| c / total)
