@@ -234,3 +234,37 @@ fn bad_checkpoints_pair_sets_and_reports_are_refused_whole() {
     let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(lininv.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(metrics["method"].as_str(), Some("lininv"), "{metrics}");
 }
+
+#[test]
+fn inputs_are_never_replaced_and_unbounded_outputs_are_refused_first() {
+    let dir = tempfile::tempdir().unwrap();
+    // fit -o T --template T: the template is an input too.
+    let template = dir.path().join("template.ply");
+    std::fs::copy(golden("source.ply"), &template).unwrap();
+    let before = std::fs::read(&template).unwrap();
+    let a = tm().arg("fit").arg(golden("target.ply")).arg("-o").arg(&template).arg("--template").arg(&template).assert().code(1);
+    assert!(String::from_utf8_lossy(&a.get_output().stderr).contains("also an input"), "{:?}", a.get_output());
+    assert_eq!(std::fs::read(&template).unwrap(), before);
+    // adapt -o X --from X: the starting checkpoint is an input.
+    let ck = dir.path().join("start.safetensors");
+    std::fs::copy(golden("weights_authors_naming.safetensors"), &ck).unwrap();
+    let before = std::fs::read(&ck).unwrap();
+    let shapes = dir.path().join("shapes");
+    std::fs::create_dir_all(&shapes).unwrap();
+    let a = tm().args(["adapt", "--steps", "1", "--shapes"]).arg(&shapes).arg("-o").arg(&ck).arg("--from").arg(&ck).assert().code(1);
+    assert!(String::from_utf8_lossy(&a.get_output().stderr).contains("also an input"), "{:?}", a.get_output());
+    assert_eq!(std::fs::read(&ck).unwrap(), before);
+    // interpolate --steps 1000000 would write a million files: refused before any.
+    let out = dir.path().join("steps");
+    let a = tm()
+        .arg("interpolate")
+        .arg(golden("source.ply"))
+        .arg(golden("target.ply"))
+        .arg(golden("target.ply"))
+        .args(["--steps", "1000000", "-o"])
+        .arg(&out)
+        .assert()
+        .code(1);
+    assert!(String::from_utf8_lossy(&a.get_output().stderr).contains("at most"), "{:?}", a.get_output());
+    assert!(!out.exists());
+}

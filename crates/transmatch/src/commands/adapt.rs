@@ -116,6 +116,12 @@ fn adapt(args: AdaptArgs, g: &Globals) -> anyhow::Result<()> {
         bail!("--batch-size must be at least 2 (one target and one source)");
     }
     let from = args.from.as_deref().map_or_else(default_model_path, resolve_model);
+    // Refused before any training: an output that would replace the starting checkpoint (or its
+    // report) or that cannot be written.
+    let report_file = args.output.with_extension("adapt.json");
+    crate::commands::output::check(&args.output, &[&from])?;
+    crate::commands::output::check(&report_file, &[&from])?;
+    crate::commands::output::writable(&args.output)?;
     let device = select_device(g.device())?;
     let (model, net) = tm_model::load_checkpoint(&from, None, &device).with_context(|| format!("loading model {}", from.display()))?;
     if net.n_encoder_layers != net.n_decoder_layers {
@@ -187,7 +193,7 @@ fn adapt(args: AdaptArgs, g: &Globals) -> anyhow::Result<()> {
         "from": from, "shapes": args.shapes, "steps": summary.step, "minutes": started.elapsed().as_secs_f64() / 60.0,
         "cycle_weight": args.cycle, "lr": args.lr, "before": before, "after": after,
     });
-    let report_path = args.output.with_extension("adapt.json");
+    let report_path = report_file;
     tm_geom::io::write_atomic(&report_path, serde_json::to_string_pretty(&report).expect("report").as_bytes())?;
     println!(
         "adapted in {} steps ({:.1} min) -> {}; chamfer {:.4} -> {:.4}, cycle {:.4} -> {:.4} (shares of the height; {})",

@@ -117,6 +117,8 @@ pub struct PairRow {
 /// the same output.
 pub fn read_pair_list(list: &Path, out_dir: &Path, joiner: &str, extension: &str) -> anyhow::Result<Vec<PairRow>> {
     let text = std::fs::read_to_string(list).with_context(|| format!("reading {}", list.display()))?;
+    // A spreadsheet's export may begin with a byte-order mark.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let base = list.parent().unwrap_or(Path::new("."));
     let mut rows: Vec<PairRow> = Vec::new();
     for (k, raw) in text.lines().enumerate() {
@@ -125,8 +127,12 @@ pub fn read_pair_list(list: &Path, out_dir: &Path, joiner: &str, extension: &str
             continue;
         }
         let sep = if line.contains('\t') { '\t' } else { ',' };
-        let fields: Vec<&str> = line.split(sep).map(str::trim).collect();
-        if rows.is_empty() && fields[0].eq_ignore_ascii_case("source") {
+        // Fields may be quoted, as spreadsheets write them.
+        let fields: Vec<&str> = line.split(sep).map(|f| unquote(f.trim())).collect();
+        // A header: the first row, when neither of its first two fields names a file with an
+        // extension (every shape file has one), e.g. `source,target` or `a,b`.
+        let named = |f: &str| Path::new(f).extension().is_some();
+        if rows.is_empty() && (fields[0].eq_ignore_ascii_case("source") || !fields.iter().take(2).any(|f| named(f))) {
             continue;
         }
         if !(2..=3).contains(&fields.len()) || fields.iter().any(|f| f.is_empty()) {
@@ -148,7 +154,9 @@ pub fn read_pair_list(list: &Path, out_dir: &Path, joiner: &str, extension: &str
     if rows.is_empty() {
         anyhow::bail!("{}: no pairs (rows of source,target[,output])", list.display());
     }
-    let mut outputs: Vec<(&Path, usize)> = rows.iter().map(|r| (r.output.as_path(), r.line)).collect();
+    // Outputs compared as written paths with `.` and `..` resolved, so `x.ply` and `sub/../x.ply`
+    // are one file.
+    let mut outputs: Vec<(PathBuf, usize)> = rows.iter().map(|r| (lexical(&r.output), r.line)).collect();
     outputs.sort();
     if let Some(w) = outputs.windows(2).find(|w| w[0].0 == w[1].0) {
         anyhow::bail!(
@@ -159,7 +167,56 @@ pub fn read_pair_list(list: &Path, out_dir: &Path, joiner: &str, extension: &str
             w[0].0.display()
         );
     }
+    // No output may replace an input (a pair's shapes, the list) or the run's summary.
+    let mut inputs: Vec<PathBuf> = rows.iter().flat_map(|r| [lexical(&r.source), lexical(&r.target)]).collect();
+    inputs.push(lexical(list));
+    let canonical = |p: &Path| std::fs::canonicalize(p).ok();
+    let canonical_inputs: Vec<PathBuf> = inputs.iter().filter_map(|p| canonical(p)).collect();
+    let summary = lexical(&out_dir.join("summary.json"));
+    for r in &rows {
+        let out = lexical(&r.output);
+        let replaces_input = inputs.contains(&out) || canonical(&out).is_some_and(|c| canonical_inputs.contains(&c));
+        if replaces_input {
+            anyhow::bail!(
+                "{} line {}: the output {} is also an input; writing it would replace it (choose another output)",
+                list.display(),
+                r.line,
+                r.output.display()
+            );
+        }
+        let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        if out == summary || (out.parent() == summary.parent() && name.starts_with("summary-") && name.ends_with(".json")) {
+            anyhow::bail!(
+                "{} line {}: the output {} is the run's summary file (choose another name)",
+                list.display(),
+                r.line,
+                r.output.display()
+            );
+        }
+    }
     Ok(rows)
+}
+
+/// A field without the double quotes around it (a quoted field's `""` stays as written).
+fn unquote(field: &str) -> &str {
+    field.strip_prefix('"').and_then(|f| f.strip_suffix('"')).map(str::trim).unwrap_or(field)
+}
+
+/// The path with `.` components dropped and each `..` taking away the component before it
+/// (without touching the file system, so outputs not yet written compare too).
+fn lexical(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out = PathBuf::new();
+    for c in path.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir if matches!(out.components().next_back(), Some(Component::Normal(_))) => {
+                out.pop();
+            }
+            other => out.push(other.as_os_str()),
+        }
+    }
+    out
 }
 
 /// One pair's entry in `summary.json`.
@@ -400,5 +457,24 @@ mod tests {
         assert!(e.contains("lines 1 and 2 both write"), "{e}");
         std::fs::write(&list, "# nothing\n").unwrap();
         assert!(read_pair_list(&list, Path::new("res"), "_on_", "ply").unwrap_err().to_string().contains("no pairs"));
+        // A byte-order mark, quoted fields and an `a,b` header, as spreadsheets write them.
+        std::fs::write(&list, "\u{feff}a,b\n\"a.ply\",\"t.ply\"\n").unwrap();
+        let rows = read_pair_list(&list, Path::new("res"), "_on_", "ply").unwrap();
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].source, dir.path().join("a.ply"));
+        // `x.ply` and `sub/../x.ply` are one output.
+        std::fs::write(&list, "a.ply,t.ply,x.ply\nb.ply,t.ply,sub/../x.ply\n").unwrap();
+        let e = read_pair_list(&list, Path::new("res"), "_on_", "ply").unwrap_err().to_string();
+        assert!(e.contains("lines 1 and 2 both write"), "{e}");
+        // An output that is an input, or the summary, is refused.
+        let out_dir = dir.path().join("out");
+        std::fs::write(&list, "a.ply,t.ply,../t.ply\n").unwrap();
+        let e = read_pair_list(&list, &out_dir, "_on_", "ply").unwrap_err().to_string();
+        assert!(e.contains("also an input"), "{e}");
+        std::fs::write(&list, "a.ply,t.ply,../pairs.csv\n").unwrap();
+        assert!(read_pair_list(&list, &out_dir, "_on_", "ply").unwrap_err().to_string().contains("also an input"));
+        std::fs::write(&list, "a.ply,t.ply,summary.json\n").unwrap();
+        let e = read_pair_list(&list, &out_dir, "_on_", "txt").unwrap_err().to_string();
+        assert!(e.contains("summary"), "{e}");
     }
 }

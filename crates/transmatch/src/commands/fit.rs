@@ -59,9 +59,9 @@ pub struct FitReport {
 
 pub fn run(args: FitArgs, g: &Globals) -> CmdResult {
     let (scan, output) = (args.scan.as_path(), args.output.as_path());
-    output::check(output, &[scan])?;
-    Format::from_path(output)?;
     let template_path = args.template.clone().unwrap_or_else(default_template);
+    output::check(output, &[scan, &template_path])?;
+    Format::from_path(output)?;
     if args.template.is_none() && !template_path.is_file() {
         return Err(anyhow!("no shipped template at {} (pass --template or set {TEMPLATE_ENV})", template_path.display()).into());
     }

@@ -35,6 +35,9 @@ pub struct InterpolateArgs {
     pub model: ModelArgs,
 }
 
+/// The most shapes one `interpolate` writes.
+pub const MAX_STEPS: usize = 1000;
+
 pub fn run(args: InterpolateArgs, g: &Globals) -> CmdResult {
     Ok(interpolate(&args, g)?)
 }
@@ -44,6 +47,9 @@ fn interpolate(args: &InterpolateArgs, g: &Globals) -> anyhow::Result<()> {
         (args.source.as_path(), args.t1.as_path(), args.t2.as_path(), args.steps, args.output.as_path(), args.keep.as_slice());
     if steps < 2 {
         bail!("--steps {steps}: at least 2 shapes (T1 and T2 ends)");
+    }
+    if steps > MAX_STEPS {
+        bail!("--steps {steps}: at most {MAX_STEPS} shapes (each is a file in {})", output.display());
     }
     let src = read_shape(source)?;
     let m1 = read_shape(t1)?;

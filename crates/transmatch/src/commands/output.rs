@@ -53,6 +53,23 @@ pub fn check(output: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Refuses an output whose folder cannot be written, before the work that would fill it: a
+/// probe file is created in the folder and removed.
+///
+/// # Errors
+/// A folder that does not exist or where no file can be created.
+pub fn writable(output: &Path) -> anyhow::Result<()> {
+    let parent = output.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let probe = parent.join(format!(".transmatch-write-probe-{}", std::process::id()));
+    match std::fs::OpenOptions::new().write(true).create_new(true).open(&probe) {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(e) => bail!("{}: the folder {} cannot be written ({e}); nothing was run", output.display(), parent.display()),
+    }
+}
+
 /// Refuses a text output (a correspondence file) named like a shape or a picture, so a map is
 /// never written into `out.ply` or `out.png`.
 ///
