@@ -66,15 +66,44 @@ fn from_env(count: Option<usize>, env: &dyn Fn(&str) -> Option<String>) -> Resul
     };
     if let Some(id) = number(SLURM_ID)? {
         let min = number(SLURM_MIN)?.unwrap_or(0);
-        let slurm_count = match (number(SLURM_COUNT)?, number(SLURM_MAX)?) {
-            (Some(c), _) => Some(c),
-            (None, Some(max)) => Some(max + 1 - min.min(max)),
-            (None, None) => None,
+        let offset = id.checked_sub(min).ok_or(format!("{SLURM_ID}={id} is below {SLURM_MIN}={min}"))?;
+        let (slurm_count, max) = (number(SLURM_COUNT)?, number(SLURM_MAX)?);
+        if let Some(max) = max {
+            if id > max {
+                return Err(format!("{SLURM_ID}={id} is above {SLURM_MAX}={max}: the scheduler's variables disagree"));
+            }
+        }
+        // The array's step (`--array=0-15:4` has ids 0, 4, 8, 12): from MIN, MAX and COUNT.
+        let (index, slurm_count) = match (slurm_count, max) {
+            (Some(c), Some(max)) => {
+                let span = max - min;
+                let step = match c {
+                    0 => return Err(format!("{SLURM_COUNT}=0: an array has at least one task")),
+                    1 if span == 0 => 1,
+                    1 => {
+                        return Err(format!(
+                            "{SLURM_COUNT}=1 but {SLURM_MIN}={min} and {SLURM_MAX}={max}: the scheduler's variables disagree"
+                        ))
+                    }
+                    _ if span % (c - 1) != 0 || span == 0 => {
+                        return Err(format!(
+                            "{SLURM_COUNT}={c} does not fit {SLURM_MIN}={min} and {SLURM_MAX}={max}: the scheduler's variables disagree"
+                        ))
+                    }
+                    _ => span / (c - 1),
+                };
+                if offset % step != 0 {
+                    return Err(format!("{SLURM_ID}={id} is not one of the array's ids ({min} to {max} by {step})"));
+                }
+                (offset / step, Some(c))
+            }
+            (Some(c), None) => (offset, Some(c)),
+            (None, Some(max)) => (offset, Some(max + 1 - min)),
+            (None, None) => (offset, None),
         };
         let count = count
             .or(slurm_count)
             .ok_or(format!("{SLURM_ID} is set but neither {SLURM_COUNT} nor {SLURM_MAX}: give the count, --shard auto/N"))?;
-        let index = id.checked_sub(min).ok_or(format!("{SLURM_ID}={id} is below {SLURM_MIN}={min}"))?;
         return Shard::new(index, count);
     }
     if let Some(index) = number(K8S_INDEX)? {
@@ -116,5 +145,17 @@ mod tests {
         assert!(from_env(None, &env_of(&[])).unwrap_err().contains("--shard I/N"));
         assert!(from_env(Some(2), &env_of(&[(K8S_INDEX, "2")])).is_err(), "index outside the count");
         assert!(from_env(None, &env_of(&[(SLURM_ID, "x"), (SLURM_COUNT, "2")])).unwrap_err().contains("not a whole number"));
+        // Variables that disagree are refused, never read as one task running the whole list.
+        let inverted = [(SLURM_ID, "5"), (SLURM_MIN, "5"), (SLURM_MAX, "2")];
+        assert!(from_env(None, &env_of(&inverted)).unwrap_err().contains("disagree"));
+        let wrong_count = [(SLURM_ID, "1"), (SLURM_COUNT, "3"), (SLURM_MIN, "0"), (SLURM_MAX, "3")];
+        assert!(from_env(None, &env_of(&wrong_count)).unwrap_err().contains("disagree"));
+        // A stepped array, `--array=0-15:4`: ids 0, 4, 8, 12 are shards 0..3.
+        let stepped = [(SLURM_ID, "8"), (SLURM_COUNT, "4"), (SLURM_MIN, "0"), (SLURM_MAX, "12")];
+        assert_eq!(from_env(None, &env_of(&stepped)), Ok(Shard { index: 2, count: 4 }));
+        let off_step = [(SLURM_ID, "6"), (SLURM_COUNT, "4"), (SLURM_MIN, "0"), (SLURM_MAX, "12")];
+        assert!(from_env(None, &env_of(&off_step)).unwrap_err().contains("not one of"));
+        let single = [(SLURM_ID, "7"), (SLURM_COUNT, "1"), (SLURM_MIN, "7"), (SLURM_MAX, "7")];
+        assert_eq!(from_env(None, &env_of(&single)), Ok(Shard { index: 0, count: 1 }));
     }
 }
