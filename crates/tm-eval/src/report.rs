@@ -608,6 +608,17 @@ pub fn misplaced_text(to: Option<&BTreeMap<String, f32>>) -> String {
     }
 }
 
+/// Whether two reports' `set` fields name one set: the same folder once resolved (a relative
+/// path, `./`, a trailing slash or a link name it as well as the absolute path), or, where it
+/// cannot be resolved from here, the same path with `.` and trailing slashes dropped.
+pub fn same_set(a: &str, b: &str) -> bool {
+    let resolve = |s: &str| {
+        std::fs::canonicalize(s)
+            .unwrap_or_else(|_| Path::new(s).components().filter(|c| !matches!(c, std::path::Component::CurDir)).collect())
+    };
+    a == b || resolve(a) == resolve(b)
+}
+
 /// The Markdown summary of an evaluation (`summary.md`).
 pub fn summary_markdown(e: &Evaluation) -> String {
     let a = &e.aggregate;
@@ -704,7 +715,7 @@ pub fn merge(reports: &[&Path]) -> Result<Evaluation, EvalError> {
         }
         if let Some(f) = &first {
             let same = f.method == agg.method
-                && f.set == agg.set
+                && same_set(&f.set, &agg.set)
                 && f.refine_steps == agg.refine_steps
                 && f.zoomout == agg.zoomout
                 && f.matching == agg.matching;
@@ -751,6 +762,19 @@ fn pretty<T: Serialize>(v: &T) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn one_set_named_several_ways_is_one_set() {
+        let dir = tempfile::tempdir().unwrap();
+        let set = dir.path().join("set");
+        std::fs::create_dir_all(&set).unwrap();
+        let abs = set.to_string_lossy().into_owned();
+        assert!(same_set(&abs, &format!("{abs}/")));
+        assert!(same_set(&abs, &format!("{}/./set", dir.path().display())));
+        assert!(same_set("data/none", "./data/none/"), "unresolvable paths compare as written");
+        assert!(!same_set(&abs, &dir.path().to_string_lossy()));
+        assert!(!same_set("data/a", "data/b"));
+    }
 
     fn pair_with(points: Vec<Point>, faces: Vec<[u32; 3]>, regions: Option<Vec<String>>) -> Pair {
         let mesh = tm_geom::Mesh { points: points.clone(), faces: faces.clone(), ..Default::default() };
