@@ -19,6 +19,15 @@ pub(crate) struct TargetCache {
     pub hits: usize,
 }
 
+impl TargetCache {
+    /// The orientation cached under `key` (counted as a hit), if any.
+    pub fn orientation(&mut self, key: u64) -> Option<crate::orient::Oriented> {
+        let found = self.orientations.iter().find(|(k, _)| *k == key).map(|(_, o)| *o);
+        self.hits += found.is_some() as usize;
+        found
+    }
+}
+
 /// A hash of a point sequence.
 pub(crate) fn sequence_key(points: &[Point]) -> u64 {
     use std::hash::{Hash, Hasher};

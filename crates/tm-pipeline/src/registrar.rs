@@ -330,9 +330,15 @@ impl Registrar {
             )));
         };
         let key = sequence_key(points) ^ (up.index() as u64) ^ ((orientation as u64) << 8);
-        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        let lock = || self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(found) = lock().orientation(key) {
+            return Ok(found);
+        }
+        // Searched without holding the cache, so parallel workers search their shapes at once.
+        let found = searcher.search(points, up, orientation)?;
+        let mut cache = lock();
         let TargetCache { orientations, hits, .. } = &mut *cache;
-        cached(orientations, key, hits, || searcher.search(points, up, orientation))
+        cached(orientations, key, hits, || Ok::<_, GeomError>(found))
     }
 
     /// Every hypothesis of `orientation` for a shape with its scores, unrefined (for studying

@@ -1,24 +1,20 @@
 //! How often the orientation search finds a shape's facing: each A and B of a pair set turned
 //! by a known rotation, searched, and the found rotation compared with the truth.
 //! `cargo run --release -p transmatch --example orient_check SET [PAIRS] [facing|any]`.
+mod common;
+
 use std::path::Path;
 
-use burn::prelude::Device;
 use rand::SeedableRng;
 use tm_geom::linalg::{mul, ry};
 use tm_pipeline::orient::{rotation_angle_deg, Orientation};
-use tm_pipeline::{Registrar, RegistrarOptions};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let set = Path::new(&args[1]);
     let limit: usize = args.get(2).map_or(Ok(10), |s| s.parse())?;
     let orientation = if args.get(3).map(String::as_str) == Some("any") { Orientation::Any } else { Orientation::Facing };
-    let device = Device::flex();
-    let (model, _) = tm_model::load_checkpoint(Path::new("models/paper.safetensors"), None, &device)?;
-    let template = tm_geom::io::read_shape(Path::new("models/template.ply"))?;
-    let r = Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() })
-        .with_reference(&template.points, tm_geom::rigid::Axis::Y)?;
+    let r = common::orienting_registrar(orientation)?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(7);
     let (mut wrong, mut total, mut seconds, mut residual) = (0, 0, 0.0, 0.0);
     for dir in tm_eval::pairs::list_pairs(set)?.iter().take(limit) {

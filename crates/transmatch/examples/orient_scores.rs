@@ -1,10 +1,10 @@
 //! The orientation search's hypotheses for one shape, with their scores:
 //! `cargo run --release -p transmatch --example orient_scores SHAPE [facing|any]`.
+mod common;
+
 use std::path::Path;
 
-use burn::prelude::Device;
 use tm_pipeline::orient::{rotation_angle_deg, Orientation};
-use tm_pipeline::{Registrar, RegistrarOptions};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
@@ -18,11 +18,7 @@ fn main() -> anyhow::Result<()> {
         applied = turn;
     }
     let orientation = if args.get(2).map(String::as_str) == Some("any") { Orientation::Any } else { Orientation::Facing };
-    let device = Device::flex();
-    let (model, _) = tm_model::load_checkpoint(Path::new("models/paper.safetensors"), None, &device)?;
-    let template = tm_geom::io::read_shape(Path::new("models/template.ply"))?;
-    let r = Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() })
-        .with_reference(&template.points, tm_geom::rigid::Axis::Y)?;
+    let r = common::orienting_registrar(orientation)?;
     let identity = tm_geom::linalg::identity::<f32>();
     for (rot, s) in r.orientation_hypotheses(&shape.points, orientation)? {
         println!(

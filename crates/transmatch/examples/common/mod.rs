@@ -20,6 +20,15 @@ pub fn registrar(path: &Path) -> anyhow::Result<Registrar> {
     Ok(Registrar::new(model, device, RegistrarOptions { matching: Matching::BestDirection, ..Default::default() }))
 }
 
+/// The default model searching orientations as `orientation` says, against the body template.
+pub fn orienting_registrar(orientation: tm_pipeline::Orientation) -> anyhow::Result<Registrar> {
+    let device = Device::flex();
+    let (model, _) = tm_model::load_checkpoint(Path::new("models/paper.safetensors"), None, &device)?;
+    let template = tm_geom::io::read_shape(Path::new("models/template.ply"))?;
+    Ok(Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() })
+        .with_reference(&template.points, tm_geom::rigid::Axis::Y)?)
+}
+
 /// The command line `SET [PAIRS] [MODEL]` (defaults: the wide full-resolution set, 10 pairs, the
 /// default model): the registrar and the first PAIRS pairs of SET with their geodesics.
 pub fn set_and_registrar() -> anyhow::Result<(std::path::PathBuf, Registrar, Vec<LoadedPair>)> {
