@@ -43,7 +43,32 @@ impl CodedConfig {
         if self.feature == 0 || self.encoder.contains(&0) || self.decoder.contains(&0) {
             return Err(format!("widths must be positive: {self:?}"));
         }
+        let params = self.parameters();
+        if params > MAX_PARAMETERS {
+            return Err(format!("about {params} parameters, above the limit of {MAX_PARAMETERS}: {self:?}"));
+        }
         Ok(())
+    }
+
+    /// Weights and biases in all (u128: any widths fit).
+    pub fn parameters(&self) -> u128 {
+        let dense = |w: &[usize]| w.windows(2).map(|p| (p[0] as u128 + 1) * p[1] as u128).sum::<u128>();
+        let mut enc = vec![3];
+        enc.extend(&self.encoder);
+        let (last, d0, out) = (
+            *self.encoder.last().unwrap_or(&0) as u128,
+            *self.decoder.first().unwrap_or(&0) as u128,
+            *self.decoder.last().unwrap_or(&0) as u128,
+        );
+        dense(&enc) + (last + 1) * self.feature as u128 + 3 * d0 + (self.feature as u128 + 1) * d0 + dense(&self.decoder) + (out + 1) * 3
+    }
+
+    /// Activations kept per point by the encoder and per query by the decoder (floats).
+    pub(crate) fn widths_per_point(&self) -> (u128, u128) {
+        (
+            self.encoder.iter().map(|&w| w as u128).sum::<u128>() + self.feature as u128,
+            self.decoder.iter().map(|&w| w as u128).sum::<u128>() + 3,
+        )
     }
 
     /// A fresh network on `device`.
@@ -64,6 +89,9 @@ impl CodedConfig {
         }
     }
 }
+
+/// Largest network a configuration may ask for (as the TransMatch configuration's limit).
+pub const MAX_PARAMETERS: u128 = 100_000_000;
 
 /// The network (its template travels beside it, in [`crate::CodedModel`]).
 #[derive(Module, Debug)]

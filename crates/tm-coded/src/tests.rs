@@ -73,6 +73,9 @@ fn save_load_round_trip_and_refusals() {
     let x = points_to_tensor(&template, &device);
     let out = |m: &CodedModel| tensor_to_points(m.net.decode(x.clone(), m.net.encode(x.clone())), 0);
     assert_eq!(out(&model), out(&loaded), "the same weights give the same output, bit for bit");
+    // Given where a TransMatching checkpoint is expected, the file is named for what it is.
+    let e = tm_model::load_checkpoint(&path, None, &device).unwrap_err().to_string();
+    assert!(e.contains("3D-CODED model") && e.contains("--method 3dcoded"), "{e}");
     // A TransMatching checkpoint is named as such; garbage is refused with the file's name.
     let tm = dir.path().join("tm.safetensors");
     let cfg = tm_model::TransMatchConfig { n_encoder_layers: 1, n_decoder_layers: 1, d_ff: 8, ..tm_model::TransMatchConfig::paper() };
@@ -93,6 +96,8 @@ fn overfits_a_toy_family_and_matches_it() {
     for (i, s) in shapes.iter().enumerate() {
         tm_geom::io::write_shape(&data.join(format!("s{i}.ply")), &tm_geom::mesh::Mesh::from_points(s.clone())).unwrap();
     }
+    // Clouds of one icosphere's vertices: point i is one surface point in all of them.
+    std::fs::write(data.join(tm_train::data::CORRESPONDENCE_MARKER), b"").unwrap();
     let n = shapes[0].len();
     let cfg = CodedTrainConfig {
         data,
@@ -132,4 +137,18 @@ fn overfits_a_toy_family_and_matches_it() {
     );
     let d = refining.deform(&unseen, Axis::Y).unwrap();
     assert!(d.losses.last().unwrap() < &d.losses[0], "{:?}", d.losses);
+}
+
+#[test]
+fn sizes_are_counted_exactly_and_bounded_before_allocation() {
+    use burn::module::Module;
+    let device = Device::flex();
+    for cfg in [tiny(), CodedConfig::default()] {
+        assert_eq!(cfg.parameters(), cfg.init(&device).num_params() as u128, "{cfg:?}");
+    }
+    let wide = CodedConfig { encoder: vec![100_000, 100_000], ..CodedConfig::default() };
+    assert!(wide.check().unwrap_err().contains("parameters"));
+    let huge = CodedTrainConfig { batch_size: 100_000_000, ..CodedTrainConfig::default() };
+    assert!(huge.check().unwrap_err().contains("needs about"));
+    assert!(CodedTrainConfig::default().check().is_ok());
 }

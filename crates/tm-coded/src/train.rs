@@ -112,7 +112,21 @@ impl CodedTrainConfig {
         if !(self.checkpoint_minutes > 0.0) {
             return Err("checkpoint_minutes must be positive".into());
         }
-        self.network.check()
+        self.network.check()?;
+        tm_geom::memory::check(
+            &format!("a training step of {} shapes × {} points", self.batch_size, self.points),
+            self.step_bytes(),
+            "lower batch_size, points, queries or the widths",
+        )
+    }
+
+    /// Bytes a training step holds at its peak, roughly: each layer's activations for the
+    /// backward pass (encoder per point, decoder per query), twice over for their gradients,
+    /// plus the weights and Adam's two moments.
+    pub fn step_bytes(&self) -> u128 {
+        let (enc, dec) = self.network.widths_per_point();
+        let b = self.batch_size as u128;
+        2 * 4 * b * (self.points as u128 * enc + self.queries as u128 * dec) + 16 * self.network.parameters()
     }
 
     /// Learning rate of step `step` (0-based).
@@ -139,9 +153,9 @@ impl TrainingSet {
     /// Missing or inconsistent files, a folder whose shapes have different point counts.
     pub fn open(path: &Path) -> Result<TrainingSet, CodedError> {
         let shapes = Shapes::open(path)?;
-        if !shapes.corresponding() {
+        if let Some(why) = shapes.correspondence_problem() {
             return Err(CodedError::Data(format!(
-                "{}: 3D-CODED trains on shapes in correspondence (a generated set, or shapes with one point count)",
+                "{}: {why}; 3D-CODED trains on shapes in correspondence (a generated set, or shapes of one template)",
                 path.display()
             )));
         }

@@ -155,6 +155,19 @@ pub struct Aggregate {
     /// look at.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub doubtful: Vec<String>,
+    /// The pairs of the set this run covers: the set's pairs up to `--limit`, before sharding.
+    #[serde(default)]
+    pub set_pairs: Option<usize>,
+    /// `--limit`, if one was given.
+    #[serde(default)]
+    pub limit: Option<usize>,
+    /// The shard this report holds (`I/N`; none: the whole set).
+    #[serde(default)]
+    pub shard: Option<String>,
+    /// What makes two reports one run beyond the method and set (the model's weights by their
+    /// fingerprint, normalisation, orientation, refinement settings): shards must agree on it.
+    #[serde(default)]
+    pub settings: BTreeMap<String, String>,
 }
 
 /// Which method an evaluation runs.
@@ -433,6 +446,7 @@ pub fn evaluate(
         }
         dirs.truncate(l);
     }
+    let set_pairs = dirs.len();
     let dirs: Vec<PathBuf> = dirs.into_iter().enumerate().filter(|(i, _)| opts.shard.takes(*i)).map(|(_, d)| d).collect();
     if dirs.is_empty() {
         return Err(EvalError::Invalid { path: opts.set.to_path_buf(), reason: format!("shard {} has no pairs", opts.shard) });
@@ -462,8 +476,9 @@ pub fn evaluate(
         all_errors.extend(errors);
         rows.push(metrics);
     }
-    let aggregate =
+    let mut aggregate =
         aggregate(method.kind().name(), method.matching(), &rows, opts, method_time, started.elapsed().as_secs_f64() - method_time);
+    aggregate.set_pairs = Some(set_pairs);
     Ok(Evaluation { rows, errors: all_errors, aggregate })
 }
 
@@ -581,6 +596,10 @@ fn aggregate(method: &str, matching: Option<&str>, rows: &[PairMetrics], opts: &
         set: opts.set.display().to_string(),
         overhead_seconds: overhead,
         doubtful: rows.iter().filter(|r| r.confidence.is_some_and(|c| c < DOUBTFUL_CONFIDENCE)).map(|r| r.pair.clone()).collect(),
+        set_pairs: None,
+        limit: opts.limit,
+        shard: (opts.shard != Shard::ALL).then(|| opts.shard.to_string()),
+        settings: BTreeMap::new(),
     }
 }
 
@@ -697,6 +716,7 @@ pub fn merge(reports: &[&Path]) -> Result<Evaluation, EvalError> {
     let mut first: Option<Aggregate> = None;
     let mut overhead = 0.0;
     let mut rows: Vec<(PairMetrics, Vec<f32>)> = Vec::new();
+    let mut shards: Vec<(&Path, Option<String>)> = Vec::new();
     for &dir in reports {
         let agg: Aggregate =
             serde_json::from_str(&read(dir.join("metrics.json"))?).map_err(|e| bad(&dir.join("metrics.json"), e.to_string()))?;
@@ -725,7 +745,24 @@ pub fn merge(reports: &[&Path]) -> Result<Evaluation, EvalError> {
                     format!("not the same run as {} (method, set, refinement, ZoomOut and matching must agree)", reports[0].display()),
                 ));
             }
+            if let Some((key, was, is)) = settings_difference(&f.settings, &agg.settings) {
+                return Err(bad(dir, format!("not the same run as {}: its {key} is {is}, there {was}", reports[0].display())));
+            }
+            if f.limit != agg.limit || f.set_pairs != agg.set_pairs {
+                return Err(bad(
+                    dir,
+                    format!(
+                        "not the same run as {}: it covers {} pairs of the set (limit {:?}), that one {} (limit {:?})",
+                        reports[0].display(),
+                        agg.set_pairs.map_or("?".into(), |n| n.to_string()),
+                        agg.limit,
+                        f.set_pairs.map_or("?".into(), |n| n.to_string()),
+                        f.limit
+                    ),
+                ));
+            }
         }
+        shards.push((dir, agg.shard.clone()));
         overhead += agg.overhead_seconds;
         first.get_or_insert(agg);
         let mut at = 0;
@@ -736,6 +773,9 @@ pub fn merge(reports: &[&Path]) -> Result<Evaluation, EvalError> {
         }
     }
     let Some(first) = first else { return Err(EvalError::Invalid { path: PathBuf::from("."), reason: "no reports to merge".into() }) };
+    if first.set_pairs.is_some() {
+        check_complete(&shards, first.set_pairs, rows.len())?;
+    }
     rows.sort_by(|a, b| alphanumeric_sort::compare_str(&a.0.pair, &b.0.pair));
     if let Some(w) = rows.windows(2).find(|w| w[0].0.pair == w[1].0.pair) {
         return Err(EvalError::Invalid {
@@ -750,8 +790,62 @@ pub fn merge(reports: &[&Path]) -> Result<Evaluation, EvalError> {
     let zoomout = first.zoomout.map(ZoomOutOptions::up_to);
     let opts =
         EvalOptions { set: &set, limit: None, up: Axis::Y, refine_steps: first.refine_steps, zoomout, output: None, shard: Shard::ALL };
-    let aggregate = aggregate(&first.method, first.matching.as_deref(), &rows, &opts, method_time, overhead);
+    let mut aggregate = aggregate(&first.method, first.matching.as_deref(), &rows, &opts, method_time, overhead);
+    (aggregate.set_pairs, aggregate.limit, aggregate.settings) = (first.set_pairs, first.limit, first.settings.clone());
     Ok(Evaluation { rows, errors, aggregate })
+}
+
+/// The first setting two runs disagree on: `(key, first's value, second's value)`.
+fn settings_difference(a: &BTreeMap<String, String>, b: &BTreeMap<String, String>) -> Option<(String, String, String)> {
+    let none = || "(not recorded)".to_string();
+    a.keys()
+        .chain(b.keys())
+        .find(|k| a.get(*k) != b.get(*k))
+        .map(|k| (k.clone(), a.get(k).cloned().unwrap_or_else(none), b.get(k).cloned().unwrap_or_else(none)))
+}
+
+/// Refuses shards that do not make one whole run: shards of different splits, a shard given
+/// twice, a shard missing, or fewer rows than the run's pairs (reports written before shards
+/// were recorded are not checked).
+fn check_complete(shards: &[(&Path, Option<String>)], set_pairs: Option<usize>, rows: usize) -> Result<(), EvalError> {
+    let bad = |path: &Path, reason: String| EvalError::Invalid { path: path.to_path_buf(), reason };
+    let parsed: Vec<Option<Shard>> = shards.iter().map(|(_, s)| s.as_deref().and_then(|s| s.parse().ok())).collect();
+    let counts: Vec<usize> = parsed.iter().map(|s| s.map_or(1, |s| s.count)).collect();
+    if let Some(k) = (1..counts.len()).find(|&k| counts[k] != counts[0]) {
+        return Err(bad(
+            shards[k].0,
+            format!(
+                "shard {} is of a split into {} but {} holds shard {} of {}: shards of one run split it alike",
+                shards[k].1.as_deref().unwrap_or("(whole set)"),
+                counts[k],
+                shards[0].0.display(),
+                shards[0].1.as_deref().unwrap_or("(whole set)"),
+                counts[0]
+            ),
+        ));
+    }
+    let n = counts[0];
+    let mut seen: Vec<Option<usize>> = vec![None; n];
+    for (k, s) in parsed.iter().enumerate() {
+        let i = s.map_or(0, |s| s.index);
+        if let Some(j) = seen[i] {
+            return Err(bad(shards[k].0, format!("shard {i}/{n} is also in {}", shards[j].0.display())));
+        }
+        seen[i] = Some(k);
+    }
+    if let Some(missing) = seen.iter().position(Option::is_none) {
+        let given: Vec<String> = (0..n).filter(|&i| seen[i].is_some()).map(|i| format!("{i}/{n}")).collect();
+        return Err(bad(
+            shards[0].0,
+            format!("shard {missing}/{n} is missing (given: {}); merge every shard of the run", given.join(", ")),
+        ));
+    }
+    if let Some(total) = set_pairs {
+        if rows != total {
+            return Err(bad(shards[0].0, format!("the shards hold {rows} pairs of the run's {total}: one of them did not finish")));
+        }
+    }
+    Ok(())
 }
 
 /// Pretty JSON of a report value (plain data: serialising cannot fail).

@@ -95,6 +95,13 @@ pub enum GeomError {
         /// The up axis, `x`, `y` or `z`.
         axis: char,
     },
+    /// The points do not span a surface: all on a line or in a plane, or only a handful of
+    /// distinct positions.
+    #[error("the points {what}: not a surface that can be registered")]
+    NotASurface {
+        /// What they do ("lie on a line", "lie in a plane", "take only 2 distinct positions").
+        what: String,
+    },
     /// A face refers to a vertex that does not exist.
     #[error("face {face} refers to vertex {vertex}, but there are only {n_vertices} vertices")]
     FaceOutOfRange {

@@ -90,6 +90,43 @@ pub fn far_outliers(points: &[Point]) -> Option<Vec<bool>> {
     far.contains(&true).then_some(far)
 }
 
+/// Smallest share of the largest principal spread that a second (third) one must have for a
+/// shape to count as more than a line (plane).
+pub const MIN_SPREAD_RATIO: f64 = 1e-3;
+
+/// Why `points` (far outliers set aside) are no surface, if they are not: fewer than `min_distinct`
+/// distinct positions, all on a line, or all in a plane (principal spreads below
+/// [`MIN_SPREAD_RATIO`] of the largest).
+pub fn not_a_surface(points: &[Point], min_distinct: usize) -> Option<GeomError> {
+    let pts = without_far_outliers(points);
+    let mut distinct = std::collections::HashSet::new();
+    for p in pts.iter() {
+        distinct.insert(p.map(|c| (c + 0.0).to_bits()));
+        if distinct.len() >= min_distinct {
+            break;
+        }
+    }
+    if distinct.len() < min_distinct {
+        return Some(GeomError::NotASurface { what: format!("take only {} distinct positions", distinct.len()) });
+    }
+    let n = pts.len() as f64;
+    let mean = (0..3).map(|k| pts.iter().map(|p| p[k] as f64).sum::<f64>() / n).collect::<Vec<_>>();
+    let mut cov = nalgebra::Matrix3::<f64>::zeros();
+    for p in pts.iter() {
+        let d = nalgebra::Vector3::new(p[0] as f64 - mean[0], p[1] as f64 - mean[1], p[2] as f64 - mean[2]);
+        cov += d * d.transpose();
+    }
+    let mut spreads: Vec<f64> = cov.symmetric_eigenvalues().iter().map(|v| v.max(0.0).sqrt()).collect();
+    spreads.sort_by(|a, b| b.total_cmp(a));
+    if spreads[1] <= MIN_SPREAD_RATIO * spreads[0] {
+        return Some(GeomError::NotASurface { what: "lie on a line".into() });
+    }
+    if spreads[2] <= MIN_SPREAD_RATIO * spreads[0] {
+        return Some(GeomError::NotASurface { what: "lie in a plane".into() });
+    }
+    None
+}
+
 /// The points that are not far outliers (all of them when there are none).
 pub fn without_far_outliers(points: &[Point]) -> std::borrow::Cow<'_, [Point]> {
     match far_outliers(points) {
@@ -269,6 +306,28 @@ mod tests {
         assert_eq!(Frame::fit(&flat, Axis::Y, ScaleMode::Height(1.7)), Err(GeomError::Flat { axis: 'y' }));
         assert!(Frame::fit(&flat, Axis::Z, ScaleMode::Height(1.7)).is_ok());
         assert_eq!(Frame::fit(&[[f32::NAN, 0.0, 0.0]], Axis::Y, ScaleMode::Fixed(1.0)), Err(GeomError::NonFinite { index: 0 }));
+    }
+
+    #[test]
+    fn lines_planes_and_a_few_positions_are_no_surface() {
+        let what = |p: &[Point]| match not_a_surface(p, 16) {
+            Some(GeomError::NotASurface { what }) => what,
+            other => format!("{other:?}"),
+        };
+        let line: Vec<Point> = (0..500).map(|i| [i as f32 * 0.003, i as f32 * 0.004, i as f32 * 0.001]).collect();
+        assert_eq!(what(&line), "lie on a line");
+        let tilted: Vec<Point> = crate::fixtures::random_cube(500, 3).iter().map(|p| [p[0], p[1], 0.2 * p[0] + 0.1 * p[1]]).collect();
+        assert_eq!(what(&tilted), "lie in a plane");
+        let mut few = vec![[0.1, 0.2, 0.3]; 15];
+        few.push([1.0, 2.0, 3.0]);
+        assert_eq!(what(&few), "take only 2 distinct positions");
+        // A line with one stray point is still a line; a body-like box and a thin slab are not.
+        let mut stray = line.clone();
+        stray.push([0.0, 5.0, 0.0]);
+        assert_eq!(what(&stray), "lie on a line");
+        assert!(not_a_surface(&crate::fixtures::random_cube(500, 4), 16).is_none());
+        let slab: Vec<Point> = crate::fixtures::random_cube(500, 5).iter().map(|p| [p[0], p[1], 0.01 * p[2]]).collect();
+        assert!(not_a_surface(&slab, 16).is_none());
     }
 
     #[test]

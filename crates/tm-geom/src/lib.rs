@@ -16,11 +16,13 @@ pub mod geodesic;
 pub mod io;
 pub mod laplacian;
 pub mod linalg;
+pub mod memory;
 pub mod mesh;
 pub mod rigid;
 pub mod sampling;
 pub mod shard;
 pub mod spatial;
+pub mod weld;
 
 pub use error::{GeomError, IoError};
 pub use mesh::{Mesh, Point};

@@ -42,6 +42,16 @@ impl Shard {
     }
 }
 
+impl std::str::FromStr for Shard {
+    type Err = String;
+    /// `I/N`, as [`fmt::Display`] writes it.
+    fn from_str(s: &str) -> Result<Shard, String> {
+        let (i, n) = s.split_once('/').ok_or_else(|| format!("{s:?} is not I/N"))?;
+        let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("{s:?} is not I/N"));
+        Shard::new(num(i)?, num(n)?)
+    }
+}
+
 impl fmt::Display for Shard {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}/{}", self.index, self.count)

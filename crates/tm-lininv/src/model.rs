@@ -51,7 +51,29 @@ impl LinInvConfig {
         if self.descriptors < self.basis {
             return Err(format!("descriptors ({}) must be at least basis ({})", self.descriptors, self.basis));
         }
+        let params = self.parameters();
+        if params > MAX_PARAMETERS {
+            return Err(format!("about {params} parameters, above the limit of {MAX_PARAMETERS}: {self:?}"));
+        }
         Ok(())
+    }
+
+    /// Weights and biases of both networks (u128: any widths fit).
+    pub fn parameters(&self) -> u128 {
+        let dense = |w: &[usize]| w.windows(2).map(|p| (p[0] as u128 + 1) * p[1] as u128).sum::<u128>();
+        let mut enc = vec![3];
+        enc.extend(&self.encoder);
+        let last = *self.encoder.last().unwrap_or(&0) as u128;
+        let (h0, hl) = (*self.head.first().unwrap_or(&0) as u128, *self.head.last().unwrap_or(&0) as u128);
+        let g = self.global as u128;
+        let trunk = dense(&enc) + (last + 1) * g + last * h0 + (g + 1) * h0 + dense(&self.head);
+        2 * trunk + (hl + 1) * (self.basis + self.descriptors) as u128
+    }
+
+    /// Activations kept per point by both networks (floats).
+    pub(crate) fn widths_per_point(&self) -> u128 {
+        let trunk = self.encoder.iter().chain(&self.head).map(|&w| w as u128).sum::<u128>() + self.global as u128;
+        2 * trunk + (self.basis + self.descriptors) as u128
     }
 
     /// Fresh networks on `device`.
@@ -74,6 +96,10 @@ impl LinInvConfig {
         }
     }
 }
+
+/// Largest pair of networks a configuration may ask for (as the TransMatch configuration's
+/// limit).
+pub const MAX_PARAMETERS: u128 = 100_000_000;
 
 /// A PointNet segmentation network: per-point outputs that see the whole shape.
 #[derive(Module, Debug)]

@@ -212,6 +212,8 @@ fn overfits_a_toy_family_in_two_stages_and_matches_it() {
     for (i, s) in shapes.iter().enumerate() {
         tm_geom::io::write_shape(&data.join(format!("s{i}.ply")), &tm_geom::mesh::Mesh::from_points(s.clone())).unwrap();
     }
+    // Clouds of one icosphere's vertices: point i is one surface point in all of them.
+    std::fs::write(data.join(tm_train::data::CORRESPONDENCE_MARKER), b"").unwrap();
     let n = shapes[0].len();
     let cfg = LinInvTrainConfig {
         data,
@@ -258,4 +260,18 @@ fn overfits_a_toy_family_in_two_stages_and_matches_it() {
         "{right} of {n} exact; mean distance to the partner {ours} (nearest neighbour {theirs})"
     );
     assert_eq!(out.registered[0], shapes[2][out.a_to_b[0]]);
+}
+
+#[test]
+fn sizes_are_counted_exactly_and_bounded_before_allocation() {
+    use burn::module::Module;
+    let device = Device::flex();
+    for cfg in [tiny(), LinInvConfig::default()] {
+        assert_eq!(cfg.parameters(), cfg.init(&device).num_params() as u128, "{cfg:?}");
+    }
+    let wide = LinInvConfig { encoder: vec![100_000, 100_000], ..LinInvConfig::default() };
+    assert!(wide.check().unwrap_err().contains("parameters"));
+    let huge = LinInvTrainConfig { batch_size: 100_000_000, ..LinInvTrainConfig::default() };
+    assert!(huge.check().unwrap_err().contains("needs about"));
+    assert!(LinInvTrainConfig::default().check().is_ok());
 }

@@ -118,7 +118,22 @@ impl LinInvTrainConfig {
         if !(self.checkpoint_minutes > 0.0) {
             return Err("checkpoint_minutes must be positive".into());
         }
-        self.network.check()
+        self.network.check()?;
+        tm_geom::memory::check(
+            &format!("a training step of {} pairs × {} points", self.batch_size, self.points),
+            self.step_bytes(),
+            "lower batch_size, points, basis, descriptors or the widths",
+        )
+    }
+
+    /// Bytes a training step holds at its peak, roughly: both shapes of each pair through both
+    /// networks, activations kept for the backward pass and their gradients, the per-pair
+    /// k × k and q × k systems, plus the weights and Adam's two moments.
+    pub fn step_bytes(&self) -> u128 {
+        let n = &self.network;
+        let b = self.batch_size as u128;
+        let systems = b * 2 * (n.basis as u128) * (n.basis + n.descriptors) as u128;
+        2 * 4 * (b * 2 * self.points as u128 * n.widths_per_point() + systems) + 16 * n.parameters()
     }
 
     /// All steps of both stages.
@@ -271,9 +286,9 @@ pub fn train(
     progress: &mut dyn NetworkProgress,
 ) -> Result<NetworkSummary, LinInvError> {
     let shapes = Shapes::open(&cfg.data)?;
-    if !shapes.corresponding() || shapes.len() < 2 {
+    if let Some(why) = shapes.correspondence_problem().or_else(|| (shapes.len() < 2).then(|| "fewer than two shapes".to_string())) {
         return Err(LinInvError::Config(format!(
-            "{}: LinInv trains on at least two shapes in correspondence (a generated set, or shapes with one point count)",
+            "{}: {why}; LinInv trains on at least two shapes in correspondence (a generated set, or shapes of one template)",
             cfg.data.display()
         )));
     }

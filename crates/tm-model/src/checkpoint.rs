@@ -222,7 +222,12 @@ pub fn load_checkpoint_bytes(
                 }
                 None => infer_config(&shapes).ok_or_else(|| CheckpointError::Mismatch {
                     path: path.into(),
-                    reason: "no config and no `tokens` tensor to infer one from".into(),
+                    reason: match metadata.as_ref().and_then(|m| m.get("network")).map(String::as_str) {
+                        // The competitors' files say what they are in the same metadata key.
+                        Some("3dcoded") => "this is a 3D-CODED model, not a TransMatching one: it is evaluated with `eval --method 3dcoded --model FILE` (and trained with `baseline train 3dcoded`)".into(),
+                        Some("lininv") => "this is a LinInv model, not a TransMatching one: it is evaluated with `eval --method lininv --model FILE` (and trained with `baseline train lininv`)".into(),
+                        _ => "not a TransMatching checkpoint: no config and no `tokens` tensor to infer one from".into(),
+                    },
                 })?,
             }
         }

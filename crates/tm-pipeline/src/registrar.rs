@@ -269,6 +269,9 @@ fn validate(points: &[Point], which: &'static str) -> Result<(), PipelineError> 
     if (0..3).all(|k| extent(points, k) == 0.0) {
         return Err(err(GeomError::Degenerate));
     }
+    if let Some(problem) = tm_geom::frame::not_a_surface(points, MIN_POINTS) {
+        return Err(err(problem));
+    }
     Ok(())
 }
 

@@ -391,6 +391,18 @@ pub fn fit_onto(a: &Mesh, b: &Mesh, start: &[Point], opts: &DeformOptions) -> Re
     }
     tm_geom::mesh::check_faces(&a.faces, na)?;
     tm_geom::mesh::check_faces(&b.faces, b.points.len())?;
+    // On the repaired meshes, at body size ([`crate::repair`]): the fit's lengths are a body's
+    // in metres, whatever the units, and a soup or unused vertices do not break its surfaces.
+    let p = crate::repair::prepare(a, b);
+    if p.a.mesh.faces.is_empty() || p.b.mesh.faces.is_empty() {
+        return Err(SpectralError::Invalid("the surface fit needs two meshes whose faces have area".into()));
+    }
+    let fitted = fit_onto_prepared(&p.a.mesh, &p.b.mesh, &p.positions_in(start), opts)?;
+    Ok(p.positions_out(&fitted, start))
+}
+
+fn fit_onto_prepared(a: &Mesh, b: &Mesh, start: &[Point], opts: &DeformOptions) -> Result<Vec<Point>, SpectralError> {
+    let na = a.points.len();
     let index = PointIndex::new(&b.points);
     let (sa, sb) = rayon::join(|| Surface::new(a), || Surface::new(b));
     let (sa, sb) = (sa?, sb?);
@@ -638,6 +650,29 @@ mod tests {
         let pose = tm_data::pose::PoseParams::sample(family, 0.0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
         let b = model.generate(&tm_data::shape::ShapeParams::default(), &pose.angles(model)).unwrap();
         Mesh { points: b.vertices, faces: model.faces.clone(), ..Default::default() }
+    }
+
+    /// The surface fit of a body onto the same body in another pose, in metres, and again in
+    /// millimetres with B's vertices repeated (the copies in no face): the same fit, scaled.
+    #[test]
+    fn the_surface_fit_depends_neither_on_units_nor_on_unused_vertices() {
+        use tm_data::pose::PoseFamily;
+        let (a, b) = (posed_body(PoseFamily::Rest, 0), posed_body(PoseFamily::ArmsOut, 1));
+        // Start: A's vertices at their counterparts on B, 1 cm off along a fixed direction.
+        let start: Vec<Point> = b.points.iter().map(|p| [p[0] + 0.01, p[1], p[2] - 0.005]).collect();
+        let fitted = fit_onto(&a, &b, &start, &DeformOptions::default()).unwrap();
+        let mm = |m: &Mesh| Mesh {
+            points: m.points.iter().map(|p| p.map(|c| c * 1000.0)).collect(),
+            faces: m.faces.clone(),
+            ..Default::default()
+        };
+        let (a_mm, mut b_mm) = (mm(&a), mm(&b));
+        b_mm.points.extend(b_mm.points.clone());
+        let start_mm: Vec<Point> = start.iter().map(|p| p.map(|c| c * 1000.0)).collect();
+        let fitted_mm = fit_onto(&a_mm, &b_mm, &start_mm, &DeformOptions::default()).unwrap();
+        let gap = fitted.iter().zip(&fitted_mm).map(|(p, q)| tm_geom::mesh::dist_sq(p, &q.map(|c| c / 1000.0)).sqrt()).sum::<f32>()
+            / fitted.len() as f32;
+        assert!(gap < 1e-3, "the fits in metres and in millimetres differ by {gap} m on average");
     }
 
     /// A body standing at rest and the same body with its arms crossed (the hands beside each

@@ -10,6 +10,7 @@ pub mod deform;
 pub mod eigen;
 pub mod extremities;
 pub mod landmarks;
+pub mod repair;
 pub mod zoomout;
 
 pub use eigen::{eigenbasis, Eigenbasis};

@@ -199,11 +199,31 @@ pub fn shape_basis(points: &[Point], faces: &[[u32; 3]], k: usize) -> Result<Eig
     eigenbasis(&tm_geom::laplacian::laplacian(points, faces)?, k)
 }
 
-/// ZoomOut of a map between two shapes (meshes or clouds), eigenbases computed here.
+/// ZoomOut of a map between two shapes (meshes or clouds), eigenbases computed here on the
+/// repaired meshes ([`crate::repair`]: a soup or repeated vertices are solved as the intact mesh).
 ///
 /// # Errors
 /// As [`shape_basis`] and [`zoomout`].
 pub fn refine_map(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
+    check_map(a, b, map, None)?;
+    let p = crate::repair::prepare(a, b);
+    Ok(p.map_out(&refine_map_on(&p.a.mesh, &p.b.mesh, &p.map_in(map), opts)?))
+}
+
+/// A map of A's vertices into B's (and flags of A's vertices) of the right lengths.
+fn check_map(a: &Mesh, b: &Mesh, map: &[usize], flags: Option<&[bool]>) -> Result<(), SpectralError> {
+    if map.len() != a.points.len() || flags.is_some_and(|f| f.len() != a.points.len()) {
+        return Err(SpectralError::Invalid(format!("a map of {} rows for a shape of {} vertices", map.len(), a.points.len())));
+    }
+    if let Some(&j) = map.iter().find(|&&j| j >= b.points.len()) {
+        return Err(SpectralError::Invalid(format!("a map onto vertex {j} of a shape of {}", b.points.len())));
+    }
+    tm_geom::mesh::check_faces(&a.faces, a.points.len())?;
+    tm_geom::mesh::check_faces(&b.faces, b.points.len())?;
+    Ok(())
+}
+
+fn refine_map_on(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
     let (ba, bb) = rayon::join(|| shape_basis(&a.points, &a.faces, opts.k_end), || shape_basis(&b.points, &b.faces, opts.k_end));
     zoomout(&ba?, &bb?, map, opts)
 }
@@ -217,7 +237,9 @@ pub fn refine_map(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> R
 /// its ends pulled onto the ends of B they match ([`crate::extremities::match_ends`]), the
 /// landmarks and the ends barring matches they find grossly wrong ([`crate::deform::deform_map`]),
 /// in [`crate::deform::FIT_PASSES`] passes, each from the last one's map.
-/// Without `trusted`, ZoomOut of the whole map ([`refine_map`]).
+/// Without `trusted`, ZoomOut of the whole map ([`refine_map`]). Everything runs on the
+/// repaired meshes in a frame of body size ([`crate::repair`]), so the result does not depend
+/// on the units or on duplicate and unused vertices.
 ///
 /// # Errors
 /// As [`refine_map`] and [`crate::landmarks::rematch`].
@@ -228,7 +250,20 @@ pub fn refine_disagreeing(
     trusted: Option<&[bool]>,
     opts: &ZoomOutOptions,
 ) -> Result<Vec<usize>, SpectralError> {
-    let Some(trusted) = trusted else { return refine_map(a, b, map, opts) };
+    check_map(a, b, map, trusted)?;
+    let p = crate::repair::prepare(a, b);
+    let flags = trusted.map(|t| p.flags_in(t));
+    Ok(p.map_out(&refine_disagreeing_on(&p.a.mesh, &p.b.mesh, &p.map_in(map), flags.as_deref(), opts)?))
+}
+
+fn refine_disagreeing_on(
+    a: &Mesh,
+    b: &Mesh,
+    map: &[usize],
+    trusted: Option<&[bool]>,
+    opts: &ZoomOutOptions,
+) -> Result<Vec<usize>, SpectralError> {
+    let Some(trusted) = trusted else { return refine_map_on(a, b, map, opts) };
     // Each mesh's edge graph, built once for the landmarks, the ends and the fit.
     let surfaces = if a.faces.is_empty() || b.faces.is_empty() || opts.landmarks == 0 {
         None
@@ -240,7 +275,7 @@ pub fn refine_disagreeing(
         Some((sa, sb)) => crate::landmarks::rematch_on(sa, sb, map, trusted, opts.landmarks, opts.samples)?,
         None => crate::landmarks::rematch(a, b, map, trusted, opts.landmarks, opts.samples)?,
     };
-    let refined = refine_map(a, b, &start.map, opts)?;
+    let refined = refine_map_on(a, b, &start.map, opts)?;
     let settled = start.settle(&refined);
     match (&start.signatures, &surfaces) {
         // Without the landmarks' judgement a fit can pull a hand onto the thigh it touches.
@@ -315,6 +350,32 @@ mod tests {
         )
         .unwrap();
         assert!(right(&sampled) > 0.75, "{} of the points mapped home after sampled ZoomOut", right(&sampled));
+    }
+
+    #[test]
+    fn repeated_vertices_a_soup_and_other_units_refine_as_the_intact_mesh() {
+        let (a, moved) = squashed_and_turned();
+        let index = tm_geom::spatial::PointIndex::new(&a.points);
+        let start: Vec<usize> = a.points.iter().enumerate().map(|(i, p)| index.k_nearest(p, 12)[(i * 7) % 12].0).collect();
+        let opts = ZoomOutOptions { k_start: 10, k_end: 30, step: 2, samples: 0, landmarks: 0, surface_fit: false };
+        let intact = refine_map(&a, &moved, &start, &opts).unwrap();
+        // B in millimetres with every vertex repeated after it (the copies in no face).
+        let mut doubled = Mesh { points: moved.points.iter().map(|p| p.map(|c| c * 1000.0)).collect(), ..moved.clone() };
+        doubled.points.extend(doubled.points.clone());
+        let got = refine_map(&a, &doubled, &start, &opts).unwrap();
+        let same = got.iter().zip(&intact).filter(|(g, i)| g == i).count() as f64 / intact.len() as f64;
+        assert!(same > 0.97, "{same} of the rows as on the intact mesh");
+        // A as a triangle soup: each of its vertices still gets the intact mesh's match.
+        let soup = Mesh {
+            points: a.faces.iter().flat_map(|f| f.map(|v| a.points[v as usize])).collect(),
+            faces: (0..a.faces.len() as u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect(),
+            ..Default::default()
+        };
+        let corner: Vec<usize> = a.faces.iter().flat_map(|f| f.map(|v| v as usize)).collect();
+        let soup_start: Vec<usize> = corner.iter().map(|&v| start[v]).collect();
+        let got = refine_map(&soup, &moved, &soup_start, &opts).unwrap();
+        let same = got.iter().zip(&corner).filter(|(g, &v)| **g == intact[v]).count() as f64 / got.len() as f64;
+        assert!(same > 0.97, "{same} of the soup's corners as on the intact mesh");
     }
 
     #[test]

@@ -16,6 +16,10 @@ pub const PAPER_BATCH: usize = 16;
 /// docs/method.md: 1000-point samplings.
 pub const PAPER_POINTS: usize = 1000;
 
+/// Largest weight of the Chamfer or cycle term: far above any useful balance, below the weights
+/// (1e30) whose loss overflows and whose updates are all dropped.
+pub const MAX_LOSS_WEIGHT: f32 = 1000.0;
+
 /// Training loss.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -236,8 +240,8 @@ impl TrainConfig {
             ("beta1", self.beta1 as f64, (0.0..1.0).contains(&self.beta1)),
             ("beta2", self.beta2 as f64, (0.0..1.0).contains(&self.beta2)),
             ("eps", self.eps as f64, self.eps > 0.0 && self.eps.is_finite()),
-            ("chamfer_weight", self.chamfer_weight as f64, self.chamfer_weight >= 0.0 && self.chamfer_weight.is_finite()),
-            ("cycle_weight", self.cycle_weight as f64, self.cycle_weight >= 0.0 && self.cycle_weight.is_finite()),
+            ("chamfer_weight", self.chamfer_weight as f64, (0.0..=MAX_LOSS_WEIGHT).contains(&self.chamfer_weight)),
+            ("cycle_weight", self.cycle_weight as f64, (0.0..=MAX_LOSS_WEIGHT).contains(&self.cycle_weight)),
             ("rotation_degrees", self.rotation_degrees as f64, (0.0..=180.0).contains(&self.rotation_degrees)),
             ("checkpoint_minutes", self.checkpoint_minutes, self.checkpoint_minutes > 0.0 && self.checkpoint_minutes <= 1e6),
             ("init_gain", self.init_gain as f64, self.init_gain > 0.0 && self.init_gain.is_finite()),
@@ -245,7 +249,7 @@ impl TrainConfig {
         ] {
             if !ok {
                 return bad(format!(
-                    "{key} = {v} is out of range (beta1/beta2 in [0, 1), eps > 0, rotation_degrees in [0, 180], checkpoint_minutes > 0)"
+                    "{key} = {v} is out of range (beta1/beta2 in [0, 1), eps > 0, chamfer_weight/cycle_weight in [0, {MAX_LOSS_WEIGHT}], rotation_degrees in [0, 180], checkpoint_minutes > 0)"
                 ));
             }
         }
@@ -266,7 +270,64 @@ impl TrainConfig {
                 self.data.display()
             ));
         }
-        self.model_config().check().map_err(TrainError::Config)
+        self.model_config().check().map_err(TrainError::Config)?;
+        tm_geom::memory::check(
+            &format!("a training step of {} shapes × {} points", self.batch_size, self.points),
+            self.step_bytes(),
+            "lower batch_size or points",
+        )
+        .map_err(TrainError::Config)
+    }
+
+    /// Bytes a training step holds at its peak, roughly: every layer keeps, for each point of
+    /// the batch, its input, attention and feed-forward activations for the backward pass
+    /// (`8·width + 2·ff + 2·heads·latents` floats), the cycle term a second pass of them; plus
+    /// the weights and Adam's two moments.
+    pub fn step_bytes(&self) -> u128 {
+        let per_point = (8 * self.width + 2 * self.ff + 2 * self.heads * self.latents) as u128;
+        let passes = if self.cycle_weight > 0.0 { 2 } else { 1 };
+        let acts = 4 * passes * self.batch_size as u128 * self.points as u128 * 2 * self.layers as u128 * per_point;
+        let (d, f) = (self.width as u128, self.ff as u128);
+        acts + 16 * 2 * self.layers as u128 * (9 * d * d + 2 * d * f)
+    }
+
+    /// The settings of `self` that differ from `earlier`'s and would change the batches or the
+    /// updates of a resumed run (data, batch, points, optimiser, loss, augmentation, seed); the
+    /// step count, validation, checkpointing and the device may change.
+    pub fn resume_differences(&self, earlier: &TrainConfig) -> Vec<String> {
+        let same_path = |a: &Path, b: &Path| a == b || matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y);
+        let mut out = Vec::new();
+        let mut differ = |key: &str, was: String, now: String| {
+            if was != now {
+                out.push(format!("{key} {now} (the run has {was})"));
+            }
+        };
+        if !same_path(&self.data, &earlier.data) {
+            differ("data", earlier.data.display().to_string(), self.data.display().to_string());
+        }
+        let mix = |c: &TrainConfig| c.mix.iter().map(|m| format!("{}:{}", m.data.display(), m.share)).collect::<Vec<_>>().join(",");
+        if self.mix.len() != earlier.mix.len()
+            || self.mix.iter().zip(&earlier.mix).any(|(a, b)| a.share != b.share || !same_path(&a.data, &b.data))
+        {
+            differ("mix", mix(earlier), mix(self));
+        }
+        differ("batch_size", earlier.batch_size.to_string(), self.batch_size.to_string());
+        differ("points", earlier.points.to_string(), self.points.to_string());
+        differ("lr", earlier.lr.to_string(), self.lr.to_string());
+        differ("beta1", earlier.beta1.to_string(), self.beta1.to_string());
+        differ("beta2", earlier.beta2.to_string(), self.beta2.to_string());
+        differ("eps", earlier.eps.to_string(), self.eps.to_string());
+        differ("seed", earlier.seed.to_string(), self.seed.to_string());
+        differ("loss", format!("{:?}", earlier.loss), format!("{:?}", self.loss));
+        differ("chamfer_weight", earlier.chamfer_weight.to_string(), self.chamfer_weight.to_string());
+        differ("cycle_weight", earlier.cycle_weight.to_string(), self.cycle_weight.to_string());
+        differ("warmup", earlier.warmup.to_string(), self.warmup.to_string());
+        differ("schedule", format!("{:?}", earlier.schedule), format!("{:?}", self.schedule));
+        differ("clip", format!("{:?}", earlier.clip), format!("{:?}", self.clip));
+        differ("rotate", earlier.rotate.to_string(), self.rotate.to_string());
+        differ("rotation_degrees", earlier.rotation_degrees.to_string(), self.rotation_degrees.to_string());
+        differ("holdout", earlier.holdout.to_string(), self.holdout.to_string());
+        out
     }
 
     /// Every source with its share of the pairs: `data` first, then the `mix` sources.
@@ -329,6 +390,9 @@ mod tests {
             ("beta1", TrainConfig { beta1: 2.0, ..Default::default() }),
             ("clip", TrainConfig { clip: Some(-1.0), ..Default::default() }),
             ("d_model", TrainConfig { width: 1_000_000, ..Default::default() }),
+            ("cycle_weight", TrainConfig { cycle_weight: 1e30, ..Default::default() }),
+            // A step far larger than any machine's memory is refused before anything is allocated.
+            ("needs about", TrainConfig { batch_size: 100_000_000, ..Default::default() }),
             ("share", TrainConfig { mix: vec![MixSource { data: "b".into(), share: 1.5 }], ..Default::default() }),
             (
                 "add up to",
@@ -342,6 +406,15 @@ mod tests {
             assert!(e.contains(key), "{key}: {e}");
         }
         assert!(TrainConfig::default().check().is_ok());
+    }
+
+    #[test]
+    fn a_resume_names_the_settings_that_changed() {
+        let run = TrainConfig::default();
+        assert!(TrainConfig { steps: 99, validate_every: 7, ..run.clone() }.resume_differences(&run).is_empty());
+        let d = TrainConfig { batch_size: 8, lr: 0.5, ..run.clone() }.resume_differences(&run);
+        assert_eq!(d.len(), 2, "{d:?}");
+        assert!(d[0].starts_with("batch_size 8 (the run has 16)") && d[1].starts_with("lr 0.5"), "{d:?}");
     }
 
     #[test]

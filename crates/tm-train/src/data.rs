@@ -27,14 +27,22 @@ pub enum Shapes {
         pool: usize,
     },
     /// A folder of user shapes (any supported format); `corresponding` when all have the same
-    /// number of points (then index i is taken to be the same surface point in every shape).
+    /// number of points and either the same faces (meshes of one template, such as fitted
+    /// registrations) or the folder holds a [`CORRESPONDENCE_MARKER`] file: then index i is
+    /// taken to be the same surface point in every shape.
     Folder {
         /// The clouds.
         clouds: Vec<Vec<Point>>,
         /// Whether index correspondence can be assumed.
         corresponding: bool,
+        /// Whether all shapes have the same number of points.
+        same_count: bool,
     },
 }
+
+/// A file whose presence in a folder of shapes with one point count says that point i is the
+/// same surface point in every shape (for clouds, or meshes whose faces differ).
+pub const CORRESPONDENCE_MARKER: &str = "CORRESPONDING";
 
 /// Reads the header of a training set's NPY file: little-endian f32, C order, `(shape, data offset)`.
 fn npy_header(bytes: &[u8], path: &Path) -> Result<(Vec<usize>, usize), TrainError> {
@@ -89,19 +97,21 @@ impl Shapes {
             .filter(|p| tm_geom::io::Format::from_path(p).is_ok())
             .collect();
         files.sort();
-        let clouds: Vec<Vec<Point>> = files
+        let meshes: Vec<tm_geom::Mesh> = files
             .par_iter()
             .map(|f| {
                 let m = tm_geom::io::read_shape(f)?;
                 check_shape(&m.points).map_err(|e| TrainError::Data(format!("{}: {e}", f.display())))?;
-                Ok(m.points)
+                Ok(m)
             })
             .collect::<Result<_, TrainError>>()?;
-        if clouds.len() < 2 {
-            return Err(TrainError::Data(format!("{}: needs at least 2 shapes, found {}", path.display(), clouds.len())));
+        if meshes.len() < 2 {
+            return Err(TrainError::Data(format!("{}: needs at least 2 shapes, found {}", path.display(), meshes.len())));
         }
-        let corresponding = clouds.iter().all(|c| c.len() == clouds[0].len());
-        Ok(Shapes::Folder { clouds, corresponding })
+        let same_count = meshes.iter().all(|m| m.len() == meshes[0].len());
+        let same_faces = !meshes[0].faces.is_empty() && meshes.iter().all(|m| m.faces == meshes[0].faces);
+        let corresponding = same_count && (same_faces || path.join(CORRESPONDENCE_MARKER).exists());
+        Ok(Shapes::Folder { clouds: meshes.into_iter().map(|m| m.points).collect(), corresponding, same_count })
     }
 
     /// Number of shapes.
@@ -122,6 +132,17 @@ impl Shapes {
         match self {
             Shapes::Generated { .. } => true,
             Shapes::Folder { corresponding, .. } => *corresponding,
+        }
+    }
+
+    /// Why point i cannot be taken as the same surface point in every shape, if it cannot.
+    pub fn correspondence_problem(&self) -> Option<String> {
+        match self {
+            Shapes::Folder { corresponding: false, same_count: false, .. } => Some("the shapes have different point counts".into()),
+            Shapes::Folder { corresponding: false, .. } => Some(format!(
+                "the shapes share a point count but not their faces, so nothing says point i is one surface point in all of them (put an empty file named {CORRESPONDENCE_MARKER} in the folder if it is)"
+            )),
+            _ => None,
         }
     }
 
@@ -306,6 +327,28 @@ mod tests {
         write_set(dir.path(), &flat, count, pool);
         let e = Shapes::open(dir.path()).err().expect("flat refused").to_string();
         assert!(e.contains("zero height"), "{e}");
+    }
+
+    #[test]
+    fn a_folder_is_in_correspondence_only_when_something_says_so() {
+        let dir = tempfile::tempdir().unwrap();
+        let sphere = tm_geom::fixtures::icosphere(2);
+        let cloud = |k: f32| tm_geom::Mesh::from_points(sphere.points.iter().map(|p| p.map(|c| c * k)).collect());
+        for (i, k) in [1.0, 1.3].iter().enumerate() {
+            tm_geom::io::write_shape(&dir.path().join(format!("s{i}.xyz")), &cloud(*k)).unwrap();
+        }
+        // Unrelated scans that happen to share a point count: no correspondence, said why.
+        let why = Shapes::open(dir.path()).unwrap().correspondence_problem().expect("not in correspondence");
+        assert!(why.contains("share a point count") && why.contains(CORRESPONDENCE_MARKER), "{why}");
+        std::fs::write(dir.path().join(CORRESPONDENCE_MARKER), b"").unwrap();
+        assert!(Shapes::open(dir.path()).unwrap().corresponding());
+        // Meshes of one template (the same faces) need no marker.
+        let meshes = tempfile::tempdir().unwrap();
+        for (i, k) in [1.0, 1.3].iter().enumerate() {
+            let m = tm_geom::Mesh { faces: sphere.faces.clone(), ..cloud(*k) };
+            tm_geom::io::write_shape(&meshes.path().join(format!("s{i}.ply")), &m).unwrap();
+        }
+        assert!(Shapes::open(meshes.path()).unwrap().corresponding());
     }
 
     #[test]

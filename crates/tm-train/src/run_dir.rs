@@ -139,6 +139,18 @@ impl RunDir {
                 run.display()
             )));
         }
+        if has_checkpoint {
+            // The run's own settings, as its first stretch wrote them: a resume with other flags
+            // would not continue the same run.
+            let earlier = std::fs::read_to_string(run.join("config.toml")).ok().and_then(|t| toml::from_str::<TrainConfig>(&t).ok());
+            if let Some(diff) = earlier.map(|e| cfg.resume_differences(&e)).filter(|d| !d.is_empty()) {
+                return Err(TrainError::Config(format!(
+                    "{}: --resume continues a run with the settings it was started with, but this one has {}; give the same settings, or another run folder",
+                    run.display(),
+                    diff.join(", ")
+                )));
+            }
+        }
         if !has_checkpoint {
             if let Some(f) = ["best.safetensors", "last.safetensors", "log.jsonl"].iter().find(|f| run.join(f).exists()) {
                 return Err(TrainError::Checkpoint(format!(

@@ -441,9 +441,11 @@ pub fn train(
     cfg.check()?;
     let sources = cfg.sources().into_iter().map(|(path, _)| Shapes::open(path)).collect::<Result<Vec<_>, _>>()?;
     if matches!(cfg.loss, LossKind::Supervised | LossKind::Mixed) {
-        if let Some((path, _)) = cfg.sources().into_iter().zip(&sources).find(|(_, s)| !s.corresponding()).map(|p| p.0) {
+        if let Some(((path, _), why)) =
+            cfg.sources().into_iter().zip(&sources).find_map(|(p, s)| s.correspondence_problem().map(|w| (p, w)))
+        {
             return Err(TrainError::Config(format!(
-                "{}: shapes have different point counts, so there is no correspondence for the `{:?}` loss; use loss = \"chamfer\"",
+                "{}: {why}; the `{:?}` loss needs shapes in correspondence: use loss = \"chamfer\" (or `transmatch adapt`)",
                 path.display(),
                 cfg.loss
             )));

@@ -350,6 +350,18 @@ fn whole_workflow_on_procedural_bodies() {
     assert!(std::path::Path::new(&p("adapted.json")).is_file());
     run_ok(&["register", &p("pairs/000/A.off"), &p("pairs/001/B.off"), "-o", &p("adapted_reg.off"), "--model", &adapted]);
     fails_with(&["adapt", "--shapes", &p("mine"), "-o", &p("adapted.ply"), "--from", &model, "--steps", "1"], 1, ".safetensors");
+    // Sizes and weights that cannot run are refused before any work; a resume takes the run's flags.
+    let mine = p("mine");
+    let adapt = |extra: &[&'static str], needle: &str| {
+        let mut a = vec!["adapt", "--shapes", &mine, "-o", &adapted, "--from", &model];
+        a.extend_from_slice(extra);
+        fails_with(&a, 1, needle);
+    };
+    adapt(&["--steps", "1", "--batch-size", "100000000"], "needs about");
+    adapt(&["--steps", "1", "--cycle", "1e30"], "--cycle");
+    adapt(&["--steps", "3", "--points", "64", "--batch-size", "4", "--lr", "0.5", "--resume"], "lr 0.5 (the run has 0.0001)");
+    let coded = format!("{}/../../models/3dcoded.safetensors", env!("CARGO_MANIFEST_DIR"));
+    fails_with(&["register", &p("pairs/000/A.off"), &p("pairs/001/B.off"), "-o", &p("coded.ply"), "--model", &coded], 1, "3D-CODED model");
 
     // Bad inputs: one sentence, exit 1, no panic.
     fails_with(

@@ -120,7 +120,37 @@ fn shards_merged_equal_the_whole_run() {
     // Merging a shard twice is refused.
     let out = tm().args(["eval", "merge", &p("r0"), &p("r0"), "-o", &p("twice")]).output().unwrap();
     assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("in two of the reports"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("shard 0/2 is also in"), "{}", String::from_utf8_lossy(&out.stderr));
+    // Shards that do not make one whole run are refused, each with a sentence naming the problem.
+    let refused = |reports: &[&str], expect: &str| {
+        let mut c = tm();
+        c.args(["eval", "merge"]);
+        for r in reports {
+            c.arg(p(r));
+        }
+        let out = c.args(["-o", &p("bad-merge")]).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(1), "{reports:?}: {err}");
+        assert!(err.contains(expect), "{reports:?}: {err}");
+        assert!(!tmp.path().join("bad-merge").join("metrics.json").exists());
+    };
+    refused(&["r0"], "shard 1/2 is missing");
+    let shard_run = |out: &str, extra: &[&str]| {
+        let mut c = tm();
+        c.args(["eval", "--set", &p("set"), "-o", &p(out), "--method", "nn"]).args(extra);
+        run_ok(&mut c);
+    };
+    shard_run("third", &["--shard", "1/3"]);
+    refused(&["r0", "third"], "split");
+    shard_run("limited", &["--shard", "1/2", "--limit", "5"]);
+    refused(&["r0", "limited"], "covers");
+    shard_run("raw", &["--shard", "1/2", "--no-normalize"]);
+    refused(&["r0", "raw"], "not the same run");
+    // A staging folder left by a killed evaluation is removed by the next one into that report.
+    let stale = tmp.path().join("whole").join(".eval-4000000.tmp");
+    std::fs::create_dir_all(stale.join("maps")).unwrap();
+    eval(&p("whole"), None);
+    assert!(!stale.exists(), "the dead process's staging folder is gone");
 }
 
 #[test]
@@ -175,6 +205,21 @@ fn a_stopped_batch_resumes_to_the_same_outputs() {
     for o in &outputs {
         assert_eq!(whole.get(o), resumed.get(o), "{o}: sharded and resumed = one run");
     }
+    // A run killed half-way leaves a summary listing the pairs it had not finished as pending:
+    // `--skip-existing` redoes them even though an older run's output is there.
+    let path = sharded.join("summary.json");
+    let mut killed: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    assert_eq!(killed["finished"], true);
+    killed["finished"] = false.into();
+    killed["entries"][2]["status"] = "pending".into();
+    std::fs::write(&path, serde_json::to_vec(&killed).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&run_ok(batch(&p("sharded"), &["--skip-existing", "--json"]).env_remove("JOB_COMPLETION_INDEX"))).unwrap();
+    assert_eq!((summary["done"].as_u64(), summary["skipped"].as_u64()), (Some(1), Some(2)), "{summary}");
+    // Outputs of other settings are not kept by --skip-existing: refused before any pair runs.
+    let out = batch(&p("sharded"), &["--skip-existing", "--no-normalize"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("other settings"), "{}", String::from_utf8_lossy(&out.stderr));
     // A bad row fails that pair only, the others are written, the exit code says so.
     std::fs::write(tmp.path().join("bad.csv"), "set/000/A.off,set/000/B.off\nset/missing.off,set/000/B.off\n").unwrap();
     let out = tm().args(["batch", "match", "--pairs", &p("bad.csv"), "-o", &p("maps"), "--model", "small"]).output().unwrap();

@@ -39,6 +39,10 @@ fn malformed(dir: &Path) -> Vec<PathBuf> {
         ("wrong_shape.npy", npy_f32(&[4, 2], &[0.0; 8])),
         ("few_points.xyz", b"0 0 0\n1 0 0\n0 1 0\n".to_vec()),
         ("one_point.ply", b"ply\nformat ascii 1.0\nelement vertex 20\nproperty float x\nproperty float y\nproperty float z\nend_header\n".iter().copied().chain("1 2 3\n".repeat(20).into_bytes()).collect()),
+        // Degenerate clouds: on a line, in a tilted plane, 15 coincident points and one far away.
+        ("line.xyz", (0..200).map(|i| format!("{} {} {}\n", i as f32 * 0.003, i as f32 * 0.004, i as f32 * 0.001)).collect::<String>().into_bytes()),
+        ("plane.xyz", (0..200).map(|i| { let (x, y) = ((i % 17) as f32 * 0.05, (i / 17) as f32 * 0.07); format!("{x} {y} {}\n", 0.2 * x + 0.1 * y) }).collect::<String>().into_bytes()),
+        ("two_places.xyz", format!("{}1 2 3\n", "0.1 0.2 0.3\n".repeat(15)).into_bytes()),
     ];
     cases
         .into_iter()
@@ -87,7 +91,7 @@ fn malformed_shapes_through_every_reader_and_command() {
     let out_dir = dir.path().join("out_dir");
     for bad in malformed(dir.path()) {
         // Too few or coinciding points are fine shapes to convert or draw, not to register.
-        let readable = ["few_points.xyz", "one_point.ply"].iter().any(|n| bad.ends_with(n));
+        let readable = ["few_points.xyz", "one_point.ply", "line.xyz", "plane.xyz", "two_places.xyz"].iter().any(|n| bad.ends_with(n));
         if !readable {
             let mut c = tm();
             c.arg("convert").arg(&bad).arg(&out);

@@ -78,10 +78,18 @@ fn proxy(registrar: &Registrar, clouds: &[Vec<Point>]) -> anyhow::Result<Proxy> 
     for k in 0..pairs {
         let (s, t) = (&clouds[k % n], &clouds[(k + 1 + k / n) % n]);
         let there = registrar.register(s, t)?;
-        let back = registrar.register(&there.registered, s)?;
         let height = tm_geom::frame::extent(t, 1).max(f32::EPSILON);
         chamfer += there.chamfer / height;
-        let home: f32 = back.registered.iter().zip(s).map(|(a, b)| tm_geom::mesh::dist_sq(a, b).sqrt()).sum::<f32>() / s.len() as f32;
+        // A registration collapsed onto a line or a plane (an untrained network's) cannot be
+        // registered back: its cycle error counts as a collapse onto the source's centroid.
+        let home: f32 = match registrar.register(&there.registered, s) {
+            Ok(back) => back.registered.iter().zip(s).map(|(a, b)| tm_geom::mesh::dist_sq(a, b).sqrt()).sum::<f32>() / s.len() as f32,
+            Err(tm_pipeline::PipelineError::Input { .. }) => {
+                let c = [0, 1, 2].map(|k| s.iter().map(|p| p[k]).sum::<f32>() / s.len() as f32);
+                s.iter().map(|p| tm_geom::mesh::dist_sq(p, &c).sqrt()).sum::<f32>() / s.len() as f32
+            }
+            Err(e) => return Err(e.into()),
+        };
         cycle += home / tm_geom::frame::extent(s, 1).max(f32::EPSILON);
     }
     Ok(Proxy { chamfer: chamfer / pairs as f32, cycle: cycle / pairs as f32 })
@@ -109,8 +117,8 @@ fn adapt(args: AdaptArgs, g: &Globals) -> anyhow::Result<()> {
     if !args.output.extension().is_some_and(|e| e.eq_ignore_ascii_case("safetensors")) {
         bail!("{}: the adapted model is written as .safetensors; give an output ending in .safetensors", args.output.display());
     }
-    if !(args.lr > 0.0 && args.lr.is_finite() && args.cycle >= 0.0 && args.cycle.is_finite()) {
-        bail!("--lr must be positive and --cycle a non-negative number");
+    if !(args.lr > 0.0 && args.lr.is_finite() && (0.0..=tm_train::config::MAX_LOSS_WEIGHT).contains(&args.cycle)) {
+        bail!("--lr must be positive and --cycle a number from 0 to {}", tm_train::config::MAX_LOSS_WEIGHT);
     }
     if args.batch_size < 2 {
         bail!("--batch-size must be at least 2 (one target and one source)");
@@ -170,6 +178,8 @@ fn adapt(args: AdaptArgs, g: &Globals) -> anyhow::Result<()> {
         init: Some(from.clone()),
         ..TrainConfig::default()
     };
+    // Sizes and settings are refused here, before the proxies and the training start.
+    cfg.check()?;
     let proxy_options = RegistrarOptions { seed: g.seed(), ..RegistrarOptions::default() };
     let before = proxy(&Registrar::new(model, device.clone(), proxy_options.clone()), &clouds)?;
     eprintln!(

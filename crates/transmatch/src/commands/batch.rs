@@ -220,7 +220,7 @@ fn lexical(path: &Path) -> PathBuf {
 }
 
 /// One pair's entry in `summary.json`.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct PairEntry {
     /// Line of the list.
     pub line: usize,
@@ -230,7 +230,8 @@ pub struct PairEntry {
     pub target: String,
     /// The output written.
     pub output: String,
-    /// `done`, `skipped` (output already there) or `failed`.
+    /// `done`, `skipped` (output already there), `failed`, or `pending` (not run yet: in the
+    /// summary written before the first pair).
     pub status: &'static str,
     /// Why it failed.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -260,8 +261,38 @@ pub struct BatchSummary {
     pub failed: usize,
     /// Network time of the pairs done, seconds.
     pub seconds: f64,
+    /// False while the run is going on (written before the first pair, so a killed run's
+    /// summary says which pairs it had not finished).
+    pub finished: bool,
+    /// What made the outputs: the weights by fingerprint, the model and ZoomOut options, the
+    /// job ([`crate::commands::model::run_settings`]); `--skip-existing` keeps only outputs of the
+    /// same settings.
+    pub settings: std::collections::BTreeMap<String, String>,
     /// One entry per pair, in list order.
     pub entries: Vec<PairEntry>,
+}
+
+/// What an earlier run's summary says: its settings (none for summaries written before they
+/// were recorded) and the outputs it finished.
+struct Earlier {
+    settings: Option<std::collections::BTreeMap<String, String>>,
+    finished: std::collections::HashSet<String>,
+}
+
+fn earlier_summary(path: &Path) -> Option<Earlier> {
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).ok()?).ok()?;
+    let settings = v.get("settings").and_then(|s| serde_json::from_value(s.clone()).ok());
+    let finished = v
+        .get("entries")
+        .and_then(|e| e.as_array())
+        .map(|e| {
+            e.iter()
+                .filter(|e| matches!(e.get("status").and_then(|s| s.as_str()), Some("done" | "skipped")))
+                .filter_map(|e| e.get("output").and_then(|o| o.as_str()).map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
+    Some(Earlier { settings, finished })
 }
 
 pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
@@ -287,6 +318,29 @@ pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
     }
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let registrar = registrar(&common.model, g)?;
+    let mut settings = crate::commands::model::run_settings(tm_eval::report::MethodKind::TransMatch, &common.model, &common.zoomout);
+    settings.insert("job".into(), format!("{job:?}"));
+    let name = if shard.count == 1 { "summary.json".to_string() } else { format!("summary-{}-of-{}.json", shard.index, shard.count) };
+    let summary_path = out_dir.join(name);
+    // `--skip-existing` keeps an output only when the summary beside it says a run of these
+    // settings finished it: not a file that a run killed half-way, or another model, left.
+    let earlier = if common.skip_existing { earlier_summary(&summary_path) } else { None };
+    if let Some(Earlier { settings: Some(before), .. }) = &earlier {
+        if let Some(key) = before.keys().chain(settings.keys()).find(|k| before.get(*k) != settings.get(*k)) {
+            return Err(anyhow::anyhow!(
+                "{}: its outputs were made with other settings ({key} differs); --skip-existing would keep them: run without it to replace them, or into another folder",
+                summary_path.display()
+            )
+            .into());
+        }
+    }
+    let kept = |row: &PairRow| {
+        row.output.is_file()
+            && match &earlier {
+                Some(Earlier { settings: Some(_), finished }) => finished.contains(&row.output.display().to_string()),
+                _ => true,
+            }
+    };
     // Pairs that share a target run one after the other: its latents are encoded once.
     let order: Vec<usize> = {
         let mut o: Vec<usize> = (0..rows.len()).collect();
@@ -310,13 +364,28 @@ pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
     };
     let mut pending = Vec::new();
     for &i in &order {
-        if common.skip_existing && rows[i].output.is_file() {
+        if common.skip_existing && kept(&rows[i]) {
             entries[i] = Some(entry(i, "skipped", None, None, None));
             progress.inc("skipped");
         } else {
             pending.push(i);
         }
     }
+    // Before the first pair: a summary of this run that lists every pair still to do as pending.
+    let started = BatchSummary {
+        command,
+        shard: shard.to_string(),
+        pairs: rows.len(),
+        done: 0,
+        skipped: entries.iter().flatten().count(),
+        failed: 0,
+        seconds: 0.0,
+        finished: false,
+        settings: settings.clone(),
+        entries: (0..rows.len()).map(|i| entries[i].clone().unwrap_or_else(|| entry(i, "pending", None, None, None))).collect(),
+    };
+    io::write_atomic(&summary_path, serde_json::to_string_pretty(&started).expect("a summary serialises").as_bytes())
+        .with_context(|| format!("writing {}", summary_path.display()))?;
     let mut record = |i: usize, outcome: anyhow::Result<(f32, f64)>| {
         entries[i] = Some(match outcome {
             Ok((chamfer, seconds)) => entry(i, "done", None, Some(chamfer), Some(seconds)),
@@ -367,10 +436,10 @@ pub fn run(args: BatchArgs, g: &Globals) -> CmdResult {
         skipped: count("skipped"),
         failed: count("failed"),
         seconds: entries.iter().filter_map(|e| e.seconds).sum(),
+        finished: true,
+        settings,
         entries,
     };
-    let name = if shard.count == 1 { "summary.json".to_string() } else { format!("summary-{}-of-{}.json", shard.index, shard.count) };
-    let summary_path = out_dir.join(name);
     io::write_atomic(&summary_path, serde_json::to_string_pretty(&summary).expect("a summary serialises").as_bytes())
         .with_context(|| format!("writing {}", summary_path.display()))?;
     if common.json.json {

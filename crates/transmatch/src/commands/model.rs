@@ -370,3 +370,47 @@ mod tests {
         assert_eq!((mixed.lr, mixed.schedule, mixed.subset, mixed.betas), (0.01, RefineSchedule::Cosine, 250, (0.9, 0.999)));
     }
 }
+
+/// What makes two runs one beyond method and data (`eval merge` and `batch --skip-existing`
+/// compare it): the
+/// weights and the reference by their contents' fingerprint, every other model and ZoomOut
+/// setting as given.
+pub fn run_settings(
+    kind: tm_eval::report::MethodKind,
+    model: &ModelArgs,
+    zoomout: &crate::commands::zoomout::ZoomOutArgs,
+) -> std::collections::BTreeMap<String, String> {
+    use tm_eval::report::MethodKind;
+    let weights = match kind {
+        MethodKind::TransMatch => Some(model.model.as_deref().map_or_else(default_model_path, resolve_model)),
+        MethodKind::ThreeDCoded => {
+            Some(model.model.clone().unwrap_or_else(|| shipped_file("TRANSMATCH_MODEL_3DCODED", "models/3dcoded.safetensors")))
+        }
+        MethodKind::LinInv => {
+            Some(model.model.clone().unwrap_or_else(|| shipped_file("TRANSMATCH_MODEL_LININV", "models/lininv.safetensors")))
+        }
+        MethodKind::Cpd | MethodKind::Nn => None,
+    };
+    let mut out = std::collections::BTreeMap::new();
+    if let Some(w) = weights {
+        out.insert("model".to_string(), fingerprint(&w));
+    }
+    if let Some(r) = &model.reference {
+        out.insert("reference".to_string(), fingerprint(r));
+    }
+    let mut rest = model.clone();
+    (rest.model, rest.reference) = (None, None);
+    out.insert("options".to_string(), format!("{rest:?} {zoomout:?}"));
+    out
+}
+
+/// A file's FNV-1a 64 hash and size (`unreadable` when it cannot be read).
+pub fn fingerprint(path: &Path) -> String {
+    match std::fs::read(path) {
+        Ok(bytes) => {
+            let h = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+            format!("{h:016x} ({} bytes)", bytes.len())
+        }
+        Err(_) => "unreadable".into(),
+    }
+}
