@@ -51,7 +51,10 @@ fn address_space_left() -> Option<u64> {
         return None;
     }
     let mapped = status_kib("VmSize:").unwrap_or(0) * 1024;
-    Some((lim.rlim_cur as u64).saturating_sub(mapped))
+    // `rlim_t` is u64 on Linux, another width elsewhere.
+    #[allow(clippy::unnecessary_cast)]
+    let limit = lim.rlim_cur as u64;
+    Some(limit.saturating_sub(mapped))
 }
 
 #[cfg(not(unix))]
