@@ -164,7 +164,8 @@ impl Pair {
         }
         let full = ["B_full.off", "B_full.ply"].iter().map(|f| dir.join(f)).find(|p| p.is_file()).unwrap_or_else(|| dir.join("B_full.off"));
         let b_surface = if full.is_file() {
-            let mesh = read_shape(&full)?;
+            // Relative to B's origin, so that its positions and B's compare.
+            let mesh = read_shape(&full)?.rebased(b.origin);
             let vpath = dir.join("B_vertex.txt");
             let v: Vec<usize> = read_indices(&vpath, mesh.len(), false)?.into_iter().flatten().collect();
             if v.len() != b.len() {

@@ -470,7 +470,9 @@ pub fn evaluate(
             let map_path = report.join("maps").join(format!("{}.txt", pair.name));
             write_atomic(&map_path, map_text.as_bytes())?;
             let reg_path = report.join("registered").join(format!("{}.npy", pair.name));
-            tm_geom::io::write_shape(&reg_path, &tm_geom::mesh::Mesh::from_points(out.registered.clone()))?;
+            // In B's coordinates (relative to its origin, if it has one).
+            let registered = tm_geom::mesh::Mesh { origin: pair.b.origin, ..tm_geom::mesh::Mesh::from_points(out.registered.clone()) };
+            tm_geom::io::write_shape(&reg_path, &registered)?;
         }
         on_pair(&PairOutcome { pair: &pair, map: &out.a_to_b, errors: &errors, metrics: &metrics })?;
         all_errors.extend(errors);

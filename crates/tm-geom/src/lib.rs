@@ -18,6 +18,7 @@ pub mod laplacian;
 pub mod linalg;
 pub mod memory;
 pub mod mesh;
+pub mod profile;
 pub mod rigid;
 pub mod sampling;
 pub mod shard;

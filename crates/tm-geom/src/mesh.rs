@@ -20,12 +20,68 @@ pub struct Mesh {
     pub colors: Option<Vec<[u8; 3]>>,
     /// Per-vertex texture coordinates.
     pub uvs: Option<Vec<[f32; 2]>>,
+    /// Added (in f64) to every point to give its position in the file's coordinates: a shape
+    /// far from the origin for its size (a scan in map coordinates, offsets of 1e6) is read as
+    /// its offset here and its points relative to it, so that f32 keeps their precision
+    /// ([`Mesh::from_positions`]); zero otherwise.
+    pub origin: [f64; 3],
 }
+
+/// A shape whose coordinates exceed this many times its extent is stored relative to its
+/// centre ([`Mesh::from_positions`]); nearer ones keep f32 precision of 1e-5 of their size as
+/// they are.
+pub const FAR_FROM_ORIGIN: f64 = 100.0;
 
 impl Mesh {
     /// A cloud with no faces and no attributes.
     pub fn from_points(points: Vec<Point>) -> Self {
         Mesh { points, ..Default::default() }
+    }
+
+    /// Points from f64 positions: relative to the box centre when the shape lies farther from
+    /// the origin than [`FAR_FROM_ORIGIN`] times its extent (the centre goes to
+    /// [`Mesh::origin`]), as given otherwise. Non-finite positions stay non-finite.
+    pub fn from_positions(positions: &[[f64; 3]]) -> Mesh {
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for p in positions {
+            for c in 0..3 {
+                if p[c].is_finite() {
+                    lo[c] = lo[c].min(p[c]);
+                    hi[c] = hi[c].max(p[c]);
+                }
+            }
+        }
+        let extent = (0..3).map(|c| hi[c] - lo[c]).fold(0.0, f64::max);
+        let far = (0..3).map(|c| lo[c].abs().max(hi[c].abs())).fold(0.0, f64::max);
+        let origin = if lo[0].is_finite() && far > FAR_FROM_ORIGIN * extent.max(f64::MIN_POSITIVE) && far > 1.0 {
+            [0, 1, 2].map(|c| 0.5 * (lo[c] + hi[c]))
+        } else {
+            [0.0; 3]
+        };
+        let points = positions.iter().map(|p| [0, 1, 2].map(|c| (p[c] - origin[c]) as f32)).collect();
+        Mesh { points, origin, ..Default::default() }
+    }
+
+    /// Vertex `i`'s position in the file's coordinates.
+    pub fn position(&self, i: usize) -> [f64; 3] {
+        [0, 1, 2].map(|c| self.origin[c] + self.points[i][c] as f64)
+    }
+
+    /// The same positions stored relative to `origin` (so that two shapes' points compare).
+    pub fn rebased(mut self, origin: [f64; 3]) -> Mesh {
+        if origin != self.origin {
+            let shift = [0, 1, 2].map(|c| self.origin[c] - origin[c]);
+            for p in &mut self.points {
+                *p = [0, 1, 2].map(|c| (p[c] as f64 + shift[c]) as f32);
+            }
+            self.origin = origin;
+        }
+        self
+    }
+
+    /// Whether the points are stored relative to a nonzero [`Mesh::origin`].
+    pub fn has_origin(&self) -> bool {
+        self.origin != [0.0; 3]
     }
 
     /// Number of vertices.
@@ -66,6 +122,7 @@ impl Mesh {
             normals: self.normals.as_ref().map(|v| indices.iter().map(|&i| v[i]).collect()),
             colors: self.colors.as_ref().map(|v| indices.iter().map(|&i| v[i]).collect()),
             uvs: self.uvs.as_ref().map(|v| indices.iter().map(|&i| v[i]).collect()),
+            origin: self.origin,
         }
     }
 }

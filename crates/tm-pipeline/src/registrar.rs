@@ -322,6 +322,7 @@ impl Registrar {
     /// # Errors
     /// A search without a reference; a shape that cannot be normalised.
     pub fn orientation_of(&self, points: &[Point]) -> Result<Oriented, GeomError> {
+        let _timer = tm_geom::profile::Timer::new("orientation search");
         let (up, orientation) = (self.options.up, self.options.orientation);
         if orientation == Orientation::AsGiven {
             return Ok(Oriented::fixed(tm_geom::frame::up_rotation(up)));
@@ -506,7 +507,7 @@ impl Registrar {
         validate(source, "source")?;
         validate(target, "target")?;
         let (s, t) = self.prepare_pair(source, target)?;
-        let (registered_model, refine_losses) = self.register_prepared(&s, &t, progress);
+        let (registered_model, refine_losses) = tm_geom::profile::time("network", || self.register_prepared(&s, &t, progress));
         let registered = t.frame.from_model(&registered_model);
         usable(&registered, "source registered onto the target")?;
         // Measured in the model frame, so a target in huge units does not overflow.
@@ -586,10 +587,10 @@ impl Registrar {
         let (sb, ta) = self.prepare_pair(b, a)?;
         // Both directions, refined together when refinement is on.
         let (b_on_a, a_on_b) = if one_way {
-            (self.register_prepared(&sb, &ta, &mut |_, _| {}).0, None)
+            (tm_geom::profile::time("network", || self.register_prepared(&sb, &ta, &mut |_, _| {}).0), None)
         } else {
             let (sa, tb) = self.prepare_pair(a, b)?;
-            let (b_on_a, a_on_b) = self.register_prepared_both(&sb, &ta, &sa, &tb);
+            let (b_on_a, a_on_b) = tm_geom::profile::time("network", || self.register_prepared_both(&sb, &ta, &sa, &tb));
             (b_on_a, Some((a_on_b, sa, tb)))
         };
         usable(&b_on_a, "B registered onto A")?;
@@ -634,6 +635,7 @@ impl Registrar {
             }
         };
         if self.options.matching == Matching::Consistent {
+            let _timer = tm_geom::profile::Timer::new("consistent map");
             let (a, b) = (&ta.points, &tb.points);
             let global = consistent_map(a, b, &a_on_b, &b_on_a, &result.a_to_b, CONSISTENT_CANDIDATES);
             let normals = (!a_faces.is_empty() && !b_faces.is_empty()).then(|| {

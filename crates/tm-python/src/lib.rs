@@ -29,12 +29,20 @@ fn guarded<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
 /// `[n, 3]` float32/float64 points (any memory order) as our points; a `ValueError` naming
 /// `name` for anything else.
 fn points_of(name: &str, array: &Bound<'_, PyAny>) -> PyResult<Vec<Point>> {
+    Ok(mesh_of(name, array)?.rebased([0.0; 3]).points)
+}
+
+/// `[n, 3]` float32/float64 points as a shape without faces, read as a file's positions are: a
+/// shape far from the origin keeps its offset in `origin` and its points relative to it
+/// ([`Mesh::from_positions`]).
+fn mesh_of(name: &str, array: &Bound<'_, PyAny>) -> PyResult<Mesh> {
     let bad = |what: String| PyValueError::new_err(format!("{name}: {what}"));
-    let to_vec = |shape: &[usize], values: Vec<f64>| -> PyResult<Vec<Point>> {
+    let to_vec = |shape: &[usize], values: Vec<f64>| -> PyResult<Mesh> {
         if shape.len() != 2 || shape[1] != 3 {
             return Err(bad(format!("expected an array of shape [n, 3], got {shape:?}")));
         }
-        Ok(values.chunks_exact(3).map(|c| [c[0] as f32, c[1] as f32, c[2] as f32]).collect())
+        let positions: Vec<[f64; 3]> = values.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        Ok(Mesh::from_positions(&positions))
     };
     if let Ok(a) = array.extract::<PyReadonlyArrayDyn<'_, f32>>() {
         let shape = a.shape().to_vec();
@@ -54,6 +62,16 @@ fn points_of(name: &str, array: &Bound<'_, PyAny>) -> PyResult<Vec<Point>> {
 fn points_array<'py>(py: Python<'py>, points: &[Point]) -> PyResult<Bound<'py, PyArray2<f32>>> {
     let flat: Vec<f32> = points.iter().flatten().copied().collect();
     flat.into_pyarray(py).reshape([points.len(), 3]).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+}
+
+/// Points stored relative to `origin` as positions: float32 `[n, 3]` when the origin is zero,
+/// float64 (origin added in f64) otherwise.
+fn positions_array<'py>(py: Python<'py>, points: &[Point], origin: [f64; 3]) -> PyResult<Bound<'py, PyAny>> {
+    if origin == [0.0; 3] {
+        return Ok(points_array(py, points)?.into_any());
+    }
+    let flat: Vec<f64> = points.iter().flat_map(|p| [0, 1, 2].map(|c| origin[c] + p[c] as f64)).collect();
+    Ok(flat.into_pyarray(py).reshape([points.len(), 3]).map_err(|e| PyRuntimeError::new_err(e.to_string()))?.into_any())
 }
 
 /// Registration and matching with a TransMatching model.
@@ -140,10 +158,10 @@ impl Registrar {
         source_faces: Option<&Bound<'py, PyAny>>,
         target_faces: Option<&Bound<'py, PyAny>>,
         surface_fit: bool,
-    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let (s, t) = (points_of("source", source)?, points_of("target", target)?);
-        let ms = Mesh { faces: faces_of("source_faces", source_faces, s.len())?, points: s, ..Default::default() };
-        let mt = Mesh { faces: faces_of("target_faces", target_faces, t.len())?, points: t, ..Default::default() };
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (mut ms, mut mt) = (mesh_of("source", source)?, mesh_of("target", target)?);
+        ms.faces = faces_of("source_faces", source_faces, ms.len())?;
+        mt.faces = faces_of("target_faces", target_faces, mt.len())?;
         if surface_fit && (ms.faces.is_empty() || mt.faces.is_empty()) {
             let which = if ms.faces.is_empty() { "source_faces" } else { "target_faces" };
             return Err(PyValueError::new_err(format!("surface_fit needs both shapes' triangles: {which} is missing")));
@@ -161,7 +179,8 @@ impl Registrar {
                     .map_err(|e| PyValueError::new_err(format!("surface fit: {e}")))
             })
         })?;
-        points_array(py, &registered)
+        // In the target's coordinates: float64 when it lies far from the origin.
+        positions_array(py, &registered, mt.origin)
     }
 
     /// Correspondence `a` → `b`: `[n_a]` int64, row i the index in `b` of the point matching
@@ -225,10 +244,11 @@ impl Registrar {
 }
 
 /// `(points [n, 3], faces [m, 3] or None)` as numpy arrays.
-type ShapeArrays<'py> = (Bound<'py, PyArray2<f32>>, Option<Bound<'py, PyArray2<i64>>>);
+type ShapeArrays<'py> = (Bound<'py, PyAny>, Option<Bound<'py, PyArray2<i64>>>);
 
 /// Reads a shape (`.ply .obj .off .xyz .txt .csv .npy`): `(points [n, 3] float32, faces
-/// [m, 3] int64 or None)`.
+/// [m, 3] int64 or None)`; the points are float64 for a shape far from the origin for its size
+/// (map coordinates), which float32 would round.
 #[pyfunction]
 fn read_shape<'py>(py: Python<'py>, path: PathBuf) -> PyResult<ShapeArrays<'py>> {
     let mesh = py.detach(|| guarded(|| tm_geom::io::read_shape(&path).map_err(|e| PyValueError::new_err(e.to_string()))))?;
@@ -238,7 +258,7 @@ fn read_shape<'py>(py: Python<'py>, path: PathBuf) -> PyResult<ShapeArrays<'py>>
         let flat: Vec<i64> = mesh.faces.iter().flatten().map(|&i| i as i64).collect();
         Some(flat.into_pyarray(py).reshape([mesh.faces.len(), 3]).map_err(|e| PyRuntimeError::new_err(e.to_string()))?)
     };
-    Ok((points_array(py, &mesh.points)?, faces))
+    Ok((positions_array(py, &mesh.points, mesh.origin)?, faces))
 }
 
 /// Triangles `[m, 3]` of integer indices into `n` points (`None`: no triangles); `name` is the
@@ -265,9 +285,8 @@ fn faces_of(name: &str, faces: Option<&Bound<'_, PyAny>>, n: usize) -> PyResult<
 #[pyfunction]
 #[pyo3(signature = (path, points, faces=None))]
 fn write_shape(py: Python<'_>, path: PathBuf, points: &Bound<'_, PyAny>, faces: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
-    let pts = points_of("points", points)?;
-    let faces = faces_of("faces", faces, pts.len())?;
-    let mesh = Mesh { points: pts, faces, ..Default::default() };
+    let mut mesh = mesh_of("points", points)?;
+    mesh.faces = faces_of("faces", faces, mesh.len())?;
     py.detach(|| guarded(|| tm_geom::io::write_shape(&path, &mesh).map_err(|e| PyValueError::new_err(e.to_string()))))
 }
 

@@ -115,6 +115,21 @@ def test_shapes_round_trip(tmp_path, demo):
         transmatch.write_shape(str(tmp_path / "t.off"), a, np.array([[0, 1, 5000]]))
 
 
+def test_shapes_in_map_coordinates_keep_their_precision(tmp_path, demo, registrar):
+    a, b = demo
+    offset = np.array([1.0e7, 250.0, 5.0e6])
+    far_a, far_b = a.astype(np.float64) + offset, b.astype(np.float64) + offset
+    path = tmp_path / "far.ply"
+    transmatch.write_shape(str(path), far_b)
+    points, _ = transmatch.read_shape(str(path))
+    assert points.dtype == np.float64
+    np.testing.assert_allclose(points, far_b, rtol=0, atol=1e-6)
+    near = registrar.register(a, b)
+    far = registrar.register(far_a, far_b)
+    assert near.dtype == np.float32 and far.dtype == np.float64
+    np.testing.assert_allclose(far - offset, near, rtol=0, atol=1e-4)
+
+
 def test_two_registrars_in_two_threads(demo):
     a, b = demo
     want = transmatch.Registrar().register(a, b)

@@ -393,7 +393,7 @@ pub fn fit_onto(a: &Mesh, b: &Mesh, start: &[Point], opts: &DeformOptions) -> Re
     tm_geom::mesh::check_faces(&b.faces, b.points.len())?;
     // On the repaired meshes, at body size ([`crate::repair`]): the fit's lengths are a body's
     // in metres, whatever the units, and a soup or unused vertices do not break its surfaces.
-    let p = crate::repair::prepare(a, b);
+    let p = tm_geom::profile::time("mesh repair", || crate::repair::prepare(a, b));
     if p.a.mesh.faces.is_empty() || p.b.mesh.faces.is_empty() {
         return Err(SpectralError::Invalid("the surface fit needs two meshes whose faces have area".into()));
     }
@@ -404,20 +404,20 @@ pub fn fit_onto(a: &Mesh, b: &Mesh, start: &[Point], opts: &DeformOptions) -> Re
 fn fit_onto_prepared(a: &Mesh, b: &Mesh, start: &[Point], opts: &DeformOptions) -> Result<Vec<Point>, SpectralError> {
     let na = a.points.len();
     let index = PointIndex::new(&b.points);
-    let (sa, sb) = rayon::join(|| Surface::new(a), || Surface::new(b));
+    let (sa, sb) = tm_geom::profile::time("geodesic graphs", || rayon::join(|| Surface::new(a), || Surface::new(b)));
     let (sa, sb) = (sa?, sb?);
     // Each pass from the last one's fit, its ends matched anew (as after ZoomOut).
     let (mut x, mut nearest) = (start.to_vec(), vec![None; na]);
     for _ in 0..FIT_PASSES {
         let map = index.nearest_map(&x);
-        let ends = crate::extremities::match_ends_on(&sa, &sb, &map)?;
+        let ends = tm_geom::profile::time("matched ends", || crate::extremities::match_ends_on(&sa, &sb, &map))?;
         let frame = EndFrame::new(&sa, &sb, &ends);
         // A vertex the ends' frame rematches is pulled towards its new match instead.
         let moved = rematched(&frame, &index, b, &map, opts);
         let targets = (0..na).map(|i| if moved[i] == map[i] { to64(&x[i]) } else { to64(&b.points[moved[i]]) }).collect();
         let allowed = |i: usize, j: usize| frame.residual(i, j).is_none_or(|r| r <= opts.end_judge);
         let weights = faded(&vec![1.0; na], &frame, &moved, opts);
-        (x, nearest) = fit(&sa, b, targets, &weights, &allowed, &ends, opts)?;
+        (x, nearest) = tm_geom::profile::time("surface fit", || fit(&sa, b, targets, &weights, &allowed, &ends, opts))?;
     }
     // Each fitted vertex onto the tangent plane of its nearest agreeing B vertex: the rigidity
     // keeps the fit a little off B where the shapes differ in build.

@@ -206,7 +206,7 @@ pub fn shape_basis(points: &[Point], faces: &[[u32; 3]], k: usize) -> Result<Eig
 /// As [`shape_basis`] and [`zoomout`].
 pub fn refine_map(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
     check_map(a, b, map, None)?;
-    let p = crate::repair::prepare(a, b);
+    let p = tm_geom::profile::time("mesh repair", || crate::repair::prepare(a, b));
     Ok(p.map_out(&refine_map_on(&p.a.mesh, &p.b.mesh, &p.map_in(map), opts)?))
 }
 
@@ -224,8 +224,11 @@ fn check_map(a: &Mesh, b: &Mesh, map: &[usize], flags: Option<&[bool]>) -> Resul
 }
 
 fn refine_map_on(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
-    let (ba, bb) = rayon::join(|| shape_basis(&a.points, &a.faces, opts.k_end), || shape_basis(&b.points, &b.faces, opts.k_end));
-    zoomout(&ba?, &bb?, map, opts)
+    let (ba, bb) = tm_geom::profile::time("eigenbases", || {
+        rayon::join(|| shape_basis(&a.points, &a.faces, opts.k_end), || shape_basis(&b.points, &b.faces, opts.k_end))
+    });
+    let (ba, bb) = (ba?, bb?);
+    tm_geom::profile::time("ZoomOut rounds", || zoomout(&ba, &bb, map, opts))
 }
 
 /// The refinement of a map of which only some rows are in doubt: `trusted` (`[n_A]`, where the
@@ -251,7 +254,7 @@ pub fn refine_disagreeing(
     opts: &ZoomOutOptions,
 ) -> Result<Vec<usize>, SpectralError> {
     check_map(a, b, map, trusted)?;
-    let p = crate::repair::prepare(a, b);
+    let p = tm_geom::profile::time("mesh repair", || crate::repair::prepare(a, b));
     let flags = trusted.map(|t| p.flags_in(t));
     Ok(p.map_out(&refine_disagreeing_on(&p.a.mesh, &p.b.mesh, &p.map_in(map), flags.as_deref(), opts)?))
 }
@@ -268,13 +271,13 @@ fn refine_disagreeing_on(
     let surfaces = if a.faces.is_empty() || b.faces.is_empty() || opts.landmarks == 0 {
         None
     } else {
-        let (sa, sb) = rayon::join(|| Surface::new(a), || Surface::new(b));
+        let (sa, sb) = tm_geom::profile::time("geodesic graphs", || rayon::join(|| Surface::new(a), || Surface::new(b)));
         Some((sa?, sb?))
     };
-    let start = match &surfaces {
-        Some((sa, sb)) => crate::landmarks::rematch_on(sa, sb, map, trusted, opts.landmarks, opts.samples)?,
-        None => crate::landmarks::rematch(a, b, map, trusted, opts.landmarks, opts.samples)?,
-    };
+    let start = tm_geom::profile::time("geodesic landmarks", || match &surfaces {
+        Some((sa, sb)) => crate::landmarks::rematch_on(sa, sb, map, trusted, opts.landmarks, opts.samples),
+        None => crate::landmarks::rematch(a, b, map, trusted, opts.landmarks, opts.samples),
+    })?;
     let refined = refine_map_on(a, b, &start.map, opts)?;
     let settled = start.settle(&refined);
     match (&start.signatures, &surfaces) {
@@ -283,8 +286,11 @@ fn refine_disagreeing_on(
             let weights = vec![1.0; settled.len()];
             let mut map = settled;
             for _ in 0..crate::deform::FIT_PASSES {
-                let ends = crate::extremities::match_ends_on(sa, sb, &map)?;
-                map = crate::deform::deform_map_on(sa, sb, &map, &weights, Some(judge), &ends, &crate::deform::DeformOptions::default())?.1;
+                let ends = tm_geom::profile::time("matched ends", || crate::extremities::match_ends_on(sa, sb, &map))?;
+                map = tm_geom::profile::time("surface fit", || {
+                    crate::deform::deform_map_on(sa, sb, &map, &weights, Some(judge), &ends, &crate::deform::DeformOptions::default())
+                })?
+                .1;
             }
             Ok(map)
         }

@@ -439,6 +439,13 @@ fn zoomout_refines_match_and_register_and_is_reported() {
         .code(0);
     let j: serde_json::Value = serde_json::from_slice(&a.get_output().stdout).unwrap();
     assert!(j["chamfer"].as_f64().unwrap().is_finite());
+    // The stage profile: the network and ZoomOut's stages, within the whole command's time.
+    let stages = j["stages"].as_object().unwrap_or_else(|| panic!("no stages in {j}"));
+    for stage in ["network", "eigenbases", "ZoomOut rounds"] {
+        assert!(stages.get(stage).and_then(|s| s.as_f64()).is_some_and(|s| s >= 0.0), "{stage} not in {stages:?}");
+    }
+    let total: f64 = stages.values().filter_map(|s| s.as_f64()).sum();
+    assert!(total <= j["seconds"].as_f64().unwrap() * 2.0 + 0.01, "stages {total} s of {j}");
     let rows = std::fs::read_to_string(&map).unwrap().lines().count();
     assert_eq!(rows, tm_geom::io::read_shape(&golden("source_b.ply")).unwrap().len());
     let out = dir.path().join("reg.ply");

@@ -272,3 +272,42 @@ fn inputs_are_never_replaced_and_unbounded_outputs_are_refused_first() {
     assert!(String::from_utf8_lossy(&a.get_output().stderr).contains("at most"), "{:?}", a.get_output());
     assert!(!out.exists());
 }
+
+/// Shapes in map coordinates (an offset of 1e7, as UTM) register as the same shapes at the
+/// origin do, and the output is written at full precision in those coordinates.
+#[test]
+fn shapes_far_from_the_origin_register_as_at_the_origin() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = golden("weights_authors_naming.safetensors");
+    let offset = [1.0e7, 250.0, 5.0e6];
+    let shifted = |name: &str| {
+        let m = tm_geom::io::read_shape(&golden(name)).unwrap();
+        let positions: Vec<[f64; 3]> = m.points.iter().map(|p| [0, 1, 2].map(|c| offset[c] + p[c] as f64)).collect();
+        let out = dir.path().join(format!("far_{name}"));
+        tm_geom::io::write_shape(&out, &tm_geom::Mesh { faces: m.faces.clone(), ..tm_geom::Mesh::from_positions(&positions) }).unwrap();
+        out
+    };
+    let (source, target) = (shifted("source.ply"), shifted("target.ply"));
+    let (near, far) = (dir.path().join("near.ply"), dir.path().join("far.ply"));
+    for (s, t, o) in [(golden("source.ply"), golden("target.ply"), &near), (source, target, &far)] {
+        let out = tm()
+            .arg("register")
+            .arg(&s)
+            .arg(&t)
+            .arg("-o")
+            .arg(o)
+            .arg("--model")
+            .arg(&model)
+            .arg("--orient")
+            .arg("as-given")
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let (near, far) = (tm_geom::io::read_shape(&near).unwrap(), tm_geom::io::read_shape(&far).unwrap());
+    let size = tm_geom::frame::extent(&near.points, 1) as f64;
+    let worst = (0..near.len())
+        .map(|i| (0..3).map(|c| (far.position(i)[c] - offset[c] - near.points[i][c] as f64).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-4 * size, "the registration in map coordinates is {worst} from the one at the origin (size {size})");
+}

@@ -6,7 +6,12 @@
 //! | `.obj` | `v` (+ optional rgb), `vt`, `vn`, `f` in every slash form, negative indices | all of it |
 //! | `.off` | `OFF`, `COFF`, `NOFF`, zero faces allowed | `OFF` / `COFF` |
 //! | `.xyz` `.txt` `.csv` | one point a line, extra columns ignored | one point a line |
-//! | `.npy` | `[n, 3]` `f32`/`f64`, either byte order, C or Fortran order | `[n, 3]` `<f4` |
+//! | `.npy` | `[n, 3]` `f32`/`f64`, either byte order, C or Fortran order | `[n, 3]` `<f4` (`<f8` far from the origin) |
+//!
+//! Coordinates are read in f64; a shape far from the origin for its size (map coordinates) keeps
+//! its offset in [`Mesh::origin`] and its points relative to it, and every writer adds it back in
+//! f64 (text with full precision, PLY `double`, NPY `<f8`), so a scan at an offset of 1e7 reads
+//! and writes to within f32 precision of its own size.
 //!
 //! Every reader validates what it returns ([`Mesh::validate`]) and never trusts a header
 //! count for an allocation: counts are checked against the bytes actually present first.
@@ -99,7 +104,7 @@ pub fn encode_shape(mesh: &Mesh, format: Format, path: &Path) -> Result<Vec<u8>,
         Format::Off => off::encode(mesh),
         Format::Xyz => xyz::encode(mesh, b' '),
         Format::Csv => xyz::encode(mesh, b','),
-        Format::Npy => npy::encode(&mesh.points),
+        Format::Npy => npy::encode_mesh(mesh),
     })
 }
 

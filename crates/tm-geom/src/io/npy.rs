@@ -89,32 +89,58 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
             format!("truncated: shape [{n}, 3] needs {} bytes, {} present", n.saturating_mul(3 * size), data.len()),
         ));
     }
-    let value = |k: usize| -> f32 {
+    let value = |k: usize| -> f64 {
         let b = &data[k * size..(k + 1) * size];
         if is_f64 {
             let a: [u8; 8] = b.try_into().expect("8-byte slice");
-            (if big { f64::from_be_bytes(a) } else { f64::from_le_bytes(a) }) as f32
+            if big {
+                f64::from_be_bytes(a)
+            } else {
+                f64::from_le_bytes(a)
+            }
         } else {
             let a: [u8; 4] = b.try_into().expect("4-byte slice");
-            if big {
-                f32::from_be_bytes(a)
-            } else {
-                f32::from_le_bytes(a)
-            }
+            (if big { f32::from_be_bytes(a) } else { f32::from_le_bytes(a) }) as f64
         }
     };
-    let points: Vec<Point> = (0..n)
+    let positions: Vec<[f64; 3]> = (0..n)
         .map(|i| if fortran { [value(i), value(n + i), value(2 * n + i)] } else { [value(3 * i), value(3 * i + 1), value(3 * i + 2)] })
         .collect();
-    if let Err(crate::GeomError::NonFinite { index }) = crate::mesh::check_finite(&points) {
+    if let Some(index) = positions.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
         return Err(IoError::invalid(path, format!("point {index} has a NaN or infinite coordinate")));
     }
-    Ok(Mesh::from_points(points))
+    let mesh = Mesh::from_positions(&positions);
+    if let Err(crate::GeomError::NonFinite { index }) = crate::mesh::check_finite(&mesh.points) {
+        return Err(IoError::invalid(path, format!("point {index} is beyond the range of 32-bit floats")));
+    }
+    Ok(mesh)
 }
 
 /// Encodes points as a `<f4` `[n, 3]` C-order array (format version 1.0).
 pub fn encode(points: &[Point]) -> Vec<u8> {
     encode_f32(&points.iter().flatten().copied().collect::<Vec<_>>(), &[points.len(), 3])
+}
+
+/// Encodes a mesh's points: `<f4` as [`encode`], or `<f8` positions (origin + point) for a mesh
+/// with an [`Mesh::origin`].
+pub fn encode_mesh(mesh: &Mesh) -> Vec<u8> {
+    if !mesh.has_origin() {
+        return encode(&mesh.points);
+    }
+    let values: Vec<f64> = (0..mesh.points.len()).flat_map(|i| mesh.position(i)).collect();
+    let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': ({}, 3), }}", mesh.points.len());
+    let total = MAGIC.len() + 4 + header.len() + 1;
+    header.push_str(&" ".repeat((64 - total % 64) % 64));
+    header.push('\n');
+    let mut out = Vec::with_capacity(10 + header.len() + values.len() * 8);
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&[1, 0]);
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    for v in values {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
 }
 
 /// Encodes any `f32` array of the given shape (C order).

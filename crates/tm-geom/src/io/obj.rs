@@ -3,7 +3,7 @@
 //! normals become per-vertex attributes (the first one a vertex is seen with wins).
 use std::path::Path;
 
-use super::text::{as_text, content_lines, number, point, push_f32, push_polygon};
+use super::text::{as_text, content_lines, number, point, position, push_coord, push_f32, push_polygon};
 use crate::error::IoError;
 use crate::mesh::Mesh;
 
@@ -24,6 +24,7 @@ fn resolve(token: &str, len: usize, path: &Path, line: usize, what: &str) -> Res
 pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
     let text = as_text(bytes);
     let mut mesh = Mesh::default();
+    let mut positions: Vec<[f64; 3]> = Vec::new();
     let mut colors: Vec<[u8; 3]> = Vec::new();
     let mut vts: Vec<[f32; 2]> = Vec::new();
     let mut vns: Vec<[f32; 3]> = Vec::new();
@@ -35,7 +36,7 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
         let mut tok = line.split_whitespace();
         match tok.next() {
             Some("v") => {
-                mesh.points.push(point(&mut tok, path, line_no)?);
+                positions.push(position(&mut tok, path, line_no)?);
                 let rest: Vec<&str> = tok.collect();
                 if rest.len() >= 3 {
                     colors.push(super::text::color(&mut rest.iter().copied(), path, line_no, true)?);
@@ -55,7 +56,7 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
                 polygon.clear();
                 for corner in tok {
                     let mut parts = corner.split('/');
-                    let v = resolve(parts.next().unwrap_or(""), mesh.points.len(), path, line_no, "vertex index")?;
+                    let v = resolve(parts.next().unwrap_or(""), positions.len(), path, line_no, "vertex index")?;
                     if let Some(t) = parts.next().filter(|t| !t.is_empty()) {
                         let t = resolve(t, vts.len(), path, line_no, "texture index")?;
                         uv_of[v].get_or_insert(t);
@@ -66,12 +67,14 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
                     }
                     polygon.push(v as u32);
                 }
-                push_polygon(&mut mesh.faces, &polygon, mesh.points.len(), path, line_no)?;
+                push_polygon(&mut mesh.faces, &polygon, positions.len(), path, line_no)?;
             }
             // Groups, materials, smoothing, lines and free-form data carry nothing we keep.
             _ => {}
         }
     }
+    let placed = Mesh::from_positions(&positions);
+    (mesh.points, mesh.origin) = (placed.points, placed.origin);
     if !colors.is_empty() {
         mesh.colors = Some(colors);
     }
@@ -90,9 +93,9 @@ pub fn encode(mesh: &Mesh) -> Vec<u8> {
     out.extend_from_slice(b"# written by transmatch\n");
     for (i, p) in mesh.points.iter().enumerate() {
         out.extend_from_slice(b"v");
-        for &c in p {
+        for (k, &c) in p.iter().enumerate() {
             out.push(b' ');
-            push_f32(&mut out, c);
+            push_coord(&mut out, mesh.origin[k], c);
         }
         if let Some(col) = &mesh.colors {
             for &c in &col[i] {

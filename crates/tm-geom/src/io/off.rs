@@ -2,7 +2,7 @@
 //! may sit on the header line; zero faces are allowed (the authors' point-cloud sets).
 use std::path::Path;
 
-use super::text::{as_text, content_lines, number, point, push_f32, push_polygon};
+use super::text::{as_text, content_lines, number, point, position, push_coord, push_polygon};
 use crate::error::IoError;
 use crate::mesh::Mesh;
 
@@ -41,13 +41,13 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
             format!("truncated: header declares {nv} vertices and {nf} faces, more than the file can hold"),
         ));
     }
-    let mut mesh = Mesh { points: Vec::with_capacity(nv), ..Default::default() };
+    let mut positions = Vec::with_capacity(nv);
     let mut colors = Vec::new();
     let mut normals = Vec::new();
     for i in 0..nv {
         let (l, line) = lines.next().ok_or_else(|| IoError::invalid(path, format!("truncated: expected {nv} vertices, found {i}")))?;
         let mut tok = line.split_whitespace();
-        mesh.points.push(point(&mut tok, path, l)?);
+        positions.push(position(&mut tok, path, l)?);
         if normal {
             normals.push(point(&mut tok, path, l)?);
         }
@@ -55,6 +55,7 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
             colors.push(super::text::color(&mut tok, path, l, false)?);
         }
     }
+    let mut mesh = Mesh::from_positions(&positions);
     let mut polygon = Vec::new();
     for i in 0..nf {
         let (l, line) = lines.next().ok_or_else(|| IoError::invalid(path, format!("truncated: expected {nf} faces, found {i}")))?;
@@ -85,7 +86,7 @@ pub fn encode(mesh: &Mesh) -> Vec<u8> {
             if k > 0 {
                 out.push(b' ');
             }
-            push_f32(&mut out, c);
+            push_coord(&mut out, mesh.origin[k], c);
         }
         if let Some(col) = &mesh.colors {
             out.extend_from_slice(format!(" {} {} {} 255", col[i][0], col[i][1], col[i][2]).as_bytes());

@@ -211,13 +211,15 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, IoError> {
 #[derive(Default)]
 struct Sink {
     mesh: Mesh,
+    /// Vertex positions as read (f64), placed into `mesh` at the end.
+    positions: Vec<[f64; 3]>,
     n_vertices: usize,
 }
 
 impl Sink {
     fn begin_vertices(&mut self, el: &Element, layout: &VertexLayout, capacity: usize) {
         self.n_vertices = el.count;
-        self.mesh.points = Vec::with_capacity(capacity);
+        self.positions = Vec::with_capacity(capacity);
         if layout.normal.iter().all(Option::is_some) {
             self.mesh.normals = Some(Vec::with_capacity(capacity));
         }
@@ -229,14 +231,21 @@ impl Sink {
         }
     }
 
+    /// The mesh, its points placed from the positions read ([`Mesh::from_positions`]).
+    fn finish(mut self) -> Mesh {
+        let placed = Mesh::from_positions(&self.positions);
+        (self.mesh.points, self.mesh.origin) = (placed.points, placed.origin);
+        self.mesh
+    }
+
     /// Appends one vertex from its decoded property values.
     fn push_vertex(&mut self, values: &[f64], el: &Element, layout: &VertexLayout) -> Result<(), String> {
         let get = |i: Option<usize>| values[i.expect("layout checked")];
-        let p = [get(layout.xyz[0]) as f32, get(layout.xyz[1]) as f32, get(layout.xyz[2]) as f32];
+        let p = [get(layout.xyz[0]), get(layout.xyz[1]), get(layout.xyz[2])];
         if !p.iter().all(|c| c.is_finite()) {
             return Err("coordinate is NaN or infinite".into());
         }
-        self.mesh.points.push(p);
+        self.positions.push(p);
         if let Some(n) = self.mesh.normals.as_mut() {
             n.push([get(layout.normal[0]) as f32, get(layout.normal[1]) as f32, get(layout.normal[2]) as f32]);
         }
@@ -387,7 +396,7 @@ fn parse_binary(bytes: &[u8], h: &Header, layout: &VertexLayout, big: bool, path
             }
         }
     }
-    Ok(sink.mesh)
+    Ok(sink.finish())
 }
 
 fn truncated(path: &Path, el: &Element, i: usize) -> IoError {
@@ -459,10 +468,10 @@ fn parse_ascii(bytes: &[u8], h: &Header, layout: &VertexLayout, path: &Path) -> 
             }
         }
     }
-    Ok(sink.mesh)
+    Ok(sink.finish())
 }
 
-/// Encodes a mesh as PLY: `float x y z`, optional `float nx ny nz`, `uchar red green blue`,
+/// Encodes a mesh as PLY: `float x y z` (`double` for a mesh with an [`Mesh::origin`]), optional `float nx ny nz`, `uchar red green blue`,
 /// `float u v`, and `list uchar int vertex_indices` faces.
 pub fn encode(mesh: &Mesh, encoding: Encoding) -> Vec<u8> {
     let n = mesh.points.len();
@@ -472,8 +481,10 @@ pub fn encode(mesh: &Mesh, encoding: Encoding) -> Vec<u8> {
         Encoding::BinaryLittleEndian => "binary_little_endian",
         Encoding::BinaryBigEndian => "binary_big_endian",
     };
+    // Positions far from the origin are written as doubles (origin + point), others as floats.
+    let xyz = if mesh.has_origin() { "double" } else { "float" };
     let mut head = format!(
-        "ply\nformat {fmt} 1.0\ncomment written by transmatch\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
+        "ply\nformat {fmt} 1.0\ncomment written by transmatch\nelement vertex {n}\nproperty {xyz} x\nproperty {xyz} y\nproperty {xyz} z\n"
     );
     if mesh.normals.is_some() {
         head += "property float nx\nproperty float ny\nproperty float nz\n";
@@ -500,8 +511,22 @@ pub fn encode(mesh: &Mesh, encoding: Encoding) -> Vec<u8> {
         _ => out.extend_from_slice(&if big { v.to_be_bytes() } else { v.to_le_bytes() }),
     };
     for i in 0..n {
-        for (k, &c) in mesh.points[i].iter().enumerate() {
-            put_f(&mut out, c, k == 0);
+        if mesh.has_origin() {
+            for (k, c) in mesh.position(i).into_iter().enumerate() {
+                match encoding {
+                    Encoding::Ascii => {
+                        if k > 0 {
+                            out.push(b' ');
+                        }
+                        super::text::push_coord(&mut out, mesh.origin[k], mesh.points[i][k]);
+                    }
+                    _ => out.extend_from_slice(&if big { c.to_be_bytes() } else { c.to_le_bytes() }),
+                }
+            }
+        } else {
+            for (k, &c) in mesh.points[i].iter().enumerate() {
+                put_f(&mut out, c, k == 0);
+            }
         }
         if let Some(nr) = &mesh.normals {
             for &c in &nr[i] {

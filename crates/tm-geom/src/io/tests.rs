@@ -10,7 +10,8 @@ use crate::mesh::Mesh;
 fn roundtrip(mesh: &Mesh, format: Format) -> Mesh {
     let p = Path::new("mem");
     let bytes = encode_shape(mesh, format, p).unwrap();
-    parse_shape(&bytes, format, p).unwrap()
+    // Compared as positions: a single point is read relative to itself.
+    parse_shape(&bytes, format, p).unwrap().rebased(mesh.origin)
 }
 
 fn err_of(text: &[u8], format: Format) -> String {
@@ -23,7 +24,12 @@ fn err_of(text: &[u8], format: Format) -> String {
 fn arb_mesh(attrs: bool) -> impl Strategy<Value = Mesh> {
     (1usize..40, any::<u64>()).prop_map(move |(n, seed)| {
         let mut r = rand::rngs::StdRng::seed_from_u64(seed);
-        let points: Vec<[f32; 3]> = (0..n).map(|_| [r.random_range(-1e3..1e3), r.random::<f32>(), -r.random::<f32>() * 1e-3]).collect();
+        let mut points: Vec<[f32; 3]> = (0..n).map(|_| [r.random_range(-1e3..1e3), r.random::<f32>(), -r.random::<f32>() * 1e-3]).collect();
+        // Spread over ±1e3, so that the shape is not far from the origin for its size (those are
+        // stored relative to their centre and checked as positions below).
+        if n >= 2 {
+            (points[0][0], points[1][0]) = (-1e3, 1e3);
+        }
         let faces = (0..n / 2).map(|_| [r.random_range(0..n as u32), r.random_range(0..n as u32), r.random_range(0..n as u32)]).collect();
         Mesh {
             faces,
@@ -31,6 +37,7 @@ fn arb_mesh(attrs: bool) -> impl Strategy<Value = Mesh> {
             normals: attrs.then(|| (0..n).map(|_| [r.random(), r.random(), r.random()]).collect()),
             uvs: attrs.then(|| (0..n).map(|_| [r.random(), r.random()]).collect()),
             points,
+            origin: [0.0; 3],
         }
     })
 }
@@ -39,7 +46,7 @@ proptest! {
     #[test]
     fn ply_roundtrips_all_encodings(mesh in arb_mesh(true)) {
         for enc in [ply::Encoding::Ascii, ply::Encoding::BinaryLittleEndian, ply::Encoding::BinaryBigEndian] {
-            let back = ply::parse(&ply::encode(&mesh, enc), Path::new("m.ply")).unwrap();
+            let back = ply::parse(&ply::encode(&mesh, enc), Path::new("m.ply")).unwrap().rebased(mesh.origin);
             prop_assert_eq!(&back, &mesh);
         }
     }
@@ -279,4 +286,40 @@ fn temporaries_of_killed_writers_are_cleaned_up() {
         assert!(!stale.exists(), "the dead writer's temporary is removed");
     }
     assert!(alive.exists() && other.exists(), "a live writer's and another file's temporaries stay");
+}
+
+#[test]
+fn shapes_in_map_coordinates_keep_their_precision_through_every_format() {
+    // A body-sized sphere at an offset of 1e7 (UTM-like), positions known in f64.
+    let sphere = crate::fixtures::icosphere(2);
+    let offset = [1.0e7, 120.0, 5.0e6];
+    let positions: Vec<[f64; 3]> = sphere.points.iter().map(|p| [0, 1, 2].map(|c| offset[c] + 0.9 * p[c] as f64)).collect();
+    let mut mesh = Mesh::from_positions(&positions);
+    mesh.faces = sphere.faces.clone();
+    assert!(mesh.has_origin());
+    for format in [Format::Ply, Format::Obj, Format::Off, Format::Xyz, Format::Csv, Format::Npy] {
+        let p = Path::new("mem");
+        let back = parse_shape(&encode_shape(&mesh, format, p).unwrap(), format, p).unwrap();
+        let worst = (0..positions.len())
+            .map(|i| (0..3).map(|c| (back.position(i)[c] - positions[i][c]).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-6, "{format:?}: {worst} off");
+    }
+    for encoding in [ply::Encoding::Ascii, ply::Encoding::BinaryBigEndian] {
+        let back = ply::parse(&ply::encode(&mesh, encoding), Path::new("mem")).unwrap();
+        assert!((back.position(7)[0] - positions[7][0]).abs() < 1e-6, "{encoding:?}");
+    }
+    // A coordinate given in the file comes back as written.
+    let text = b"5000001.313657 120.5 4000002.25\n5000001.9 121.7 4000002.8\n5000000.7 119.1 4000001.2\n";
+    let cloud = xyz::parse(text, Path::new("mem")).unwrap();
+    let written = String::from_utf8(xyz::encode(&cloud, b' ')).unwrap();
+    assert!(written.starts_with("5000001.313657 120.5 4000002.25\n"), "{written}");
+    // An exact float64 array at +1e7 keeps its distinct points.
+    let npy = npy::encode_mesh(&mesh);
+    let back = npy::parse(&npy, Path::new("mem")).unwrap();
+    let distinct: std::collections::HashSet<[u32; 3]> = back.points.iter().map(|p| p.map(f32::to_bits)).collect();
+    assert_eq!(distinct.len(), sphere.points.len());
+    // Shapes near the origin are kept as they are.
+    assert!(!Mesh::from_positions(&[[0.1, 1.7, 0.2], [0.3, 0.0, -0.2]]).has_origin());
+    assert!(!Mesh::from_positions(&[[900.0, 1700.0, 200.0], [-300.0, 0.0, -200.0]]).has_origin());
 }

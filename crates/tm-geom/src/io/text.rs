@@ -26,9 +26,14 @@ pub(crate) fn number<T: std::str::FromStr>(token: Option<&str>, path: &Path, lin
     token.parse::<T>().map_err(|_| IoError::parse(path, line, format!("cannot read {what} from {}", crate::error::quote(token))))
 }
 
-/// Parses three coordinates and checks they are finite.
+/// Parses three coordinates (f32, for normals) and checks they are finite.
 pub(crate) fn point<'a>(tokens: &mut impl Iterator<Item = &'a str>, path: &Path, line: usize) -> Result<[f32; 3], IoError> {
-    let mut p = [0f32; 3];
+    Ok(position(tokens, path, line)?.map(|c| c as f32))
+}
+
+/// Parses three coordinates in f64 (a vertex position) and checks they are finite.
+pub(crate) fn position<'a>(tokens: &mut impl Iterator<Item = &'a str>, path: &Path, line: usize) -> Result<[f64; 3], IoError> {
+    let mut p = [0f64; 3];
     for (k, c) in p.iter_mut().enumerate() {
         *c = number(tokens.next(), path, line, ["x", "y", "z"][k])?;
         if !c.is_finite() {
@@ -82,4 +87,21 @@ pub(crate) fn push_polygon(faces: &mut Vec<[u32; 3]>, polygon: &[u32], n_vertice
 pub(crate) fn push_f32(out: &mut Vec<u8>, v: f32) {
     use std::io::Write;
     let _ = write!(out, "{v}");
+}
+
+/// Formats coordinate `v` of a point stored relative to `origin`: as the f32 it is when the
+/// origin is zero, else `origin + v` in f64 with as many decimals as `v`'s own precision needs
+/// (no more than f64 holds), trailing zeros dropped.
+pub(crate) fn push_coord(out: &mut Vec<u8>, origin: f64, v: f32) {
+    if origin == 0.0 {
+        push_f32(out, v);
+        return;
+    }
+    let x = origin + v as f64;
+    let ulp = v.abs().max(f32::MIN_POSITIVE) as f64 * f32::EPSILON as f64;
+    let integer_digits = if x.abs() >= 1.0 { x.abs().log10().floor() + 1.0 } else { 0.0 };
+    let decimals = (-ulp.log10()).ceil().min(15.0 - integer_digits).max(0.0) as usize;
+    let text = format!("{x:.decimals$}");
+    let text = if text.contains('.') { text.trim_end_matches('0').trim_end_matches('.') } else { &text };
+    out.extend_from_slice(text.as_bytes());
 }

@@ -3,7 +3,7 @@
 //! line whose first field is not a number is taken as a column header.
 use std::path::Path;
 
-use super::text::{as_text, content_lines, point, push_f32};
+use super::text::{as_text, content_lines, position, push_coord};
 use crate::error::IoError;
 use crate::mesh::Mesh;
 
@@ -26,9 +26,9 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Mesh, IoError> {
         {
             continue;
         }
-        points.push(point(&mut tok, path, line_no)?);
+        points.push(position(&mut tok, path, line_no)?);
     }
-    Ok(Mesh::from_points(points))
+    Ok(Mesh::from_positions(&points))
 }
 
 /// Encodes points, one a line, with `sep` between coordinates.
@@ -39,7 +39,7 @@ pub fn encode(mesh: &Mesh, sep: u8) -> Vec<u8> {
             if k > 0 {
                 out.push(sep);
             }
-            push_f32(&mut out, c);
+            push_coord(&mut out, mesh.origin[k], c);
         }
         out.push(b'\n');
     }

@@ -32,9 +32,10 @@ class Registrar:
         source_faces: Optional[npt.ArrayLike] = None,
         target_faces: Optional[npt.ArrayLike] = None,
         surface_fit: bool = False,
-    ) -> npt.NDArray[np.float32]:
-        """`source` [n, 3] deformed onto `target` [m, 3]: [n, 3] float32. `surface_fit` (both
-        faces needed): the source's surface then fitted onto the target's."""
+    ) -> npt.NDArray[np.floating]:
+        """`source` [n, 3] deformed onto `target` [m, 3]: [n, 3] float32 (float64 when the
+        target lies far from the origin for its size, as map coordinates do). `surface_fit`
+        (both faces needed): the source's surface then fitted onto the target's."""
     def match(
         self,
         a: _Points,
@@ -56,8 +57,9 @@ class Registrar:
     def latents(self, target: _Points) -> npt.NDArray[np.float32]:
         """The encoder's latents of `target`: [n_latents, d_model] float32."""
 
-def read_shape(path: _Path) -> Tuple[npt.NDArray[np.float32], Optional[npt.NDArray[np.int64]]]:
-    """(points [n, 3] float32, faces [m, 3] int64 or None)."""
+def read_shape(path: _Path) -> Tuple[npt.NDArray[np.floating], Optional[npt.NDArray[np.int64]]]:
+    """(points [n, 3] float32, or float64 for a shape far from the origin for its size, faces
+    [m, 3] int64 or None)."""
 
 def write_shape(path: _Path, points: _Points, faces: Optional[npt.ArrayLike] = None) -> None:
     """Writes in the format of `path`'s extension, atomically."""

@@ -1,5 +1,6 @@
 //! `transmatch bench`: timings of the hot paths (docs/cli.md names), median of several runs.
 use std::collections::BTreeMap;
+use std::path::Path;
 use std::time::Instant;
 
 use tm_geom::area::{estimate_areas, AREA_RADIUS};
@@ -149,6 +150,76 @@ fn body_like(n: usize, seed: u64) -> Vec<Point> {
     fixtures::sphere(n, seed).into_iter().map(|p| [p[0] * 0.25, p[1] * 0.85, p[2] * 0.15]).collect()
 }
 
+/// The whole default `match --zoomout` (orientation search, both registrations, the consistent
+/// map, the landmarks, ZoomOut, the matched ends and the surface fit) of the demo's full-resolution
+/// body (12 272 vertices) and a copy of it turned 70° and twisted along its height (the identity is
+/// the right map), with the shipped default model; its stages in the note.
+fn match_zoomout_row(
+    g: &Globals,
+    reps: usize,
+    notes: &mut BTreeMap<String, String>,
+    record: &mut dyn FnMut(&str, f64, &mut BTreeMap<String, f64>),
+    timings: &mut BTreeMap<String, f64>,
+    json: bool,
+) -> anyhow::Result<()> {
+    #[derive(clap::Parser)]
+    struct Defaults {
+        #[command(flatten)]
+        model: crate::commands::model::ModelArgs,
+    }
+    let body_path = crate::commands::model::shipped_file("TRANSMATCH_DEMO_BODY", "models/demo/B_full.ply");
+    let model = <Defaults as clap::Parser>::parse_from(["bench"]).model;
+    // A fresh registrar for every run: nothing of the last run's caches is reused.
+    let fresh = || crate::commands::model::registrar(&model, g);
+    let (Ok(body), Ok(_)) = (tm_geom::io::read_shape(&body_path), fresh()) else {
+        notes.insert("match_zoomout_12k".into(), format!("skipped: needs {} and the shipped default model", body_path.display()));
+        return Ok(());
+    };
+    let (lo, hi) = (0..body.len()).fold((f32::MAX, f32::MIN), |(l, h), i| (l.min(body.points[i][1]), h.max(body.points[i][1])));
+    let twisted = tm_geom::Mesh {
+        points: body
+            .points
+            .iter()
+            .map(|p| {
+                let a = 70f32.to_radians() + 0.5 * (p[1] - lo) / (hi - lo).max(1e-6);
+                [a.cos() * p[0] + a.sin() * p[2], p[1], -a.sin() * p[0] + a.cos() * p[2]]
+            })
+            .collect(),
+        ..body.clone()
+    };
+    let (path_a, path_b) = (Path::new("body"), Path::new("twisted"));
+    let opts = tm_spectral::ZoomOutOptions::default();
+    let mut stages = Vec::new();
+    let mut right = 0.0;
+    let t = median(
+        reps,
+        || {
+            let r = fresh().expect("loaded once already");
+            tm_geom::profile::take();
+            r
+        },
+        |registrar| {
+            let (map, _) = crate::commands::matching::match_shapes(&registrar, (&body, path_a), (&twisted, path_b), false, Some(opts))
+                .expect("the demo body matches its twisted copy");
+            stages = tm_geom::profile::take();
+            let off: f32 = map.iter().enumerate().map(|(i, &j)| tm_geom::mesh::dist_sq(&body.points[i], &body.points[j]).sqrt()).sum();
+            right = off / map.len() as f32;
+        },
+    );
+    record("match_zoomout_12k", t, timings);
+    let profile: Vec<String> = stages.iter().map(|(s, t)| format!("{s} {t:.2} s")).collect();
+    let note = format!(
+        "match --zoomout of the demo body (12 272 vertices) and a copy turned 70° and twisted, shipped model; \
+         the map is {right:.4} m from the identity on average; stages: {}",
+        profile.join(", ")
+    );
+    if !json {
+        eprintln!("  {note}");
+    }
+    notes.insert("match_zoomout_12k".into(), note);
+    Ok(())
+}
+
 /// A 12 320-vertex torus, a twisted copy of it (a different embedding, same connectivity) and a
 /// map between them off by a few rings.
 fn twisted_torus_pair() -> (tm_geom::Mesh, tm_geom::Mesh, Vec<usize>) {
@@ -161,7 +232,8 @@ fn twisted_torus_pair() -> (tm_geom::Mesh, tm_geom::Mesh, Vec<usize>) {
 }
 
 /// Every figure `bench` can measure, in the order it runs them.
-pub const FIGURES: [&str; 20] = [
+pub const FIGURES: [&str; 21] = [
+    "match_zoomout_12k",
     "area_200k",
     "nn_200k",
     "ply_read_1m",
@@ -239,6 +311,9 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
         }
     };
     let big = || fixtures::random_cube(200_000, seed);
+    if wanted("match_zoomout_12k") {
+        match_zoomout_row(g, reps.min(3), &mut notes, &mut |name, t, timings| record(name, t, timings), &mut timings, json)?;
+    }
     if wanted("area_200k") {
         let cloud = big();
         reset_peak_rss();

@@ -85,6 +85,8 @@ pub fn run(args: FitArgs, g: &Globals) -> CmdResult {
     let mut out = tmpl.clone();
     out.points = reg.registered;
     out.normals = None;
+    // The fitted template lies in the scan's coordinates.
+    out.origin = scan_mesh.origin;
     write_shape(output, &out).with_context(|| format!("writing {}", output.display()))?;
     if args.json.json {
         print_json(&FitReport {

@@ -85,6 +85,9 @@ fn interpolate(args: &InterpolateArgs, g: &Globals) -> anyhow::Result<()> {
         let mut mesh = src.clone();
         mesh.points = frame.from_model(&model_pts);
         mesh.normals = None;
+        // Each frame's centre is relative to its shape's origin: the origins blend the same way.
+        let t64 = t as f64;
+        mesh.origin = [0, 1, 2].map(|c| (1.0 - t64) * m1.origin[c] + t64 * m2.origin[c]);
         let path = output.join(format!("step_{k:02}.{ext}"));
         write_shape(&path, &mesh).with_context(|| format!("writing {}", path.display()))?;
         shapes.push((mesh, format!("t = {t:.2}")));

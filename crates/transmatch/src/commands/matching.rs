@@ -60,6 +60,21 @@ pub struct MatchReport {
     /// matching): below 0.1 the map is doubtful (docs/method.md, "Orientation").
     #[serde(skip_serializing_if = "Option::is_none")]
     pub confidence: Option<f32>,
+    /// Seconds per stage (`tm_geom::profile`: orientation search, network, consistent map, mesh
+    /// repair, eigenbases, ZoomOut rounds, geodesic graphs and landmarks, matched ends, surface
+    /// fit); the rest of `seconds` is reading the shapes' frames and areas and the end matching.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub stages: std::collections::BTreeMap<String, f64>,
+}
+
+/// The stages timed since the last call, in seconds ([`tm_geom::profile::take`]).
+pub fn stage_seconds() -> std::collections::BTreeMap<String, f64> {
+    tm_geom::profile::take().into_iter().map(|(s, t)| (s.to_string(), (t * 1e4).round() / 1e4)).collect()
+}
+
+/// `stage 1.23 s, …` in the order the stages ran, for `-v`.
+pub fn stages_line(stages: &std::collections::BTreeMap<String, f64>) -> String {
+    stages.iter().map(|(s, t)| format!("{s} {t:.2} s")).collect::<Vec<_>>().join(", ")
 }
 
 pub fn run(args: MatchArgs, g: &Globals) -> CmdResult {
@@ -81,7 +96,10 @@ pub fn run(args: MatchArgs, g: &Globals) -> CmdResult {
     if args.model.refine > 0 {
         eprintln!("refining {} steps per direction", args.model.refine);
     }
+    tm_geom::profile::take();
     let (map, mut report) = match_shapes(&registrar, (&a_mesh, a), (&b_mesh, b), args.one_way, args.zoomout.options())?;
+    report.stages = stage_seconds();
+    tracing::debug!("stages: {}", stages_line(&report.stages));
     write_map(output, &map)?;
     if let Some((pair, geo)) = &truth {
         report.mean_geodesic_error = Some(tm_eval::mean(&geo.errors(pair, &map)?));
@@ -157,6 +175,7 @@ pub fn match_shapes(
             tm_eval::report::PairOrientation::of(o.orientation, o.up, &result.orientation.0, &result.orientation.1)
         },
         confidence: result.agreed().map(|a| a.iter().filter(|&&x| x).count() as f32 / a.len().max(1) as f32),
+        stages: Default::default(),
     };
     Ok((result.a_to_b, report))
 }

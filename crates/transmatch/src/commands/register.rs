@@ -54,6 +54,9 @@ pub struct RegisterReport {
     /// orientation search).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub orientation: Option<tm_eval::report::PairOrientation>,
+    /// Seconds per stage, as `match --json` reports them.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub stages: std::collections::BTreeMap<String, f64>,
 }
 
 /// A progress bar over refinement steps (hidden when stderr is not a terminal).
@@ -74,7 +77,8 @@ pub fn run(args: RegisterArgs, g: &Globals) -> CmdResult {
     let target_mesh = io::read_shape(target)?;
     let registrar = registrar(&args.model, g)?;
     let bar = progress_bar(args.model.refine);
-    let (out, report) = register_shapes(
+    tm_geom::profile::take();
+    let (out, mut report) = register_shapes(
         &registrar,
         (&source_mesh, source),
         (&target_mesh, target),
@@ -86,6 +90,8 @@ pub fn run(args: RegisterArgs, g: &Globals) -> CmdResult {
         },
     )?;
     bar.finish_and_clear();
+    report.stages = crate::commands::matching::stage_seconds();
+    tracing::debug!("stages: {}", crate::commands::matching::stages_line(&report.stages));
     io::write_shape(output, &out).with_context(|| format!("writing {}", output.display()))?;
     if args.json.json {
         print_json(&report)?;
@@ -168,10 +174,13 @@ pub fn register_shapes(
             let o = registrar.options();
             tm_eval::report::PairOrientation::of(o.orientation, o.up, &reg.orientation.0, &reg.orientation.1)
         },
+        stages: Default::default(),
     };
     let mut out = source_mesh.clone();
     out.points = reg.registered;
     out.normals = None;
+    // The registration lies in the target's coordinates (relative to its origin, if it has one).
+    out.origin = target_mesh.origin;
     Ok((out, report))
 }
 

@@ -25,7 +25,14 @@ pub fn run(args: TemplateArgs) -> CmdResult {
     // Cylindrical UVs about the vertical axis: u = angle, v = height.
     let (lo, hi) = body.vertices.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p[1]), b.max(p[1])));
     let uvs = body.vertices.iter().map(|p| [0.5 + p[0].atan2(p[2]) / std::f32::consts::TAU, (p[1] - lo) / (hi - lo).max(1e-6)]).collect();
-    let mesh = tm_geom::Mesh { points: body.vertices, faces: gen.faces().to_vec(), normals: None, colors: Some(colors), uvs: Some(uvs) };
+    let mesh = tm_geom::Mesh {
+        points: body.vertices,
+        faces: gen.faces().to_vec(),
+        normals: None,
+        colors: Some(colors),
+        origin: [0.0; 3],
+        uvs: Some(uvs),
+    };
     tm_geom::io::write_shape(&output, &mesh)?;
     let stem = output.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let regions_path = output.with_file_name(format!("{stem}_regions.txt"));
