@@ -160,6 +160,6 @@ mod tests {
             + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
         assert!((det - 1.0).abs() < 1e-4, "det {det}");
         // Zero weights: no rotation is determined.
-        assert_eq!(best_rotation(&cloud, &moved, Some(&vec![0.0; 200]), RotationFreedom::Any), crate::linalg::identity());
+        assert_eq!(best_rotation(&cloud, &moved, Some(&vec![0.0; 200]), RotationFreedom::Any), crate::linalg::identity::<f32>());
     }
 }

@@ -262,7 +262,7 @@ mod tests {
         };
         let end: Vec<bool> = pts.iter().map(|p| p[0] > 1.2).collect();
         let map: Vec<usize> = (0..n).map(|i| if end[i] { mirror(i) } else { i }).collect();
-        (Mesh { points: pts, faces: sphere.faces, normals: None, colors: None, uvs: None }, map, end)
+        (Mesh { points: pts, faces: sphere.faces, normals: None, colors: None, uvs: None, origin: [0.0; 3] }, map, end)
     }
 
     /// Mean distance of the swapped end's matches from home.

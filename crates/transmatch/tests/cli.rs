@@ -463,6 +463,23 @@ fn zoomout_refines_match_and_register_and_is_reported() {
     let target = tm_geom::io::read_shape(&golden("target.ply")).unwrap();
     let reg = tm_geom::io::read_shape(&out).unwrap();
     assert!(reg.points.iter().all(|p| target.points.contains(p)));
+    // The same registration as binary glTF: read back by the gltf crate, the same points.
+    let glb = dir.path().join("reg.glb");
+    tm().arg("register")
+        .arg(golden("source.ply"))
+        .arg(golden("target.ply"))
+        .arg("-o")
+        .arg(&glb)
+        .arg("--model")
+        .arg(&model)
+        .args(["--zoomout", "30"])
+        .assert()
+        .code(0);
+    let bytes = std::fs::read(&glb).unwrap();
+    let gltf = gltf::Gltf::from_slice(&bytes).unwrap();
+    let prim = gltf.meshes().next().unwrap().primitives().next().unwrap();
+    let positions: Vec<[f32; 3]> = prim.reader(|_| gltf.blob.as_deref()).read_positions().unwrap().collect();
+    assert_eq!(positions, reg.points);
     tm().arg("match").arg(golden("source_b.ply")).arg(golden("target_b.ply")).arg("-o").arg(&map).args(["--zoomout", "0"]).assert().code(1);
     // The surface fit can be left out, only with ZoomOut.
     let pair = |extra: &[&str]| {

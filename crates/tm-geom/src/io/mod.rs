@@ -7,6 +7,7 @@
 //! | `.off` | `OFF`, `COFF`, `NOFF`, zero faces allowed | `OFF` / `COFF` |
 //! | `.xyz` `.txt` `.csv` | one point a line, extra columns ignored | one point a line |
 //! | `.npy` | `[n, 3]` `f32`/`f64`, either byte order, C or Fortran order | `[n, 3]` `<f4` (`<f8` far from the origin) |
+//! | `.glb` | binary glTF 2.0: triangle and point primitives, colours, uv, normals | one mesh: positions, triangles, normals, colours, uv |
 //!
 //! Coordinates are read in f64; a shape far from the origin for its size (map coordinates) keeps
 //! its offset in [`Mesh::origin`] and its points relative to it, and every writer adds it back in
@@ -23,6 +24,7 @@ use std::path::Path;
 use crate::error::IoError;
 use crate::mesh::Mesh;
 
+pub mod glb;
 pub mod npy;
 pub mod obj;
 pub mod off;
@@ -45,6 +47,8 @@ pub enum Format {
     Csv,
     /// NumPy array `[n, 3]`.
     Npy,
+    /// Binary glTF 2.0.
+    Glb,
 }
 
 impl Format {
@@ -61,6 +65,7 @@ impl Format {
             Some("xyz") | Some("txt") => Ok(Format::Xyz),
             Some("csv") => Ok(Format::Csv),
             Some("npy") => Ok(Format::Npy),
+            Some("glb") => Ok(Format::Glb),
             _ => Err(IoError::UnknownFormat { path: path.to_path_buf() }),
         }
     }
@@ -87,6 +92,7 @@ pub fn parse_shape(bytes: &[u8], format: Format, path: &Path) -> Result<Mesh, Io
         Format::Off => off::parse(bytes, path)?,
         Format::Xyz | Format::Csv => xyz::parse(bytes, path)?,
         Format::Npy => npy::parse(bytes, path)?,
+        Format::Glb => glb::parse(bytes, path)?,
     };
     mesh.validate().map_err(|e| IoError::invalid(path, e.to_string()))?;
     Ok(mesh)
@@ -105,6 +111,7 @@ pub fn encode_shape(mesh: &Mesh, format: Format, path: &Path) -> Result<Vec<u8>,
         Format::Xyz => xyz::encode(mesh, b' '),
         Format::Csv => xyz::encode(mesh, b','),
         Format::Npy => npy::encode_mesh(mesh),
+        Format::Glb => glb::encode(mesh, path)?,
     })
 }
 

@@ -323,3 +323,31 @@ fn shapes_in_map_coordinates_keep_their_precision_through_every_format() {
     assert!(!Mesh::from_positions(&[[0.1, 1.7, 0.2], [0.3, 0.0, -0.2]]).has_origin());
     assert!(!Mesh::from_positions(&[[900.0, 1700.0, 200.0], [-300.0, 0.0, -200.0]]).has_origin());
 }
+
+#[test]
+fn glb_round_trips_through_the_gltf_crate() {
+    let sphere = crate::fixtures::icosphere(2);
+    let n = sphere.points.len();
+    let mesh = Mesh {
+        colors: Some((0..n).map(|i| [(i % 256) as u8, 7, 200]).collect()),
+        uvs: Some((0..n).map(|i| [i as f32 / n as f32, 0.5]).collect()),
+        ..sphere.clone()
+    };
+    let bytes = encode_shape(&mesh, Format::Glb, Path::new("m.glb")).unwrap();
+    // The crate's own reader sees one triangle mesh with our positions and indices.
+    let gltf = gltf::Gltf::from_slice(&bytes).unwrap();
+    let prim = gltf.meshes().next().unwrap().primitives().next().unwrap();
+    let reader = prim.reader(|_| gltf.blob.as_deref());
+    assert_eq!(reader.read_positions().unwrap().collect::<Vec<_>>(), mesh.points);
+    assert_eq!(reader.read_indices().unwrap().into_u32().count(), 3 * mesh.faces.len());
+    let normals: Vec<[f32; 3]> = reader.read_normals().unwrap().collect();
+    assert!(normals.iter().all(|v| ((v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt() - 1.0).abs() < 1e-5));
+    // And ours reads back everything it wrote.
+    let back = parse_shape(&bytes, Format::Glb, Path::new("m.glb")).unwrap();
+    assert_eq!((&back.points, &back.faces, &back.colors, &back.uvs), (&mesh.points, &mesh.faces, &mesh.colors, &mesh.uvs));
+    // A cloud is a point primitive; garbage is refused naming the file.
+    let cloud = Mesh::from_points(sphere.points.clone());
+    let back = roundtrip(&cloud, Format::Glb);
+    assert_eq!((back.points.len(), back.faces.len()), (n, 0));
+    assert!(err_of(b"glTF\x02\x00\x00\x00garbage", Format::Glb).contains("bad.file"));
+}

@@ -158,7 +158,7 @@ fn match_zoomout_row(
     g: &Globals,
     reps: usize,
     notes: &mut BTreeMap<String, String>,
-    record: &mut dyn FnMut(&str, f64, &mut BTreeMap<String, f64>),
+    record: &mut Record<'_>,
     timings: &mut BTreeMap<String, f64>,
     json: bool,
 ) -> anyhow::Result<()> {
