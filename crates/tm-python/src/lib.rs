@@ -26,13 +26,8 @@ fn guarded<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
         .unwrap_or_else(|_| Err(PyRuntimeError::new_err("internal error in transmatch (a bug, please report it)")))
 }
 
-/// `[n, 3]` float32/float64 points (any memory order) as our points; a `ValueError` naming
-/// `name` for anything else.
-fn points_of(name: &str, array: &Bound<'_, PyAny>) -> PyResult<Vec<Point>> {
-    Ok(mesh_of(name, array)?.rebased([0.0; 3]).points)
-}
-
-/// `[n, 3]` float32/float64 points as a shape without faces, read as a file's positions are: a
+/// `[n, 3]` float32/float64 points (any memory order) as a shape without faces, read as a file's
+/// positions are (a `ValueError` naming `name` for anything else): a
 /// shape far from the origin keeps its offset in `origin` and its points relative to it
 /// ([`Mesh::from_positions`]).
 fn mesh_of(name: &str, array: &Bound<'_, PyAny>) -> PyResult<Mesh> {
@@ -207,9 +202,10 @@ impl Registrar {
         zoomout: usize,
         surface_fit: bool,
     ) -> PyResult<Bound<'py, PyArray1<i64>>> {
-        let (pa, pb) = (points_of("a", a)?, points_of("b", b)?);
-        let ma = Mesh { faces: faces_of("a_faces", a_faces, pa.len())?, points: pa, ..Default::default() };
-        let mb = Mesh { faces: faces_of("b_faces", b_faces, pb.len())?, points: pb, ..Default::default() };
+        // Each shape relative to its own origin (if far from it): a map needs no common frame.
+        let (mut ma, mut mb) = (mesh_of("a", a)?, mesh_of("b", b)?);
+        ma.faces = faces_of("a_faces", a_faces, ma.len())?;
+        mb.faces = faces_of("b_faces", b_faces, mb.len())?;
         let map = py.detach(|| {
             guarded(|| {
                 let mut r = self.inner.lock().unwrap_or_else(|e| e.into_inner());
@@ -228,7 +224,8 @@ impl Registrar {
 
     /// The latents the encoder gives `target` `[m, 3]` (in the model frame): `[n_latents, d]`.
     fn latents<'py>(&self, py: Python<'py>, target: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let t = points_of("target", target)?;
+        // Latents are of the normalised shape: its origin does not matter.
+        let t = mesh_of("target", target)?.points;
         let (values, dims) = py.detach(|| {
             guarded(|| {
                 let r = self.inner.lock().unwrap_or_else(|e| e.into_inner());

@@ -205,9 +205,7 @@ pub fn shape_basis(points: &[Point], faces: &[[u32; 3]], k: usize) -> Result<Eig
 /// # Errors
 /// As [`shape_basis`] and [`zoomout`].
 pub fn refine_map(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
-    check_map(a, b, map, None)?;
-    let p = tm_geom::profile::time("mesh repair", || crate::repair::prepare(a, b));
-    Ok(p.map_out(&refine_map_on(&p.a.mesh, &p.b.mesh, &p.map_in(map), opts)?))
+    refine_disagreeing(a, b, map, None, opts)
 }
 
 /// A map of A's vertices into B's (and flags of A's vertices) of the right lengths.

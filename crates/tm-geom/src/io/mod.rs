@@ -153,16 +153,23 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
 /// Removes `.NAME.PID.tmp` files that a writer killed between write and rename left beside
 /// `dir/NAME`, when process PID is gone (where `/proc` tells; elsewhere nothing is removed).
 fn remove_stale_temporaries(dir: &Path, name: &str) {
+    remove_stale(dir, &format!(".{name}."), ".tmp");
+}
+
+/// Removes the entries of `dir` named `PREFIX<pid>SUFFIX` (files or folders: what a process
+/// killed mid-write left) whose process is gone and is not this one, where `/proc` tells;
+/// elsewhere nothing is removed.
+pub fn remove_stale(dir: &Path, prefix: &str, suffix: &str) {
     if !Path::new("/proc/self").exists() {
         return;
     }
     let Ok(entries) = std::fs::read_dir(dir) else { return };
-    let prefix = format!(".{name}.");
     for entry in entries.flatten() {
         let file = entry.file_name();
-        let Some(pid) = file.to_str().and_then(|f| f.strip_prefix(&prefix)).and_then(|r| r.strip_suffix(".tmp")) else { continue };
-        if pid.parse::<u32>().is_ok_and(|pid| !Path::new(&format!("/proc/{pid}")).exists()) {
-            let _ = std::fs::remove_file(entry.path());
+        let Some(pid) = file.to_str().and_then(|f| f.strip_prefix(prefix)).and_then(|r| r.strip_suffix(suffix)) else { continue };
+        if pid.parse::<u32>().is_ok_and(|pid| pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists()) {
+            let path = entry.path();
+            let _ = if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
         }
     }
 }

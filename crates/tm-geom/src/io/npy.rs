@@ -127,37 +127,30 @@ pub fn encode_mesh(mesh: &Mesh) -> Vec<u8> {
     if !mesh.has_origin() {
         return encode(&mesh.points);
     }
-    let values: Vec<f64> = (0..mesh.points.len()).flat_map(|i| mesh.position(i)).collect();
-    let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': ({}, 3), }}", mesh.points.len());
-    let total = MAGIC.len() + 4 + header.len() + 1;
-    header.push_str(&" ".repeat((64 - total % 64) % 64));
-    header.push('\n');
-    let mut out = Vec::with_capacity(10 + header.len() + values.len() * 8);
-    out.extend_from_slice(MAGIC);
-    out.extend_from_slice(&[1, 0]);
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    for v in values {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
-    out
+    let values: Vec<u8> = (0..mesh.points.len()).flat_map(|i| mesh.position(i)).flat_map(f64::to_le_bytes).collect();
+    with_header("<f8", &[mesh.points.len(), 3], &values)
 }
 
 /// Encodes any `f32` array of the given shape (C order).
 pub fn encode_f32(values: &[f32], shape: &[usize]) -> Vec<u8> {
+    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    with_header("<f4", shape, &bytes)
+}
+
+/// A format-1.0 file: the header for `descr` and `shape` (C order), padded to 64 bytes, then
+/// the little-endian values.
+fn with_header(descr: &str, shape: &[usize], values: &[u8]) -> Vec<u8> {
     let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
     let shape = if dims.len() == 1 { format!("({},)", dims[0]) } else { format!("({})", dims.join(", ")) };
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
+    let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
     let total = MAGIC.len() + 4 + header.len() + 1;
     header.push_str(&" ".repeat((64 - total % 64) % 64));
     header.push('\n');
-    let mut out = Vec::with_capacity(10 + header.len() + values.len() * 4);
+    let mut out = Vec::with_capacity(10 + header.len() + values.len());
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&[1, 0]);
     out.extend_from_slice(&(header.len() as u16).to_le_bytes());
     out.extend_from_slice(header.as_bytes());
-    for v in values {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
+    out.extend_from_slice(values);
     out
 }

@@ -148,7 +148,7 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
     let created = !output.exists();
     std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
     let stage = output.join(format!(".eval-{}.tmp", std::process::id()));
-    remove_stale_stages(output, "eval");
+    tm_geom::io::remove_stale(output, ".eval-", ".tmp");
     let _ = std::fs::remove_dir_all(&stage);
     std::fs::create_dir_all(&stage).with_context(|| format!("creating {}", stage.display()))?;
     let staged = (|| -> anyhow::Result<tm_eval::report::Evaluation> {
@@ -238,7 +238,7 @@ fn merge(args: MergeArgs) -> CmdResult {
     let evaluation = tm_eval::report::merge(&reports)?;
     std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
     let stage = output.join(format!(".merge-{}.tmp", std::process::id()));
-    remove_stale_stages(output, "merge");
+    tm_geom::io::remove_stale(output, ".merge-", ".tmp");
     let _ = std::fs::remove_dir_all(&stage);
     let copied = (|| -> anyhow::Result<()> {
         for sub in ["maps", "registered"] {
@@ -265,23 +265,6 @@ fn merge(args: MergeArgs) -> CmdResult {
     }
     publish(&stage, output)?;
     finish(output, &evaluation, args.json.json)
-}
-
-/// Removes the `.KIND-PID.tmp` staging folders that a killed evaluation or merge left in
-/// `output`, once process PID is gone (where `/proc` tells; elsewhere nothing is removed).
-fn remove_stale_stages(output: &Path, kind: &str) {
-    if !Path::new("/proc/self").exists() {
-        return;
-    }
-    let Ok(entries) = std::fs::read_dir(output) else { return };
-    let prefix = format!(".{kind}-");
-    for entry in entries.flatten() {
-        let name = entry.file_name();
-        let Some(pid) = name.to_str().and_then(|f| f.strip_prefix(&prefix)).and_then(|r| r.strip_suffix(".tmp")) else { continue };
-        if pid.parse::<u32>().is_ok_and(|pid| pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists()) {
-            let _ = std::fs::remove_dir_all(entry.path());
-        }
-    }
 }
 
 /// Moves everything in `stage` into `output` (replacing entries of the same name), then
