@@ -188,6 +188,10 @@ pub enum MethodKind {
     /// (Marin et al., NeurIPS 2020).
     #[serde(rename = "lininv")]
     LinInv,
+    /// DiffNet: DiffusionNet features and a regularised functional map (Donati et al., CVPR
+    /// 2020; Sharp et al., ToG 2022).
+    #[serde(rename = "diffnet")]
+    DiffNet,
 }
 
 impl MethodKind {
@@ -199,6 +203,7 @@ impl MethodKind {
             MethodKind::Nn => "nn",
             MethodKind::ThreeDCoded => "3dcoded",
             MethodKind::LinInv => "lininv",
+            MethodKind::DiffNet => "diffnet",
         }
     }
 }
@@ -211,6 +216,14 @@ pub trait PairMatcher {
     /// # Errors
     /// The method's own failures (degenerate shapes, …), as a sentence.
     fn match_pair(&self, a: &[Point], b: &[Point], up: Axis) -> Result<MethodOutput, String>;
+
+    /// The same on meshes (faces empty for clouds); methods that use the surface override it.
+    ///
+    /// # Errors
+    /// As [`PairMatcher::match_pair`].
+    fn match_meshes(&self, a: &Mesh, b: &Mesh, up: Axis) -> Result<MethodOutput, String> {
+        self.match_pair(&a.points, &b.points, up)
+    }
 }
 
 /// A method that maps A → B and registers A onto B.
@@ -292,7 +305,7 @@ impl Method {
                 let r = baselines::nearest_neighbour(a, b, up).map_err(|e| e.to_string())?;
                 MethodOutput { a_to_b: r.a_to_b, registered: r.registered, disagreement: None, orientation: None }
             }
-            Method::Learned(_, m) => m.match_pair(a, b, up)?,
+            Method::Learned(_, m) => m.match_meshes(a_mesh, b_mesh, up)?,
         })
     }
 }
@@ -392,6 +405,8 @@ pub struct PairOutcome<'a> {
     pub pair: &'a Pair,
     /// The method's map A → B.
     pub map: &'a [usize],
+    /// A registered onto B (in the pair's coordinates, without B's origin), `[n_A]`.
+    pub registered: &'a [Point],
     /// Per-point geodesic errors of the rows with ground truth.
     pub errors: &'a [f32],
     /// Its metrics.
@@ -474,7 +489,7 @@ pub fn evaluate(
             let registered = tm_geom::mesh::Mesh { origin: pair.b.origin, ..tm_geom::mesh::Mesh::from_points(out.registered.clone()) };
             tm_geom::io::write_shape(&reg_path, &registered)?;
         }
-        on_pair(&PairOutcome { pair: &pair, map: &out.a_to_b, errors: &errors, metrics: &metrics })?;
+        on_pair(&PairOutcome { pair: &pair, map: &out.a_to_b, registered: &out.registered, errors: &errors, metrics: &metrics })?;
         all_errors.extend(errors);
         rows.push(metrics);
     }

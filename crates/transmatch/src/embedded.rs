@@ -6,13 +6,14 @@
 use std::path::PathBuf;
 
 /// `(path in the repository, contents)` of every embedded file.
-const FILES: [(&str, &[u8]); 16] = [
+const FILES: [(&str, &[u8]); 17] = [
     ("models/paper.safetensors", include_bytes!("../../../models/paper.safetensors")),
     ("models/paper.json", include_bytes!("../../../models/paper.json")),
     ("models/small.safetensors", include_bytes!("../../../models/small.safetensors")),
     ("models/small.json", include_bytes!("../../../models/small.json")),
     ("models/3dcoded.safetensors", include_bytes!("../../../models/3dcoded.safetensors")),
     ("models/lininv.safetensors", include_bytes!("../../../models/lininv.safetensors")),
+    ("models/diffnet.safetensors", include_bytes!("../../../models/diffnet.safetensors")),
     ("models/quadruped.safetensors", include_bytes!("../../../models/quadruped.safetensors")),
     ("models/quadruped.json", include_bytes!("../../../models/quadruped.json")),
     ("models/template.ply", include_bytes!("../../../models/template.ply")),

@@ -224,9 +224,13 @@ fn whole_workflow_on_procedural_bodies() {
     }
     assert_eq!(nn["pairs"], 3);
     run_ok(&["eval", "--set", &pairs, "--method", "transmatch", "--model", &model, "-o", &p("rep_tm"), "--renders", "1"]);
-    for f in ["metrics.json", "summary.md", "curve.png", "pair_000.png", "pairs.json"] {
+    for f in ["metrics.json", "summary.md", "curve.png", "pair_000.png", "pairs.json", "report.html"] {
         assert!(tmp.path().join("rep_tm").join(f).is_file(), "{f}");
     }
+    // The page's table has a row per pair, with the confidence column; one 3D view.
+    let page = std::fs::read_to_string(tmp.path().join("rep_tm/report.html")).unwrap();
+    assert_eq!(page.split("<tbody>").nth(2).unwrap().matches("<tr").count(), 3);
+    assert!(page.contains("data-key=\"confidence\"") && page.matches("<canvas data-view=").count() == 1);
     // Each pair records the orientations found and its confidence.
     let rows: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp.path().join("rep_tm/pairs.json")).unwrap()).unwrap();
     for row in rows.as_array().unwrap() {
@@ -235,6 +239,8 @@ fn whole_workflow_on_procedural_bodies() {
         assert!((0.0..=1.0).contains(&c), "{row}");
     }
     run_ok(&["compare", &p("rep_nn"), &p("rep_tm"), "-o", &p("cmp")]);
+    let page = std::fs::read_to_string(tmp.path().join("cmp/report.html")).unwrap();
+    assert_eq!(page.matches("<polyline").count(), 2, "a curve per report");
 
     // `match --gt` gives eval's per-pair geodesic error exactly.
     let per_pair: serde_json::Value = serde_json::from_slice(&std::fs::read(p("rep_tm/pairs.json")).unwrap()).unwrap();

@@ -117,6 +117,10 @@ fn shards_merged_equal_the_whole_run() {
     for name in ["pairs.json", "metrics.json"] {
         assert_eq!(without_times(&tmp.path().join("whole").join(name)), without_times(&tmp.path().join("merged").join(name)), "{name}");
     }
+    // The merged report's page lists every pair and shows the shards' pictures.
+    let page = String::from_utf8(merged["report.html"].clone()).unwrap();
+    assert_eq!(page.split("<tbody>").nth(2).unwrap().matches("<tr").count(), 7);
+    assert!(page.contains("src=\"pair_000.png\"") && whole.contains_key("report.html"));
     // Merging a shard twice is refused.
     let out = tm().args(["eval", "merge", &p("r0"), &p("r0"), "-o", &p("twice")]).output().unwrap();
     assert_eq!(out.status.code(), Some(1));

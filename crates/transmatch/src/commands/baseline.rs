@@ -1,5 +1,5 @@
 //! `transmatch baseline train METHOD --config F`: trains a competitor network of the paper on
-//! our data (3D-CODED, LinInv); `eval --method 3dcoded|lininv` then scores it beside ours.
+//! our data (3D-CODED, LinInv, DiffNet); `eval --method 3dcoded|lininv|diffnet` then scores it beside ours.
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -35,6 +35,10 @@ pub enum BaselineMethod {
     /// LinInv (Marin et al., NeurIPS 2020): a learned basis and descriptors, trained in two stages.
     #[value(name = "lininv")]
     LinInv,
+    /// DiffNet (Donati et al., CVPR 2020, with DiffusionNet features): a functional map from learned
+    /// descriptors, supervised on the ground-truth map.
+    #[value(name = "diffnet")]
+    DiffNet,
 }
 
 /// `transmatch baseline train METHOD --config F`.
@@ -100,6 +104,16 @@ pub fn run(args: BaselineArgs, g: &Globals) -> CmdResult {
             report.bar.finish();
             let best = summary.best_val.map_or(String::new(), |v| format!(", best validation {v:.4}"));
             println!("lininv: step {}/{}{best} -> {}", summary.step, cfg.steps(), summary.weights.display());
+        }
+        BaselineMethod::DiffNet => {
+            let cfg = tm_diffnet::DiffNetTrainConfig::from_file(&t.config)?;
+            let device = select_device(g.device())?;
+            let mut report =
+                Report { bar: Bar::for_steps(cfg.steps), batch: cfg.batch_size, since: Instant::now(), steps_since: 0, rate: 0.0 };
+            let summary = tm_diffnet::train(&cfg, &device, t.resume, t.steps, &mut report)?;
+            report.bar.finish();
+            let best = summary.best_val.map_or(String::new(), |v| format!(", best validation {v:.4}"));
+            println!("diffnet: step {}/{}{best} -> {}", summary.step, cfg.steps, summary.weights.display());
         }
     }
     Ok(())

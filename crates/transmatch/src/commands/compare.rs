@@ -14,7 +14,7 @@ pub struct CompareArgs {
     /// Report directories written by `eval`.
     #[arg(required = true)]
     pub reports: Vec<PathBuf>,
-    /// Output directory (compare.md, curves.png).
+    /// Output directory (compare.md, curves.png, report.html).
     #[arg(short, long)]
     pub output: PathBuf,
     /// Print the aggregates as JSON.
@@ -54,6 +54,7 @@ fn compare(reports: &[PathBuf], output: &Path, json: bool) -> CmdResult {
     let mut series = Vec::new();
     let mut table = String::from("| report | method | set | pairs | refine | mean geodesic | area-weighted | Δ geodesic vs first | distance to first | Chamfer | Max EU | Mean EU | s/pair |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     let mut aggs: Vec<Aggregate> = Vec::new();
+    let mut page_rows: Vec<(String, Aggregate, Vec<f32>)> = Vec::new();
     for r in reports {
         let path = r.join("metrics.json");
         let agg: Aggregate = serde_json::from_slice(&std::fs::read(&path).with_context(|| format!("{}: not an eval report", r.display()))?)
@@ -90,6 +91,7 @@ fn compare(reports: &[PathBuf], output: &Path, json: bool) -> CmdResult {
             agg.mean_eu,
             agg.seconds_per_pair
         ));
+        page_rows.push((r.display().to_string(), agg.clone(), errors.clone()));
         series.push(Series { label, errors });
         aggs.push(agg);
     }
@@ -110,6 +112,8 @@ fn compare(reports: &[PathBuf], output: &Path, json: bool) -> CmdResult {
     std::fs::create_dir_all(output).with_context(|| format!("creating {}", output.display()))?;
     tm_geom::io::write_atomic(&output.join("compare.md"), format!("# Comparison\n\n{table}\n![curves](curves.png)\n").as_bytes())?;
     tm_viz::sheet::save_png(&plot(&series, 0.25, "cumulative geodesic error"), &output.join("curves.png"))?;
+    let page = tm_viz::html::render(&crate::commands::report_page::compare_page(&page_rows));
+    tm_geom::io::write_atomic(&output.join("report.html"), page.as_bytes())?;
     if json {
         writeln!(std::io::stdout(), "{}", serde_json::to_string(&aggs)?)?;
     } else {

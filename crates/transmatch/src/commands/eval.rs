@@ -1,4 +1,5 @@
-//! `transmatch eval`: a method over a pair set → per-pair metrics, aggregates, curve, renders.
+//! `transmatch eval`: a method over a pair set → per-pair metrics, aggregates, curve, renders,
+//! `report.html`.
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -13,6 +14,7 @@ use crate::cli::Globals;
 use crate::commands::model::ModelArgs;
 use crate::commands::output::{print_json, JsonArg};
 use crate::commands::pictures::{colors_through, panels};
+use crate::commands::report_page;
 use crate::failure::CmdResult;
 
 /// Builds a method by name (`transmatch` loads the model the flags name).
@@ -43,6 +45,18 @@ pub fn method(kind: MethodKind, model: &ModelArgs, g: &Globals) -> anyhow::Resul
             let loaded = tm_lininv::LinInvModel::load(&path, &device)?;
             let options = tm_lininv::MatchOptions { seed: g.seed(), ..Default::default() };
             Method::Learned(kind, Box::new(tm_lininv::LinInvMatcher::new(loaded, device, options)))
+        }
+        MethodKind::DiffNet => {
+            if model.refine > 0 {
+                anyhow::bail!("--refine applies to transmatch and 3dcoded; DiffNet has no refinement step (use --zoomout)");
+            }
+            let path = model
+                .model
+                .clone()
+                .unwrap_or_else(|| crate::commands::model::shipped_file("TRANSMATCH_MODEL_DIFFNET", "models/diffnet.safetensors"));
+            let device = crate::device::select_device(g.device())?;
+            let loaded = tm_diffnet::DiffNetModel::load(&path, &device)?;
+            Method::Learned(kind, Box::new(tm_diffnet::DiffNetMatcher::new(loaded, device)))
         }
     })
 }
@@ -115,6 +129,10 @@ pub enum MethodArg {
     /// checkpoint, default models/lininv.safetensors).
     #[value(name = "lininv")]
     LinInv,
+    /// DiffNet (DiffusionNet features and a regularised functional map; `--model` its checkpoint,
+    /// default models/diffnet.safetensors).
+    #[value(name = "diffnet")]
+    DiffNet,
 }
 
 impl From<MethodArg> for MethodKind {
@@ -125,6 +143,7 @@ impl From<MethodArg> for MethodKind {
             MethodArg::Nn => MethodKind::Nn,
             MethodArg::ThreeDCoded => MethodKind::ThreeDCoded,
             MethodArg::LinInv => MethodKind::LinInv,
+            MethodArg::DiffNet => MethodKind::DiffNet,
         }
     }
 }
@@ -151,6 +170,7 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
     tm_geom::io::remove_stale(output, ".eval-", ".tmp");
     let _ = std::fs::remove_dir_all(&stage);
     std::fs::create_dir_all(&stage).with_context(|| format!("creating {}", stage.display()))?;
+    let mut views = Vec::new();
     let staged = (|| -> anyhow::Result<tm_eval::report::Evaluation> {
         let mut bar = crate::commands::progress::Progress::new("eval", n_pairs, false);
         let mut k = 0;
@@ -166,8 +186,10 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
         };
         let evaluation = evaluate(&method, &opts, &mut |o| {
             if k < args.renders {
-                render_pair(o.pair, o.map, o.errors, &stage.join(format!("pair_{}.png", o.pair.name)), name)
+                let picture = format!("pair_{}.png", o.pair.name);
+                render_pair(o.pair, o.map, o.errors, &stage.join(&picture), name)
                     .map_err(|e| tm_eval::pairs::EvalError::Invalid { path: output.to_path_buf(), reason: e.to_string() })?;
+                views.push(report_page::pair_view(o.pair, o.map, o.registered, o.errors, name, &picture));
             }
             k += 1;
             bar.inc(&format!("pair {} {:.4}", o.pair.name, o.metrics.mean_geodesic_error));
@@ -185,12 +207,15 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
     };
     evaluation.aggregate.settings = crate::commands::model::run_settings(kind, &args.model, &args.zoomout);
     publish(&stage, output)?;
-    finish(output, &evaluation, args.json.json)
+    finish(output, &evaluation, views, args.json.json)
 }
 
-/// Writes the report files and the curve of a finished evaluation and prints its aggregate.
-fn finish(output: &Path, evaluation: &tm_eval::report::Evaluation, json: bool) -> CmdResult {
+/// Writes the report files, the curve and `report.html` (with `views` of the rendered pairs) of
+/// a finished evaluation and prints its aggregate.
+fn finish(output: &Path, evaluation: &tm_eval::report::Evaluation, views: Vec<tm_viz::html::View3d>, json: bool) -> CmdResult {
     write_report(output, evaluation)?;
+    let page = tm_viz::html::render(&report_page::eval_page(evaluation, views));
+    tm_geom::io::write_atomic(&output.join("report.html"), page.as_bytes())?;
     let name = evaluation.aggregate.method.as_str();
     let curve =
         plot(&[Series { label: name.to_string(), errors: evaluation.errors.clone() }], 0.25, &format!("{name}: cumulative geodesic error"));
@@ -264,7 +289,7 @@ fn merge(args: MergeArgs) -> CmdResult {
         return Err(e.into());
     }
     publish(&stage, output)?;
-    finish(output, &evaluation, args.json.json)
+    finish(output, &evaluation, report_page::picture_views(output), args.json.json)
 }
 
 /// Moves everything in `stage` into `output` (replacing entries of the same name), then
@@ -285,18 +310,8 @@ fn publish(stage: &Path, output: &Path) -> anyhow::Result<()> {
 /// B with reference colours, A through the predicted map, A through the ground truth, A's error.
 pub fn render_pair(pair: &Pair, map: &[usize], errors: &[f32], out: &Path, method: &str) -> anyhow::Result<()> {
     let b_ref = tm_viz::colors::reference_colors(&pair.b.points);
-    let pred: Vec<Option<usize>> = map.iter().map(|&j| Some(j)).collect();
-    let via_map = colors_through(&pair.b.points, &pred);
+    let (via_map, heat) = report_page::pair_colours(pair, map, errors);
     let via_gt = colors_through(&pair.b.points, &pair.gt);
-    let mut err = vec![f32::NAN; pair.a.len()];
-    let mut k = 0;
-    for (i, g) in pair.gt.iter().enumerate() {
-        if g.is_some() {
-            err[i] = errors[k];
-            k += 1;
-        }
-    }
-    let heat: Vec<[u8; 3]> = err.iter().map(|&e| if e.is_nan() { [160, 160, 160] } else { tm_viz::colors::error_color(e) }).collect();
     let shapes = [
         (&pair.b, Some(b_ref.as_slice()), "B (reference)".to_string()),
         (&pair.a, Some(via_map.as_slice()), format!("A via {method}")),

@@ -21,6 +21,7 @@ mod pictures;
 pub mod progress;
 pub mod register;
 pub mod render;
+mod report_page;
 pub mod shard;
 pub mod train;
 pub mod transfer;

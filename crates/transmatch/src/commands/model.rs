@@ -389,6 +389,9 @@ pub fn run_settings(
         MethodKind::LinInv => {
             Some(model.model.clone().unwrap_or_else(|| shipped_file("TRANSMATCH_MODEL_LININV", "models/lininv.safetensors")))
         }
+        MethodKind::DiffNet => {
+            Some(model.model.clone().unwrap_or_else(|| shipped_file("TRANSMATCH_MODEL_DIFFNET", "models/diffnet.safetensors")))
+        }
         MethodKind::Cpd | MethodKind::Nn => None,
     };
     let mut out = std::collections::BTreeMap::new();
