@@ -365,6 +365,5 @@ pub fn train(
         cfg.network.eigenpairs,
         started.elapsed().as_secs_f64()
     ));
-    let device_inner = device.clone();
-    run_network(&DiffNetRun { cfg, shapes, cache, validation, device: device_inner }, device, resume, max_steps, progress)
+    run_network(&DiffNetRun { cfg, shapes, cache, validation, device: device.clone() }, device, resume, max_steps, progress)
 }

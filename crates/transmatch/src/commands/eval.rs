@@ -187,9 +187,10 @@ pub fn run(args: EvalArgs, g: &Globals) -> CmdResult {
         let evaluation = evaluate(&method, &opts, &mut |o| {
             if k < args.renders {
                 let picture = format!("pair_{}.png", o.pair.name);
-                render_pair(o.pair, o.map, o.errors, &stage.join(&picture), name)
+                let colours = report_page::pair_colours(o.pair, o.map, o.errors);
+                render_coloured_pair(o.pair, &colours, &stage.join(&picture), name)
                     .map_err(|e| tm_eval::pairs::EvalError::Invalid { path: output.to_path_buf(), reason: e.to_string() })?;
-                views.push(report_page::pair_view(o.pair, o.map, o.registered, o.errors, name, &picture));
+                views.push(report_page::pair_view(o.pair, colours, o.registered, name, &picture));
             }
             k += 1;
             bar.inc(&format!("pair {} {:.4}", o.pair.name, o.metrics.mean_geodesic_error));
@@ -309,8 +310,12 @@ fn publish(stage: &Path, output: &Path) -> anyhow::Result<()> {
 
 /// B with reference colours, A through the predicted map, A through the ground truth, A's error.
 pub fn render_pair(pair: &Pair, map: &[usize], errors: &[f32], out: &Path, method: &str) -> anyhow::Result<()> {
+    render_coloured_pair(pair, &report_page::pair_colours(pair, map, errors), out, method)
+}
+
+/// [`render_pair`] in colours [`report_page::pair_colours`] gave (A through the map, A's error).
+fn render_coloured_pair(pair: &Pair, (via_map, heat): &(Vec<[u8; 3]>, Vec<[u8; 3]>), out: &Path, method: &str) -> anyhow::Result<()> {
     let b_ref = tm_viz::colors::reference_colors(&pair.b.points);
-    let (via_map, heat) = report_page::pair_colours(pair, map, errors);
     let via_gt = colors_through(&pair.b.points, &pair.gt);
     let shapes = [
         (&pair.b, Some(b_ref.as_slice()), "B (reference)".to_string()),

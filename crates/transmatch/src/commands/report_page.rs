@@ -31,9 +31,9 @@ pub fn pair_colours(pair: &Pair, map: &[usize], errors: &[f32]) -> (Vec<[u8; 3]>
     (via_map, heat)
 }
 
-/// The 3D view of one rendered pair; `picture` the PNG beside the report.
-pub fn pair_view(pair: &Pair, map: &[usize], registered: &[Point], errors: &[f32], method: &str, picture: &str) -> View3d {
-    let (via_map, heat) = pair_colours(pair, map, errors);
+/// The 3D view of one rendered pair, in the colours [`pair_colours`] gave; `picture` the PNG
+/// beside the report.
+pub fn pair_view(pair: &Pair, (via_map, heat): (Vec<[u8; 3]>, Vec<[u8; 3]>), registered: &[Point], method: &str, picture: &str) -> View3d {
     let a_faces = pair.a.faces.clone();
     View3d {
         title: format!("pair {}", pair.name),
@@ -64,6 +64,10 @@ pub fn picture_views(dir: &Path) -> Vec<View3d> {
     names.retain(|n| n.starts_with("pair_") && n.ends_with(".png"));
     names.sort();
     names.into_iter().map(|n| View3d { title: format!("pair {}", &n[5..n.len() - 4]), picture: Some(n), shapes: Vec::new() }).collect()
+}
+
+fn column((key, label): (&str, &str)) -> Column {
+    Column { key: key.to_string(), label: label.to_string() }
 }
 
 fn summary(agg: &Aggregate) -> Vec<(String, String)> {
@@ -109,15 +113,13 @@ pub fn eval_page(e: &Evaluation, views: Vec<View3d>) -> Page {
         ("mean-eu", "Mean EU"),
         ("seconds", "seconds"),
     ]
-    .iter()
-    .map(|(k, l)| Column { key: k.to_string(), label: l.to_string() })
-    .collect();
+    .map(column)
+    .to_vec();
     if has_confidence {
-        columns.push(Column { key: "confidence".into(), label: "confidence".into() });
+        columns.push(column(("confidence", "confidence")));
     }
     if has_orientation {
-        columns.push(Column { key: "yaw-a".into(), label: "A's turn (°)".into() });
-        columns.push(Column { key: "yaw-b".into(), label: "B's turn (°)".into() });
+        columns.extend([column(("yaw-a", "A's turn (°)")), column(("yaw-b", "B's turn (°)"))]);
     }
     let rows = e
         .rows
@@ -172,9 +174,8 @@ pub fn compare_page(reports: &[(String, Aggregate, Vec<f32>)]) -> Page {
         ("mean-eu", "Mean EU"),
         ("seconds", "s/pair"),
     ]
-    .iter()
-    .map(|(k, l)| Column { key: k.to_string(), label: l.to_string() })
-    .collect();
+    .map(column)
+    .to_vec();
     let rows = reports
         .iter()
         .map(|(name, a, _)| Row {
