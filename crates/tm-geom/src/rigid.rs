@@ -129,6 +129,42 @@ pub fn best_rotation(from: &[Point], to: &[Point], weights: Option<&[f32]>, free
     std::array::from_fn(|row| std::array::from_fn(|col| r[(row, col)] as f32))
 }
 
+/// [`best_rotation`] made robust to the part of `from` that does not move rigidly with the rest
+/// (a limb in another pose): after each fit every pair is weighted down by its residual `r` as
+/// `w / (1 + (r / r_med)²)`, `r_med` the median residual, and the rotation fitted again;
+/// `rounds` reweightings (0: plain [`best_rotation`]).
+pub fn robust_rotation(from: &[Point], to: &[Point], weights: Option<&[f32]>, freedom: RotationFreedom, rounds: usize) -> Mat3 {
+    let n = from.len().min(to.len());
+    let w = |i: usize| weights.map_or(1.0, |w| w[i]);
+    let mut r = best_rotation(from, to, weights, freedom);
+    for _ in 0..rounds {
+        let total: f32 = (0..n).map(w).sum();
+        if n < 2 || !(total > 0.0) {
+            break;
+        }
+        let centre = |pts: &[Point]| {
+            let mut c = [0f32; 3];
+            for (i, p) in pts.iter().enumerate().take(n) {
+                (0..3).for_each(|k| c[k] += w(i) * p[k] / total);
+            }
+            c
+        };
+        let (cf, ct) = (apply(&r, &centre(from)), centre(to));
+        let residual: Vec<f32> = (0..n)
+            .map(|i| {
+                let p = apply(&r, &from[i]);
+                (0..3).map(|k| (p[k] - cf[k] - (to[i][k] - ct[k])).powi(2)).sum::<f32>().sqrt()
+            })
+            .collect();
+        let mut sorted = residual.clone();
+        sorted.sort_by(f32::total_cmp);
+        let median = sorted[n / 2].max(f32::MIN_POSITIVE);
+        let reweighted: Vec<f32> = (0..n).map(|i| w(i) / (1.0 + (residual[i] / median).powi(2))).collect();
+        r = best_rotation(from, to, Some(&reweighted), freedom);
+    }
+    r
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -161,5 +197,31 @@ mod tests {
         assert!((det - 1.0).abs() < 1e-4, "det {det}");
         // Zero weights: no rotation is determined.
         assert_eq!(best_rotation(&cloud, &moved, Some(&vec![0.0; 200]), RotationFreedom::Any), crate::linalg::identity::<f32>());
+    }
+
+    /// A cloud turned as a whole but with a quarter of it (a "limb") swung elsewhere: the plain
+    /// fit is pulled off the turn, the reweighted one finds it again.
+    #[test]
+    fn robust_rotation_ignores_a_part_that_moved_on_its_own() {
+        let cloud: Vec<Point> = crate::fixtures::sphere(400, 5).iter().map(|p| [p[0] * 2.0, p[1] * 1.2, p[2] * 0.5]).collect();
+        let truth = mul(&crate::linalg::axis_angle(&[0.6, 0.0, 0.8], 0.9), &ry(0.4));
+        // Swung about a joint at x = 1, as a limb about its shoulder.
+        let limb = crate::linalg::axis_angle(&[0.0, 0.0, 1.0], 1.2);
+        let joint = |r: &Mat3, p: &Point| {
+            let q = apply(r, &[p[0] - 1.0, p[1], p[2]]);
+            [q[0] + 1.0, q[1], q[2]]
+        };
+        let moved: Vec<Point> = cloud.iter().map(|p| if p[0] > 1.0 { apply(&truth, &joint(&limb, p)) } else { apply(&truth, p) }).collect();
+        let angle = |r: &Mat3| {
+            let m = mul(r, &crate::linalg::transpose(&truth));
+            ((m[0][0] + m[1][1] + m[2][2] - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+        };
+        let plain = angle(&best_rotation(&cloud, &moved, None, RotationFreedom::Any));
+        let robust = angle(&robust_rotation(&cloud, &moved, None, RotationFreedom::Any, 6));
+        assert!(plain > 3.0, "the moved part pulls the plain fit {plain}° off");
+        assert!(robust < 0.25 * plain, "robust {robust}° against plain {plain}°");
+        // Without a moved part both are the turn itself.
+        let rigid: Vec<Point> = cloud.iter().map(|p| apply(&truth, p)).collect();
+        assert!(angle(&robust_rotation(&cloud, &rigid, None, RotationFreedom::Any, 3)) < 0.05);
     }
 }

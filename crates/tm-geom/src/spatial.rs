@@ -9,6 +9,11 @@ use rayon::prelude::*;
 
 use crate::mesh::Point;
 
+/// Above this `k`, [`PointIndex::k_nearest_unsorted`] selects from a radius query.
+const RADIUS_SEARCH_K: usize = 64;
+/// Nearest points whose distance sets the first radius of a large-`k` query.
+const PROBE_K: usize = 16;
+
 /// A kd-tree over one cloud; query results are indices into that cloud.
 pub struct PointIndex {
     tree: ImmutableKdTree<f32, 3>,
@@ -46,6 +51,56 @@ impl PointIndex {
     pub fn k_nearest(&self, query: &Point, k: usize) -> Vec<(usize, f32)> {
         let Some(k) = NonZeroUsize::new(k.min(self.len)) else { return Vec::new() };
         self.tree.query(query).nearest_n::<SquaredEuclidean<f32>>(k).execute().into_iter().map(|r| (r.item as usize, r.distance)).collect()
+    }
+
+    /// The `k` nearest indexed points as `(index, dist_sq)`, in no particular order (cheaper than
+    /// [`PointIndex::k_nearest`] where only the set matters). For large `k` (a patch of a
+    /// surface) a radius query collects the points within a radius grown from the 16 nearest,
+    /// and the `k` nearest of them are selected, instead of keeping a heap of `k` per query.
+    pub fn k_nearest_unsorted(&self, query: &Point, k: usize) -> Vec<(usize, f32)> {
+        let k = k.min(self.len);
+        let heap = |k: usize| match NonZeroUsize::new(k) {
+            None => Vec::new(),
+            Some(k) => self
+                .tree
+                .query(query)
+                .nearest_n::<SquaredEuclidean<f32>>(k)
+                .unsorted()
+                .execute()
+                .into_iter()
+                .map(|r| (r.item as usize, r.distance))
+                .collect::<Vec<_>>(),
+        };
+        if k <= RADIUS_SEARCH_K {
+            return heap(k);
+        }
+        // Points within r of a point on a surface grow as r²: the 16th nearest's distance scaled.
+        let probe = PROBE_K.min(k);
+        let r16 = heap(probe).iter().map(|r| r.1).fold(0.0f32, f32::max);
+        let mut radius_sq = r16 * (k as f32 / probe as f32) * 1.3;
+        if !(radius_sq.is_finite() && radius_sq > 0.0) {
+            return heap(k);
+        }
+        loop {
+            let mut found: Vec<(usize, f32)> = self
+                .tree
+                .query(query)
+                .within::<SquaredEuclidean<f32>>(radius_sq)
+                .unsorted()
+                .execute()
+                .into_iter()
+                .map(|r| (r.item as usize, r.distance))
+                .collect();
+            if found.len() >= k {
+                found.select_nth_unstable_by(k - 1, |a, b| a.1.total_cmp(&b.1));
+                found.truncate(k);
+                return found;
+            }
+            if !radius_sq.is_finite() {
+                return heap(k);
+            }
+            radius_sq *= 2.0;
+        }
     }
 
     /// Number of indexed points strictly closer than `sqrt(radius_sq)`.
@@ -100,6 +155,31 @@ mod tests {
             assert_eq!(knn, brute[..7].iter().map(|r| r.0).collect::<Vec<_>>());
             let r_sq = 0.04;
             assert_eq!(index.count_within(q, r_sq), brute.iter().filter(|b| b.1 < r_sq).count());
+        }
+    }
+
+    /// The unsorted k nearest, by heap (small k) and by a grown radius (large k, on a surface and
+    /// in a volume, where the first radius is too small), are the sorted ones as a set.
+    #[test]
+    fn unsorted_nearest_are_the_nearest() {
+        let sphere = fixtures::icosphere(4).points;
+        let cube = fixtures::random_cube(3000, 3);
+        for cloud in [&sphere, &cube] {
+            let index = PointIndex::new(cloud);
+            for q in fixtures::random_cube(20, 4).iter().chain(&cloud[..5]) {
+                for k in [1, 8, 65, 300, 1024, cloud.len() + 5] {
+                    // As distances: points tied at the k-th distance may be either.
+                    let got = index.k_nearest_unsorted(q, k);
+                    let mut ids: Vec<usize> = got.iter().map(|r| r.0).collect();
+                    ids.sort_unstable();
+                    ids.dedup();
+                    assert_eq!(ids.len(), got.len(), "k {k}: repeated points");
+                    let mut got: Vec<f32> = got.iter().map(|r| r.1).collect();
+                    got.sort_by(f32::total_cmp);
+                    let want: Vec<f32> = index.k_nearest(q, k).iter().map(|r| r.1).collect();
+                    assert_eq!(got, want, "k {k}");
+                }
+            }
         }
     }
 }

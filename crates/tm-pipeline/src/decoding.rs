@@ -11,7 +11,7 @@ use tm_model::{SelfKeys, TransMatch};
 /// [`RegistrarOptions::decoding`] says (docs/method.md, "Large clouds").
 pub const DEFAULT_CHUNK: usize = 10_000;
 /// Anchor points of [`Decoding::Anchored`] by default.
-pub const DEFAULT_ANCHORS: usize = 4096;
+pub const DEFAULT_ANCHORS: usize = 2048;
 
 /// How a source of more than [`RegistrarOptions::chunk`] points is decoded (smaller sources
 /// are always decoded exactly).

@@ -8,13 +8,14 @@
 //! as well), and registered both ways against a *reference* in canonical facing (the body
 //! template) in one batched pass. The hypothesis whose registrations fit best, both ways and
 //! around the cycle, is kept and refined by the rotation that best aligns the reference with
-//! its registration onto the shape (Kabsch), so the shape ends up facing the way the
-//! reference does, not only within a hypothesis step of it.
+//! its registration onto the shape (Kabsch, reweighted so limbs posed otherwise do not tilt
+//! it), so the shape ends up facing the way the reference does, not only within a hypothesis
+//! step of it.
 use burn::prelude::*;
 use tm_geom::area::{estimate_areas, AREA_RADIUS};
 use tm_geom::frame::{up_rotation, without_far_outliers, Frame, ScaleMode, MODEL_HEIGHT};
 use tm_geom::linalg::{dot, mul, ry, transpose};
-use tm_geom::rigid::{best_rotation, Axis, Mat3, RotationFreedom};
+use tm_geom::rigid::{robust_rotation, Axis, Mat3, RotationFreedom};
 use tm_geom::sampling::farthest_point_sampling;
 use tm_geom::spatial::PointIndex;
 use tm_geom::{chamfer::chamfer_distance, GeomError, Point};
@@ -67,6 +68,9 @@ pub const CLOSE_CALLS: usize = 3;
 pub const MAX_REFINE_DEG: f32 = 45.0;
 /// Kabsch refinements of the kept hypothesis (each one batched pass of one hypothesis).
 pub const REFINE_ROUNDS: usize = 2;
+/// Reweightings of each refinement's Kabsch fit ([`robust_rotation`]): the parts of the shape
+/// posed unlike the reference (a raised arm, a bent knee) stop tilting the fit.
+pub const ROBUST_ROUNDS: usize = 3;
 
 /// Hypotheses per batched network pass.
 const BATCH: usize = 12;
@@ -375,7 +379,7 @@ impl Searcher<'_> {
                 // within the network's trained range, so the turn is taken on its own evidence.
                 let m = last.reference_on_shape.len();
                 let weights = if m == self.reference.points.len() { &self.reference.areas } else { &self.reference.coarse_areas };
-                let turn = best_rotation(&last.reference_on_shape, &self.reference.points[..m], Some(weights), freedom);
+                let turn = robust_rotation(&last.reference_on_shape, &self.reference.points[..m], Some(weights), freedom, ROBUST_ROUNDS);
                 let candidate = mul(&turn, &rotation);
                 let angle = rotation_angle_deg(&candidate, &rotation);
                 if !(1.0..=MAX_REFINE_DEG).contains(&angle) {

@@ -26,7 +26,7 @@
 //! with the map's match at a lower weight so the map keeps anchoring where the surfaces slide;
 //! matched ends pull towards their partners in every round.
 use faer::linalg::solvers::Solve;
-use faer::sparse::{SparseColMat, Triplet};
+use faer::sparse::SparseColMat;
 use faer::{Mat, Side};
 use rayon::prelude::*;
 use tm_geom::linalg::{cross, dot, symmetric_eigen};
@@ -202,25 +202,62 @@ fn to64(p: &Point) -> [f64; 3] {
     [p[0] as f64, p[1] as f64, p[2] as f64]
 }
 
+/// A's rings, masses and the sparsity of `L + diag(μ)` with its symbolic Cholesky factorisation:
+/// the same in every round of a fit (only the diagonal changes), so it is analysed once.
+pub(crate) struct Stiffness {
+    rings: Rings,
+    mass: Vec<f64>,
+    /// Lower triangle of `L + diag(μ)`, column-major: column j holds its diagonal, then the
+    /// neighbours i > j in order.
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    symbolic: faer::sparse::linalg::solvers::SymbolicLlt<usize>,
+}
+
+impl Stiffness {
+    /// A's stiffness ([`rings`]) and its analysed pattern.
+    ///
+    /// # Errors
+    /// A Laplacian that cannot be built or a pattern that cannot be analysed.
+    pub(crate) fn new(a: &Mesh) -> Result<Stiffness, SpectralError> {
+        let (rings, mass) = rings(a)?;
+        let n = rings.len();
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::with_capacity(n + rings.iter().map(Vec::len).sum::<usize>() / 2);
+        col_ptr.push(0);
+        for (j, ring) in rings.iter().enumerate() {
+            row_idx.push(j);
+            row_idx.extend(ring.iter().map(|e| e.0).filter(|&i| i > j));
+            col_ptr.push(row_idx.len());
+        }
+        let pattern = faer::sparse::SymbolicSparseColMat::new_checked(n, n, col_ptr.clone(), None, row_idx.clone());
+        let symbolic = faer::sparse::linalg::solvers::SymbolicLlt::try_new(pattern.as_ref(), Side::Lower)
+            .map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
+        Ok(Stiffness { rings, mass, col_ptr, row_idx, symbolic })
+    }
+
+    /// `L + diag(μ)` with `weights` as `μ`, factorised on the analysed pattern.
+    fn factorise(&self, weights: &[f64]) -> Result<System, SpectralError> {
+        let n = self.rings.len();
+        let floor = 1e-9 * weights.iter().sum::<f64>() / n.max(1) as f64;
+        let mut values = Vec::with_capacity(self.row_idx.len());
+        for (j, ring) in self.rings.iter().enumerate() {
+            // A tiny weight keeps vertices without edges or data (and parts without either) definite.
+            values.push(ring.iter().map(|e| e.1).sum::<f64>() + weights[j].max(floor).max(1e-300));
+            values.extend(ring.iter().filter(|e| e.0 > j).map(|e| -e.1));
+        }
+        debug_assert_eq!(values.len(), self.col_ptr[n]);
+        let pattern = faer::sparse::SymbolicSparseColMat::new_checked(n, n, self.col_ptr.clone(), None, self.row_idx.clone());
+        let k = SparseColMat::<usize, f64>::new(pattern, values);
+        let llt = faer::sparse::linalg::solvers::Llt::try_new_with_symbolic(self.symbolic.clone(), k.as_ref(), Side::Lower)
+            .map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
+        Ok(System { llt })
+    }
+}
+
 /// The factorised system `L + diag(μ)` of one round.
 struct System {
     llt: faer::sparse::linalg::solvers::Llt<usize, f64>,
-}
-
-impl System {
-    fn new(rings: &[Vec<(usize, f64)>], weights: &[f64]) -> Result<Self, SpectralError> {
-        let n = rings.len();
-        let mut t: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(n + rings.iter().map(Vec::len).sum::<usize>() / 2);
-        let floor = 1e-9 * weights.iter().sum::<f64>() / n.max(1) as f64;
-        for (i, ring) in rings.iter().enumerate() {
-            // A tiny weight keeps vertices without edges or data (and parts without either) definite.
-            t.push(Triplet::new(i, i, ring.iter().map(|e| e.1).sum::<f64>() + weights[i].max(floor).max(1e-300)));
-            t.extend(ring.iter().filter(|e| e.0 < i).map(|&(j, w)| Triplet::new(i, j, -w)));
-        }
-        let k = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &t).map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
-        let llt = k.sp_cholesky(Side::Lower).map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
-        Ok(System { llt })
-    }
 }
 
 /// `iterations` local–global steps from `x` towards `targets` with `weights` (module doc).
@@ -458,8 +495,9 @@ fn rematched(frame: &EndFrame, index: &PointIndex, b: &Mesh, map: &[usize], opts
 /// vertex `i` plus its distance from `around` over `scale` is least (`None` where no matched end
 /// is near `i`).
 fn best_in_frame(frame: &EndFrame, index: &PointIndex, i: usize, around: &Point, candidates: usize, scale: f32) -> Option<usize> {
-    let score = |j: usize, d2: f32| frame.residual(i, j).map(|r| r + d2.sqrt() / scale);
-    let scored = index.k_nearest(around, candidates).into_iter().filter_map(|(j, d2)| Some((j, score(j, d2)?)));
+    let terms = frame.terms(i);
+    let score = |j: usize, d2: f32| frame.residual_of(&terms, j).map(|r| r + d2.sqrt() / scale);
+    let scored = index.k_nearest_unsorted(around, candidates).into_iter().filter_map(|(j, d2)| Some((j, score(j, d2)?)));
     scored.min_by(|p, q| p.1.total_cmp(&q.1)).map(|(j, _)| j)
 }
 
@@ -506,12 +544,13 @@ fn fit(
         }
     };
     let rest: Vec<[f64; 3]> = a.points.iter().map(to64).collect();
-    let (rings, mass) = rings(a)?;
+    let stiffness = sa.stiffness()?;
+    let (rings, mass) = (&stiffness.rings, &stiffness.mass);
     let mut x = matched.clone();
     let mut w0: Vec<f64> = (0..na).map(|i| opts.map_weight * mass[i] * weights[i].max(0.0)).collect();
     let mut t0 = matched.clone();
     add_ends(&mut t0, &mut w0);
-    arap(&rest, &rings, &System::new(&rings, &w0)?, &t0, &w0, &mut x, opts.iterations);
+    arap(&rest, rings, &stiffness.factorise(&w0)?, &t0, &w0, &mut x, opts.iterations);
 
     let index = PointIndex::new(&b.points);
     let b_normals = vertex_normals(&b.points, &b.faces);
@@ -550,7 +589,7 @@ fn fit(
             targets[i] = if total > 0.0 { [t[0] / total, t[1] / total, t[2] / total] } else { x[i] };
         }
         add_ends(&mut targets, &mut w);
-        arap(&rest, &rings, &System::new(&rings, &w)?, &targets, &w, &mut x, opts.iterations);
+        arap(&rest, rings, &stiffness.factorise(&w)?, &targets, &w, &mut x, opts.iterations);
     }
     let nearest = near(&x);
     Ok((x.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect(), nearest))

@@ -380,19 +380,26 @@ pub const END_TRUST: f32 = 0.15;
 pub struct EndFrame {
     /// `[k, n_A]`: A's vertices' distances to the k matched ends.
     da: Vec<f32>,
-    /// `[k, n_B]`: B's vertices' distances to the partners.
+    /// `[n_B, k]`: B's vertices' distances to the partners (a vertex's row contiguous, as the
+    /// residuals read them).
     db: Vec<f32>,
     k: usize,
     na: usize,
-    nb: usize,
 }
 
 impl EndFrame {
     /// The frame of `ends` (`(end of A, end of B)` pairs) on the two meshes.
     pub fn new(sa: &Surface<'_>, sb: &Surface<'_>, ends: &[(usize, usize)]) -> EndFrame {
         let (ea, eb): (Vec<usize>, Vec<usize>) = ends.iter().copied().unzip();
-        let (da, db) = rayon::join(|| sa.distances_from(&ea), || sb.distances_from(&eb));
-        EndFrame { da, db, k: ends.len(), na: sa.mesh().points.len(), nb: sb.mesh().points.len() }
+        let (da, by_end) = rayon::join(|| sa.distances_from(&ea), || sb.distances_from(&eb));
+        let (k, nb) = (ends.len(), sb.mesh().points.len());
+        let mut db = vec![0.0; k * nb];
+        for (e, row) in by_end.chunks_exact(nb.max(1)).enumerate().take(k) {
+            for (j, &d) in row.iter().enumerate() {
+                db[j * k + e] = d;
+            }
+        }
+        EndFrame { da, db, k, na: sa.mesh().points.len() }
     }
 
     /// The geodesic distance from A's vertex `i` to its nearest matched end (∞ without ends).
@@ -411,15 +418,28 @@ impl EndFrame {
     /// `None` when no matched end is that near `i`.
     pub fn residual(&self, i: usize, j: usize) -> Option<f32> {
         let (mut sum, mut count) = (0.0f32, 0usize);
-        for e in 0..self.k {
+        let row = &self.db[j * self.k..(j + 1) * self.k];
+        for (e, &y) in row.iter().enumerate() {
             let x = self.da[e * self.na + i];
             if x <= RING.1 {
-                let y = self.db[e * self.nb + j];
                 sum += ((x - y) / (x + y + DISTANCE_OFFSET)).powi(2);
                 count += 1;
             }
         }
         (count > 0).then(|| (sum / count as f32).sqrt())
+    }
+
+    /// A's vertex `i`'s terms of [`EndFrame::residual`]: `(end, distance)` for the matched ends
+    /// within [`RING`]`.1` of it, for scoring many B vertices against the same `i`.
+    pub fn terms(&self, i: usize) -> Vec<(usize, f32)> {
+        (0..self.k).map(|e| (e, self.da[e * self.na + i])).filter(|&(_, x)| x <= RING.1).collect()
+    }
+
+    /// [`EndFrame::residual`] of B's vertex `j` from A's vertex's [`EndFrame::terms`].
+    pub fn residual_of(&self, terms: &[(usize, f32)], j: usize) -> Option<f32> {
+        let row = &self.db[j * self.k..(j + 1) * self.k];
+        let sum: f32 = terms.iter().map(|&(e, x)| ((x - row[e]) / (x + row[e] + DISTANCE_OFFSET)).powi(2)).sum();
+        (!terms.is_empty()).then(|| (sum / terms.len() as f32).sqrt())
     }
 }
 

@@ -28,6 +28,8 @@ pub struct Surface<'a> {
     /// Its ends ([`extremities::ends_on`]) and their distances (`[n_ends × n]`), found the
     /// first time they are asked for: they do not depend on any map.
     ends: OnceLock<(Vec<usize>, Vec<f32>)>,
+    /// The surface fit's stiffness of the mesh ([`deform`]), built the first time it is asked for.
+    stiffness: OnceLock<deform::Stiffness>,
 }
 
 impl<'a> Surface<'a> {
@@ -36,7 +38,7 @@ impl<'a> Surface<'a> {
     /// # Errors
     /// A mesh without faces, or faces out of range.
     pub fn new(mesh: &'a Mesh) -> Result<Surface<'a>, SpectralError> {
-        Ok(Surface { mesh, graph: Graph::from_mesh(mesh)?, ends: OnceLock::new() })
+        Ok(Surface { mesh, graph: Graph::from_mesh(mesh)?, ends: OnceLock::new(), stiffness: OnceLock::new() })
     }
 
     /// The mesh.
@@ -58,6 +60,18 @@ impl<'a> Surface<'a> {
             (ends, distances)
         });
         (ends, distances)
+    }
+
+    /// The surface fit's rings, masses and analysed system ([`deform`]), built once.
+    ///
+    /// # Errors
+    /// A mesh whose Laplacian cannot be built or analysed.
+    pub(crate) fn stiffness(&self) -> Result<&deform::Stiffness, SpectralError> {
+        if let Some(s) = self.stiffness.get() {
+            return Ok(s);
+        }
+        let built = deform::Stiffness::new(self.mesh)?;
+        Ok(self.stiffness.get_or_init(|| built))
     }
 
     /// The geodesic distances from each of `vertices` to every vertex (`[len × n]`), copied from
