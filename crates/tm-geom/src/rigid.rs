@@ -137,19 +137,20 @@ pub fn robust_rotation(from: &[Point], to: &[Point], weights: Option<&[f32]>, fr
     let n = from.len().min(to.len());
     let w = |i: usize| weights.map_or(1.0, |w| w[i]);
     let mut r = best_rotation(from, to, weights, freedom);
-    for _ in 0..rounds {
-        let total: f32 = (0..n).map(w).sum();
-        if n < 2 || !(total > 0.0) {
-            break;
+    let total: f32 = (0..n).map(w).sum();
+    if n < 2 || !(total > 0.0) {
+        return r;
+    }
+    let centre = |pts: &[Point]| {
+        let mut c = [0f32; 3];
+        for (i, p) in pts.iter().enumerate().take(n) {
+            (0..3).for_each(|k| c[k] += w(i) * p[k] / total);
         }
-        let centre = |pts: &[Point]| {
-            let mut c = [0f32; 3];
-            for (i, p) in pts.iter().enumerate().take(n) {
-                (0..3).for_each(|k| c[k] += w(i) * p[k] / total);
-            }
-            c
-        };
-        let (cf, ct) = (apply(&r, &centre(from)), centre(to));
+        c
+    };
+    let (c_from, ct) = (centre(from), centre(to));
+    for _ in 0..rounds {
+        let cf = apply(&r, &c_from);
         let residual: Vec<f32> = (0..n)
             .map(|i| {
                 let p = apply(&r, &from[i]);

@@ -14,6 +14,11 @@ const RADIUS_SEARCH_K: usize = 64;
 /// Nearest points whose distance sets the first radius of a large-`k` query.
 const PROBE_K: usize = 16;
 
+/// kiddo's results as `(index, dist_sq)`.
+fn pairs<P, I: IntoIterator<Item = kiddo::results::query_result_item::QueryResultItem<P, u32, f32>>>(results: I) -> Vec<(usize, f32)> {
+    results.into_iter().map(|r| (r.item as usize, r.distance)).collect()
+}
+
 /// A kd-tree over one cloud; query results are indices into that cloud.
 pub struct PointIndex {
     tree: ImmutableKdTree<f32, 3>,
@@ -50,7 +55,7 @@ impl PointIndex {
     /// The `k` nearest indexed points, closest first, as `(index, dist_sq)`.
     pub fn k_nearest(&self, query: &Point, k: usize) -> Vec<(usize, f32)> {
         let Some(k) = NonZeroUsize::new(k.min(self.len)) else { return Vec::new() };
-        self.tree.query(query).nearest_n::<SquaredEuclidean<f32>>(k).execute().into_iter().map(|r| (r.item as usize, r.distance)).collect()
+        pairs(self.tree.query(query).nearest_n::<SquaredEuclidean<f32>>(k).execute())
     }
 
     /// The `k` nearest indexed points as `(index, dist_sq)`, in no particular order (cheaper than
@@ -61,15 +66,7 @@ impl PointIndex {
         let k = k.min(self.len);
         let heap = |k: usize| match NonZeroUsize::new(k) {
             None => Vec::new(),
-            Some(k) => self
-                .tree
-                .query(query)
-                .nearest_n::<SquaredEuclidean<f32>>(k)
-                .unsorted()
-                .execute()
-                .into_iter()
-                .map(|r| (r.item as usize, r.distance))
-                .collect::<Vec<_>>(),
+            Some(k) => pairs(self.tree.query(query).nearest_n::<SquaredEuclidean<f32>>(k).unsorted().execute()),
         };
         if k <= RADIUS_SEARCH_K {
             return heap(k);
@@ -81,23 +78,13 @@ impl PointIndex {
         if !(radius_sq.is_finite() && radius_sq > 0.0) {
             return heap(k);
         }
+        // Each doubling ends at last with every point inside (k is at most all of them).
         loop {
-            let mut found: Vec<(usize, f32)> = self
-                .tree
-                .query(query)
-                .within::<SquaredEuclidean<f32>>(radius_sq)
-                .unsorted()
-                .execute()
-                .into_iter()
-                .map(|r| (r.item as usize, r.distance))
-                .collect();
+            let mut found = pairs(self.tree.query(query).within::<SquaredEuclidean<f32>>(radius_sq).unsorted().execute());
             if found.len() >= k {
                 found.select_nth_unstable_by(k - 1, |a, b| a.1.total_cmp(&b.1));
                 found.truncate(k);
                 return found;
-            }
-            if !radius_sq.is_finite() {
-                return heap(k);
             }
             radius_sq *= 2.0;
         }

@@ -209,8 +209,7 @@ pub(crate) struct Stiffness {
     mass: Vec<f64>,
     /// Lower triangle of `L + diag(μ)`, column-major: column j holds its diagonal, then the
     /// neighbours i > j in order.
-    col_ptr: Vec<usize>,
-    row_idx: Vec<usize>,
+    pattern: faer::sparse::SymbolicSparseColMat<usize>,
     symbolic: faer::sparse::linalg::solvers::SymbolicLlt<usize>,
 }
 
@@ -230,25 +229,23 @@ impl Stiffness {
             row_idx.extend(ring.iter().map(|e| e.0).filter(|&i| i > j));
             col_ptr.push(row_idx.len());
         }
-        let pattern = faer::sparse::SymbolicSparseColMat::new_checked(n, n, col_ptr.clone(), None, row_idx.clone());
+        let pattern = faer::sparse::SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
         let symbolic = faer::sparse::linalg::solvers::SymbolicLlt::try_new(pattern.as_ref(), Side::Lower)
             .map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
-        Ok(Stiffness { rings, mass, col_ptr, row_idx, symbolic })
+        Ok(Stiffness { rings, mass, pattern, symbolic })
     }
 
     /// `L + diag(μ)` with `weights` as `μ`, factorised on the analysed pattern.
     fn factorise(&self, weights: &[f64]) -> Result<System, SpectralError> {
         let n = self.rings.len();
         let floor = 1e-9 * weights.iter().sum::<f64>() / n.max(1) as f64;
-        let mut values = Vec::with_capacity(self.row_idx.len());
+        let mut values = Vec::with_capacity(self.pattern.row_idx().len());
         for (j, ring) in self.rings.iter().enumerate() {
             // A tiny weight keeps vertices without edges or data (and parts without either) definite.
             values.push(ring.iter().map(|e| e.1).sum::<f64>() + weights[j].max(floor).max(1e-300));
             values.extend(ring.iter().filter(|e| e.0 > j).map(|e| -e.1));
         }
-        debug_assert_eq!(values.len(), self.col_ptr[n]);
-        let pattern = faer::sparse::SymbolicSparseColMat::new_checked(n, n, self.col_ptr.clone(), None, self.row_idx.clone());
-        let k = SparseColMat::<usize, f64>::new(pattern, values);
+        let k = SparseColMat::<usize, f64>::new(self.pattern.clone(), values);
         let llt = faer::sparse::linalg::solvers::Llt::try_new_with_symbolic(self.symbolic.clone(), k.as_ref(), Side::Lower)
             .map_err(|e| SpectralError::Factorisation(format!("{e:?}")))?;
         Ok(System { llt })

@@ -417,29 +417,31 @@ impl EndFrame {
     /// the matched ends within [`RING`]`.1` of it and B's vertex `j`'s to their partners;
     /// `None` when no matched end is that near `i`.
     pub fn residual(&self, i: usize, j: usize) -> Option<f32> {
-        let (mut sum, mut count) = (0.0f32, 0usize);
-        let row = &self.db[j * self.k..(j + 1) * self.k];
-        for (e, &y) in row.iter().enumerate() {
-            let x = self.da[e * self.na + i];
-            if x <= RING.1 {
-                sum += ((x - y) / (x + y + DISTANCE_OFFSET)).powi(2);
-                count += 1;
-            }
-        }
-        (count > 0).then(|| (sum / count as f32).sqrt())
+        self.residual_from(self.terms_of(i), j)
     }
 
     /// A's vertex `i`'s terms of [`EndFrame::residual`]: `(end, distance)` for the matched ends
     /// within [`RING`]`.1` of it, for scoring many B vertices against the same `i`.
     pub fn terms(&self, i: usize) -> Vec<(usize, f32)> {
-        (0..self.k).map(|e| (e, self.da[e * self.na + i])).filter(|&(_, x)| x <= RING.1).collect()
+        self.terms_of(i).collect()
     }
 
     /// [`EndFrame::residual`] of B's vertex `j` from A's vertex's [`EndFrame::terms`].
     pub fn residual_of(&self, terms: &[(usize, f32)], j: usize) -> Option<f32> {
+        self.residual_from(terms.iter().copied(), j)
+    }
+
+    fn terms_of(&self, i: usize) -> impl Iterator<Item = (usize, f32)> + '_ {
+        (0..self.k).map(move |e| (e, self.da[e * self.na + i])).filter(|&(_, x)| x <= RING.1)
+    }
+
+    fn residual_from(&self, terms: impl Iterator<Item = (usize, f32)>, j: usize) -> Option<f32> {
         let row = &self.db[j * self.k..(j + 1) * self.k];
-        let sum: f32 = terms.iter().map(|&(e, x)| ((x - row[e]) / (x + row[e] + DISTANCE_OFFSET)).powi(2)).sum();
-        (!terms.is_empty()).then(|| (sum / terms.len() as f32).sqrt())
+        let (sum, count) = terms.fold((0.0f32, 0usize), |(sum, count), (e, x)| {
+            let y = row[e];
+            (sum + ((x - y) / (x + y + DISTANCE_OFFSET)).powi(2), count + 1)
+        });
+        (count > 0).then(|| (sum / count as f32).sqrt())
     }
 }
 
