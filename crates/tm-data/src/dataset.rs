@@ -411,6 +411,9 @@ pub struct PairOptions {
     /// Each shape (A and B) turned by its own uniformly random 3D rotation, as a scan in a file
     /// whose axes are arbitrary.
     pub any_rotation: bool,
+    /// Full-resolution meshes remeshed to about this many vertices, A and B each on its own
+    /// ([`remesh`]), so the two are meshed differently; `None` keeps the generator's mesh.
+    pub vertices: Option<usize>,
     /// Run seed.
     pub seed: u64,
 }
@@ -589,6 +592,7 @@ pub fn generate_pairs(
         let dir = out.join(format!("{k:03}"));
         std::fs::create_dir_all(&dir).map_err(|e| DataError::io(&dir, e))?;
         let mut pair = match opts.points {
+            None if opts.vertices.is_some() => layout.remeshed(&sa, &sb, &dir, opts, &mut rng)?,
             None if !opts.resample => layout.full_resolution(&sa, &sb, &dir, opts, &mut rng)?,
             _ => layout.sampled(&sa, &sb, &dir, opts, &mut rng)?,
         };
@@ -631,6 +635,25 @@ fn lay_down(s: &mut Sample, seed: u64) {
     record(s, "lying", serde_json::json!(name));
 }
 
+/// A mesh (`points` `[n, 3]`, `faces`) simplified to about `vertices` vertices by quadric edge
+/// collapse (meshoptimizer), the shape kept as closely as the count allows: the generator's
+/// vertices it keeps (ascending, `[k]`) and its triangles over them (indices into that list).
+pub fn remesh(points: &[Point], faces: &[[u32; 3]], vertices: usize) -> (Vec<u32>, Vec<[u32; 3]>) {
+    let indices: Vec<u32> = faces.iter().flatten().copied().collect();
+    // A closed surface has about twice as many triangles as vertices.
+    let target = (2 * vertices * 3).min(indices.len());
+    let kept = meshopt::simplify_decoder(&indices, points, target, 1.0, meshopt::SimplifyOptions::None, None);
+    let mut keep: Vec<u32> = kept.clone();
+    keep.sort_unstable();
+    keep.dedup();
+    let mut index = vec![u32::MAX; points.len()];
+    for (new, &old) in keep.iter().enumerate() {
+        index[old as usize] = new as u32;
+    }
+    let faces = kept.chunks_exact(3).map(|t| [index[t[0] as usize], index[t[1] as usize], index[t[2] as usize]]).collect();
+    (keep, faces)
+}
+
 /// Refuses pair-set options that cannot make a set.
 fn check_pair_options(opts: &PairOptions) -> Result<(), DataError> {
     if opts.count == 0 || opts.identities == 0 || opts.poses == 0 {
@@ -642,6 +665,16 @@ fn check_pair_options(opts: &PairOptions) -> Result<(), DataError> {
     if let Some(p) = opts.points {
         if p < 16 {
             return Err(DataError::Invalid(format!("--points {p}: at least 16 points per cloud")));
+        }
+    }
+    if let Some(v) = opts.vertices {
+        if opts.points.is_some() || opts.resample || opts.noise > 0.0 || opts.outliers > 0.0 || opts.partial {
+            return Err(DataError::Invalid(
+                "--vertices remeshes full-resolution meshes: use it with --points 0 and without --resample, --noise, --outliers or --partial".into(),
+            ));
+        }
+        if v < 100 {
+            return Err(DataError::Invalid(format!("--vertices {v}: at least 100 vertices per mesh")));
         }
     }
     let contrast = opts.scenario != Scenario::Mixed;
@@ -779,6 +812,39 @@ impl<'a> PairLayout<'a> {
         Ok(PairFiles { files, gt, a_vertex })
     }
 
+    /// Meshes remeshed to about [`PairOptions::vertices`] vertices, A and B each on its own (so
+    /// their meshings differ), B's vertices shuffled. Ground truth: A's vertex (a vertex of the
+    /// generator's mesh) → the same vertex of B where B kept it, else the B vertex nearest to it.
+    fn remeshed(&self, sa: &Sample, sb: &Sample, dir: &Path, opts: &PairOptions, rng: &mut ChaCha8Rng) -> Result<PairFiles, DataError> {
+        let n = opts.vertices.unwrap_or(self.n_vertices);
+        let (a_keep, a_faces) = remesh(&sa.vertices, self.faces, n);
+        let (b_keep, b_faces) = remesh(&sb.vertices, self.faces, n);
+        let mut perm: Vec<u32> = (0..b_keep.len() as u32).collect();
+        perm.shuffle(rng);
+        let mut inv = vec![0u32; b_keep.len()];
+        for (new, &old) in perm.iter().enumerate() {
+            inv[old as usize] = new as u32;
+        }
+        let a_pts: Vec<Point> = a_keep.iter().map(|&v| sa.vertices[v as usize]).collect();
+        let b_pts: Vec<Point> = perm.iter().map(|&o| sb.vertices[b_keep[o as usize] as usize]).collect();
+        let b_faces: Vec<[u32; 3]> = b_faces.iter().map(|f| f.map(|v| inv[v as usize])).collect();
+        let mut b_of_vertex = vec![u32::MAX; self.n_vertices];
+        for (new, &o) in perm.iter().enumerate() {
+            b_of_vertex[b_keep[o as usize] as usize] = new as u32;
+        }
+        let in_b = tm_geom::spatial::PointIndex::new(&b_pts);
+        let gt: Vec<i64> = a_keep
+            .iter()
+            .map(|&v| match b_of_vertex[v as usize] {
+                u32::MAX => in_b.nearest(&sb.vertices[v as usize]).0 as i64,
+                j => j as i64,
+            })
+            .collect();
+        let files =
+            vec![("A.off", off_bytes(&a_pts, &a_faces, &dir.join("A.off"))?), ("B.off", off_bytes(&b_pts, &b_faces, &dir.join("B.off"))?)];
+        Ok(PairFiles { files, gt, a_vertex: a_keep })
+    }
+
     /// Point clouds: farthest-point samples of the vertices, or (`resample`) different surface
     /// samplings and densities for A and B; ground truth by nearest vertex on the reference body.
     fn sampled(&self, sa: &Sample, sb: &Sample, dir: &Path, opts: &PairOptions, rng: &mut ChaCha8Rng) -> Result<PairFiles, DataError> {
@@ -866,6 +932,10 @@ fn perturb(a: &mut Vec<Point>, b: &mut Vec<Point>, gt: &mut Vec<i64>, a_vertex: 
 
 fn pair_readme(generator: &str, o: &PairOptions) -> String {
     let res = match o.points {
+        None if o.vertices.is_some() => format!(
+            "meshes remeshed to about {} vertices, A and B each on its own (their meshings differ; B's vertices shuffled); ground truth: A's vertex → the same body vertex on B where B kept it, else the nearest B vertex",
+            o.vertices.unwrap_or(0)
+        ),
         None if o.resample => "surface resampling at about half the vertex count".to_string(),
         None => "full-resolution meshes (B's vertices shuffled; ground truth is the vertex permutation)".to_string(),
         Some(n) if o.resample => format!("about {n} random surface points per cloud (A and B at different densities, 70–130 %)"),

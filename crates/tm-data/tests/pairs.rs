@@ -135,3 +135,55 @@ fn any_rotation_turns_each_shape_rigidly_and_says_so() {
     let readme = std::fs::read_to_string(turned.path().join("README.md")).unwrap();
     assert!(readme.contains("random 3D rotation"), "{readme}");
 }
+
+#[test]
+fn remeshed_pairs_are_meshed_apart_with_ground_truth_on_the_same_body_point() {
+    let gen = ProceduralBody::new();
+    let (full_dir, remeshed_dir) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let opts = PairOptions { count: 2, identities: 2, poses: 2, seed: 8, ..Default::default() };
+    generate_pairs(&gen, full_dir.path(), &opts, tm_geom::shard::Shard::ALL, &|_| {}).unwrap();
+    let full_a = tm_geom::io::read_shape(&full_dir.path().join("000/A.off")).unwrap();
+    let target = full_a.len() / 2;
+    let remeshed = PairOptions { vertices: Some(target), ..opts.clone() };
+    generate_pairs(&gen, remeshed_dir.path(), &remeshed, tm_geom::shard::Shard::ALL, &|_| {}).unwrap();
+    let read = |dir: &tempfile::TempDir, name: &str| tm_geom::io::read_shape(&dir.path().join("000").join(name)).unwrap();
+    let (full_b, a, b) = (read(&full_dir, "B.off"), read(&remeshed_dir, "A.off"), read(&remeshed_dir, "B.off"));
+    let (full_gt, gt) =
+        (read_gt(&full_dir.path().join("000/gt_matching_A_to_B.txt")), read_gt(&remeshed_dir.path().join("000/gt_matching_A_to_B.txt")));
+    for m in [&a, &b] {
+        assert!(m.len().abs_diff(target) * 10 < target, "{} vertices for a target of {target}", m.len());
+        assert!(!m.faces.is_empty() && m.faces.iter().flatten().all(|&v| (v as usize) < m.len()));
+    }
+    assert_eq!(gt.len(), a.len());
+    // Each remeshed A vertex is a vertex of the generator's A; its match lies at (or, where B
+    // did not keep that vertex, next to) the same body point on B.
+    let full_index = tm_geom::spatial::PointIndex::new(&full_a.points);
+    let (mut same, mut far) = (0, 0.0f32);
+    for (i, p) in a.points.iter().enumerate() {
+        let (u, d) = full_index.nearest(p);
+        assert!(d < 1e-12, "A vertex {i} is not a vertex of the generator's mesh");
+        let truth = full_b.points[full_gt[u] as usize];
+        let got = b.points[gt[i] as usize];
+        let dist = tm_geom::mesh::dist_sq(&truth, &got).sqrt();
+        same += usize::from(dist == 0.0);
+        far = far.max(dist);
+    }
+    assert!(same * 2 > a.len(), "B keeps most of A's vertices ({same} of {})", a.len());
+    assert!(same < a.len(), "A and B are meshed differently");
+    assert!(far < 0.1, "a match {far} m from the true body point");
+}
+
+#[test]
+fn remeshing_is_refused_where_it_cannot_apply() {
+    let gen = ProceduralBody::new();
+    let dir = tempfile::tempdir().unwrap();
+    let base = PairOptions { count: 1, identities: 2, poses: 2, seed: 8, vertices: Some(500), ..Default::default() };
+    for opts in [
+        PairOptions { points: Some(300), ..base.clone() },
+        PairOptions { noise: 0.01, ..base.clone() },
+        PairOptions { vertices: Some(10), ..base },
+    ] {
+        let err = generate_pairs(&gen, dir.path(), &opts, tm_geom::shard::Shard::ALL, &|_| {}).unwrap_err().to_string();
+        assert!(err.contains("--vertices"), "{err}");
+    }
+}

@@ -256,8 +256,10 @@ pub struct Registrar {
     device: Device,
     options: RegistrarOptions,
     cache: std::sync::Mutex<TargetCache>,
-    /// The orientation search's reference and its latents.
+    /// The orientation search's reference and its latents (from the search's network).
     reference: Option<(Reference, Tensor<3>)>,
+    /// The network the orientation search registers hypotheses with, when it is not `model`.
+    search_model: Option<TransMatch>,
 }
 
 fn validate(points: &[Point], which: &'static str) -> Result<(), PipelineError> {
@@ -278,7 +280,23 @@ fn validate(points: &[Point], which: &'static str) -> Result<(), PipelineError> 
 impl Registrar {
     /// A registrar using `model` on `device`.
     pub fn new(model: TransMatch, device: Device, options: RegistrarOptions) -> Self {
-        Registrar { model, device, options, cache: Default::default(), reference: None }
+        Registrar { model, device, options, cache: Default::default(), reference: None, search_model: None }
+    }
+
+    /// This registrar with `model` as the network the orientation search registers its
+    /// hypotheses with (docs/method.md, "Orientation"); registration keeps its own. A network
+    /// fine-tuned on one kind of pose can register those poses better while ranking orientations
+    /// worse. Set before [`Registrar::with_reference`] (the reference's latents are this network's).
+    pub fn with_search_model(mut self, model: TransMatch) -> Self {
+        self.search_model = Some(model);
+        self.reference = None;
+        self.cache = Default::default();
+        self
+    }
+
+    /// The network the orientation search uses.
+    fn search_network(&self) -> &TransMatch {
+        self.search_model.as_ref().unwrap_or(&self.model)
     }
 
     /// This registrar with `reference` (points of a shape in canonical facing, up along `up`;
@@ -289,7 +307,7 @@ impl Registrar {
     /// A reference that cannot be normalised.
     pub fn with_reference(mut self, reference: &[Point], up: Axis) -> Result<Self, PipelineError> {
         let reference = Reference::new(reference, up).map_err(|error| PipelineError::Input { which: "reference", error })?;
-        let latents = self.model.encode(points_to_tensor(&reference.points, &self.device), self.log_areas(&reference.areas));
+        let latents = self.search_network().encode(points_to_tensor(&reference.points, &self.device), self.log_areas(&reference.areas));
         self.reference = Some((reference, latents));
         self.cache = Default::default();
         Ok(self)
@@ -308,7 +326,7 @@ impl Registrar {
     fn searcher(&self) -> Option<Searcher<'_>> {
         let (reference, latents) = self.reference.as_ref()?;
         Some(Searcher {
-            model: &self.model,
+            model: self.search_network(),
             device: &self.device,
             surface_attention: self.options.surface_attention,
             reference,

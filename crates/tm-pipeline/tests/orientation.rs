@@ -80,3 +80,29 @@ fn a_search_without_a_reference_is_refused_with_a_sentence() {
     let e = r.match_pair(&a, &b, true).unwrap_err().to_string();
     assert!(e.contains("needs a reference"), "{e}");
 }
+
+#[test]
+fn a_search_model_ranks_the_orientations_and_the_registration_model_registers() {
+    let (_, b, _) = demo();
+    let bt = turned(&b, &ry(150f32.to_radians()));
+    let device = Device::flex();
+    let load = |name: &str| tm_model::load_checkpoint(&repo(&format!("models/{name}.safetensors")), None, &device).unwrap().0;
+    let template = tm_geom::io::read_shape(&repo("models/template.ply")).unwrap();
+    let options = RegistrarOptions { orientation: Orientation::Facing, ..Default::default() };
+    let with = |register: &str, search: &str| {
+        Registrar::new(load(register), device.clone(), options.clone())
+            .with_search_model(load(search))
+            .with_reference(&template.points, Axis::Y)
+            .unwrap()
+    };
+    let paper = registrar(Orientation::Facing).orientation_of(&bt).unwrap();
+    // The search is the search model's alone: the registration network does not enter it.
+    assert_eq!(with("small", "paper").orientation_of(&bt).unwrap(), paper);
+    let by_small = with("paper", "small").orientation_of(&bt).unwrap();
+    assert_ne!(by_small.score, paper.score, "the small network scores the hypotheses its own way");
+    // While registration is the registration model's.
+    let (r_paper, r_small) = (registrar(Orientation::Facing), with("small", "paper"));
+    let (m_paper, m_small) = (r_paper.register(&bt, &b).unwrap(), r_small.register(&bt, &b).unwrap());
+    assert_eq!(m_paper.orientation.0, m_small.orientation.0);
+    assert_ne!(m_paper.registered, m_small.registered);
+}

@@ -77,6 +77,8 @@ fn positions_array<'py>(py: Python<'py>, points: &[Point], origin: [f64; 3]) -> 
 /// `"x"`, `"y"` (default), `"z"` or `"auto"` (unknown: any 3D rotation is searched). `orient`:
 /// how each shape's orientation is found before registering it, `"facing"` (default: any turn
 /// about the up axis, against the body template), `"any"` (any 3D rotation) or `"as-given"`.
+/// `search_model`: a checkpoint the orientation search registers its hypotheses with instead of
+/// `model` (for a network fine-tuned on some poses that ranks orientations worse).
 #[pyclass(module = "transmatch")]
 struct Registrar {
     /// Boxed: Python allocates its objects 16-byte aligned, and the registrar (its backend's
@@ -91,8 +93,16 @@ const _: () = assert!(std::mem::align_of::<Registrar>() <= 16);
 #[pymethods]
 impl Registrar {
     #[new]
-    #[pyo3(signature = (model=None, device="cpu", decoding="anchored", seed=0, up="y", orient="facing"))]
-    fn new(model: Option<PathBuf>, device: &str, decoding: &str, seed: u64, up: &str, orient: &str) -> PyResult<Self> {
+    #[pyo3(signature = (model=None, device="cpu", decoding="anchored", seed=0, up="y", orient="facing", search_model=None))]
+    fn new(
+        model: Option<PathBuf>,
+        device: &str,
+        decoding: &str,
+        seed: u64,
+        up: &str,
+        orient: &str,
+        search_model: Option<PathBuf>,
+    ) -> PyResult<Self> {
         guarded(|| {
             if device != "cpu" {
                 return Err(PyValueError::new_err(format!("device {device:?}: this build runs on \"cpu\"")));
@@ -124,7 +134,12 @@ impl Registrar {
                 other => return Err(PyValueError::new_err(format!("orient {other:?}: use \"facing\", \"any\" or \"as-given\""))),
             };
             let options = RegistrarOptions { decoding, seed, up: axis, orientation, ..RegistrarOptions::default() };
-            let mut registrar = tm_pipeline::Registrar::new(net, dev, options);
+            let mut registrar = tm_pipeline::Registrar::new(net, dev.clone(), options);
+            if let Some(p) = search_model.filter(|_| orientation != Orientation::AsGiven) {
+                let (search, _) = tm_model::load_checkpoint(&p, None, &dev)
+                    .map_err(|e| PyValueError::new_err(format!("loading the search model {}: {e}", p.display())))?;
+                registrar = registrar.with_search_model(search);
+            }
             if orientation != Orientation::AsGiven {
                 let template = tm_geom::io::parse_shape(TEMPLATE, tm_geom::io::Format::Ply, Path::new("template.ply"))
                     .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
@@ -299,7 +314,7 @@ fn evaluate(
     limit: Option<usize>,
     seed: u64,
 ) -> PyResult<Py<PyAny>> {
-    let registrar = Registrar::new(model, "cpu", "anchored", seed, "y", "facing")?;
+    let registrar = Registrar::new(model, "cpu", "anchored", seed, "y", "facing", None)?;
     let json = py.detach(|| {
         guarded(|| {
             let mut r = registrar.inner.into_inner().unwrap_or_else(|e| e.into_inner());

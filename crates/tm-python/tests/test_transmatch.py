@@ -176,3 +176,14 @@ def test_a_turned_scan_is_matched_as_well_as_a_facing_one(demo, registrar):
     with pytest.raises(ValueError, match="up"):
         transmatch.Registrar(up="w")
     assert transmatch.Registrar(up="auto").match(a, turned).shape == (len(a),)
+
+
+def test_a_search_model_of_its_own(demo, registrar):
+    a, b = demo
+    turn = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]], dtype=np.float32)
+    turned = b @ turn.T
+    # The shipped model as its own search model: the same maps as without one.
+    same = transmatch.Registrar(search_model=str(ROOT / "models" / "paper.safetensors"))
+    np.testing.assert_array_equal(same.match(a, turned), registrar.match(a, turned))
+    with pytest.raises(ValueError, match="search model"):
+        transmatch.Registrar(search_model=str(ROOT / "no-such.safetensors"))

@@ -383,6 +383,17 @@ fn whole_workflow_on_procedural_bodies() {
         1,
         "quadruped",
     );
+    fails_with(&["data", "generate", "--generator", "procedural", "--out", &p("v"), "--count", "2", "--vertices", "500"], 1, "--vertices");
+    fails_with(
+        &["data", "generate", "--generator", "procedural", "--kind", "pairs", "--out", &p("v"), "--count", "2", "--vertices", "500"],
+        1,
+        "--points 0",
+    );
+    fails_with(
+        &["match", &p("pairs/000/A.off"), &p("pairs/000/B.off"), "-o", &p("m.txt"), "--search-model", &p("none.safetensors")],
+        1,
+        "search model",
+    );
     // Nothing existing is overwritten unasked: an input as the output, an older set.
     let a_copy = p("a_copy.off");
     std::fs::copy(tmp.path().join("pairs/000/A.off"), &a_copy).unwrap();

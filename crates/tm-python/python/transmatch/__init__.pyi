@@ -21,9 +21,11 @@ class Registrar:
         seed: int = 0,
         up: str = "y",
         orient: str = "facing",
+        search_model: Optional[_Path] = None,
     ) -> None:
         """`up`: "x", "y", "z" or "auto" (unknown up: any 3D rotation searched). `orient`:
-        "facing" (any turn about the up axis), "any" or "as-given"."""
+        "facing" (any turn about the up axis), "any" or "as-given". `search_model`: a checkpoint
+        the orientation search uses instead of `model`."""
     def register(
         self,
         source: _Points,

@@ -153,8 +153,12 @@ fn body_like(n: usize, seed: u64) -> Vec<Point> {
 /// The whole default `match --zoomout` (orientation search, both registrations, the consistent
 /// map, the landmarks, ZoomOut, the matched ends and the surface fit) of the demo's full-resolution
 /// body (12 272 vertices) and a copy of it turned 70° and twisted along its height (the identity is
-/// the right map), with the shipped default model; its stages in the note.
+/// the right map), with the shipped default model, as row `name`; with `vertices`, each of the
+/// two remeshed on its own to about that many; its stages in the note.
+#[allow(clippy::too_many_arguments)]
 fn match_zoomout_row(
+    name: &str,
+    vertices: Option<usize>,
     g: &Globals,
     reps: usize,
     notes: &mut BTreeMap<String, String>,
@@ -172,7 +176,7 @@ fn match_zoomout_row(
     // A fresh registrar for every run: nothing of the last run's caches is reused.
     let fresh = || crate::commands::model::registrar(&model, g);
     let (Ok(body), Ok(_)) = (tm_geom::io::read_shape(&body_path), fresh()) else {
-        notes.insert("match_zoomout_12k".into(), format!("skipped: needs {} and the shipped default model", body_path.display()));
+        notes.insert(name.into(), format!("skipped: needs {} and the shipped default model", body_path.display()));
         return Ok(());
     };
     let (lo, hi) = (0..body.len()).fold((f32::MAX, f32::MIN), |(l, h), i| (l.min(body.points[i][1]), h.max(body.points[i][1])));
@@ -187,6 +191,16 @@ fn match_zoomout_row(
             .collect(),
         ..body.clone()
     };
+    // At `vertices`, each of the two remeshed on its own (two meshings, as two scans have);
+    // `ids` are the body vertices each mesh kept.
+    let remeshed = |m: &tm_geom::Mesh| match vertices {
+        Some(n) => {
+            let (keep, faces) = tm_data::dataset::remesh(&m.points, &m.faces, n);
+            (tm_geom::Mesh { points: keep.iter().map(|&v| m.points[v as usize]).collect(), faces, ..Default::default() }, keep)
+        }
+        None => (m.clone(), (0..m.len() as u32).collect()),
+    };
+    let ((a, a_ids), (b, b_ids)) = (remeshed(&body), remeshed(&twisted));
     let (path_a, path_b) = (Path::new("body"), Path::new("twisted"));
     let opts = tm_spectral::ZoomOutOptions::default();
     let mut stages = Vec::new();
@@ -199,24 +213,29 @@ fn match_zoomout_row(
             r
         },
         |registrar| {
-            let (map, _) = crate::commands::matching::match_shapes(&registrar, (&body, path_a), (&twisted, path_b), false, Some(opts))
+            let (map, _) = crate::commands::matching::match_shapes(&registrar, (&a, path_a), (&b, path_b), false, Some(opts))
                 .expect("the demo body matches its twisted copy");
             stages = tm_geom::profile::take();
-            let off: f32 = map.iter().enumerate().map(|(i, &j)| tm_geom::mesh::dist_sq(&body.points[i], &body.points[j]).sqrt()).sum();
+            let at = |ids: &[u32], i: usize| body.points[ids[i] as usize];
+            let off: f32 = map.iter().enumerate().map(|(i, &j)| tm_geom::mesh::dist_sq(&at(&a_ids, i), &at(&b_ids, j)).sqrt()).sum();
             right = off / map.len() as f32;
         },
     );
-    record("match_zoomout_12k", t, timings);
+    record(name, t, timings);
     let profile: Vec<String> = stages.iter().map(|(s, t)| format!("{s} {t:.2} s")).collect();
+    let meshes = match vertices {
+        Some(_) => format!("each remeshed on its own ({} and {} vertices)", a.len(), b.len()),
+        None => format!("{} vertices", a.len()),
+    };
     let note = format!(
-        "match --zoomout of the demo body (12 272 vertices) and a copy turned 70° and twisted, shipped model; \
+        "match --zoomout of the demo body and a copy turned 70° and twisted, {meshes}, shipped model; \
          the map is {right:.4} m from the identity on average; stages: {}",
         profile.join(", ")
     );
     if !json {
         eprintln!("  {note}");
     }
-    notes.insert("match_zoomout_12k".into(), note);
+    notes.insert(name.into(), note);
     Ok(())
 }
 
@@ -232,8 +251,9 @@ fn twisted_torus_pair() -> (tm_geom::Mesh, tm_geom::Mesh, Vec<usize>) {
 }
 
 /// Every figure `bench` can measure, in the order it runs them.
-pub const FIGURES: [&str; 21] = [
+pub const FIGURES: [&str; 22] = [
     "match_zoomout_12k",
+    "match_zoomout_7k",
     "area_200k",
     "nn_200k",
     "ply_read_1m",
@@ -311,8 +331,19 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
         }
     };
     let big = || fixtures::random_cube(200_000, seed);
-    if wanted("match_zoomout_12k") {
-        match_zoomout_row(g, reps.min(3), &mut notes, &mut |name, t, timings| record(name, t, timings), &mut timings, json)?;
+    for (name, vertices) in [("match_zoomout_12k", None), ("match_zoomout_7k", Some(6890))] {
+        if wanted(name) {
+            match_zoomout_row(
+                name,
+                vertices,
+                g,
+                reps.min(3),
+                &mut notes,
+                &mut |name, t, timings| record(name, t, timings),
+                &mut timings,
+                json,
+            )?;
+        }
     }
     if wanted("area_200k") {
         let cloud = big();

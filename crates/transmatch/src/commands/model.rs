@@ -82,6 +82,10 @@ pub struct ModelArgs {
     /// Up axis of --reference.
     #[arg(long, default_value = "y", value_parser = parse_axis)]
     pub reference_up: Axis,
+    /// The network the orientation search registers its hypotheses with (a checkpoint or a
+    /// shipped model's name; default: --model itself).
+    #[arg(long, value_name = "MODEL")]
+    pub search_model: Option<PathBuf>,
     /// Latent refinement steps after the forward pass (40 with the fast rule reach the paper
     /// rule's 100-step error; docs/method.md, "Refinement").
     #[arg(long, default_value_t = 0)]
@@ -269,9 +273,15 @@ pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
             MatchingArg::BestDirection => Matching::BestDirection,
         },
     };
-    let registrar = Registrar::new(model, device, options);
+    let mut registrar = Registrar::new(model, device.clone(), options);
     if orientation == Orientation::AsGiven {
         return Ok(registrar);
+    }
+    if let Some(m) = &args.search_model {
+        let path = resolve_model(m);
+        let (search, _) =
+            tm_model::load_checkpoint(&path, None, &device).with_context(|| format!("loading the search model {}", path.display()))?;
+        registrar = registrar.with_search_model(search);
     }
     let path = args.reference.clone().unwrap_or_else(crate::commands::fit::default_template);
     let shape = tm_geom::io::read_shape(&path).with_context(|| format!("reading the orientation reference {}", path.display()))?;

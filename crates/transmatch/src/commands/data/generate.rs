@@ -67,6 +67,10 @@ pub struct GenerateArgs {
     /// axes are arbitrary; evaluate such sets with `--up auto`).
     #[arg(long)]
     pub any_rotation: bool,
+    /// Remesh full-resolution pairs (`--points 0`) to about this many vertices, A and B each on
+    /// its own (quadric edge collapse), so the two are meshed differently, as two scans are.
+    #[arg(long, value_name = "N")]
+    pub vertices: Option<usize>,
     /// Plain farthest point sampling for the training pool (default: hands, feet, head and
     /// forearms over-sampled).
     #[arg(long)]
@@ -164,6 +168,7 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
         bodies,
         scenario,
         any_rotation,
+        vertices,
         uniform_pool,
         pose_weights,
         assets,
@@ -189,6 +194,9 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
             out.display()
         )
         .into());
+    }
+    if vertices.is_some() && kind == DataKind::Train {
+        return Err(anyhow::anyhow!("--vertices remeshes the meshes of a pair set (--kind pairs --points 0)").into());
     }
     if generator == GeneratorKind::Quadruped && !matches!(scenario, ScenarioArg::Mixed) {
         return Err(anyhow::anyhow!("--scenario contrasts human bodies; quadruped pairs are always mixed").into());
@@ -235,6 +243,7 @@ pub fn run(args: GenerateArgs, g: &Globals) -> CmdResult {
                 bodies: bodies.into(),
                 scenario: scenario.into(),
                 any_rotation,
+                vertices,
                 seed,
             };
             let n = generate_pairs(gen.as_ref(), &out, &opts, shard, &progress)?;
