@@ -591,9 +591,9 @@ pub fn generate_pairs(
         }
         let dir = out.join(format!("{k:03}"));
         std::fs::create_dir_all(&dir).map_err(|e| DataError::io(&dir, e))?;
-        let mut pair = match opts.points {
-            None if opts.vertices.is_some() => layout.remeshed(&sa, &sb, &dir, opts, &mut rng)?,
-            None if !opts.resample => layout.full_resolution(&sa, &sb, &dir, opts, &mut rng)?,
+        let mut pair = match (opts.points, opts.vertices) {
+            (None, Some(n)) => layout.remeshed(&sa, &sb, &dir, n, &mut rng)?,
+            (None, None) if !opts.resample => layout.full_resolution(&sa, &sb, &dir, opts, &mut rng)?,
             _ => layout.sampled(&sa, &sb, &dir, opts, &mut rng)?,
         };
         pair.label_files(&layout.regions, &sa, &sb, ia, ib);
@@ -633,6 +633,17 @@ fn lay_down(s: &mut Sample, seed: u64) {
     };
     s.vertices.iter_mut().for_each(|p| *p = tm_geom::rigid::apply(&turn, p));
     record(s, "lying", serde_json::json!(name));
+}
+
+/// A random order of `n` items: `perm` (`perm[new] = old`) and its inverse (`inv[old] = new`).
+fn shuffled(n: usize, rng: &mut ChaCha8Rng) -> (Vec<u32>, Vec<u32>) {
+    let mut perm: Vec<u32> = (0..n as u32).collect();
+    perm.shuffle(rng);
+    let mut inv = vec![0u32; n];
+    for (new, &old) in perm.iter().enumerate() {
+        inv[old as usize] = new as u32;
+    }
+    (perm, inv)
 }
 
 /// A mesh (`points` `[n, 3]`, `faces`) simplified to about `vertices` vertices by quadric edge
@@ -781,12 +792,7 @@ impl<'a> PairLayout<'a> {
     ) -> Result<PairFiles, DataError> {
         let mut files: Vec<(&'static str, Vec<u8>)> = Vec::new();
         let (mut a_pts, mut b_pts, mut gt, mut a_vertex): (Vec<Point>, Vec<Point>, Vec<i64>, Vec<u32>);
-        let mut perm: Vec<u32> = (0..self.n_vertices as u32).collect();
-        perm.shuffle(rng);
-        let mut inv = vec![0u32; self.n_vertices];
-        for (new, &old) in perm.iter().enumerate() {
-            inv[old as usize] = new as u32;
-        }
+        let (perm, inv) = shuffled(self.n_vertices, rng);
         a_pts = sa.vertices.clone();
         b_pts = perm.iter().map(|&o| sb.vertices[o as usize]).collect();
         let b_faces: Vec<[u32; 3]> = self.faces.iter().map(|f| f.map(|v| inv[v as usize])).collect();
@@ -815,22 +821,17 @@ impl<'a> PairLayout<'a> {
     /// Meshes remeshed to about [`PairOptions::vertices`] vertices, A and B each on its own (so
     /// their meshings differ), B's vertices shuffled. Ground truth: A's vertex (a vertex of the
     /// generator's mesh) → the same vertex of B where B kept it, else the B vertex nearest to it.
-    fn remeshed(&self, sa: &Sample, sb: &Sample, dir: &Path, opts: &PairOptions, rng: &mut ChaCha8Rng) -> Result<PairFiles, DataError> {
-        let n = opts.vertices.unwrap_or(self.n_vertices);
-        let (a_keep, a_faces) = remesh(&sa.vertices, self.faces, n);
-        let (b_keep, b_faces) = remesh(&sb.vertices, self.faces, n);
-        let mut perm: Vec<u32> = (0..b_keep.len() as u32).collect();
-        perm.shuffle(rng);
-        let mut inv = vec![0u32; b_keep.len()];
-        for (new, &old) in perm.iter().enumerate() {
-            inv[old as usize] = new as u32;
-        }
+    fn remeshed(&self, sa: &Sample, sb: &Sample, dir: &Path, vertices: usize, rng: &mut ChaCha8Rng) -> Result<PairFiles, DataError> {
+        let (a_keep, a_faces) = remesh(&sa.vertices, self.faces, vertices);
+        let (b_keep, b_faces) = remesh(&sb.vertices, self.faces, vertices);
+        let (perm, inv) = shuffled(b_keep.len(), rng);
         let a_pts: Vec<Point> = a_keep.iter().map(|&v| sa.vertices[v as usize]).collect();
         let b_pts: Vec<Point> = perm.iter().map(|&o| sb.vertices[b_keep[o as usize] as usize]).collect();
         let b_faces: Vec<[u32; 3]> = b_faces.iter().map(|f| f.map(|v| inv[v as usize])).collect();
+        // Each generator vertex's place in B, where B kept it.
         let mut b_of_vertex = vec![u32::MAX; self.n_vertices];
-        for (new, &o) in perm.iter().enumerate() {
-            b_of_vertex[b_keep[o as usize] as usize] = new as u32;
+        for (&v, &new) in b_keep.iter().zip(&inv) {
+            b_of_vertex[v as usize] = new;
         }
         let in_b = tm_geom::spatial::PointIndex::new(&b_pts);
         let gt: Vec<i64> = a_keep
@@ -931,15 +932,14 @@ fn perturb(a: &mut Vec<Point>, b: &mut Vec<Point>, gt: &mut Vec<i64>, a_vertex: 
 }
 
 fn pair_readme(generator: &str, o: &PairOptions) -> String {
-    let res = match o.points {
-        None if o.vertices.is_some() => format!(
-            "meshes remeshed to about {} vertices, A and B each on its own (their meshings differ; B's vertices shuffled); ground truth: A's vertex → the same body vertex on B where B kept it, else the nearest B vertex",
-            o.vertices.unwrap_or(0)
+    let res = match (o.points, o.vertices) {
+        (None, Some(v)) => format!(
+            "meshes remeshed to about {v} vertices, A and B each on its own (their meshings differ; B's vertices shuffled); ground truth: A's vertex → the same body vertex on B where B kept it, else the nearest B vertex"
         ),
-        None if o.resample => "surface resampling at about half the vertex count".to_string(),
-        None => "full-resolution meshes (B's vertices shuffled; ground truth is the vertex permutation)".to_string(),
-        Some(n) if o.resample => format!("about {n} random surface points per cloud (A and B at different densities, 70–130 %)"),
-        Some(n) => format!("{n} points per cloud, farthest-point sampled from the vertices (random start, different for A and B)"),
+        (None, None) if o.resample => "surface resampling at about half the vertex count".to_string(),
+        (None, None) => "full-resolution meshes (B's vertices shuffled; ground truth is the vertex permutation)".to_string(),
+        (Some(n), _) if o.resample => format!("about {n} random surface points per cloud (A and B at different densities, 70–130 %)"),
+        (Some(n), _) => format!("{n} points per cloud, farthest-point sampled from the vertices (random start, different for A and B)"),
     };
     format!(
         "# Pair set\n\nGenerated by `transmatch data generate --kind pairs` with the `{generator}` body generator, seed {}.\n\n\

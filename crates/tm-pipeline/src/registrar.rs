@@ -286,10 +286,13 @@ impl Registrar {
     /// This registrar with `model` as the network the orientation search registers its
     /// hypotheses with (docs/method.md, "Orientation"); registration keeps its own. A network
     /// fine-tuned on one kind of pose can register those poses better while ranking orientations
-    /// worse. Set before [`Registrar::with_reference`] (the reference's latents are this network's).
+    /// worse. A reference already set is encoded again by `model`.
     pub fn with_search_model(mut self, model: TransMatch) -> Self {
         self.search_model = Some(model);
-        self.reference = None;
+        if let Some((reference, _)) = self.reference.take() {
+            let latents = self.reference_latents(&reference);
+            self.reference = Some((reference, latents));
+        }
         self.cache = Default::default();
         self
     }
@@ -297,6 +300,11 @@ impl Registrar {
     /// The network the orientation search uses.
     fn search_network(&self) -> &TransMatch {
         self.search_model.as_ref().unwrap_or(&self.model)
+    }
+
+    /// The reference's latents, `[1, n_latents, d]`, from the search's network.
+    fn reference_latents(&self, reference: &Reference) -> Tensor<3> {
+        self.search_network().encode(points_to_tensor(&reference.points, &self.device), self.log_areas(&reference.areas))
     }
 
     /// This registrar with `reference` (points of a shape in canonical facing, up along `up`;
@@ -307,7 +315,7 @@ impl Registrar {
     /// A reference that cannot be normalised.
     pub fn with_reference(mut self, reference: &[Point], up: Axis) -> Result<Self, PipelineError> {
         let reference = Reference::new(reference, up).map_err(|error| PipelineError::Input { which: "reference", error })?;
-        let latents = self.search_network().encode(points_to_tensor(&reference.points, &self.device), self.log_areas(&reference.areas));
+        let latents = self.reference_latents(&reference);
         self.reference = Some((reference, latents));
         self.cache = Default::default();
         Ok(self)

@@ -98,6 +98,12 @@ fn a_search_model_ranks_the_orientations_and_the_registration_model_registers() 
     let paper = registrar(Orientation::Facing).orientation_of(&bt).unwrap();
     // The search is the search model's alone: the registration network does not enter it.
     assert_eq!(with("small", "paper").orientation_of(&bt).unwrap(), paper);
+    // Given after the reference too: the reference is encoded again by the search model.
+    let later = Registrar::new(load("small"), device.clone(), options.clone())
+        .with_reference(&template.points, Axis::Y)
+        .unwrap()
+        .with_search_model(load("paper"));
+    assert_eq!(later.orientation_of(&bt).unwrap(), paper);
     let by_small = with("paper", "small").orientation_of(&bt).unwrap();
     assert_ne!(by_small.score, paper.score, "the small network scores the hypotheses its own way");
     // While registration is the registration model's.

@@ -135,12 +135,12 @@ impl Registrar {
             };
             let options = RegistrarOptions { decoding, seed, up: axis, orientation, ..RegistrarOptions::default() };
             let mut registrar = tm_pipeline::Registrar::new(net, dev.clone(), options);
-            if let Some(p) = search_model.filter(|_| orientation != Orientation::AsGiven) {
-                let (search, _) = tm_model::load_checkpoint(&p, None, &dev)
-                    .map_err(|e| PyValueError::new_err(format!("loading the search model {}: {e}", p.display())))?;
-                registrar = registrar.with_search_model(search);
-            }
             if orientation != Orientation::AsGiven {
+                if let Some(p) = &search_model {
+                    let (search, _) = tm_model::load_checkpoint(p, None, &dev)
+                        .map_err(|e| PyValueError::new_err(format!("loading the search model {}: {e}", p.display())))?;
+                    registrar = registrar.with_search_model(search);
+                }
                 let template = tm_geom::io::parse_shape(TEMPLATE, tm_geom::io::Format::Ply, Path::new("template.ply"))
                     .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
                 registrar = registrar
