@@ -106,8 +106,22 @@ pub fn euler_xyz<T: Float>(e: &Vec3<T>) -> Mat3<T> {
 /// Eigen-decomposition of a symmetric 3×3 matrix by cyclic Jacobi rotations: eigenvalues in
 /// ascending order and the matching unit eigenvectors (as rows).
 pub fn symmetric_eigen<T: Float>(a: &Mat3<T>) -> (Vec3<T>, Mat3<T>) {
-    let mut m = *a;
-    let mut v = identity::<T>();
+    symmetric_eigen_from(a, &identity::<T>())
+}
+
+/// [`symmetric_eigen`] started from the orthonormal rows of `start` (e.g. the eigenvectors of a
+/// nearby matrix, in any order): Jacobi on `startᵀ a start`, which is nearly diagonal when
+/// `start` is close, so fewer sweeps are needed. From the identity it is [`symmetric_eigen`].
+pub fn symmetric_eigen_from<T: Float>(a: &Mat3<T>, start: &Mat3<T>) -> (Vec3<T>, Mat3<T>) {
+    // v: the start vectors as columns; m = vᵀ a v.
+    let mut v = transpose(start);
+    let av = mul(a, &v);
+    let mut m = mul(start, &av);
+    for (p, q) in [(1, 0), (2, 0), (2, 1)] {
+        let mean = (m[p][q] + m[q][p]) / (T::one() + T::one());
+        m[p][q] = mean;
+        m[q][p] = mean;
+    }
     let two = T::one() + T::one();
     for _ in 0..50 {
         let off = m[0][1] * m[0][1] + m[0][2] * m[0][2] + m[1][2] * m[1][2];
@@ -163,6 +177,23 @@ mod tests {
         }
         let (d, _) = symmetric_eigen(&identity::<f64>());
         assert_eq!(d, [1.0; 3]);
+    }
+
+    #[test]
+    fn symmetric_eigen_from_a_nearby_frame_finds_the_same_pairs() {
+        let a = [[4.0, 1.0, -2.0], [1.0, 3.0, 0.5], [-2.0, 0.5, 1.0f64]];
+        let (values, vectors) = symmetric_eigen(&a);
+        // From the identity: exactly the cold start.
+        assert_eq!(symmetric_eigen_from(&a, &identity()), (values, vectors));
+        // From the eigenvectors of a perturbed matrix: the same eigenpairs (up to sign).
+        let b = [[4.1, 0.9, -2.0], [0.9, 3.0, 0.6], [-2.0, 0.6, 1.05f64]];
+        let (_, start) = symmetric_eigen(&b);
+        let (warm_values, warm_vectors) = symmetric_eigen_from(&a, &start);
+        for k in 0..3 {
+            assert!((warm_values[k] - values[k]).abs() < 1e-12, "{warm_values:?} vs {values:?}");
+            let d = (0..3).map(|c| warm_vectors[k][c] * vectors[k][c]).sum::<f64>();
+            assert!((d.abs() - 1.0).abs() < 1e-12, "eigenvector {k}: |cos| = {}", d.abs());
+        }
     }
 
     #[test]

@@ -43,6 +43,6 @@ pub mod orient;
 pub mod refine;
 pub mod registrar;
 
-pub use orient::{Orientation, Oriented, Reference};
+pub use orient::{reference_core, Orientation, Oriented, Reference};
 pub use refine::{refine_latents, refine_latents_batch, RefineOptions, RefineOutcome, RefineProblem};
 pub use registrar::{Decoding, MatchResult, Matching, PipelineError, Prepared, Registrar, RegistrarOptions, Registration, SurfaceNormals};

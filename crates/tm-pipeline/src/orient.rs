@@ -72,6 +72,20 @@ pub const REFINE_ROUNDS: usize = 2;
 /// posed unlike the reference (a raised arm, a bent knee) stop tilting the fit.
 pub const ROBUST_ROUNDS: usize = 3;
 
+/// Weight, against 1 for the reference's core (the body template's torso), of its other points
+/// in a refinement that may tilt the shape (the up axis unknown): the limbs are posed anyhow and
+/// tilt the fit, the torso stands as the network's training bodies stand.
+pub const LIMB_WEIGHT: f32 = 0.2;
+
+/// The regions of a reference labelled by body region (`<template>_regions.txt`) that are its
+/// core: the trunk and the head, whose pose the network's training bodies share.
+pub const CORE_REGIONS: [&str; 2] = ["torso", "head"];
+
+/// The core flags of a reference from its per-point region labels: the [`CORE_REGIONS`] points.
+pub fn reference_core<S: AsRef<str>>(labels: &[S]) -> Vec<bool> {
+    labels.iter().map(|l| CORE_REGIONS.contains(&l.as_ref())).collect()
+}
+
 /// Hypotheses per batched network pass.
 const BATCH: usize = 12;
 /// Two orientations closer than this (degrees) are the same for [`Oriented::runner_up`].
@@ -88,6 +102,8 @@ pub struct Reference {
     pub areas: Vec<f32>,
     /// Areas of the first [`COARSE_POINTS`] of `points` on their own.
     pub coarse_areas: Vec<f32>,
+    /// `[m]`, whether each of `points` is on the reference's core (all `true` without one).
+    pub core: Vec<bool>,
 }
 
 impl Reference {
@@ -96,11 +112,42 @@ impl Reference {
     /// # Errors
     /// A shape that cannot be normalised (too few points, non-finite, flat along `up`).
     pub fn new(points: &[Point], up: Axis) -> Result<Reference, GeomError> {
+        Reference::with_core(points, up, None)
+    }
+
+    /// [`Reference::new`] with `core` (`[n]`, one flag per point of `points`, e.g. the body
+    /// template's torso): a refinement that may tilt the shape weights the other points by
+    /// [`LIMB_WEIGHT`]. Each sampled point takes the flag of the nearest of `points`.
+    ///
+    /// # Errors
+    /// As [`Reference::new`]; `core` of another length than `points`.
+    pub fn with_core(points: &[Point], up: Axis, core: Option<&[bool]>) -> Result<Reference, GeomError> {
+        if let Some(core) = core {
+            if core.len() != points.len() {
+                return Err(GeomError::InvalidArgument(format!("{} core flags for a reference of {} points", core.len(), points.len())));
+            }
+        }
         let sample = sample(points);
+        let core = match core {
+            Some(core) => {
+                let index = PointIndex::new(points);
+                sample.iter().map(|p| core[index.nearest(p).0]).collect()
+            }
+            None => vec![true; sample.len()],
+        };
         let (frame, areas) = Frame::fit_with_areas(&sample, up, ScaleMode::Height(MODEL_HEIGHT))?;
         let points = frame.to_model(&sample);
         let coarse_areas = estimate_areas(&points[..COARSE_POINTS.min(points.len())], AREA_RADIUS);
-        Ok(Reference { points, areas, coarse_areas })
+        Ok(Reference { points, areas, coarse_areas, core })
+    }
+
+    /// The weights of a refinement's fit on the first `m` points: their areas (of the whole
+    /// sample, or of the coarse one on its own), off the core times [`LIMB_WEIGHT`] when the fit
+    /// may tilt the shape.
+    fn fit_weights(&self, m: usize, freedom: RotationFreedom) -> Vec<f32> {
+        let areas = if m == self.points.len() { &self.areas } else { &self.coarse_areas };
+        let tilt = freedom == RotationFreedom::Any;
+        areas.iter().zip(&self.core).take(m).map(|(&a, &core)| if tilt && !core { a * LIMB_WEIGHT } else { a }).collect()
     }
 }
 
@@ -377,9 +424,10 @@ impl Searcher<'_> {
                 // The rotation taking the reference's registration (on the shape) onto the
                 // reference turns the shape towards the reference's facing. The score is flat
                 // within the network's trained range, so the turn is taken on its own evidence.
+                // With the up axis free, the core's fit decides the tilt.
                 let m = last.reference_on_shape.len();
-                let weights = if m == self.reference.points.len() { &self.reference.areas } else { &self.reference.coarse_areas };
-                let turn = robust_rotation(&last.reference_on_shape, &self.reference.points[..m], Some(weights), freedom, ROBUST_ROUNDS);
+                let weights = self.reference.fit_weights(m, freedom);
+                let turn = robust_rotation(&last.reference_on_shape, &self.reference.points[..m], Some(&weights), freedom, ROBUST_ROUNDS);
                 let candidate = mul(&turn, &rotation);
                 let angle = rotation_angle_deg(&candidate, &rotation);
                 if !(1.0..=MAX_REFINE_DEG).contains(&angle) {
@@ -467,6 +515,33 @@ mod tests {
         // Some hypothesis puts the long axis (z) up, either way.
         assert!(any.iter().any(|r| r[1][2].abs() > 0.999));
         assert_eq!(hypotheses(Orientation::AsGiven, Axis::Z, &shape), vec![up_rotation(Axis::Z)]);
+    }
+
+    #[test]
+    fn a_reference_core_follows_its_sample_and_weights_only_tilting_fits() {
+        // An elongated cloud standing along y; its upper half is the core.
+        let points: Vec<Point> = tm_geom::fixtures::sphere(2000, 3).into_iter().map(|p| [p[0] * 0.4, p[1] * 1.6, p[2] * 0.3]).collect();
+        let core: Vec<bool> = points.iter().map(|p| p[1] > 0.0).collect();
+        let r = Reference::with_core(&points, Axis::Y, Some(&core)).unwrap();
+        assert_eq!(r.core.len(), r.points.len());
+        // The frame keeps y up, so the sample's upper half is the core.
+        let centre_y = r.points.iter().map(|p| p[1]).sum::<f32>() / r.points.len() as f32;
+        let agree = r.points.iter().zip(&r.core).filter(|(p, &c)| (p[1] > centre_y) == c).count();
+        assert!(agree as f32 > 0.95 * r.points.len() as f32, "{agree} of {} flags follow their points", r.points.len());
+        assert!(r.core.iter().any(|&c| c) && r.core.iter().any(|&c| !c));
+        // Only a fit that may tilt the shape weights the rest down.
+        let m = r.points.len();
+        assert_eq!(r.fit_weights(m, RotationFreedom::AboutY), r.areas);
+        let tilting = r.fit_weights(m, RotationFreedom::Any);
+        for ((w, a), c) in tilting.iter().zip(&r.areas).zip(&r.core) {
+            assert_eq!(*w, if *c { *a } else { a * LIMB_WEIGHT });
+        }
+        assert_eq!(r.fit_weights(COARSE_POINTS, RotationFreedom::AboutY), r.coarse_areas);
+        // Without a core every point counts alike; a core of another length is refused.
+        let plain = Reference::new(&points, Axis::Y).unwrap();
+        assert_eq!(plain.fit_weights(m, RotationFreedom::Any), plain.areas);
+        let err = Reference::with_core(&points, Axis::Y, Some(&core[1..])).unwrap_err();
+        assert!(err.to_string().contains("1999 core flags"), "{err}");
     }
 
     #[test]

@@ -313,8 +313,18 @@ impl Registrar {
     ///
     /// # Errors
     /// A reference that cannot be normalised.
-    pub fn with_reference(mut self, reference: &[Point], up: Axis) -> Result<Self, PipelineError> {
-        let reference = Reference::new(reference, up).map_err(|error| PipelineError::Input { which: "reference", error })?;
+    pub fn with_reference(self, reference: &[Point], up: Axis) -> Result<Self, PipelineError> {
+        self.with_reference_core(reference, up, None)
+    }
+
+    /// [`Registrar::with_reference`] with the reference's core (`[n]`, a flag per point; for the
+    /// body template its torso, [`crate::orient::reference_core`]), which decides the tilt where the up axis is
+    /// searched ([`Reference::with_core`]).
+    ///
+    /// # Errors
+    /// As [`Registrar::with_reference`]; `core` of another length than `reference`.
+    pub fn with_reference_core(mut self, reference: &[Point], up: Axis, core: Option<&[bool]>) -> Result<Self, PipelineError> {
+        let reference = Reference::with_core(reference, up, core).map_err(|error| PipelineError::Input { which: "reference", error })?;
         let latents = self.reference_latents(&reference);
         self.reference = Some((reference, latents));
         self.cache = Default::default();

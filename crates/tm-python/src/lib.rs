@@ -14,6 +14,8 @@ use tm_pipeline::{Decoding, Orientation, RefineOptions, RegistrarOptions};
 const DEFAULT_MODEL: &[u8] = include_bytes!("../../../models/paper.safetensors");
 /// The body template, compiled in: the orientation search's reference for the body models.
 const TEMPLATE: &[u8] = include_bytes!("../../../models/template.ply");
+/// The template's body region of each vertex, a name a line.
+const TEMPLATE_REGIONS: &str = include_str!("../../../models/template_regions.txt");
 
 /// `refine` steps of guarded refinement by the fast rule, the CLI's default (none for 0).
 fn refinement(refine: usize, seed: u64) -> Option<RefineOptions> {
@@ -143,8 +145,10 @@ impl Registrar {
                 }
                 let template = tm_geom::io::parse_shape(TEMPLATE, tm_geom::io::Format::Ply, Path::new("template.ply"))
                     .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+                let labels: Vec<&str> = TEMPLATE_REGIONS.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+                let core = tm_pipeline::reference_core(&labels);
                 registrar = registrar
-                    .with_reference(&template.points, tm_geom::rigid::Axis::Y)
+                    .with_reference_core(&template.points, tm_geom::rigid::Axis::Y, Some(&core))
                     .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
             }
             Ok(Registrar { inner: Box::new(Mutex::new(registrar)), seed })

@@ -29,7 +29,7 @@ use faer::linalg::solvers::Solve;
 use faer::sparse::SparseColMat;
 use faer::{Mat, Side};
 use rayon::prelude::*;
-use tm_geom::linalg::{cross, dot, symmetric_eigen};
+use tm_geom::linalg::{cross, dot, symmetric_eigen_from};
 use tm_geom::mesh::vertex_normals;
 use tm_geom::spatial::PointIndex;
 use tm_geom::{Mesh, Point};
@@ -163,8 +163,18 @@ fn rings(a: &Mesh) -> Result<(Rings, Vec<f64>), SpectralError> {
 
 type M3 = [[f64; 3]; 3];
 
+const IDENTITY: M3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
 /// The rotation nearest `s` (`argmax_R tr(Rᵀ s)`, proper), or the identity when `s` has rank < 2.
+#[cfg(test)]
 fn nearest_rotation(s: &M3) -> M3 {
+    nearest_rotation_from(s, &IDENTITY).0
+}
+
+/// [`nearest_rotation`] with the eigen-decomposition of `sᵀ s` started from `frame` (the
+/// eigenvectors, as rows, of a nearby `s`: the same vertex's in the last local step), and the
+/// eigenvectors found, to start the next one from.
+fn nearest_rotation_from(s: &M3, frame: &M3) -> (M3, M3) {
     // sᵀ s = V Σ² Vᵀ; u_k = s v_k / σ_k for the two largest, u_3 = u_1 × u_2, v_3 = v_1 × v_2.
     let mut sts = [[0.0; 3]; 3];
     for (r, row) in sts.iter_mut().enumerate() {
@@ -172,10 +182,10 @@ fn nearest_rotation(s: &M3) -> M3 {
             *x = (0..3).map(|k| s[k][r] * s[k][c]).sum();
         }
     }
-    let (values, vectors) = symmetric_eigen(&sts);
+    let (values, vectors) = symmetric_eigen_from(&sts, frame);
     let (v1, v2) = (vectors[2], vectors[1]);
     if !(values[1] > 1e-12 * values[2].max(1e-300)) {
-        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        return (IDENTITY, IDENTITY);
     }
     let sv = |v: &[f64; 3]| [dot(&s[0], v), dot(&s[1], v), dot(&s[2], v)];
     let unit = |u: [f64; 3]| {
@@ -195,7 +205,7 @@ fn nearest_rotation(s: &M3) -> M3 {
             }
         }
     }
-    r
+    (r, vectors)
 }
 
 fn to64(p: &Point) -> [f64; 3] {
@@ -258,6 +268,8 @@ struct System {
 }
 
 /// `iterations` local–global steps from `x` towards `targets` with `weights` (module doc).
+/// `frames` (`[n]`): each vertex's last local step's eigenvectors, where its next one starts.
+#[allow(clippy::too_many_arguments)]
 fn arap(
     rest: &[[f64; 3]],
     rings: &[Vec<(usize, f64)>],
@@ -265,13 +277,15 @@ fn arap(
     targets: &[[f64; 3]],
     weights: &[f64],
     x: &mut [[f64; 3]],
+    frames: &mut [M3],
     iterations: usize,
 ) {
     let n = rest.len();
     for _ in 0..iterations {
         let rotations: Vec<M3> = (0..n)
             .into_par_iter()
-            .map(|i| {
+            .zip(frames.par_iter_mut())
+            .map(|(i, frame)| {
                 let mut s = [[0.0; 3]; 3];
                 for &(j, w) in &rings[i] {
                     let e = [rest[i][0] - rest[j][0], rest[i][1] - rest[j][1], rest[i][2] - rest[j][2]];
@@ -282,22 +296,25 @@ fn arap(
                         }
                     }
                 }
-                nearest_rotation(&s)
+                let r;
+                (r, *frame) = nearest_rotation_from(&s, frame);
+                r
             })
             .collect();
-        let mut rhs = Mat::<f64>::zeros(n, 3);
-        for i in 0..n {
-            let mut b = [weights[i] * targets[i][0], weights[i] * targets[i][1], weights[i] * targets[i][2]];
-            for &(j, w) in &rings[i] {
-                let e = [rest[i][0] - rest[j][0], rest[i][1] - rest[j][1], rest[i][2] - rest[j][2]];
-                for (a, bv) in b.iter_mut().enumerate() {
-                    *bv += 0.5 * w * (0..3).map(|c| (rotations[i][a][c] + rotations[j][a][c]) * e[c]).sum::<f64>();
+        let rows: Vec<[f64; 3]> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut b = [weights[i] * targets[i][0], weights[i] * targets[i][1], weights[i] * targets[i][2]];
+                for &(j, w) in &rings[i] {
+                    let e = [rest[i][0] - rest[j][0], rest[i][1] - rest[j][1], rest[i][2] - rest[j][2]];
+                    for (a, bv) in b.iter_mut().enumerate() {
+                        *bv += 0.5 * w * (0..3).map(|c| (rotations[i][a][c] + rotations[j][a][c]) * e[c]).sum::<f64>();
+                    }
                 }
-            }
-            for c in 0..3 {
-                rhs[(i, c)] = b[c];
-            }
-        }
+                b
+            })
+            .collect();
+        let mut rhs = Mat::<f64>::from_fn(n, 3, |i, c| rows[i][c]);
         system.llt.solve_in_place(rhs.as_mut());
         for (i, xi) in x.iter_mut().enumerate() {
             *xi = [rhs[(i, 0)], rhs[(i, 1)], rhs[(i, 2)]];
@@ -547,7 +564,10 @@ fn fit(
     let mut w0: Vec<f64> = (0..na).map(|i| opts.map_weight * mass[i] * weights[i].max(0.0)).collect();
     let mut t0 = matched.clone();
     add_ends(&mut t0, &mut w0);
-    arap(&rest, rings, &stiffness.factorise(&w0)?, &t0, &w0, &mut x, opts.iterations);
+    // Each ring's covariance changes little from one local step to the next: its
+    // eigen-decomposition starts from the last one's.
+    let mut frames = vec![IDENTITY; na];
+    arap(&rest, rings, &stiffness.factorise(&w0)?, &t0, &w0, &mut x, &mut frames, opts.iterations);
 
     let index = PointIndex::new(&b.points);
     let b_normals = vertex_normals(&b.points, &b.faces);
@@ -586,7 +606,7 @@ fn fit(
             targets[i] = if total > 0.0 { [t[0] / total, t[1] / total, t[2] / total] } else { x[i] };
         }
         add_ends(&mut targets, &mut w);
-        arap(&rest, rings, &stiffness.factorise(&w)?, &targets, &w, &mut x, opts.iterations);
+        arap(&rest, rings, &stiffness.factorise(&w)?, &targets, &w, &mut x, &mut frames, opts.iterations);
     }
     let nearest = near(&x);
     Ok((x.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect(), nearest))

@@ -70,12 +70,16 @@ pub fn eigenbasis(lap: &Laplacian, k: usize) -> Result<Eigenbasis, SpectralError
     };
 
     let mut size = (3 * k + 32).min(n);
+    let mut krylov = Krylov::new(n);
     loop {
-        let (values, vectors, converged) = block_lanczos(&op, lap, &l_full, size, k);
+        krylov.grow(&op, mass, size);
+        let (values, vectors, converged) = krylov.ritz(lap, &l_full, k);
         if converged || size == n {
             return Ok(Eigenbasis { values, vectors, mass: mass.clone() });
         }
-        size = (size * 3 / 2).min(n);
+        // Not converged (mostly the last pair or two, by a hair): the basis is kept and grown by
+        // a quarter, not rebuilt.
+        size = (size + (size / 4).max(4 * BLOCK)).min(n);
     }
 }
 
@@ -114,63 +118,81 @@ fn project_out(w: &mut Mat<f64>, basis: faer::MatRef<'_, f64>, mass: &[f64]) {
     }
 }
 
-/// A block Krylov basis of `op` (shift-invert, self-adjoint in the `M`-inner product) of about
-/// `size` vectors, `M`-orthonormal; then Rayleigh–Ritz of `L` on it. Returns the `k` lowest Ritz
-/// pairs and whether each residual `‖Lφ − λMφ‖` is small.
-fn block_lanczos(
-    op: &dyn Fn(faer::MatRef<'_, f64>) -> Mat<f64>,
-    lap: &Laplacian,
-    l_full: &SparseColMat<usize, f64>,
-    size: usize,
-    k: usize,
-) -> (Vec<f64>, Mat<f64>, bool) {
-    let (n, mass) = (lap.n, &lap.mass);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x1a2c);
-    let mut q = Mat::<f64>::zeros(n, size);
-    let mut filled = 0;
-    // The first block: random vectors; each later one: op applied to the oldest columns not yet
-    // used (random again if the space stops growing).
-    let mut source = 0;
-    while filled < size {
-        let want = BLOCK.min(size - filled);
-        let mut fresh = if filled < BLOCK || source >= filled {
-            Mat::<f64>::from_fn(n, want, |_, _| rng.random_range(-1.0..1.0))
-        } else {
-            let cols = want.min(filled - source);
-            let block = op(q.as_ref().subcols(source, cols));
-            source += cols;
-            block
-        };
-        let before: Vec<f64> = (0..fresh.ncols()).map(|c| m_dot(mass, fresh.col_as_slice(c), fresh.col_as_slice(c)).sqrt()).collect();
-        project_out(&mut fresh, q.as_ref().subcols(0, filled), mass);
-        let start = filled;
-        for (c, &norm) in before.iter().enumerate() {
-            q.col_as_slice_mut(filled).copy_from_slice(fresh.col_as_slice(c));
-            if orthonormalise(&mut q, start, filled, norm, mass) {
-                filled += 1;
+/// A block Krylov basis of a shift-invert operator (self-adjoint in the `M`-inner product),
+/// `M`-orthonormal, grown a block at a time and kept between Rayleigh–Ritz steps.
+struct Krylov {
+    /// `[n, capacity]`; the first `filled` columns are the basis.
+    q: Mat<f64>,
+    filled: usize,
+    /// The oldest column not yet fed to the operator.
+    source: usize,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl Krylov {
+    fn new(n: usize) -> Self {
+        Krylov { q: Mat::zeros(n, 0), filled: 0, source: 0, rng: rand_chacha::ChaCha8Rng::seed_from_u64(0x1a2c) }
+    }
+
+    /// Grows the basis to `size` vectors (`size <= n`). The first block is random; each later
+    /// one is `op` applied to the oldest columns not yet used (random again if the space stops
+    /// growing).
+    fn grow(&mut self, op: &dyn Fn(faer::MatRef<'_, f64>) -> Mat<f64>, mass: &[f64], size: usize) {
+        let n = self.q.nrows();
+        if self.q.ncols() < size {
+            let old = std::mem::replace(&mut self.q, Mat::zeros(n, size));
+            self.q.as_mut().subcols_mut(0, self.filled).copy_from(old.as_ref().subcols(0, self.filled));
+        }
+        let q = &mut self.q;
+        while self.filled < size {
+            let want = BLOCK.min(size - self.filled);
+            let mut fresh = if self.filled < BLOCK || self.source >= self.filled {
+                Mat::<f64>::from_fn(n, want, |_, _| self.rng.random_range(-1.0..1.0))
+            } else {
+                let cols = want.min(self.filled - self.source);
+                let block = op(q.as_ref().subcols(self.source, cols));
+                self.source += cols;
+                block
+            };
+            let before: Vec<f64> = (0..fresh.ncols()).map(|c| m_dot(mass, fresh.col_as_slice(c), fresh.col_as_slice(c)).sqrt()).collect();
+            project_out(&mut fresh, q.as_ref().subcols(0, self.filled), mass);
+            let start = self.filled;
+            for (c, &norm) in before.iter().enumerate() {
+                q.col_as_slice_mut(self.filled).copy_from_slice(fresh.col_as_slice(c));
+                if orthonormalise(q, start, self.filled, norm, mass) {
+                    self.filled += 1;
+                }
             }
         }
     }
-    // Rayleigh–Ritz: (Qᵀ L Q) y = λ y, since Qᵀ M Q = I.
-    let lq = l_full * &q;
-    let small = q.transpose() * &lq;
-    let small = Mat::<f64>::from_fn(size, size, |r, c| 0.5 * (small[(r, c)] + small[(c, r)]));
-    let evd = small.self_adjoint_eigen(Side::Lower).expect("a symmetric matrix has an eigen-decomposition");
-    let (lambda, y) = (evd.S().column_vector(), evd.U());
-    let kk = k.min(size);
-    let vectors = &q * y.subcols(0, kk);
-    let lv = &lq * y.subcols(0, kk);
-    let mut converged = true;
-    let values: Vec<f64> = (0..kk).map(|i| lambda[i]).collect();
-    let scale = values.last().copied().unwrap_or(1.0).abs().max(1e-12);
-    for (i, &l) in values.iter().enumerate() {
-        // ‖Lφ − λMφ‖ in the M⁻¹ norm (φ has unit M-norm), relative to the largest λ kept.
-        let r: f64 = (0..n).map(|p| (lv[(p, i)] - l * mass[p] * vectors[(p, i)]).powi(2) / mass[p]).sum::<f64>().sqrt();
-        if r > 1e-5 * scale {
-            converged = false;
+
+    /// Rayleigh–Ritz of `L` on the basis: the `k` lowest Ritz pairs and whether each residual
+    /// `‖Lφ − λMφ‖` is small.
+    fn ritz(&self, lap: &Laplacian, l_full: &SparseColMat<usize, f64>, k: usize) -> (Vec<f64>, Mat<f64>, bool) {
+        let (n, mass) = (lap.n, &lap.mass);
+        let size = self.filled;
+        let q = self.q.as_ref().subcols(0, size);
+        // (Qᵀ L Q) y = λ y, since Qᵀ M Q = I.
+        let lq = l_full * q;
+        let small = q.transpose() * &lq;
+        let small = Mat::<f64>::from_fn(size, size, |r, c| 0.5 * (small[(r, c)] + small[(c, r)]));
+        let evd = small.self_adjoint_eigen(Side::Lower).expect("a symmetric matrix has an eigen-decomposition");
+        let (lambda, y) = (evd.S().column_vector(), evd.U());
+        let kk = k.min(size);
+        let vectors = q * y.subcols(0, kk);
+        let lv = &lq * y.subcols(0, kk);
+        let mut converged = true;
+        let values: Vec<f64> = (0..kk).map(|i| lambda[i]).collect();
+        let scale = values.last().copied().unwrap_or(1.0).abs().max(1e-12);
+        for (i, &l) in values.iter().enumerate() {
+            // ‖Lφ − λMφ‖ in the M⁻¹ norm (φ has unit M-norm), relative to the largest λ kept.
+            let r: f64 = (0..n).map(|p| (lv[(p, i)] - l * mass[p] * vectors[(p, i)]).powi(2) / mass[p]).sum::<f64>().sqrt();
+            if r > 1e-5 * scale {
+                converged = false;
+            }
         }
+        (values, vectors, converged)
     }
-    (values, vectors, converged)
 }
 
 #[cfg(test)]
@@ -204,6 +226,45 @@ mod tests {
             assert!((got - want).abs() <= 0.08 * want.max(0.1), "cloud λ{i} = {got}, expected {want}");
         }
         check_orthonormal(&cloud);
+    }
+
+    #[test]
+    fn a_grown_basis_is_the_basis_a_fresh_build_of_that_size_gives() {
+        // Grown in whole blocks, the kept basis continues exactly where a fresh build would be,
+        // and its Ritz pairs are the fresh build's, bit for bit.
+        let sphere = tm_geom::fixtures::icosphere(3);
+        let pts: Vec<[f32; 3]> = sphere.points.iter().map(|p| [p[0] * 1.3, p[1] * 0.8, p[2]]).collect();
+        let lap = cotan_laplacian(&pts, &sphere.faces).unwrap();
+        let n = lap.n;
+        let mut triplets: Vec<Triplet<usize, usize, f64>> =
+            lap.stiffness.iter().filter(|(i, j, _)| i >= j).map(|&(i, j, v)| Triplet::new(i as usize, j as usize, v)).collect();
+        triplets.extend(lap.mass.iter().enumerate().map(|(i, &m)| Triplet::new(i, i, 1e-6 * m)));
+        let llt = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &triplets).unwrap().sp_cholesky(Side::Lower).unwrap();
+        let all: Vec<Triplet<usize, usize, f64>> = lap.stiffness.iter().map(|&(i, j, v)| Triplet::new(i as usize, j as usize, v)).collect();
+        let l_full = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &all).unwrap();
+        let op = |x: faer::MatRef<'_, f64>| -> Mat<f64> {
+            let mut rhs = Mat::<f64>::from_fn(n, x.ncols(), |i, c| lap.mass[i] * x[(i, c)]);
+            llt.solve_in_place(rhs.as_mut());
+            rhs
+        };
+        let mut grown = Krylov::new(n);
+        grown.grow(&op, &lap.mass, 4 * BLOCK);
+        let early = grown.q.as_ref().subcols(0, grown.filled).to_owned();
+        grown.grow(&op, &lap.mass, 10 * BLOCK);
+        let mut fresh = Krylov::new(n);
+        fresh.grow(&op, &lap.mass, 10 * BLOCK);
+        assert_eq!((grown.filled, fresh.filled), (10 * BLOCK, 10 * BLOCK));
+        assert!(grown.q.as_ref().subcols(0, 4 * BLOCK) == early.as_ref(), "growing changed the kept columns");
+        assert!(grown.q.as_ref().subcols(0, grown.filled) == fresh.q.as_ref().subcols(0, fresh.filled), "grown and fresh bases differ");
+        let (gv, _, _) = grown.ritz(&lap, &l_full, 12);
+        let (fv, _, _) = fresh.ritz(&lap, &l_full, 12);
+        assert_eq!(gv, fv);
+        // Growing further converges to the solver's answer.
+        grown.grow(&op, &lap.mass, 40 * BLOCK);
+        let (values, _, converged) = grown.ritz(&lap, &l_full, 12);
+        let want = eigenbasis(&lap, 12).unwrap().values;
+        assert!(converged);
+        assert!(values.iter().zip(&want).all(|(a, b)| (a - b).abs() < 1e-6 * b.abs().max(1.0)), "{values:?} vs {want:?}");
     }
 
     #[test]

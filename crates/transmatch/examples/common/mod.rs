@@ -25,8 +25,13 @@ pub fn orienting_registrar(orientation: tm_pipeline::Orientation) -> anyhow::Res
     let device = Device::flex();
     let (model, _) = tm_model::load_checkpoint(Path::new("models/paper.safetensors"), None, &device)?;
     let template = tm_geom::io::read_shape(Path::new("models/template.ply"))?;
-    Ok(Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() })
-        .with_reference(&template.points, tm_geom::rigid::Axis::Y)?)
+    let labels = std::fs::read_to_string("models/template_regions.txt")?;
+    let core = tm_pipeline::reference_core(&labels.lines().collect::<Vec<_>>());
+    Ok(Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() }).with_reference_core(
+        &template.points,
+        tm_geom::rigid::Axis::Y,
+        Some(&core),
+    )?)
 }
 
 /// The command line `SET [PAIRS] [MODEL]` (defaults: the wide full-resolution set, 10 pairs, the

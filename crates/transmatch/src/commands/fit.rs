@@ -118,7 +118,7 @@ pub fn run(args: FitArgs, g: &Globals) -> CmdResult {
 
 /// The body region of each template vertex from `<stem>_regions.txt` beside the template (one
 /// name a line, written by `data template`); `None` when there is no such file.
-fn template_regions(template: &Path, n: usize) -> anyhow::Result<Option<Vec<String>>> {
+pub(crate) fn template_regions(template: &Path, n: usize) -> anyhow::Result<Option<Vec<String>>> {
     let stem = template.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let path = template.with_file_name(format!("{stem}_regions.txt"));
     if !path.is_file() {
