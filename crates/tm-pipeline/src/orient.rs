@@ -72,9 +72,9 @@ pub const REFINE_ROUNDS: usize = 2;
 /// posed unlike the reference (a raised arm, a bent knee) stop tilting the fit.
 pub const ROBUST_ROUNDS: usize = 3;
 
-/// Weight, against 1 for the reference's core (the body template's torso), of its other points
-/// in a refinement that may tilt the shape (the up axis unknown): the limbs are posed anyhow and
-/// tilt the fit, the torso stands as the network's training bodies stand.
+/// Weight, against 1 for the reference's core (the body template's torso and head), of its other
+/// points in the refinement's fit: the limbs are posed anyhow and tilt and turn the fit, the
+/// trunk and head stand and face as the network's training bodies do.
 pub const LIMB_WEIGHT: f32 = 0.2;
 
 /// The regions of a reference labelled by body region (`<template>_regions.txt`) that are its
@@ -116,8 +116,8 @@ impl Reference {
     }
 
     /// [`Reference::new`] with `core` (`[n]`, one flag per point of `points`, e.g. the body
-    /// template's torso): a refinement that may tilt the shape weights the other points by
-    /// [`LIMB_WEIGHT`]. Each sampled point takes the flag of the nearest of `points`.
+    /// template's torso and head): the refinement weights the other points by [`LIMB_WEIGHT`].
+    /// Each sampled point takes the flag of the nearest of `points`.
     ///
     /// # Errors
     /// As [`Reference::new`]; `core` of another length than `points`.
@@ -142,12 +142,10 @@ impl Reference {
     }
 
     /// The weights of a refinement's fit on the first `m` points: their areas (of the whole
-    /// sample, or of the coarse one on its own), off the core times [`LIMB_WEIGHT`] when the fit
-    /// may tilt the shape.
-    fn fit_weights(&self, m: usize, freedom: RotationFreedom) -> Vec<f32> {
+    /// sample, or of the coarse one on its own), off the core times [`LIMB_WEIGHT`].
+    fn fit_weights(&self, m: usize) -> Vec<f32> {
         let areas = if m == self.points.len() { &self.areas } else { &self.coarse_areas };
-        let tilt = freedom == RotationFreedom::Any;
-        areas.iter().zip(&self.core).take(m).map(|(&a, &core)| if tilt && !core { a * LIMB_WEIGHT } else { a }).collect()
+        areas.iter().zip(&self.core).take(m).map(|(&a, &core)| if core { a } else { a * LIMB_WEIGHT }).collect()
     }
 }
 
@@ -424,9 +422,9 @@ impl Searcher<'_> {
                 // The rotation taking the reference's registration (on the shape) onto the
                 // reference turns the shape towards the reference's facing. The score is flat
                 // within the network's trained range, so the turn is taken on its own evidence.
-                // With the up axis free, the core's fit decides the tilt.
+                // The core's fit decides the turn (and, with the up axis free, the tilt).
                 let m = last.reference_on_shape.len();
-                let weights = self.reference.fit_weights(m, freedom);
+                let weights = self.reference.fit_weights(m);
                 let turn = robust_rotation(&last.reference_on_shape, &self.reference.points[..m], Some(&weights), freedom, ROBUST_ROUNDS);
                 let candidate = mul(&turn, &rotation);
                 let angle = rotation_angle_deg(&candidate, &rotation);
@@ -518,7 +516,7 @@ mod tests {
     }
 
     #[test]
-    fn a_reference_core_follows_its_sample_and_weights_only_tilting_fits() {
+    fn a_reference_core_follows_its_sample_and_weights_the_fit() {
         // An elongated cloud standing along y; its upper half is the core.
         let points: Vec<Point> = tm_geom::fixtures::sphere(2000, 3).into_iter().map(|p| [p[0] * 0.4, p[1] * 1.6, p[2] * 0.3]).collect();
         let core: Vec<bool> = points.iter().map(|p| p[1] > 0.0).collect();
@@ -529,17 +527,17 @@ mod tests {
         let agree = r.points.iter().zip(&r.core).filter(|(p, &c)| (p[1] > centre_y) == c).count();
         assert!(agree as f32 > 0.95 * r.points.len() as f32, "{agree} of {} flags follow their points", r.points.len());
         assert!(r.core.iter().any(|&c| c) && r.core.iter().any(|&c| !c));
-        // Only a fit that may tilt the shape weights the rest down.
+        // The fit weights the rest down, on the whole sample and on the coarse one.
         let m = r.points.len();
-        assert_eq!(r.fit_weights(m, RotationFreedom::AboutY), r.areas);
-        let tilting = r.fit_weights(m, RotationFreedom::Any);
-        for ((w, a), c) in tilting.iter().zip(&r.areas).zip(&r.core) {
-            assert_eq!(*w, if *c { *a } else { a * LIMB_WEIGHT });
+        for (weights, areas) in [(r.fit_weights(m), &r.areas), (r.fit_weights(COARSE_POINTS), &r.coarse_areas)] {
+            assert_eq!(weights.len(), areas.len());
+            for ((w, a), c) in weights.iter().zip(areas).zip(&r.core) {
+                assert_eq!(*w, if *c { *a } else { a * LIMB_WEIGHT });
+            }
         }
-        assert_eq!(r.fit_weights(COARSE_POINTS, RotationFreedom::AboutY), r.coarse_areas);
         // Without a core every point counts alike; a core of another length is refused.
         let plain = Reference::new(&points, Axis::Y).unwrap();
-        assert_eq!(plain.fit_weights(m, RotationFreedom::Any), plain.areas);
+        assert_eq!(plain.fit_weights(m), plain.areas);
         let err = Reference::with_core(&points, Axis::Y, Some(&core[1..])).unwrap_err();
         assert!(err.to_string().contains("1999 core flags"), "{err}");
     }

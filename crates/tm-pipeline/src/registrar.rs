@@ -318,8 +318,8 @@ impl Registrar {
     }
 
     /// [`Registrar::with_reference`] with the reference's core (`[n]`, a flag per point; for the
-    /// body template its torso, [`crate::orient::reference_core`]), which decides the tilt where the up axis is
-    /// searched ([`Reference::with_core`]).
+    /// body template its torso and head, [`crate::orient::reference_core`]), whose fit refines
+    /// the found orientation ([`Reference::with_core`]).
     ///
     /// # Errors
     /// As [`Registrar::with_reference`]; `core` of another length than `reference`.
