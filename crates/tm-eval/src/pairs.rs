@@ -112,7 +112,7 @@ fn read_regions(path: &Path, n: usize) -> Result<Option<Vec<String>>, EvalError>
         return Ok(None);
     }
     let text = std::fs::read_to_string(path).map_err(|e| IoError::Io { path: path.to_path_buf(), cause: e })?;
-    let labels: Vec<String> = text.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_string).collect();
+    let labels: Vec<String> = tm_geom::io::region_labels(&text).into_iter().map(str::to_string).collect();
     if labels.len() != n {
         return Err(EvalError::Invalid { path: path.to_path_buf(), reason: format!("{} labels, but A has {n} points", labels.len()) });
     }

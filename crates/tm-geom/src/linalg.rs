@@ -117,12 +117,12 @@ pub fn symmetric_eigen_from<T: Float>(a: &Mat3<T>, start: &Mat3<T>) -> (Vec3<T>,
     let mut v = transpose(start);
     let av = mul(a, &v);
     let mut m = mul(start, &av);
+    let two = T::one() + T::one();
     for (p, q) in [(1, 0), (2, 0), (2, 1)] {
-        let mean = (m[p][q] + m[q][p]) / (T::one() + T::one());
+        let mean = (m[p][q] + m[q][p]) / two;
         m[p][q] = mean;
         m[q][p] = mean;
     }
-    let two = T::one() + T::one();
     for _ in 0..50 {
         let off = m[0][1] * m[0][1] + m[0][2] * m[0][2] + m[1][2] * m[1][2];
         if off <= T::epsilon() * T::epsilon() * (m[0][0] * m[0][0] + m[1][1] * m[1][1] + m[2][2] * m[2][2]) {

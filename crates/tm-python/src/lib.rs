@@ -145,8 +145,7 @@ impl Registrar {
                 }
                 let template = tm_geom::io::parse_shape(TEMPLATE, tm_geom::io::Format::Ply, Path::new("template.ply"))
                     .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-                let labels: Vec<&str> = TEMPLATE_REGIONS.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
-                let core = tm_pipeline::reference_core(&labels);
+                let core = tm_pipeline::reference_core(&tm_geom::io::region_labels(TEMPLATE_REGIONS));
                 registrar = registrar
                     .with_reference_core(&template.points, tm_geom::rigid::Axis::Y, Some(&core))
                     .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;

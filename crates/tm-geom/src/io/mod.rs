@@ -32,6 +32,12 @@ pub mod ply;
 mod text;
 pub mod xyz;
 
+/// The labels of a `<stem>_regions.txt` file (one region name a vertex, a name a line; blank
+/// lines skipped, names trimmed), in vertex order.
+pub fn region_labels(text: &str) -> Vec<&str> {
+    text.lines().map(str::trim).filter(|l| !l.is_empty()).collect()
+}
+
 /// Shape file formats.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {

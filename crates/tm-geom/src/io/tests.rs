@@ -351,3 +351,9 @@ fn glb_round_trips_through_the_gltf_crate() {
     assert_eq!((back.points.len(), back.faces.len()), (n, 0));
     assert!(err_of(b"glTF\x02\x00\x00\x00garbage", Format::Glb).contains("bad.file"));
 }
+
+#[test]
+fn region_labels_are_the_trimmed_non_blank_lines() {
+    assert_eq!(region_labels("head\n  torso \r\n\nhands\n"), vec!["head", "torso", "hands"]);
+    assert!(region_labels("\n \n").is_empty());
+}

@@ -26,7 +26,7 @@ pub fn orienting_registrar(orientation: tm_pipeline::Orientation) -> anyhow::Res
     let (model, _) = tm_model::load_checkpoint(Path::new("models/paper.safetensors"), None, &device)?;
     let template = tm_geom::io::read_shape(Path::new("models/template.ply"))?;
     let labels = std::fs::read_to_string("models/template_regions.txt")?;
-    let core = tm_pipeline::reference_core(&labels.lines().collect::<Vec<_>>());
+    let core = tm_pipeline::reference_core(&tm_geom::io::region_labels(&labels));
     Ok(Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() }).with_reference_core(
         &template.points,
         tm_geom::rigid::Axis::Y,

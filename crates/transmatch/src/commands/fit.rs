@@ -125,7 +125,7 @@ pub(crate) fn template_regions(template: &Path, n: usize) -> anyhow::Result<Opti
         return Ok(None);
     }
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let labels: Vec<String> = text.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_string).collect();
+    let labels: Vec<String> = tm_geom::io::region_labels(&text).into_iter().map(str::to_string).collect();
     if labels.len() != n {
         bail!("{}: {} region labels, but the template has {n} vertices", path.display(), labels.len());
     }

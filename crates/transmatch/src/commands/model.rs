@@ -286,7 +286,7 @@ pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
     let path = args.reference.clone().unwrap_or_else(crate::commands::fit::default_template);
     let shape = tm_geom::io::read_shape(&path).with_context(|| format!("reading the orientation reference {}", path.display()))?;
     // Its region labels, where a `<stem>_regions.txt` lies beside it (the shipped template's
-    // does): its torso decides the tilt when the up axis is searched.
+    // does): its torso and head decide the refined turn.
     let core = crate::commands::fit::template_regions(&path, shape.points.len())?.map(|labels| tm_pipeline::reference_core(&labels));
     registrar.with_reference_core(&shape.points, args.reference_up, core.as_deref()).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
