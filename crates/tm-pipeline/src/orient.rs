@@ -6,8 +6,8 @@
 //! that range. For each shape, a small sample of it is put under several rotation hypotheses
 //! (turns about the up axis; with the up axis unknown, each principal axis of the shape as up
 //! as well), and registered both ways against a *reference* in canonical facing (the body
-//! template) in one batched pass. The hypothesis whose registrations fit best, both ways and
-//! around the cycle, is kept and refined by the rotation that best aligns the reference with
+//! template) in one batched pass. The hypothesis under which the reference's registration lies
+//! closest to the shape (ties broken by how much of the shape it covers) is kept and refined by the rotation that best aligns the reference with
 //! its registration onto the shape (Kabsch, reweighted so limbs posed otherwise do not tilt
 //! it), so the shape ends up facing the way the reference does, not only within a hypothesis
 //! step of it.
@@ -219,14 +219,32 @@ fn tail(from: &[Point], to: &[Point]) -> f32 {
 }
 
 impl Scores {
-    /// The score a hypothesis is ranked by.
+    /// The score a hypothesis is ranked by: the Chamfer distance of the reference registered
+    /// onto the shape, to the shape ([`Scores::reference_on_shape`]), times the
+    /// [`UNCOVERED_EXPONENT`] power of the shape's uncovered tail ([`Scores::shape_uncovered`]).
+    /// Under a wrong reading the reference's registration lies off the shape where the reading
+    /// does not fit; a body read from behind is the exception, reached as closely but with its
+    /// toes, heels and face left uncovered, and the tail breaks that near-tie. The tail alone
+    /// misreads bodies the reference cannot cover under any reading (limbs posed at random,
+    /// lying down), the Chamfer alone the near-ties (docs/method.md, "Orientation").
     pub fn total(&self) -> f32 {
+        self.reference_on_shape * self.shape_uncovered.max(f32::MIN_POSITIVE).powf(UNCOVERED_EXPONENT)
+    }
+
+    /// How much of either shape the other's registration leaves uncovered: the shape's tail plus
+    /// [`REFERENCE_UNCOVERED_WEIGHT`] times the reference's. Above [`UPRIGHT_SCORE`] for every
+    /// upright turn, a shape is taken not to stand on the given up axis.
+    pub fn uncovered(&self) -> f32 {
         self.shape_uncovered + REFERENCE_UNCOVERED_WEIGHT * self.reference_uncovered
     }
 }
 
-/// Weight of [`Scores::reference_uncovered`] in [`Scores::total`]: the reference's own pose (arms
-/// down) leaves parts of it uncovered by a shape in another pose, so it counts half.
+/// Exponent of [`Scores::shape_uncovered`] in [`Scores::total`]: small, so the tail only breaks
+/// near-ties of the Chamfer distance.
+pub const UNCOVERED_EXPONENT: f32 = 0.25;
+
+/// Weight of [`Scores::reference_uncovered`] in [`Scores::uncovered`]: the reference's own pose
+/// (arms down) leaves parts of it uncovered by a shape in another pose, so it counts half.
 pub const REFERENCE_UNCOVERED_WEIGHT: f32 = 0.5;
 
 /// A farthest-point sample of the shape's inliers, at most [`FINE_POINTS`] points in FPS order
@@ -283,7 +301,7 @@ fn principal_axes(points: &[Point]) -> Mat3 {
 /// principal axis, either way up, are tried too.
 pub const LYING_RATIO: f32 = 0.6;
 /// With [`Orientation::Facing`], when no upright hypothesis scores below this (coarse
-/// [`Scores::total`]; bodies that stand on the given up axis score 0.10–0.25), the shape is taken
+/// [`Scores::uncovered`]; bodies that stand on the given up axis score 0.10–0.25), the shape is taken
 /// not to stand on it (lying on a side with a limb raised, on a bed scanned from above) and
 /// every principal axis is tried as up, as [`Orientation::Any`] does.
 pub const UPRIGHT_SCORE: f32 = 0.3;
@@ -380,7 +398,7 @@ impl Searcher<'_> {
         let sample = sample(points);
         let mut rotations = hypotheses(orientation, up, &sample);
         let mut evaluated = self.evaluate(&sample, &rotations, Level::Coarse)?;
-        let best_coarse = evaluated.iter().map(|e| e.scores.total()).fold(f32::INFINITY, f32::min);
+        let best_coarse = evaluated.iter().map(|e| e.scores.uncovered()).fold(f32::INFINITY, f32::min);
         if orientation == Orientation::Facing && !(best_coarse < UPRIGHT_SCORE) {
             // Standing on the given up axis explains the shape badly: try every principal axis.
             let more: Vec<Mat3> = hypotheses(Orientation::Any, up, &sample)
@@ -439,15 +457,17 @@ impl Searcher<'_> {
         Ok(Oriented { rotation, score: kept_score, runner_up, hypotheses: scored })
     }
 
-    /// Every hypothesis of `orientation` with its scores, in [`hypotheses`] order (no refinement).
+    /// Every hypothesis of `orientation` with its scores at [`COARSE_POINTS`] and at
+    /// [`FINE_POINTS`], in [`hypotheses`] order (no refinement).
     ///
     /// # Errors
     /// As [`Searcher::search`].
-    pub fn score_all(&self, points: &[Point], up: Axis, orientation: Orientation) -> Result<Vec<(Mat3, Scores)>, GeomError> {
+    pub fn score_all(&self, points: &[Point], up: Axis, orientation: Orientation) -> Result<Vec<(Mat3, Scores, Scores)>, GeomError> {
         let sample = sample(points);
         let rotations = hypotheses(orientation, up, &sample);
-        let evaluated = self.evaluate(&sample, &rotations, Level::Coarse)?;
-        Ok(rotations.into_iter().zip(evaluated.into_iter().map(|e| e.scores)).collect())
+        let coarse = self.evaluate(&sample, &rotations, Level::Coarse)?;
+        let fine = self.evaluate(&sample, &rotations, Level::Fine)?;
+        Ok(rotations.into_iter().zip(coarse.into_iter().zip(fine)).map(|(r, (c, f))| (r, c.scores, f.scores)).collect())
     }
 }
 

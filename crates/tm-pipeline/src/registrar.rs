@@ -381,12 +381,13 @@ impl Registrar {
         cached(orientations, key, hits, || Ok::<_, GeomError>(found))
     }
 
-    /// Every hypothesis of `orientation` for a shape with its scores, unrefined (for studying
-    /// the search; [`Registrar::orientation_of`] is what registration uses).
+    /// Every hypothesis of `orientation` for a shape with its scores at the coarse and at the
+    /// fine sample, unrefined (for studying the search; [`Registrar::orientation_of`] is what
+    /// registration uses).
     ///
     /// # Errors
     /// As [`Registrar::orientation_of`].
-    pub fn orientation_hypotheses(&self, points: &[Point], orientation: Orientation) -> Result<Vec<(Mat3, Scores)>, GeomError> {
+    pub fn orientation_hypotheses(&self, points: &[Point], orientation: Orientation) -> Result<Vec<(Mat3, Scores, Scores)>, GeomError> {
         let searcher = self.searcher().ok_or_else(|| GeomError::InvalidArgument("no orientation reference".into()))?;
         searcher.score_all(points, self.options.up, orientation)
     }

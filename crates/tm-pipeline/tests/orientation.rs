@@ -21,6 +21,18 @@ fn registrar(orientation: Orientation) -> Registrar {
     Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() }).with_reference(&template.points, Axis::Y).unwrap()
 }
 
+/// [`registrar`] with the template's trunk and head as the reference's core, as the CLI has it.
+fn registrar_with_core(orientation: Orientation) -> Registrar {
+    let device = Device::flex();
+    let (model, _) = tm_model::load_checkpoint(&repo("models/paper.safetensors"), None, &device).unwrap();
+    let template = tm_geom::io::read_shape(&repo("models/template.ply")).unwrap();
+    let labels = std::fs::read_to_string(repo("models/template_regions.txt")).unwrap();
+    let core = tm_pipeline::reference_core(&tm_geom::io::region_labels(&labels));
+    Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() })
+        .with_reference_core(&template.points, Axis::Y, Some(&core))
+        .unwrap()
+}
+
 /// The demo pair and its ground truth (row i: the B point matching A's point i).
 fn demo() -> (Vec<Point>, Vec<Point>, Vec<usize>) {
     let read = |f: &str| tm_geom::io::read_shape(&repo(&format!("models/demo/{f}"))).unwrap().points;
@@ -57,6 +69,23 @@ fn a_body_turned_about_its_up_axis_is_matched_as_if_it_faced_forward() {
         let undone = mul(&m.orientation.1.rotation, &turn);
         assert!(rotation_angle_deg(&undone, &tm_geom::linalg::identity()) < 45.0, "{:?}", m.orientation.1);
         assert!(m.orientation.1.hypotheses >= tm_pipeline::orient::FACING_HYPOTHESES);
+    }
+}
+
+/// Generated shapes that one score alone reads the wrong way round, as the search samples them
+/// (512 points, farthest first): a body lying on its front with its limbs posed at random, which
+/// the uncovered tails alone read upside down (177° off); a remeshed body turned by −61° about
+/// its up axis, which they read from behind (158° off); and a standing body with its limbs posed
+/// at random, which the Chamfer distance alone reads from behind (180° off).
+#[test]
+fn bodies_one_score_alone_misreads_are_read_the_right_way_round() {
+    let facing = registrar_with_core(Orientation::Facing);
+    let lying_front = mul(&ry(-0.18326), &tm_geom::linalg::rx(-std::f32::consts::FRAC_PI_2));
+    for (file, truth) in [("lying_front.off", lying_front), ("turned_away.off", ry(1.05923)), ("random_limbs.off", ry(-0.00165))] {
+        let points = tm_geom::io::read_shape(&repo(&format!("crates/tm-pipeline/tests/orientation/{file}"))).unwrap().points;
+        let found = facing.orientation_of(&points).unwrap();
+        let off = rotation_angle_deg(&found.rotation, &truth);
+        assert!(off < 30.0, "{file}: {off:.0}° from the truth ({found:?})");
     }
 }
 

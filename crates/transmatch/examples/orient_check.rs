@@ -21,8 +21,6 @@ fn main() -> anyhow::Result<()> {
         let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("pair.json"))?)?;
         for side in ["A", "B"] {
             let shape = tm_geom::io::read_shape(&dir.join(format!("{side}.off")))?;
-            // The body's own root yaw (about the generator's z up, our y) is part of the truth.
-            let yaw = meta[side]["pose_params"]["yaw"].as_f64().unwrap_or(0.0) as f32;
             let turn = match orientation {
                 Orientation::Any => tm_geom::rigid::random_rotation(&mut rng),
                 _ => ry(rand::Rng::random_range(&mut rng, -std::f32::consts::PI..std::f32::consts::PI)),
@@ -31,10 +29,8 @@ fn main() -> anyhow::Result<()> {
             let t0 = std::time::Instant::now();
             let o = r.orientation_of(&turned)?;
             seconds += t0.elapsed().as_secs_f64();
-            // Found ∘ turn should be the body's own facing turned back to +z: ry(−yaw).
-            let err = rotation_angle_deg(&mul(&o.rotation, &turn), &ry(-yaw));
-            let err2 = rotation_angle_deg(&mul(&o.rotation, &turn), &ry(yaw));
-            let err = err.min(err2);
+            // Found ∘ turn should be the shape's own rotation into canonical facing.
+            let err = rotation_angle_deg(&mul(&o.rotation, &turn), &common::canonical_rotation(&meta[side]));
             total += 1;
             residual += err as f64;
             if err > 45.0 {

@@ -20,7 +20,7 @@ fn main() -> anyhow::Result<()> {
     let orientation = if args.get(2).map(String::as_str) == Some("any") { Orientation::Any } else { Orientation::Facing };
     let r = common::orienting_registrar(orientation)?;
     let identity = tm_geom::linalg::identity::<f32>();
-    for (rot, s) in r.orientation_hypotheses(&shape.points, orientation)? {
+    for (rot, s, _) in r.orientation_hypotheses(&shape.points, orientation)? {
         println!(
             "up {:?} yaw {:7.1}  off-truth {:6.1}°  ref→shape {:.4}  shape→ref {:.4}  cycle {:.4}  tails {:.4} {:.4}  total {:.4}",
             rot[1].map(|c| (c * 100.0).round() / 100.0),
