@@ -20,8 +20,8 @@ library="target/$profile/lib_transmatch.so"
 [[ -f "$library" ]] || library="target/$profile/lib_transmatch.dylib"
 [[ -f "$library" ]] || { echo "target/$profile: the extension (lib_transmatch) was not built" >&2; exit 1; }
 # Put where the package's Python sources import it from, as an editable install does.
-cp "$library" crates/tm-python/python/transmatch/_transmatch.abi3.so.tmp
-mv crates/tm-python/python/transmatch/_transmatch.abi3.so.tmp crates/tm-python/python/transmatch/_transmatch.abi3.so
+module=crates/tm-python/python/transmatch/_transmatch.abi3.so
+cp "$library" "$module.tmp" && mv "$module.tmp" "$module"
 [[ -x target/py-venv/bin/python ]] || python3 -m venv target/py-venv
 target/py-venv/bin/pip install --quiet --disable-pip-version-check pytest numpy
 TRANSMATCH_BIN="$TRANSMATCH_BIN" PYTHONPATH="$PWD/crates/tm-python/python" target/py-venv/bin/python -m pytest -q crates/tm-python/tests

@@ -9,6 +9,6 @@ cargo test --workspace --locked --lib --bins --tests
 cargo test --workspace --locked --doc
 echo "tests: the Rust workspace took $((SECONDS - start)) s" >&2
 start=$SECONDS
-# `cargo test` built the CLI for the integration tests; the Python tests call that one.
-TRANSMATCH_BIN="$PWD/target/debug/transmatch" bash scripts/test-python.sh
+# On the dev build `cargo test` made: only the extension compiles, the CLI is the tests' one.
+bash scripts/test-python.sh
 echo "tests: the Python package took $((SECONDS - start)) s" >&2

@@ -624,15 +624,26 @@ fn lay_down(s: &mut Sample, seed: u64) {
         return;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let quarter = std::f32::consts::FRAC_PI_2;
-    let (name, turn) = match rng.random_range(0..4) {
-        0 => ("back", tm_geom::linalg::rx(-quarter)),
-        1 => ("front", tm_geom::linalg::rx(quarter)),
-        2 => ("left side", tm_geom::linalg::rz(quarter)),
-        _ => ("right side", tm_geom::linalg::rz(-quarter)),
-    };
+    let name = LYING_SIDES[rng.random_range(0..LYING_SIDES.len())];
+    let turn = lying_turn(name).expect("a lying side");
     s.vertices.iter_mut().for_each(|p| *p = tm_geom::rigid::apply(&turn, p));
     record(s, "lying", serde_json::json!(name));
+}
+
+/// The sides a laid-down body lies on, as recorded under `"lying"`.
+pub const LYING_SIDES: [&str; 4] = ["back", "front", "left side", "right side"];
+
+/// The quarter turn (about the left–right or the front–back axis; y up, +z front) that lays a
+/// standing body on `side` (one of [`LYING_SIDES`]; `None` for any other name).
+pub fn lying_turn(side: &str) -> Option<tm_geom::rigid::Mat3> {
+    let quarter = std::f32::consts::FRAC_PI_2;
+    Some(match side {
+        "back" => tm_geom::linalg::rx(-quarter),
+        "front" => tm_geom::linalg::rx(quarter),
+        "left side" => tm_geom::linalg::rz(quarter),
+        "right side" => tm_geom::linalg::rz(-quarter),
+        _ => return None,
+    })
 }
 
 /// A random order of `n` items: `perm` (`perm[new] = old`) and its inverse (`inv[old] = new`).

@@ -7,8 +7,8 @@
 //! (turns about the up axis; with the up axis unknown, each principal axis of the shape as up
 //! as well), and registered both ways against a *reference* in canonical facing (the body
 //! template) in one batched pass. The hypothesis under which the reference's registration lies
-//! closest to the shape (ties broken by how much of the shape it covers) is kept and refined by the rotation that best aligns the reference with
-//! its registration onto the shape (Kabsch, reweighted so limbs posed otherwise do not tilt
+//! closest to the shape (ties broken by how much of the shape it covers) is kept and refined by
+//! the rotation that best aligns the reference with its registration onto the shape (Kabsch, reweighted so limbs posed otherwise do not tilt
 //! it), so the shape ends up facing the way the reference does, not only within a hypothesis
 //! step of it.
 use burn::prelude::*;

@@ -14,23 +14,25 @@ fn repo(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
 }
 
-fn registrar(orientation: Orientation) -> Registrar {
+/// The shipped model searching as `orientation` says against the body template, whose `core`
+/// (when given) refines the found turns.
+fn registrar_on(orientation: Orientation, core: Option<&[bool]>) -> Registrar {
     let device = Device::flex();
     let (model, _) = tm_model::load_checkpoint(&repo("models/paper.safetensors"), None, &device).unwrap();
     let template = tm_geom::io::read_shape(&repo("models/template.ply")).unwrap();
-    Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() }).with_reference(&template.points, Axis::Y).unwrap()
+    Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() })
+        .with_reference_core(&template.points, Axis::Y, core)
+        .unwrap()
+}
+
+fn registrar(orientation: Orientation) -> Registrar {
+    registrar_on(orientation, None)
 }
 
 /// [`registrar`] with the template's trunk and head as the reference's core, as the CLI has it.
 fn registrar_with_core(orientation: Orientation) -> Registrar {
-    let device = Device::flex();
-    let (model, _) = tm_model::load_checkpoint(&repo("models/paper.safetensors"), None, &device).unwrap();
-    let template = tm_geom::io::read_shape(&repo("models/template.ply")).unwrap();
     let labels = std::fs::read_to_string(repo("models/template_regions.txt")).unwrap();
-    let core = tm_pipeline::reference_core(&tm_geom::io::region_labels(&labels));
-    Registrar::new(model, device, RegistrarOptions { orientation, ..Default::default() })
-        .with_reference_core(&template.points, Axis::Y, Some(&core))
-        .unwrap()
+    registrar_on(orientation, Some(&tm_pipeline::reference_core(&tm_geom::io::region_labels(&labels))))
 }
 
 /// The demo pair and its ground truth (row i: the B point matching A's point i).

@@ -20,9 +20,9 @@ fn main() -> anyhow::Result<()> {
     let orientation = if args.get(2).map(String::as_str) == Some("any") { Orientation::Any } else { Orientation::Facing };
     let r = common::orienting_registrar(orientation)?;
     let identity = tm_geom::linalg::identity::<f32>();
-    for (rot, s, _) in r.orientation_hypotheses(&shape.points, orientation)? {
+    for (rot, s, fine) in r.orientation_hypotheses(&shape.points, orientation)? {
         println!(
-            "up {:?} yaw {:7.1}  off-truth {:6.1}°  ref→shape {:.4}  shape→ref {:.4}  cycle {:.4}  tails {:.4} {:.4}  total {:.4}",
+            "up {:?} yaw {:7.1}  off-truth {:6.1}°  ref→shape {:.4}  shape→ref {:.4}  cycle {:.4}  tails {:.4} {:.4}  total {:.4} (at 512 points {:.4})",
             rot[1].map(|c| (c * 100.0).round() / 100.0),
             rot[0][2].atan2(rot[0][0]).to_degrees(),
             rotation_angle_deg(&tm_geom::linalg::mul(&rot, &applied), &identity),
@@ -31,13 +31,14 @@ fn main() -> anyhow::Result<()> {
             s.cycle,
             s.shape_uncovered,
             s.reference_uncovered,
-            s.total()
+            s.total(),
+            fine.total()
         );
     }
     let o = r.orientation_of(&shape.points)?;
     println!(
         "kept: off-truth {:.1}°",
-        rotation_angle_deg(&tm_geom::linalg::mul(&r.orientation_of(&shape.points)?.rotation, &applied), &identity)
+        rotation_angle_deg(&tm_geom::linalg::mul(&o.rotation, &applied), &identity)
     );
     println!(
         "kept: yaw {:.1}, score {:.4}, runner-up {:.4}, {} hypotheses",

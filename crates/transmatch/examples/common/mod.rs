@@ -131,23 +131,9 @@ pub fn print_means(set: &Path, pairs: usize, sums: &Sums, regions: &[&str]) {
 /// canonical facing: it undoes the set's own rotation (`--any-rotation`), a lying body's quarter
 /// turn and the body's root yaw (about the generator's z up, our y), in that order.
 pub fn canonical_rotation(meta: &serde_json::Value) -> tm_geom::rigid::Mat3 {
-    use tm_geom::linalg::{identity, mul, rx, ry, rz, transpose};
-    let quarter = std::f32::consts::FRAC_PI_2;
-    let lay = match meta["lying"].as_str() {
-        Some("back") => rx(-quarter),
-        Some("front") => rx(quarter),
-        Some("left side") => rz(quarter),
-        Some("right side") => rz(-quarter),
-        _ => identity(),
-    };
-    let mut recorded = identity();
-    if let Some(rows) = meta["rotation"].as_array() {
-        for (r, row) in rows.iter().enumerate().take(3) {
-            for (c, x) in row.as_array().into_iter().flatten().enumerate().take(3) {
-                recorded[r][c] = x.as_f64().unwrap_or(0.0) as f32;
-            }
-        }
-    }
+    use tm_geom::linalg::{identity, mul, ry, transpose};
+    let lay = meta["lying"].as_str().and_then(tm_data::dataset::lying_turn).unwrap_or_else(identity);
+    let recorded: tm_geom::rigid::Mat3 = serde_json::from_value(meta["rotation"].clone()).unwrap_or_else(|_| identity());
     let yaw = meta["pose_params"]["yaw"].as_f64().unwrap_or(0.0) as f32;
     // The shape is recorded · lay · ry(yaw) · canonical.
     mul(&ry(-yaw), &mul(&transpose(&lay), &transpose(&recorded)))
