@@ -36,10 +36,7 @@ fn main() -> anyhow::Result<()> {
         );
     }
     let o = r.orientation_of(&shape.points)?;
-    println!(
-        "kept: off-truth {:.1}°",
-        rotation_angle_deg(&tm_geom::linalg::mul(&o.rotation, &applied), &identity)
-    );
+    println!("kept: off-truth {:.1}°", rotation_angle_deg(&tm_geom::linalg::mul(&o.rotation, &applied), &identity));
     println!(
         "kept: yaw {:.1}, score {:.4}, runner-up {:.4}, {} hypotheses",
         o.yaw_deg(tm_geom::rigid::Axis::Y),
