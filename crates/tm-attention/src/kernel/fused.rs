@@ -88,12 +88,12 @@ impl Blocking for Avx512 {
     const KB: usize = 4;
 }
 
-/// 16 registers of 8 lanes (a row is two): 8 accumulators in each product of the backward pass,
-/// so none spills and an FMA needs at most one load (the forward pass keeps one-row score blocks:
-/// its softmax then runs on the scores in registers).
+/// 16 registers of 8 lanes (a row is two): 8 accumulators in each product, so none spills and an
+/// FMA needs at most one load. The forward pass's score blocks are 4 rows × 16 keys: 6 loads
+/// (two key vectors, four broadcasts) per 8 FMAs, where 1 row × 64 keys needs 9.
 impl Blocking for Avx2 {
-    const SR: usize = 1;
-    const PASS: usize = 4;
+    const SR: usize = 4;
+    const PASS: usize = 1;
     const G: usize = 4;
     const BSR: usize = 2;
     const BPASS: usize = 2;
