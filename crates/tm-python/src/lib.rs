@@ -342,6 +342,7 @@ fn evaluate(
 
 #[pymodule]
 fn _transmatch(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    tm_spectral::sequential_kernels();
     m.add_class::<Registrar>()?;
     m.add_function(wrap_pyfunction!(read_shape, m)?)?;
     m.add_function(wrap_pyfunction!(write_shape, m)?)?;

@@ -20,6 +20,17 @@ use tm_geom::geodesic::Graph;
 use tm_geom::Mesh;
 pub use zoomout::{refine_disagreeing, refine_map, zoomout, ZoomOutOptions};
 
+/// Runs faer's dense and sparse kernels on the calling thread, for the whole process. The
+/// spectral stages are already parallel at a coarser grain (the two shapes' eigenbases side by
+/// side, the surface fit's rows, the pairs of a batch), and faer's own threads nested in them
+/// cost more in synchronisation than they gain: on a 2-core AMD EPYC the eigenbasis of 6 890
+/// vertices (100 pairs) took 0.46 s instead of 1.0 s and of 100 000 vertices 9.1 s instead of
+/// 14.8 s (`transmatch bench --only eigen_7k_100 eigen_100k_100`). The `transmatch` binary and
+/// the Python module call it once at start; a Rust program that uses faer itself may prefer not to.
+pub fn sequential_kernels() {
+    faer::set_global_parallelism(faer::Par::Seq);
+}
+
 /// A mesh with its edge graph, built once for every step that measures geodesics on it (the
 /// landmarks, the ends, the surface fit's reach around them).
 pub struct Surface<'a> {
