@@ -8,9 +8,9 @@
 //! as well), and registered both ways against a *reference* in canonical facing (the body
 //! template) in one batched pass. The hypothesis under which the reference's registration lies
 //! closest to the shape (ties broken by how much of the shape it covers) is kept and refined by
-//! the rotation that best aligns the reference with its registration onto the shape (Kabsch, reweighted so limbs posed otherwise do not tilt
-//! it), so the shape ends up facing the way the reference does, not only within a hypothesis
-//! step of it.
+//! the rotation that best aligns the reference with its registration onto the shape (Kabsch,
+//! reweighted so limbs posed otherwise do not tilt it), so the shape ends up facing the way the
+//! reference does, not only within a hypothesis step of it.
 use burn::prelude::*;
 use tm_geom::area::{estimate_areas, AREA_RADIUS};
 use tm_geom::frame::{up_rotation, without_far_outliers, Frame, ScaleMode, MODEL_HEIGHT};

@@ -6,7 +6,7 @@ mod common;
 use std::path::Path;
 
 use rand::SeedableRng;
-use tm_geom::linalg::{mul, ry};
+use tm_geom::linalg::mul;
 use tm_pipeline::orient::{rotation_angle_deg, Orientation};
 
 fn main() -> anyhow::Result<()> {
@@ -21,10 +21,7 @@ fn main() -> anyhow::Result<()> {
         let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("pair.json"))?)?;
         for side in ["A", "B"] {
             let shape = tm_geom::io::read_shape(&dir.join(format!("{side}.off")))?;
-            let turn = match orientation {
-                Orientation::Any => tm_geom::rigid::random_rotation(&mut rng),
-                _ => ry(rand::Rng::random_range(&mut rng, -std::f32::consts::PI..std::f32::consts::PI)),
-            };
+            let turn = common::random_turn(orientation == Orientation::Any, &mut rng);
             let turned: Vec<_> = shape.points.iter().map(|p| tm_geom::rigid::apply(&turn, p)).collect();
             let t0 = std::time::Instant::now();
             let o = r.orientation_of(&turned)?;

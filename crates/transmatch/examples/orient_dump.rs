@@ -11,7 +11,7 @@ mod common;
 use std::path::Path;
 
 use rand::SeedableRng;
-use tm_geom::linalg::{mul, ry, transpose};
+use tm_geom::linalg::{mul, transpose};
 use tm_geom::rigid::Mat3;
 use tm_pipeline::orient::{rotation_angle_deg, Orientation};
 
@@ -29,11 +29,7 @@ fn main() -> anyhow::Result<()> {
         for side in ["A", "B"] {
             let shape = tm_geom::io::read_shape(&dir.join(format!("{side}.off")))?;
             let m = &meta[side];
-            let turn = match mode {
-                "any" => tm_geom::rigid::random_rotation(&mut rng),
-                "none" => tm_geom::linalg::identity(),
-                _ => ry(rand::Rng::random_range(&mut rng, -std::f32::consts::PI..std::f32::consts::PI)),
-            };
+            let turn = if mode == "none" { tm_geom::linalg::identity() } else { common::random_turn(mode == "any", &mut rng) };
             let turned: Vec<_> = shape.points.iter().map(|p| tm_geom::rigid::apply(&turn, p)).collect();
             let truth = mul(&common::canonical_rotation(m), &transpose(&turn));
             let off = |h: &Mat3| rotation_angle_deg(h, &truth);

@@ -138,3 +138,13 @@ pub fn canonical_rotation(meta: &serde_json::Value) -> tm_geom::rigid::Mat3 {
     // The shape is recorded · lay · ry(yaw) · canonical.
     mul(&ry(-yaw), &mul(&transpose(&lay), &transpose(&recorded)))
 }
+
+/// The turn a study example puts a shape under: a uniformly random 3D rotation with `any`, else
+/// a random turn about the up axis (y).
+pub fn random_turn(any: bool, rng: &mut impl rand::Rng) -> tm_geom::rigid::Mat3 {
+    if any {
+        tm_geom::rigid::random_rotation(rng)
+    } else {
+        tm_geom::linalg::ry(rng.random_range(-std::f32::consts::PI..std::f32::consts::PI))
+    }
+}
