@@ -113,57 +113,139 @@ pub fn symmetric_eigen<T: Float>(a: &Mat3<T>) -> (Vec3<T>, Mat3<T>) {
 /// nearby matrix, in any order): Jacobi on `startᵀ a start`, which is nearly diagonal when
 /// `start` is close, so fewer sweeps are needed. From the identity it is [`symmetric_eigen`].
 pub fn symmetric_eigen_from<T: Float>(a: &Mat3<T>, start: &Mat3<T>) -> (Vec3<T>, Mat3<T>) {
-    // v: the start vectors as columns; m = vᵀ a v.
-    let mut v = transpose(start);
-    let av = mul(a, &v);
-    let mut m = mul(start, &av);
-    let two = T::one() + T::one();
-    for (p, q) in [(1, 0), (2, 0), (2, 1)] {
-        let mean = (m[p][q] + m[q][p]) / two;
-        m[p][q] = mean;
-        m[q][p] = mean;
+    let [out] = symmetric_eigen_from_lanes([a], [start]);
+    out
+}
+
+/// [`symmetric_eigen_from`] of `W` matrices side by side, each with the bits that function
+/// gives it alone: the Jacobi rotations of every matrix are computed together (lane `l` of each
+/// `[T; W]` is matrix `l`; a matrix already diagonal keeps its values), so the divisions and
+/// square roots run as vector instructions (AVX2 where the CPU has it).
+pub fn symmetric_eigen_from_lanes<T: Float, const W: usize>(a: [&Mat3<T>; W], start: [&Mat3<T>; W]) -> [(Vec3<T>, Mat3<T>); W] {
+    #[cfg(target_arch = "x86_64")]
+    if W > 1 && std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { jacobi_avx2(a, start) };
     }
+    jacobi(a, start)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn jacobi_avx2<T: Float, const W: usize>(a: [&Mat3<T>; W], start: [&Mat3<T>; W]) -> [(Vec3<T>, Mat3<T>); W] {
+    jacobi(a, start)
+}
+
+/// `[T; W]` per entry: lane `l` is matrix `l`'s.
+type Lanes<T, const W: usize> = [[[T; W]; 3]; 3];
+
+/// See [`symmetric_eigen_from_lanes`].
+#[inline(always)]
+fn jacobi<T: Float, const W: usize>(a: [&Mat3<T>; W], start: [&Mat3<T>; W]) -> [(Vec3<T>, Mat3<T>); W] {
+    let two = T::one() + T::one();
+    let mut m: Lanes<T, W> = [[[T::zero(); W]; 3]; 3];
+    let mut v: Lanes<T, W> = [[[T::zero(); W]; 3]; 3];
+    for l in 0..W {
+        // v: the start vectors as columns; m = vᵀ a v.
+        let vl = transpose(start[l]);
+        let av = mul(a[l], &vl);
+        let mut ml = mul(start[l], &av);
+        for (p, q) in [(1, 0), (2, 0), (2, 1)] {
+            let mean = (ml[p][q] + ml[q][p]) / two;
+            ml[p][q] = mean;
+            ml[q][p] = mean;
+        }
+        for r in 0..3 {
+            for c in 0..3 {
+                (m[r][c][l], v[r][c][l]) = (ml[r][c], vl[r][c]);
+            }
+        }
+    }
+    let mut active = [true; W];
     for _ in 0..50 {
-        let off = m[0][1] * m[0][1] + m[0][2] * m[0][2] + m[1][2] * m[1][2];
-        if off <= T::epsilon() * T::epsilon() * (m[0][0] * m[0][0] + m[1][1] * m[1][1] + m[2][2] * m[2][2]) {
+        for (l, active) in active.iter_mut().enumerate() {
+            let off = m[0][1][l] * m[0][1][l] + m[0][2][l] * m[0][2][l] + m[1][2][l] * m[1][2][l];
+            let diag = m[0][0][l] * m[0][0][l] + m[1][1][l] * m[1][1][l] + m[2][2][l] * m[2][2][l];
+            if off <= T::epsilon() * T::epsilon() * diag {
+                *active = false;
+            }
+        }
+        if !active.contains(&true) {
             break;
         }
-        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
-            if m[p][q] == T::zero() {
-                continue;
-            }
-            let theta = (m[q][q] - m[p][p]) / (two * m[p][q]);
-            let t = theta.signum() / (theta.abs() + (theta * theta + T::one()).sqrt());
-            let c = T::one() / (t * t + T::one()).sqrt();
-            let s = t * c;
-            // m ← Jᵀ m J, v ← v J, with J the rotation in the (p, q) plane.
-            for row in m.iter_mut() {
-                let (mkp, mkq) = (row[p], row[q]);
-                row[p] = c * mkp - s * mkq;
-                row[q] = s * mkp + c * mkq;
-            }
-            let (row_p, row_q) = (m[p], m[q]);
-            for k in 0..3 {
-                m[p][k] = c * row_p[k] - s * row_q[k];
-                m[q][k] = s * row_p[k] + c * row_q[k];
-            }
-            for row in v.iter_mut() {
-                let (vp, vq) = (row[p], row[q]);
-                row[p] = c * vp - s * vq;
-                row[q] = s * vp + c * vq;
-            }
+        rotate::<T, W, 0, 1>(&mut m, &mut v, &active);
+        rotate::<T, W, 0, 2>(&mut m, &mut v, &active);
+        rotate::<T, W, 1, 2>(&mut m, &mut v, &active);
+    }
+    std::array::from_fn(|l| {
+        let mut order = [0usize, 1, 2];
+        order.sort_by(|&i, &j| m[i][i][l].partial_cmp(&m[j][j][l]).unwrap_or(std::cmp::Ordering::Equal));
+        (order.map(|i| m[i][i][l]), order.map(|i| [v[0][i][l], v[1][i][l], v[2][i][l]]))
+    })
+}
+
+/// One Jacobi rotation in the (p, q) plane of each `active` lane whose `m[p][q]` is not 0:
+/// `m ← Jᵀ m J`, `v ← v J`.
+#[inline(always)]
+fn rotate<T: Float, const W: usize, const P: usize, const Q: usize>(m: &mut Lanes<T, W>, v: &mut Lanes<T, W>, active: &[bool; W]) {
+    let two = T::one() + T::one();
+    let (mut c, mut s, mut on) = ([T::one(); W], [T::zero(); W], [false; W]);
+    for l in 0..W {
+        on[l] = active[l] && m[P][Q][l] != T::zero();
+        let theta = (m[Q][Q][l] - m[P][P][l]) / (two * m[P][Q][l]);
+        let t = theta.signum() / (theta.abs() + (theta * theta + T::one()).sqrt());
+        c[l] = T::one() / (t * t + T::one()).sqrt();
+        s[l] = t * c[l];
+    }
+    let pick = |on: bool, new: T, old: T| if on { new } else { old };
+    for row in m.iter_mut() {
+        for l in 0..W {
+            let (mkp, mkq) = (row[P][l], row[Q][l]);
+            row[P][l] = pick(on[l], c[l] * mkp - s[l] * mkq, mkp);
+            row[Q][l] = pick(on[l], s[l] * mkp + c[l] * mkq, mkq);
         }
     }
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&i, &j| m[i][i].partial_cmp(&m[j][j]).unwrap_or(std::cmp::Ordering::Equal));
-    let values = order.map(|i| m[i][i]);
-    let vectors = order.map(|i| [v[0][i], v[1][i], v[2][i]]);
-    (values, vectors)
+    let (row_p, row_q) = (m[P], m[Q]);
+    for k in 0..3 {
+        for l in 0..W {
+            m[P][k][l] = pick(on[l], c[l] * row_p[k][l] - s[l] * row_q[k][l], row_p[k][l]);
+            m[Q][k][l] = pick(on[l], s[l] * row_p[k][l] + c[l] * row_q[k][l], row_q[k][l]);
+        }
+    }
+    for row in v.iter_mut() {
+        for l in 0..W {
+            let (vp, vq) = (row[P][l], row[Q][l]);
+            row[P][l] = pick(on[l], c[l] * vp - s[l] * vq, vp);
+            row[Q][l] = pick(on[l], s[l] * vp + c[l] * vq, vq);
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn eigen_decompositions_side_by_side_are_each_one_alone() {
+        // Four matrices (one already diagonal in its start, one with a repeated eigenvalue) at
+        // once: each lane's values and vectors are the bits of its own call.
+        let start = euler_xyz(&[0.3, -0.2, 0.9f64]);
+        let sym = |a: [[f64; 3]; 3]| mul(&transpose(&a), &a);
+        let diagonal = mul(&transpose(&start), &mul(&[[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 5.0]], &start));
+        let repeated = [[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 7.0f64]];
+        let cases = [
+            sym([[4.0, 1.0, -2.0], [1.0, 3.0, 0.5], [-2.0, 0.5, 1.0]]),
+            diagonal,
+            repeated,
+            sym([[0.1, 5.0, 0.0], [1e-9, 2.0, 3.0], [7.0, 0.0, 1.0]]),
+        ];
+        let starts = [identity(), start, euler_xyz(&[1.0, 0.5, -0.4]), start];
+        let together =
+            symmetric_eigen_from_lanes([&cases[0], &cases[1], &cases[2], &cases[3]], [&starts[0], &starts[1], &starts[2], &starts[3]]);
+        for l in 0..4 {
+            assert_eq!(together[l], symmetric_eigen_from(&cases[l], &starts[l]), "lane {l}");
+        }
+    }
 
     #[test]
     fn symmetric_eigen_reconstructs_the_matrix() {

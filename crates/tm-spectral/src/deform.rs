@@ -29,7 +29,7 @@ use faer::linalg::solvers::Solve;
 use faer::sparse::SparseColMat;
 use faer::{Mat, Side};
 use rayon::prelude::*;
-use tm_geom::linalg::{cross, dot, symmetric_eigen_from};
+use tm_geom::linalg::{cross, dot, symmetric_eigen_from_lanes};
 use tm_geom::mesh::vertex_normals;
 use tm_geom::spatial::PointIndex;
 use tm_geom::{Mesh, Point};
@@ -163,6 +163,9 @@ fn rings(a: &Mesh) -> Result<(Rings, Vec<f64>), SpectralError> {
 
 type M3 = [[f64; 3]; 3];
 
+/// Rings whose local steps run side by side ([`nearest_rotations_from`]).
+const LANES: usize = 4;
+
 const IDENTITY: M3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 
 /// The rotation nearest `s` (`argmax_R tr(Rᵀ s)`, proper), or the identity when `s` has rank < 2.
@@ -174,18 +177,38 @@ fn nearest_rotation(s: &M3) -> M3 {
 /// [`nearest_rotation`] with the eigen-decomposition of `sᵀ s` started from `frame` (the
 /// eigenvectors, as rows, of a nearby `s`: the same vertex's in the last local step), and the
 /// eigenvectors found, to start the next one from.
+#[cfg(test)]
 fn nearest_rotation_from(s: &M3, frame: &M3) -> (M3, M3) {
+    let [out] = nearest_rotations_from([s], [frame]);
+    out
+}
+
+/// [`nearest_rotation_from`] of `W` matrices, their eigen-decompositions side by side
+/// ([`symmetric_eigen_from_lanes`]): each with the bits it gets alone.
+fn nearest_rotations_from<const W: usize>(s: [&M3; W], frame: [&M3; W]) -> [(M3, M3); W] {
     // sᵀ s = V Σ² Vᵀ; u_k = s v_k / σ_k for the two largest, u_3 = u_1 × u_2, v_3 = v_1 × v_2.
-    let mut sts = [[0.0; 3]; 3];
-    for (r, row) in sts.iter_mut().enumerate() {
-        for (c, x) in row.iter_mut().enumerate() {
-            *x = (0..3).map(|k| s[k][r] * s[k][c]).sum();
+    let sts: [M3; W] = std::array::from_fn(|l| {
+        let mut sts = [[0.0; 3]; 3];
+        for (r, row) in sts.iter_mut().enumerate() {
+            for (c, x) in row.iter_mut().enumerate() {
+                *x = (0..3).map(|k| s[l][k][r] * s[l][k][c]).sum();
+            }
         }
-    }
-    let (values, vectors) = symmetric_eigen_from(&sts, frame);
+        sts
+    });
+    let eigen = symmetric_eigen_from_lanes(std::array::from_fn(|l| &sts[l]), frame);
+    std::array::from_fn(|l| {
+        let (values, vectors) = eigen[l];
+        (rotation_from_eigen(s[l], &values, &vectors), vectors)
+    })
+}
+
+/// The rotation nearest `s` from the eigen-decomposition `values`, `vectors` (ascending, rows)
+/// of `sᵀ s`, or the identity when `s` has rank < 2.
+fn rotation_from_eigen(s: &M3, values: &[f64; 3], vectors: &M3) -> M3 {
     let (v1, v2) = (vectors[2], vectors[1]);
     if !(values[1] > 1e-12 * values[2].max(1e-300)) {
-        return (IDENTITY, IDENTITY);
+        return IDENTITY;
     }
     let sv = |v: &[f64; 3]| [dot(&s[0], v), dot(&s[1], v), dot(&s[2], v)];
     let unit = |u: [f64; 3]| {
@@ -205,7 +228,7 @@ fn nearest_rotation_from(s: &M3, frame: &M3) -> (M3, M3) {
             }
         }
     }
-    (r, vectors)
+    r
 }
 
 fn to64(p: &Point) -> [f64; 3] {
@@ -282,11 +305,13 @@ fn arap(
 ) {
     let n = rest.len();
     for _ in 0..iterations {
-        let rotations: Vec<M3> = (0..n)
-            .into_par_iter()
-            .zip(frames.par_iter_mut())
-            .map(|(i, frame)| {
-                let mut s = [[0.0; 3]; 3];
+        // Four rings at a time, their eigen-decompositions side by side.
+        let mut rotations = vec![IDENTITY; n];
+        rotations.par_chunks_mut(LANES).zip(frames.par_chunks_mut(LANES)).enumerate().for_each(|(chunk, (rotations, frames))| {
+            let i0 = chunk * LANES;
+            let mut s = [[[0.0; 3]; 3]; LANES];
+            for (l, s) in s.iter_mut().enumerate().take(rotations.len()) {
+                let i = i0 + l;
                 for &(j, w) in &rings[i] {
                     let e = [rest[i][0] - rest[j][0], rest[i][1] - rest[j][1], rest[i][2] - rest[j][2]];
                     let d = [x[i][0] - x[j][0], x[i][1] - x[j][1], x[i][2] - x[j][2]];
@@ -296,11 +321,15 @@ fn arap(
                         }
                     }
                 }
-                let r;
-                (r, *frame) = nearest_rotation_from(&s, frame);
-                r
-            })
-            .collect();
+            }
+            // A last chunk of fewer rings repeats its first in the lanes left over.
+            let last = rotations.len() - 1;
+            let out =
+                nearest_rotations_from::<LANES>(std::array::from_fn(|l| &s[l.min(last)]), std::array::from_fn(|l| &frames[l.min(last)]));
+            for (l, (r, frame)) in out.into_iter().take(rotations.len()).enumerate() {
+                (rotations[l], frames[l]) = (r, frame);
+            }
+        });
         let rows: Vec<[f64; 3]> = (0..n)
             .into_par_iter()
             .map(|i| {

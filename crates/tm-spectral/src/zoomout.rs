@@ -104,37 +104,90 @@ fn rows_of(b: &Eigenbasis, rows: &[usize], k: usize) -> Mat<f64> {
     Mat::<f64>::from_fn(rows.len(), p.ncols(), |s, c| p[(rows[s], c)])
 }
 
-/// For every row of `x` `[n_x, k]`, the index of the nearest row of `y` `[n_y, k]` (brute force
-/// in blocks through single-precision matrix products: `‖x − y‖² = ‖y‖² − 2 x·y + ‖x‖²`).
+/// Rows of `x` per parallel job of [`nearest_rows`].
+const X_TILE: usize = 64;
+/// Rows of `y` per product of [`nearest_rows`]: a job's dot products `[Y_TILE, X_TILE]`
+/// (256 KB) stay in the core's cache while they are scanned.
+const Y_TILE: usize = 1024;
+
+/// For every row of `x` `[n_x, k]`, the index of the nearest row of `y` `[n_y, k]` (the first
+/// such row on ties; brute force in tiles through single-precision matrix products:
+/// `‖x − y‖² = ‖y‖² − 2 x·y + ‖x‖²`).
 pub fn nearest_rows(x: MatRef<'_, f64>, y: MatRef<'_, f64>) -> Vec<usize> {
-    const ROWS: usize = 256;
     let x32 = Mat::<f32>::from_fn(x.nrows(), x.ncols(), |i, c| x[(i, c)] as f32);
     let yt = Mat::<f32>::from_fn(y.ncols(), y.nrows(), |c, j| y[(j, c)] as f32);
     let y_sq: Vec<f32> = (0..yt.ncols()).map(|j| yt.col_as_slice(j).iter().map(|v| v * v).sum()).collect();
-    let blocks: Vec<usize> = (0..x.nrows()).step_by(ROWS).collect();
-    blocks
-        .par_iter()
-        .flat_map_iter(|&start| {
-            let rows = ROWS.min(x32.nrows() - start);
-            let xb = x32.as_ref().subrows(start, rows);
-            // Transposed product, `[n_y, rows]`: each column holds one x row's dots, contiguous.
-            let mut dots = Mat::<f32>::zeros(yt.ncols(), rows);
-            faer::linalg::matmul::matmul(dots.as_mut(), Accum::Replace, yt.transpose(), xb.transpose(), 1.0, Par::Seq);
-            (0..rows)
-                .map(|r| {
-                    let col = dots.col_as_slice(r);
-                    let mut best = (f32::INFINITY, 0usize);
-                    for (j, (&ys, &d)) in y_sq.iter().zip(col).enumerate() {
-                        let dist = ys - 2.0 * d;
-                        if dist < best.0 {
-                            best = (dist, j);
-                        }
-                    }
-                    best.1
-                })
-                .collect::<Vec<_>>()
-        })
-        .collect()
+    let n_y = yt.ncols();
+    let mut out = vec![0usize; x.nrows()];
+    out.par_chunks_mut(X_TILE).enumerate().for_each(|(tile, out)| {
+        let rows = out.len();
+        let xb = x32.as_ref().subrows(tile * X_TILE, rows);
+        // Transposed products, `[n_y tile, rows]`: each column holds one x row's dots, contiguous.
+        let mut dots = Mat::<f32>::zeros(Y_TILE.min(n_y), rows);
+        let mut best = vec![(f32::INFINITY, 0usize); rows];
+        for j0 in (0..n_y).step_by(Y_TILE) {
+            let cols = Y_TILE.min(n_y - j0);
+            let yb = yt.as_ref().subcols(j0, cols);
+            faer::linalg::matmul::matmul(dots.as_mut().subrows_mut(0, cols), Accum::Replace, yb.transpose(), xb.transpose(), 1.0, Par::Seq);
+            for (r, best) in best.iter_mut().enumerate() {
+                let (dist, j) = argmin_shifted(&y_sq[j0..j0 + cols], &dots.col_as_slice(r)[..cols]);
+                if dist < best.0 {
+                    *best = (dist, j0 + j);
+                }
+            }
+        }
+        out.iter_mut().zip(best).for_each(|(o, b)| *o = b.1);
+    });
+    out
+}
+
+/// The first index `j` with the least `y_sq[j] − 2 dots[j]`, and that value; `(∞, 0)` when no
+/// value is below infinity. The same answer as a scan in order, on AVX2 eight lanes at a time.
+fn argmin_shifted(y_sq: &[f32], dots: &[f32]) -> (f32, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { argmin_shifted_avx2(y_sq, dots) };
+    }
+    argmin_shifted_lanes(y_sq, dots)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn argmin_shifted_avx2(y_sq: &[f32], dots: &[f32]) -> (f32, usize) {
+    argmin_shifted_lanes(y_sq, dots)
+}
+
+/// [`argmin_shifted`] written for the compiler's vectoriser: each of 8 lanes keeps its own
+/// first least value, then the lanes are merged (least value, then least index) and the tail
+/// scanned in order.
+#[inline(always)]
+fn argmin_shifted_lanes(y_sq: &[f32], dots: &[f32]) -> (f32, usize) {
+    const W: usize = 8;
+    let n = y_sq.len().min(dots.len());
+    let (mut value, mut index) = ([f32::INFINITY; W], [0u32; W]);
+    for (c, (ys, ds)) in y_sq[..n].chunks_exact(W).zip(dots[..n].chunks_exact(W)).enumerate() {
+        for l in 0..W {
+            let d = ys[l] - 2.0 * ds[l];
+            let better = d < value[l];
+            value[l] = if better { d } else { value[l] };
+            index[l] = if better { (c * W + l) as u32 } else { index[l] };
+        }
+    }
+    let mut best = (f32::INFINITY, 0usize);
+    for l in 0..W {
+        let j = index[l] as usize;
+        if value[l] < best.0 || (value[l] == best.0 && value[l] < f32::INFINITY && j < best.1) {
+            best = (value[l], j);
+        }
+    }
+    for j in n - n % W..n {
+        let d = y_sq[j] - 2.0 * dots[j];
+        if d < best.0 {
+            best = (d, j);
+        }
+    }
+    best
 }
 
 /// Refines a point map `map` (A → B, one index in B per point of A) with ZoomOut.
@@ -311,6 +364,42 @@ mod tests {
             let best = (0..900).min_by(|&p, &q| d(p).total_cmp(&d(q))).unwrap();
             assert!((d(got[i]) - d(best)).abs() < 1e-5, "row {i}");
         }
+    }
+
+    #[test]
+    fn nearest_rows_in_tiles_is_one_ordered_scan_of_one_product() {
+        // Against one product over all of y and a scan in order: the same index for every row,
+        // across tile and lane boundaries, and the first of duplicated rows.
+        let (nx, ny, k) = (150, 2 * Y_TILE + 77, 40);
+        let mut y = Mat::<f64>::from_fn(ny, k, |j, c| ((j * 13 + c * 5) as f64 * 0.71).sin());
+        for (from, to) in [(3, 700), (3, Y_TILE + 5), (1030, 2 * Y_TILE + 70), (9, 10)] {
+            for c in 0..k {
+                y[(to, c)] = y[(from, c)];
+            }
+        }
+        let x = Mat::<f64>::from_fn(nx, k, |i, c| match i {
+            0 => y[(3, c)],
+            1 => y[(1030, c)],
+            2 => y[(9, c)],
+            _ => ((i * 29 + c * 3) as f64 * 0.43).cos(),
+        });
+        let got = nearest_rows(x.as_ref(), y.as_ref());
+        let x32 = Mat::<f32>::from_fn(nx, k, |i, c| x[(i, c)] as f32);
+        let yt = Mat::<f32>::from_fn(k, ny, |c, j| y[(j, c)] as f32);
+        let y_sq: Vec<f32> = (0..ny).map(|j| yt.col_as_slice(j).iter().map(|v| v * v).sum()).collect();
+        let mut dots = Mat::<f32>::zeros(ny, nx);
+        faer::linalg::matmul::matmul(dots.as_mut(), Accum::Replace, yt.transpose(), x32.transpose(), 1.0, Par::Seq);
+        for i in 0..nx {
+            let mut best = (f32::INFINITY, 0usize);
+            for j in 0..ny {
+                let d = y_sq[j] - 2.0 * dots[(j, i)];
+                if d < best.0 {
+                    best = (d, j);
+                }
+            }
+            assert_eq!(got[i], best.1, "row {i}");
+        }
+        assert_eq!(&got[..3], &[3, 1030, 9]);
     }
 
     /// A squashed sphere (no symmetric eigenfunctions) and a rotated copy of it: the identity is

@@ -45,7 +45,7 @@ pub fn parse_up(s: &str) -> Result<UpArg, String> {
 /// `--orient` values (see [`tm_pipeline::Orientation`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum OrientArg {
-    /// Any facing about the up axis: 12 turns tried against the reference, the best refined.
+    /// Any facing about the up axis: 8 turns (every 45°) tried against the reference, the best refined.
     Facing,
     /// Any 3D rotation (what `--up auto` asks for).
     Any,
