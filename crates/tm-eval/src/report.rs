@@ -511,11 +511,19 @@ pub fn evaluate_pair(
     zoomout: Option<&ZoomOutOptions>,
 ) -> Result<(MethodOutput, PairMetrics, Vec<f32>), EvalError> {
     let t0 = Instant::now();
-    let mut out = method.run(&pair.a, &pair.b, up).map_err(|reason| EvalError::Invalid { path: pair.dir.clone(), reason })?;
-    if let Some(z) = zoomout {
+    // The meshes' eigenbases need no map: built while the method runs.
+    let mut spectral = None;
+    let out = rayon::in_place_scope(|scope| {
+        if let Some(z) = zoomout {
+            scope.spawn(|_| spectral = Some(tm_spectral::SpectralPair::new(&pair.a, &pair.b, z)));
+        }
+        method.run(&pair.a, &pair.b, up)
+    });
+    let mut out = out.map_err(|reason| EvalError::Invalid { path: pair.dir.clone(), reason })?;
+    if let (Some(z), Some(spectral)) = (zoomout, spectral) {
         let agreed = out.disagreement.as_deref().map(tm_pipeline::registrar::agreed);
-        out.a_to_b = tm_spectral::refine_disagreeing(&pair.a, &pair.b, &out.a_to_b, agreed.as_deref(), z)
-            .map_err(|e| EvalError::Invalid { path: pair.dir.clone(), reason: format!("ZoomOut: {e}") })?;
+        let failed = |e| EvalError::Invalid { path: pair.dir.clone(), reason: format!("ZoomOut: {e}") };
+        out.a_to_b = spectral.map_err(failed)?.refine(&out.a_to_b, agreed.as_deref(), z).map_err(failed)?;
     }
     let seconds = t0.elapsed().as_secs_f64();
     let (mut metrics, errors) = pair_metrics(pair, geo, &out.a_to_b, &out.registered, seconds)?;

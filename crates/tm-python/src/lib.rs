@@ -228,11 +228,17 @@ impl Registrar {
             guarded(|| {
                 let mut r = self.inner.lock().unwrap_or_else(|e| e.into_inner());
                 r.set_refine(refinement(refine, self.seed));
-                let mut m = r.match_meshes(&ma, &mb, !bidirectional).map_err(|e| PyValueError::new_err(e.to_string()))?;
-                if zoomout > 0 {
-                    let opts = tm_spectral::ZoomOutOptions { surface_fit, ..tm_spectral::ZoomOutOptions::up_to(zoomout) };
-                    m.a_to_b = tm_spectral::refine_disagreeing(&ma, &mb, &m.a_to_b, m.agreed().as_deref(), &opts)
-                        .map_err(|e| PyValueError::new_err(format!("ZoomOut: {e}")))?;
+                let opts =
+                    (zoomout > 0).then(|| tm_spectral::ZoomOutOptions { surface_fit, ..tm_spectral::ZoomOutOptions::up_to(zoomout) });
+                // The meshes' eigenbases need no map: built while the network runs.
+                let (m, spectral) = rayon::join(
+                    || r.match_meshes(&ma, &mb, !bidirectional),
+                    || opts.as_ref().map(|o| tm_spectral::SpectralPair::new(&ma, &mb, o)),
+                );
+                let mut m = m.map_err(|e| PyValueError::new_err(e.to_string()))?;
+                if let (Some(opts), Some(spectral)) = (opts, spectral) {
+                    let failed = |e| PyValueError::new_err(format!("ZoomOut: {e}"));
+                    m.a_to_b = spectral.map_err(failed)?.refine(&m.a_to_b, m.agreed().as_deref(), &opts).map_err(failed)?;
                 }
                 Ok(m.a_to_b)
             })

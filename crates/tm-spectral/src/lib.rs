@@ -18,7 +18,7 @@ use std::sync::OnceLock;
 
 use tm_geom::geodesic::Graph;
 use tm_geom::Mesh;
-pub use zoomout::{refine_disagreeing, refine_map, zoomout, ZoomOutOptions};
+pub use zoomout::{refine_disagreeing, refine_map, zoomout, SpectralPair, ZoomOutOptions};
 
 /// Runs faer's dense and sparse kernels on the calling thread, for the whole process. The
 /// spectral stages are already parallel at a coarser grain (the two shapes' eigenbases side by

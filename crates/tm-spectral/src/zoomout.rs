@@ -274,12 +274,63 @@ fn check_map(a: &Mesh, b: &Mesh, map: &[usize], flags: Option<&[bool]>) -> Resul
     Ok(())
 }
 
-fn refine_map_on(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
+/// Both shapes' eigenbases of `opts.k_end` functions, side by side.
+fn bases(a: &Mesh, b: &Mesh, opts: &ZoomOutOptions) -> Result<(Eigenbasis, Eigenbasis), SpectralError> {
     let (ba, bb) = tm_geom::profile::time("eigenbases", || {
         rayon::join(|| shape_basis(&a.points, &a.faces, opts.k_end), || shape_basis(&b.points, &b.faces, opts.k_end))
     });
-    let (ba, bb) = (ba?, bb?);
-    tm_geom::profile::time("ZoomOut rounds", || zoomout(&ba, &bb, map, opts))
+    Ok((ba?, bb?))
+}
+
+fn zoomout_rounds(ba: &Eigenbasis, bb: &Eigenbasis, map: &[usize], opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
+    tm_geom::profile::time("ZoomOut rounds", || zoomout(ba, bb, map, opts))
+}
+
+/// What [`refine_disagreeing`] needs of two meshes alone, before any map: both repaired into
+/// the refinement's frame and their eigenbases. Built ahead (while the network registers the
+/// shapes, say), it makes [`SpectralPair::refine`] the rest of the work.
+pub struct SpectralPair {
+    /// Vertices of A and B as given.
+    sizes: (usize, usize),
+    repaired: crate::repair::Prepared,
+    bases: (Eigenbasis, Eigenbasis),
+    /// The eigenfunctions in each basis.
+    k_end: usize,
+}
+
+impl SpectralPair {
+    /// Repairs `a` and `b` and builds their eigenbases of `opts.k_end` functions.
+    ///
+    /// # Errors
+    /// Faces naming vertices the shapes lack, or an eigenbasis that cannot be built.
+    pub fn new(a: &Mesh, b: &Mesh, opts: &ZoomOutOptions) -> Result<SpectralPair, SpectralError> {
+        tm_geom::mesh::check_faces(&a.faces, a.points.len())?;
+        tm_geom::mesh::check_faces(&b.faces, b.points.len())?;
+        let repaired = tm_geom::profile::time("mesh repair", || crate::repair::prepare(a, b));
+        let bases = bases(&repaired.a.mesh, &repaired.b.mesh, opts)?;
+        Ok(SpectralPair { sizes: (a.points.len(), b.points.len()), repaired, bases, k_end: opts.k_end })
+    }
+
+    /// [`refine_disagreeing`] of the two meshes this pair was built from, with the same bits.
+    ///
+    /// # Errors
+    /// As [`refine_disagreeing`]; options asking for another number of eigenfunctions than the
+    /// pair was built with.
+    pub fn refine(&self, map: &[usize], trusted: Option<&[bool]>, opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
+        let (na, nb) = self.sizes;
+        if map.len() != na || trusted.is_some_and(|t| t.len() != na) {
+            return Err(SpectralError::Invalid(format!("a map of {} rows for a shape of {na} vertices", map.len())));
+        }
+        if let Some(&j) = map.iter().find(|&&j| j >= nb) {
+            return Err(SpectralError::Invalid(format!("a map onto vertex {j} of a shape of {nb}")));
+        }
+        if opts.k_end != self.k_end {
+            return Err(SpectralError::Invalid(format!("eigenbases of {} functions built, {} asked for", self.k_end, opts.k_end)));
+        }
+        let p = &self.repaired;
+        let flags = trusted.map(|t| p.flags_in(t));
+        Ok(p.map_out(&refine_disagreeing_on(&p.a.mesh, &p.b.mesh, &self.bases, &p.map_in(map), flags.as_deref(), opts)?))
+    }
 }
 
 /// The refinement of a map of which only some rows are in doubt: `trusted` (`[n_A]`, where the
@@ -305,19 +356,18 @@ pub fn refine_disagreeing(
     opts: &ZoomOutOptions,
 ) -> Result<Vec<usize>, SpectralError> {
     check_map(a, b, map, trusted)?;
-    let p = tm_geom::profile::time("mesh repair", || crate::repair::prepare(a, b));
-    let flags = trusted.map(|t| p.flags_in(t));
-    Ok(p.map_out(&refine_disagreeing_on(&p.a.mesh, &p.b.mesh, &p.map_in(map), flags.as_deref(), opts)?))
+    SpectralPair::new(a, b, opts)?.refine(map, trusted, opts)
 }
 
 fn refine_disagreeing_on(
     a: &Mesh,
     b: &Mesh,
+    (ba, bb): &(Eigenbasis, Eigenbasis),
     map: &[usize],
     trusted: Option<&[bool]>,
     opts: &ZoomOutOptions,
 ) -> Result<Vec<usize>, SpectralError> {
-    let Some(trusted) = trusted else { return refine_map_on(a, b, map, opts) };
+    let Some(trusted) = trusted else { return zoomout_rounds(ba, bb, map, opts) };
     // Each mesh's edge graph, built once for the landmarks, the ends and the fit.
     let surfaces = if a.faces.is_empty() || b.faces.is_empty() || opts.landmarks == 0 {
         None
@@ -329,7 +379,7 @@ fn refine_disagreeing_on(
         Some((sa, sb)) => crate::landmarks::rematch_on(sa, sb, map, trusted, opts.landmarks, opts.samples),
         None => crate::landmarks::rematch(a, b, map, trusted, opts.landmarks, opts.samples),
     })?;
-    let refined = refine_map_on(a, b, &start.map, opts)?;
+    let refined = zoomout_rounds(ba, bb, &start.map, opts)?;
     let settled = start.settle(&refined);
     match (&start.signatures, &surfaces) {
         // Without the landmarks' judgement a fit can pull a hand onto the thigh it touches.
@@ -414,6 +464,21 @@ mod tests {
             ..Default::default()
         };
         (Mesh { points: pts, faces: sphere.faces, ..Default::default() }, moved)
+    }
+
+    #[test]
+    fn a_pair_built_ahead_refines_as_the_whole_call_and_refuses_other_sizes() {
+        let (a, b) = squashed_and_turned();
+        let opts = ZoomOutOptions { k_start: 6, k_end: 20, step: 2, surface_fit: false, ..ZoomOutOptions::default() };
+        let map: Vec<usize> = (0..a.points.len()).map(|i| (i * 7) % b.points.len()).collect();
+        let trusted: Vec<bool> = (0..map.len()).map(|i| i % 3 != 0).collect();
+        let pair = SpectralPair::new(&a, &b, &opts).unwrap();
+        for t in [None, Some(trusted.as_slice())] {
+            assert_eq!(pair.refine(&map, t, &opts).unwrap(), refine_disagreeing(&a, &b, &map, t, &opts).unwrap());
+        }
+        assert!(pair.refine(&map[1..], None, &opts).is_err());
+        assert!(pair.refine(&vec![b.points.len(); map.len()], None, &opts).is_err());
+        assert!(pair.refine(&map, None, &ZoomOutOptions { k_end: 30, ..opts }).is_err());
     }
 
     #[test]

@@ -157,10 +157,17 @@ pub fn match_shapes(
     zoomout: Option<tm_spectral::ZoomOutOptions>,
 ) -> anyhow::Result<(Vec<usize>, MatchReport)> {
     let start = Instant::now();
-    let mut result = registrar.match_meshes(a_mesh, b_mesh, one_way).map_err(|e| describe(e, a, b))?;
-    if let Some(opts) = zoomout {
-        result.a_to_b = tm_spectral::refine_disagreeing(a_mesh, b_mesh, &result.a_to_b, result.agreed().as_deref(), &opts)
-            .map_err(|e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", a.display(), b.display()))?;
+    // The meshes' eigenbases need no map: they are built while the network runs, on the cores
+    // its passes leave idle.
+    let (matched, spectral) = rayon::join(
+        || registrar.match_meshes(a_mesh, b_mesh, one_way),
+        || zoomout.as_ref().map(|opts| tm_spectral::SpectralPair::new(a_mesh, b_mesh, opts)),
+    );
+    let mut result = matched.map_err(|e| describe(e, a, b))?;
+    if let (Some(opts), Some(spectral)) = (zoomout, spectral) {
+        let zoomout_failed = |e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", a.display(), b.display());
+        result.a_to_b =
+            spectral.map_err(zoomout_failed)?.refine(&result.a_to_b, result.agreed().as_deref(), &opts).map_err(zoomout_failed)?;
     }
     let report = MatchReport {
         chamfer: result.chamfer,
