@@ -606,11 +606,13 @@ fn fit(
         (0..na)
             .into_par_iter()
             .map(|i| {
-                index
-                    .k_nearest(&xf[i], 8)
-                    .into_iter()
-                    .map(|(j, _)| j)
-                    .find(|&j| dot(&normals[i], &b_normals[j]) >= opts.normal_cosine && allowed(i, j))
+                let agrees = |j: usize| dot(&normals[i], &b_normals[j]) >= opts.normal_cosine && allowed(i, j);
+                // Mostly the nearest vertex agrees: one cheaper query.
+                let (nearest, _) = index.nearest(&xf[i]);
+                if agrees(nearest) {
+                    return Some(nearest);
+                }
+                index.k_nearest(&xf[i], 8).into_iter().map(|(j, _)| j).find(|&j| agrees(j))
             })
             .collect()
     };
