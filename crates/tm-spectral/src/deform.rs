@@ -199,16 +199,17 @@ fn nearest_rotations_from<const W: usize>(s: [&M3; W], frame: [&M3; W]) -> [(M3,
     let eigen = symmetric_eigen_from_lanes(std::array::from_fn(|l| &sts[l]), frame);
     std::array::from_fn(|l| {
         let (values, vectors) = eigen[l];
-        (rotation_from_eigen(s[l], &values, &vectors), vectors)
+        // Where `s` has rank < 2 the next local step starts afresh from the identity.
+        rotation_from_eigen(s[l], &values, &vectors).map_or((IDENTITY, IDENTITY), |r| (r, vectors))
     })
 }
 
 /// The rotation nearest `s` from the eigen-decomposition `values`, `vectors` (ascending, rows)
-/// of `sᵀ s`, or the identity when `s` has rank < 2.
-fn rotation_from_eigen(s: &M3, values: &[f64; 3], vectors: &M3) -> M3 {
+/// of `sᵀ s`; `None` when `s` has rank < 2.
+fn rotation_from_eigen(s: &M3, values: &[f64; 3], vectors: &M3) -> Option<M3> {
     let (v1, v2) = (vectors[2], vectors[1]);
     if !(values[1] > 1e-12 * values[2].max(1e-300)) {
-        return IDENTITY;
+        return None;
     }
     let sv = |v: &[f64; 3]| [dot(&s[0], v), dot(&s[1], v), dot(&s[2], v)];
     let unit = |u: [f64; 3]| {
@@ -228,7 +229,7 @@ fn rotation_from_eigen(s: &M3, values: &[f64; 3], vectors: &M3) -> M3 {
             }
         }
     }
-    r
+    Some(r)
 }
 
 fn to64(p: &Point) -> [f64; 3] {
