@@ -511,14 +511,7 @@ pub fn evaluate_pair(
     zoomout: Option<&ZoomOutOptions>,
 ) -> Result<(MethodOutput, PairMetrics, Vec<f32>), EvalError> {
     let t0 = Instant::now();
-    // The meshes' eigenbases need no map: built while the method runs.
-    let mut spectral = None;
-    let out = rayon::in_place_scope(|scope| {
-        if let Some(z) = zoomout {
-            scope.spawn(|_| spectral = Some(tm_spectral::SpectralPair::new(&pair.a, &pair.b, z)));
-        }
-        method.run(&pair.a, &pair.b, up)
-    });
+    let (out, spectral) = tm_spectral::SpectralPair::beside(&pair.a, &pair.b, zoomout, || method.run(&pair.a, &pair.b, up));
     let mut out = out.map_err(|reason| EvalError::Invalid { path: pair.dir.clone(), reason })?;
     if let (Some(z), Some(spectral)) = (zoomout, spectral) {
         let agreed = out.disagreement.as_deref().map(tm_pipeline::registrar::agreed);

@@ -230,11 +230,7 @@ impl Registrar {
                 r.set_refine(refinement(refine, self.seed));
                 let opts =
                     (zoomout > 0).then(|| tm_spectral::ZoomOutOptions { surface_fit, ..tm_spectral::ZoomOutOptions::up_to(zoomout) });
-                // The meshes' eigenbases need no map: built while the network runs.
-                let (m, spectral) = rayon::join(
-                    || r.match_meshes(&ma, &mb, !bidirectional),
-                    || opts.as_ref().map(|o| tm_spectral::SpectralPair::new(&ma, &mb, o)),
-                );
+                let (m, spectral) = tm_spectral::SpectralPair::beside(&ma, &mb, opts.as_ref(), || r.match_meshes(&ma, &mb, !bidirectional));
                 let mut m = m.map_err(|e| PyValueError::new_err(e.to_string()))?;
                 if let (Some(opts), Some(spectral)) = (opts, spectral) {
                     let failed = |e| PyValueError::new_err(format!("ZoomOut: {e}"));

@@ -171,20 +171,14 @@ const IDENTITY: M3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 /// The rotation nearest `s` (`argmax_R tr(Rᵀ s)`, proper), or the identity when `s` has rank < 2.
 #[cfg(test)]
 fn nearest_rotation(s: &M3) -> M3 {
-    nearest_rotation_from(s, &IDENTITY).0
+    let [(r, _)] = nearest_rotations_from([s], [&IDENTITY]);
+    r
 }
 
-/// [`nearest_rotation`] with the eigen-decomposition of `sᵀ s` started from `frame` (the
-/// eigenvectors, as rows, of a nearby `s`: the same vertex's in the last local step), and the
-/// eigenvectors found, to start the next one from.
-#[cfg(test)]
-fn nearest_rotation_from(s: &M3, frame: &M3) -> (M3, M3) {
-    let [out] = nearest_rotations_from([s], [frame]);
-    out
-}
-
-/// [`nearest_rotation_from`] of `W` matrices, their eigen-decompositions side by side
-/// ([`symmetric_eigen_from_lanes`]): each with the bits it gets alone.
+/// [`nearest_rotation`] of `W` matrices, with the eigen-decompositions of each `sᵀ s` started
+/// from its `frame` (the eigenvectors, as rows, of a nearby `s`: the same vertex's in the last
+/// local step) and run side by side ([`symmetric_eigen_from_lanes`], each with the bits it gets
+/// alone); with each rotation the eigenvectors found, to start the next one from.
 fn nearest_rotations_from<const W: usize>(s: [&M3; W], frame: [&M3; W]) -> [(M3, M3); W] {
     // sᵀ s = V Σ² Vᵀ; u_k = s v_k / σ_k for the two largest, u_3 = u_1 × u_2, v_3 = v_1 × v_2.
     let sts: [M3; W] = std::array::from_fn(|l| {

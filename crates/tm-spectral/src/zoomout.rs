@@ -261,16 +261,14 @@ pub fn refine_map(a: &Mesh, b: &Mesh, map: &[usize], opts: &ZoomOutOptions) -> R
     refine_disagreeing(a, b, map, None, opts)
 }
 
-/// A map of A's vertices into B's (and flags of A's vertices) of the right lengths.
-fn check_map(a: &Mesh, b: &Mesh, map: &[usize], flags: Option<&[bool]>) -> Result<(), SpectralError> {
-    if map.len() != a.points.len() || flags.is_some_and(|f| f.len() != a.points.len()) {
-        return Err(SpectralError::Invalid(format!("a map of {} rows for a shape of {} vertices", map.len(), a.points.len())));
+/// A map of `na` rows into a shape of `nb` vertices (and flags of `na` rows).
+fn check_map(na: usize, nb: usize, map: &[usize], flags: Option<&[bool]>) -> Result<(), SpectralError> {
+    if map.len() != na || flags.is_some_and(|f| f.len() != na) {
+        return Err(SpectralError::Invalid(format!("a map of {} rows for a shape of {na} vertices", map.len())));
     }
-    if let Some(&j) = map.iter().find(|&&j| j >= b.points.len()) {
-        return Err(SpectralError::Invalid(format!("a map onto vertex {j} of a shape of {}", b.points.len())));
+    if let Some(&j) = map.iter().find(|&&j| j >= nb) {
+        return Err(SpectralError::Invalid(format!("a map onto vertex {j} of a shape of {nb}")));
     }
-    tm_geom::mesh::check_faces(&a.faces, a.points.len())?;
-    tm_geom::mesh::check_faces(&b.faces, b.points.len())?;
     Ok(())
 }
 
@@ -311,19 +309,37 @@ impl SpectralPair {
         Ok(SpectralPair { sizes: (a.points.len(), b.points.len()), repaired, bases, k_end: opts.k_end })
     }
 
+    /// Runs `work` (registering the shapes, say) on this thread while another builds the pair of
+    /// `a` and `b` for `opts`, when given: the eigenbases need no map, so they take the cores
+    /// `work` leaves idle.
+    pub fn beside<T>(
+        a: &Mesh,
+        b: &Mesh,
+        opts: Option<&ZoomOutOptions>,
+        work: impl FnOnce() -> T,
+    ) -> (T, Option<Result<SpectralPair, SpectralError>>) {
+        let mut pair = None;
+        let out = rayon::in_place_scope(|scope| {
+            if let Some(opts) = opts {
+                scope.spawn(|_| pair = Some(SpectralPair::new(a, b, opts)));
+            }
+            work()
+        });
+        (out, pair)
+    }
+
     /// [`refine_disagreeing`] of the two meshes this pair was built from, with the same bits.
     ///
     /// # Errors
     /// As [`refine_disagreeing`]; options asking for another number of eigenfunctions than the
     /// pair was built with.
     pub fn refine(&self, map: &[usize], trusted: Option<&[bool]>, opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
-        let (na, nb) = self.sizes;
-        if map.len() != na || trusted.is_some_and(|t| t.len() != na) {
-            return Err(SpectralError::Invalid(format!("a map of {} rows for a shape of {na} vertices", map.len())));
-        }
-        if let Some(&j) = map.iter().find(|&&j| j >= nb) {
-            return Err(SpectralError::Invalid(format!("a map onto vertex {j} of a shape of {nb}")));
-        }
+        check_map(self.sizes.0, self.sizes.1, map, trusted)?;
+        self.refine_checked(map, trusted, opts)
+    }
+
+    /// [`SpectralPair::refine`] of a map already checked against the pair's sizes.
+    fn refine_checked(&self, map: &[usize], trusted: Option<&[bool]>, opts: &ZoomOutOptions) -> Result<Vec<usize>, SpectralError> {
         if opts.k_end != self.k_end {
             return Err(SpectralError::Invalid(format!("eigenbases of {} functions built, {} asked for", self.k_end, opts.k_end)));
         }
@@ -355,8 +371,8 @@ pub fn refine_disagreeing(
     trusted: Option<&[bool]>,
     opts: &ZoomOutOptions,
 ) -> Result<Vec<usize>, SpectralError> {
-    check_map(a, b, map, trusted)?;
-    SpectralPair::new(a, b, opts)?.refine(map, trusted, opts)
+    check_map(a.points.len(), b.points.len(), map, trusted)?;
+    SpectralPair::new(a, b, opts)?.refine_checked(map, trusted, opts)
 }
 
 fn refine_disagreeing_on(

@@ -157,12 +157,8 @@ pub fn match_shapes(
     zoomout: Option<tm_spectral::ZoomOutOptions>,
 ) -> anyhow::Result<(Vec<usize>, MatchReport)> {
     let start = Instant::now();
-    // The meshes' eigenbases need no map: they are built while the network runs, on the cores
-    // its passes leave idle.
-    let (matched, spectral) = rayon::join(
-        || registrar.match_meshes(a_mesh, b_mesh, one_way),
-        || zoomout.as_ref().map(|opts| tm_spectral::SpectralPair::new(a_mesh, b_mesh, opts)),
-    );
+    let (matched, spectral) =
+        tm_spectral::SpectralPair::beside(a_mesh, b_mesh, zoomout.as_ref(), || registrar.match_meshes(a_mesh, b_mesh, one_way));
     let mut result = matched.map_err(|e| describe(e, a, b))?;
     if let (Some(opts), Some(spectral)) = (zoomout, spectral) {
         let zoomout_failed = |e| anyhow::anyhow!("{} and {}: ZoomOut: {e}", a.display(), b.display());
