@@ -5,7 +5,7 @@
 //!
 //! Scores are computed in the base-2 domain (`Q` pre-multiplied by `scale · log2 e`, log areas
 //! by `log2 e`) so each probability is one `exp2`. Keys are packed per head, transposed
-//! (`[D, n_pad]`) for the score products and row-major (`[n_pad, D]`) for the value products,
+//! (`[D, n_pad]`, rows a cache line longer) for the score products and row-major (`[n_pad, D]`) for the value products,
 //! padded to a whole tile with a `-inf` bias (their probabilities are exactly 0).
 //!
 //! Register blocking, per instruction set ([`Blocking`]): scores in blocks of `SR` query rows ×
@@ -114,11 +114,15 @@ unsafe fn get(s: &[f32], i: usize) -> f32 {
 struct PackedKeys {
     /// Padded key count (a multiple of [`TILE`]).
     n_pad: usize,
-    /// `[D, n_pad]`: component `c` of key `j` at `c · n_pad + j`.
+    /// Row stride of the transposed buffers: `n_pad` plus one cache line, so the `D` rows read
+    /// together never fall into one L1 set (at `n_pad` a multiple of 1 024 they would, 4 KB
+    /// apart, and conflict).
+    stride: usize,
+    /// `[D, stride]`: component `c` of key `j` at `c · stride + j`.
     kt: Vec<f32>,
     /// `[n_pad, D]` values (forward) or keys (backward), zero padded.
     rows: Vec<f32>,
-    /// `[D, n_pad]` transposed values (backward only).
+    /// `[D, stride]` transposed values (backward only).
     vt: Vec<f32>,
     /// `[n_pad]` log areas · log2 e (0 without areas), `-inf` on padding.
     bias: Vec<f32>,
@@ -130,32 +134,33 @@ impl PackedKeys {
     #[allow(clippy::too_many_arguments)]
     fn new(s: &AttentionShape, d: usize, k: &[f32], v: &[f32], log_areas: Option<&[f32]>, b: usize, h: usize, for_backward: bool) -> Self {
         let n_pad = s.n_key.next_multiple_of(TILE);
+        let stride = n_pad + L;
         let dh = s.d_head;
-        let mut kt = vec![0.0; d * n_pad];
+        let mut kt = vec![0.0; d * stride];
         let mut rows = vec![0.0; n_pad * d];
-        let mut vt = if for_backward { vec![0.0; d * n_pad] } else { Vec::new() };
+        let mut vt = if for_backward { vec![0.0; d * stride] } else { Vec::new() };
         let mut bias = vec![f32::NEG_INFINITY; n_pad];
         for j in 0..s.n_key {
             let r = s.row(s.n_key, b, j, h);
             let (kj, vj) = (&k[r..r + dh], &v[r..r + dh]);
             for c in 0..dh {
-                kt[c * n_pad + j] = kj[c];
+                kt[c * stride + j] = kj[c];
             }
             if for_backward {
                 rows[j * d..j * d + dh].copy_from_slice(kj);
                 for c in 0..dh {
-                    vt[c * n_pad + j] = vj[c];
+                    vt[c * stride + j] = vj[c];
                 }
             } else {
                 rows[j * d..j * d + dh].copy_from_slice(vj);
             }
             bias[j] = log_areas.map_or(0.0, |la| la[b * s.n_key + j] * LOG2E);
         }
-        PackedKeys { n_pad, kt, rows, vt, bias }
+        PackedKeys { n_pad, stride, kt, rows, vt, bias }
     }
 }
 
-/// `acc[r][c] = bias[t + 16c] + Σ_d a[(r0 + r)·D + d] · bt[d · n_pad + t + 16c]`: an `SR` × 64
+/// `acc[r][c] = bias[t + 16c] + Σ_d a[(r0 + r)·D + d] · bt[d · stride + t + 16c]`: an `SR` × 64
 /// tile of (base-2) scores from row-major `a` and transposed `bt`, `PASS` vectors of 16 keys at
 /// a time.
 #[inline(always)]
@@ -163,7 +168,7 @@ unsafe fn score_tile<V: Row, const D: usize, const SR: usize, const PASS: usize>
     a: &[f32],
     r0: usize,
     bt: &[f32],
-    n_pad: usize,
+    stride: usize,
     t: usize,
     init: [V; VECS],
 ) -> [[V; VECS]; SR] {
@@ -175,11 +180,11 @@ unsafe fn score_tile<V: Row, const D: usize, const SR: usize, const PASS: usize>
             acc[r].copy_from_slice(&init[c0..c0 + PASS]);
         }
         for d in 0..D {
-            // SAFETY: t + TILE <= n_pad and (r0 + SR) · D <= a.len() (padded buffers).
+            // SAFETY: t + TILE <= stride and (r0 + SR) · D <= a.len() (padded buffers).
             unsafe {
                 let mut kv = [init[0]; PASS];
                 for c in 0..PASS {
-                    kv[c] = V::load(bt, d * n_pad + t + (c0 + c) * L);
+                    kv[c] = V::load(bt, d * stride + t + (c0 + c) * L);
                 }
                 for r in 0..SR {
                     let qv = V::splat(get(a, (r0 + r) * D + d));
@@ -359,7 +364,7 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
                 }
                 for t in (c0..c1).step_by(TILE) {
                     for sb in (0..G).step_by(SR) {
-                        let acc = score_tile::<V, D, SR, PASS>(&qs, r0 + sb, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
+                        let acc = score_tile::<V, D, SR, PASS>(&qs, r0 + sb, &keys.kt, keys.stride, t, load_vecs(&keys.bias, t));
                         // Branch-free online softmax, all rows of the block at once, so the exp2
                         // chains overlap (and no scalar libm call spills the registers).
                         let mut tile_max = [0.0f32; SR];
@@ -555,14 +560,14 @@ unsafe fn backward_head<
             for r0 in (0..nq_pad).step_by(G) {
                 for sb in (0..G).step_by(SR) {
                     let rs = r0 + sb;
-                    let acc = score_tile::<V, D, SR, PASS>(&qs, rs, &keys.kt, n_pad, t, load_vecs(&keys.bias, t));
+                    let acc = score_tile::<V, D, SR, PASS>(&qs, rs, &keys.kt, keys.stride, t, load_vecs(&keys.bias, t));
                     for r in 0..SR {
                         let (mv, iv) = (V::splat(row_max[rs + r]), V::splat(row_inv[rs + r]));
                         for cc in 0..VECS {
                             acc[r][cc].sub(mv).exp2().mul(iv).store(&mut pbuf, (sb + r) * TILE + cc * L);
                         }
                     }
-                    let dp = score_tile::<V, D, SR, PASS>(&dout, rs, &keys.vt, n_pad, t, [zero; VECS]);
+                    let dp = score_tile::<V, D, SR, PASS>(&dout, rs, &keys.vt, keys.stride, t, [zero; VECS]);
                     for r in 0..SR {
                         let dl = V::splat(delta[rs + r]);
                         for cc in 0..VECS {
