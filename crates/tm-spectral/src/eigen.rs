@@ -104,17 +104,176 @@ fn orthonormalise(q: &mut Mat<f64>, from: usize, c: usize, before: f64, mass: &[
     true
 }
 
-/// Removes from the columns of `w` `[n, b]` their components along the `M`-orthonormal columns
-/// of `basis` `[n, c]` (twice, as block Gram–Schmidt: two matrix products per pass).
+/// Removes from the columns of `w` `[n, b]` (`b <= BLOCK`) their components along the
+/// `M`-orthonormal columns of `basis` `[n, c]` (twice, as block Gram–Schmidt: `h = basisᵀ M w`,
+/// then `w −= basis h`, per pass). The products are thin (`b` columns against hundreds), so they
+/// run on `w`'s rows as [`BLOCK`]-wide arrays, each basis column read once per product, with no
+/// packing of the basis.
 fn project_out(w: &mut Mat<f64>, basis: faer::MatRef<'_, f64>, mass: &[f64]) {
-    if basis.ncols() == 0 {
+    let (n, b, c) = (w.nrows(), w.ncols(), basis.ncols());
+    if c == 0 {
         return;
     }
+    assert!(b <= BLOCK, "a block of {b} columns");
+    let cols: Vec<&[f64]> = (0..c).map(|j| basis.col(j).try_as_col_major().expect("a column-major basis").as_slice()).collect();
+    let mut rows: Vec<Lanes> = (0..n).map(|i| std::array::from_fn(|k| if k < b { w[(i, k)] } else { 0.0 })).collect();
     for _ in 0..2 {
-        let mw = Mat::<f64>::from_fn(w.nrows(), w.ncols(), |i, c| mass[i] * w[(i, c)]);
-        let h = basis.transpose() * &mw;
-        let correction = basis * &h;
-        *w -= &correction;
+        let mw: Vec<Lanes> = rows.iter().zip(mass).map(|(r, &m)| r.map(|x| m * x)).collect();
+        subtract_projection(&cols, &mw, &mut rows);
+    }
+    for (i, r) in rows.iter().enumerate() {
+        for k in 0..b {
+            w[(i, k)] = r[k];
+        }
+    }
+}
+
+/// One row of a Lanczos block.
+type Lanes = [f64; BLOCK];
+
+/// Basis columns per step of [`transposed_product_fma`] (4 × [`BLOCK`] accumulators, eight AVX2
+/// registers of independent FMA chains) and of [`subtract_product_fma`].
+#[cfg(target_arch = "x86_64")]
+const STEP: usize = 4;
+
+/// `rows −= basis (basisᵀ mw)` (the basis as `cols`), on AVX2 + FMA where the CPU has them: the
+/// same bits either way, every sum being `mul_add` in one order (without FMA, `mul_add` is a
+/// library call).
+fn subtract_projection(cols: &[&[f64]], mw: &[Lanes], rows: &mut [Lanes]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_fma() {
+        // SAFETY: the CPU has AVX2 and FMA.
+        unsafe {
+            let h = transposed_product_fma(cols, mw);
+            subtract_product_fma(cols, &h, rows);
+        }
+        return;
+    }
+    let h = transposed_product(cols, mw);
+    subtract_product(cols, &h, rows);
+}
+
+#[cfg(target_arch = "x86_64")]
+fn has_fma() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}
+
+/// [`transposed_product`] on AVX2 + FMA: the same sums, four lanes of a row per instruction.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn transposed_product_fma(cols: &[&[f64]], rows: &[Lanes]) -> Vec<Lanes> {
+    use std::arch::x86_64::*;
+    let n = rows.len();
+    let mut h = transposed_product_partial(cols, rows, cols.len() - cols.len() % STEP);
+    for (j0, out) in (0..cols.len() - cols.len() % STEP).step_by(STEP).zip(h.chunks_mut(STEP)) {
+        let group: [&[f64]; STEP] = std::array::from_fn(|t| &cols[j0 + t][..n]);
+        let mut acc = [[_mm256_setzero_pd(); 2]; STEP];
+        for (i, row) in rows.iter().enumerate() {
+            // SAFETY: i < n, the length of every column slice and of `rows`.
+            unsafe {
+                let (r0, r1) = (_mm256_loadu_pd(row.as_ptr()), _mm256_loadu_pd(row.as_ptr().add(4)));
+                for t in 0..STEP {
+                    let q = _mm256_broadcast_sd(group[t].get_unchecked(i));
+                    acc[t][0] = _mm256_fmadd_pd(q, r0, acc[t][0]);
+                    acc[t][1] = _mm256_fmadd_pd(q, r1, acc[t][1]);
+                }
+            }
+        }
+        for (o, a) in out.iter_mut().zip(&acc) {
+            // SAFETY: `o` holds 8 values.
+            unsafe {
+                _mm256_storeu_pd(o.as_mut_ptr(), a[0]);
+                _mm256_storeu_pd(o.as_mut_ptr().add(4), a[1]);
+            }
+        }
+    }
+    h
+}
+
+/// [`subtract_product`] on AVX2 + FMA: the same sums, four lanes of a row per instruction. The
+/// basis columns are read as [`STEP`] streams at a time, each row's sum kept in `corr` between
+/// them (so still over `j` in order).
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn subtract_product_fma(cols: &[&[f64]], h: &[Lanes], rows: &mut [Lanes]) {
+    use std::arch::x86_64::*;
+    let n = rows.len();
+    let mut corr = vec![[0.0f64; BLOCK]; n];
+    for (group, hs) in cols.chunks(STEP).zip(h.chunks(STEP)) {
+        let group: Vec<&[f64]> = group.iter().map(|c| &c[..n]).collect();
+        // SAFETY: every `hj` holds 8 values, every column slice `n` values, `corr` n rows of 8.
+        unsafe {
+            let hv: Vec<[__m256d; 2]> = hs.iter().map(|hj| [_mm256_loadu_pd(hj.as_ptr()), _mm256_loadu_pd(hj.as_ptr().add(4))]).collect();
+            if let ([c0, c1, c2, c3], [h0, h1, h2, h3]) = (group.as_slice(), hv.as_slice()) {
+                for (i, c) in corr.iter_mut().enumerate() {
+                    let p = c.as_mut_ptr();
+                    let (mut a0, mut a1) = (_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4)));
+                    for (col, hj) in [(c0, h0), (c1, h1), (c2, h2), (c3, h3)] {
+                        let q = _mm256_broadcast_sd(col.get_unchecked(i));
+                        a0 = _mm256_fmadd_pd(q, hj[0], a0);
+                        a1 = _mm256_fmadd_pd(q, hj[1], a1);
+                    }
+                    _mm256_storeu_pd(p, a0);
+                    _mm256_storeu_pd(p.add(4), a1);
+                }
+            } else {
+                for (i, c) in corr.iter_mut().enumerate() {
+                    let p = c.as_mut_ptr();
+                    let (mut a0, mut a1) = (_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4)));
+                    for (col, hj) in group.iter().zip(&hv) {
+                        let q = _mm256_broadcast_sd(col.get_unchecked(i));
+                        a0 = _mm256_fmadd_pd(q, hj[0], a0);
+                        a1 = _mm256_fmadd_pd(q, hj[1], a1);
+                    }
+                    _mm256_storeu_pd(p, a0);
+                    _mm256_storeu_pd(p.add(4), a1);
+                }
+            }
+        }
+    }
+    for (row, c) in rows.iter_mut().zip(&corr) {
+        for k in 0..BLOCK {
+            row[k] -= c[k];
+        }
+    }
+}
+
+/// `h[j] = Σ_i cols[j][i] · rows[i]` (`[c]` rows of `[BLOCK]`), each sum over `i` in order.
+fn transposed_product(cols: &[&[f64]], rows: &[Lanes]) -> Vec<Lanes> {
+    transposed_product_partial(cols, rows, 0)
+}
+
+/// [`transposed_product`] with the rows of `h` before `from` left zero.
+fn transposed_product_partial(cols: &[&[f64]], rows: &[Lanes], from: usize) -> Vec<Lanes> {
+    let mut h = vec![[0.0; BLOCK]; cols.len()];
+    for (col, out) in cols.iter().zip(h.iter_mut()).skip(from) {
+        for (row, &q) in rows.iter().zip(col.iter()) {
+            for k in 0..BLOCK {
+                out[k] = q.mul_add(row[k], out[k]);
+            }
+        }
+    }
+    h
+}
+
+/// `rows[i] −= Σ_j cols[j][i] · h[j]`, each sum over `j` in order before the subtraction.
+fn subtract_product(cols: &[&[f64]], h: &[Lanes], rows: &mut [Lanes]) {
+    for (i, row) in rows.iter_mut().enumerate() {
+        let mut acc = [0.0f64; BLOCK];
+        for (col, hj) in cols.iter().zip(h) {
+            for k in 0..BLOCK {
+                acc[k] = col[i].mul_add(hj[k], acc[k]);
+            }
+        }
+        for k in 0..BLOCK {
+            row[k] -= acc[k];
+        }
     }
 }
 
@@ -174,8 +333,19 @@ impl Krylov {
         let q = self.q.as_ref().subcols(0, size);
         // (Qᵀ L Q) y = λ y, since Qᵀ M Q = I.
         let lq = l_full * q;
-        let small = q.transpose() * &lq;
-        let small = Mat::<f64>::from_fn(size, size, |r, c| 0.5 * (small[(r, c)] + small[(c, r)]));
+        // Its lower half only: the eigen-decomposition reads no more.
+        let mut small = Mat::<f64>::zeros(size, size);
+        faer::linalg::matmul::triangular::matmul(
+            small.as_mut(),
+            faer::linalg::matmul::triangular::BlockStructure::TriangularLower,
+            faer::Accum::Replace,
+            q.transpose(),
+            faer::linalg::matmul::triangular::BlockStructure::Rectangular,
+            &lq,
+            faer::linalg::matmul::triangular::BlockStructure::Rectangular,
+            1.0,
+            faer::Par::Seq,
+        );
         let evd = small.self_adjoint_eigen(Side::Lower).expect("a symmetric matrix has an eigen-decomposition");
         let (lambda, y) = (evd.S().column_vector(), evd.U());
         let kk = k.min(size);
@@ -226,6 +396,48 @@ mod tests {
             assert!((got - want).abs() <= 0.08 * want.max(0.1), "cloud λ{i} = {got}, expected {want}");
         }
         check_orthonormal(&cloud);
+    }
+
+    #[test]
+    fn block_projection_matches_the_matrix_products_and_both_paths_agree() {
+        // Columns not a multiple of the step, rows not a multiple of anything, a partial block.
+        let (n, c, b) = (203, 4 * 4 + 3, 5);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let basis = Mat::<f64>::from_fn(n, c, |_, _| rng.random_range(-1.0..1.0));
+        let w = Mat::<f64>::from_fn(n, b, |_, _| rng.random_range(-1.0..1.0));
+        let cols: Vec<&[f64]> = (0..c).map(|j| basis.col_as_slice(j)).collect();
+        let rows: Vec<Lanes> = (0..n).map(|i| std::array::from_fn(|k| if k < b { w[(i, k)] } else { 0.0 })).collect();
+        let h = transposed_product(&cols, &rows);
+        let want = basis.transpose() * &w;
+        for j in 0..c {
+            for k in 0..BLOCK {
+                let expected = if k < b { want[(j, k)] } else { 0.0 };
+                assert!((h[j][k] - expected).abs() < 1e-12, "h[{j}][{k}] = {}, expected {expected}", h[j][k]);
+            }
+        }
+        let mut after = rows.clone();
+        subtract_product(&cols, &h, &mut after);
+        let want = &w - &basis * (basis.transpose() * &w);
+        for i in 0..n {
+            for k in 0..b {
+                assert!((after[i][k] - want[(i, k)]).abs() < 1e-11, "row {i}, column {k}");
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        if has_fma() {
+            // SAFETY: the CPU has AVX2 and FMA.
+            let (h_fma, after_fma) = unsafe {
+                let h_fma = transposed_product_fma(&cols, &rows);
+                let mut after_fma = rows.clone();
+                subtract_product_fma(&cols, &h, &mut after_fma);
+                (h_fma, after_fma)
+            };
+            let bits = |v: &[Lanes]| v.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&h_fma), bits(&h), "the AVX2 + FMA product differs from the portable one");
+            assert_eq!(bits(&after_fma), bits(&after), "the AVX2 + FMA subtraction differs from the portable one");
+        } else {
+            eprintln!("no AVX2 + FMA on this CPU: the portable products alone were checked");
+        }
     }
 
     #[test]
