@@ -738,6 +738,25 @@ mod tests {
     }
 
     #[test]
+    fn the_rows_of_a_score_tile_fall_into_distinct_l1_sets() {
+        // A 32 KB, 8-way L1 has 64 sets of 64-byte lines, repeating every 4 KB: the 16 transposed
+        // rows a score tile reads must not share a set, whatever the key count (at 1 000 keys,
+        // padded to 1 024, rows of exactly `n_pad` floats would all share one).
+        for n in [1, 63, 512, 1000, 1024, 2000, 3000, 4096, 6890, 12_272] {
+            let s = AttentionShape { batch: 1, heads: 1, n_query: 1, n_key: n, d_head: 16 };
+            let k = vec![0.5f32; n * 16];
+            let keys = PackedKeys::new(&s, 16, &k, &k, None, 0, 0, true);
+            assert_eq!((keys.kt.len(), keys.vt.len()), (16 * keys.stride, 16 * keys.stride));
+            let mut sets: Vec<usize> = (0..16).map(|d| (d * keys.stride * 4) % 4096 / 64).collect();
+            sets.sort_unstable();
+            sets.dedup();
+            assert_eq!(sets.len(), 16, "{n} keys: the rows share L1 sets");
+            // The padding past the keys stays out of every product.
+            assert!((0..16).all(|c| keys.kt[c * keys.stride..][..n].iter().all(|&x| x == 0.5)));
+        }
+    }
+
+    #[test]
     fn every_blocking_gives_the_same_bits() {
         // AVX-512's blocking checked on the AVX2 rows (this test runs wherever AVX2 does): the
         // sums of every blocking run in one order, so both blockings must agree bit for bit.
