@@ -131,7 +131,7 @@ fn project_out(w: &mut Mat<f64>, basis: faer::MatRef<'_, f64>, mass: &[f64]) {
 /// One row of a Lanczos block.
 type Lanes = [f64; BLOCK];
 
-/// Basis columns per step of [`transposed_product_fma`] (4 × [`BLOCK`] accumulators, eight AVX2
+/// Basis columns per group of [`transposed_product_fma`] (4 × [`BLOCK`] accumulators, eight AVX2
 /// registers of independent FMA chains) and of [`subtract_product_fma`].
 #[cfg(target_arch = "x86_64")]
 const STEP: usize = 4;
@@ -158,81 +158,77 @@ fn has_fma() -> bool {
     std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
 }
 
-/// [`transposed_product`] on AVX2 + FMA: the same sums, four lanes of a row per instruction.
+/// [`transposed_product`] on AVX2 + FMA: the same sums, four lanes of a row per instruction,
+/// [`STEP`] basis columns at a time (the last few one at a time).
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn transposed_product_fma(cols: &[&[f64]], rows: &[Lanes]) -> Vec<Lanes> {
-    use std::arch::x86_64::*;
-    let n = rows.len();
-    let mut h = transposed_product_partial(cols, rows, cols.len() - cols.len() % STEP);
-    for (j0, out) in (0..cols.len() - cols.len() % STEP).step_by(STEP).zip(h.chunks_mut(STEP)) {
-        let group: [&[f64]; STEP] = std::array::from_fn(|t| &cols[j0 + t][..n]);
-        let mut acc = [[_mm256_setzero_pd(); 2]; STEP];
-        for (i, row) in rows.iter().enumerate() {
-            // SAFETY: i < n, the length of every column slice and of `rows`.
-            unsafe {
-                let (r0, r1) = (_mm256_loadu_pd(row.as_ptr()), _mm256_loadu_pd(row.as_ptr().add(4)));
-                for t in 0..STEP {
-                    let q = _mm256_broadcast_sd(group[t].get_unchecked(i));
-                    acc[t][0] = _mm256_fmadd_pd(q, r0, acc[t][0]);
-                    acc[t][1] = _mm256_fmadd_pd(q, r1, acc[t][1]);
+    let mut h = Vec::with_capacity(cols.len());
+    for group in cols.chunks(STEP) {
+        // SAFETY: the caller's instruction set.
+        unsafe {
+            if let Ok(group) = <[&[f64]; STEP]>::try_from(group) {
+                h.extend(transposed_group(group, rows));
+            } else {
+                for &col in group {
+                    h.extend(transposed_group([col], rows));
                 }
-            }
-        }
-        for (o, a) in out.iter_mut().zip(&acc) {
-            // SAFETY: `o` holds 8 values.
-            unsafe {
-                _mm256_storeu_pd(o.as_mut_ptr(), a[0]);
-                _mm256_storeu_pd(o.as_mut_ptr().add(4), a[1]);
             }
         }
     }
     h
 }
 
+/// `Σ_i cols[t][i] · rows[i]` for each of the `N` columns, each sum over `i` in order.
+///
+/// # Safety
+/// AVX2 and FMA (inlined into [`transposed_product_fma`]).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn transposed_group<const N: usize>(cols: [&[f64]; N], rows: &[Lanes]) -> [Lanes; N] {
+    use std::arch::x86_64::*;
+    let cols = cols.map(|c| &c[..rows.len()]);
+    // SAFETY: every column slice holds `rows.len()` values, every row and output 8.
+    unsafe {
+        let mut acc = [[_mm256_setzero_pd(); 2]; N];
+        for (i, row) in rows.iter().enumerate() {
+            let (r0, r1) = (_mm256_loadu_pd(row.as_ptr()), _mm256_loadu_pd(row.as_ptr().add(4)));
+            for t in 0..N {
+                let q = _mm256_broadcast_sd(cols[t].get_unchecked(i));
+                acc[t][0] = _mm256_fmadd_pd(q, r0, acc[t][0]);
+                acc[t][1] = _mm256_fmadd_pd(q, r1, acc[t][1]);
+            }
+        }
+        acc.map(|a| {
+            let mut out = [0.0; BLOCK];
+            _mm256_storeu_pd(out.as_mut_ptr(), a[0]);
+            _mm256_storeu_pd(out.as_mut_ptr().add(4), a[1]);
+            out
+        })
+    }
+}
+
 /// [`subtract_product`] on AVX2 + FMA: the same sums, four lanes of a row per instruction. The
-/// basis columns are read as [`STEP`] streams at a time, each row's sum kept in `corr` between
-/// them (so still over `j` in order).
+/// basis columns are read as [`STEP`] streams at a time (the last few one at a time), each row's
+/// sum kept in `corr` between them (so still over `j` in order).
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn subtract_product_fma(cols: &[&[f64]], h: &[Lanes], rows: &mut [Lanes]) {
-    use std::arch::x86_64::*;
-    let n = rows.len();
-    let mut corr = vec![[0.0f64; BLOCK]; n];
+    let mut corr = vec![[0.0f64; BLOCK]; rows.len()];
     for (group, hs) in cols.chunks(STEP).zip(h.chunks(STEP)) {
-        let group: Vec<&[f64]> = group.iter().map(|c| &c[..n]).collect();
-        // SAFETY: every `hj` holds 8 values, every column slice `n` values, `corr` n rows of 8.
+        // SAFETY: the caller's instruction set.
         unsafe {
-            let hv: Vec<[__m256d; 2]> = hs.iter().map(|hj| [_mm256_loadu_pd(hj.as_ptr()), _mm256_loadu_pd(hj.as_ptr().add(4))]).collect();
-            if let ([c0, c1, c2, c3], [h0, h1, h2, h3]) = (group.as_slice(), hv.as_slice()) {
-                for (i, c) in corr.iter_mut().enumerate() {
-                    let p = c.as_mut_ptr();
-                    let (mut a0, mut a1) = (_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4)));
-                    for (col, hj) in [(c0, h0), (c1, h1), (c2, h2), (c3, h3)] {
-                        let q = _mm256_broadcast_sd(col.get_unchecked(i));
-                        a0 = _mm256_fmadd_pd(q, hj[0], a0);
-                        a1 = _mm256_fmadd_pd(q, hj[1], a1);
-                    }
-                    _mm256_storeu_pd(p, a0);
-                    _mm256_storeu_pd(p.add(4), a1);
-                }
+            if let (Ok(group), Ok(hs)) = (<[&[f64]; STEP]>::try_from(group), <&[Lanes; STEP]>::try_from(hs)) {
+                accumulate_group(group, hs.each_ref(), &mut corr);
             } else {
-                for (i, c) in corr.iter_mut().enumerate() {
-                    let p = c.as_mut_ptr();
-                    let (mut a0, mut a1) = (_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4)));
-                    for (col, hj) in group.iter().zip(&hv) {
-                        let q = _mm256_broadcast_sd(col.get_unchecked(i));
-                        a0 = _mm256_fmadd_pd(q, hj[0], a0);
-                        a1 = _mm256_fmadd_pd(q, hj[1], a1);
-                    }
-                    _mm256_storeu_pd(p, a0);
-                    _mm256_storeu_pd(p.add(4), a1);
+                for (&col, hj) in group.iter().zip(hs) {
+                    accumulate_group([col], [hj], &mut corr);
                 }
             }
         }
@@ -244,22 +240,45 @@ unsafe fn subtract_product_fma(cols: &[&[f64]], h: &[Lanes], rows: &mut [Lanes])
     }
 }
 
-/// `h[j] = Σ_i cols[j][i] · rows[i]` (`[c]` rows of `[BLOCK]`), each sum over `i` in order.
-fn transposed_product(cols: &[&[f64]], rows: &[Lanes]) -> Vec<Lanes> {
-    transposed_product_partial(cols, rows, 0)
-}
-
-/// [`transposed_product`] with the rows of `h` before `from` left zero.
-fn transposed_product_partial(cols: &[&[f64]], rows: &[Lanes], from: usize) -> Vec<Lanes> {
-    let mut h = vec![[0.0; BLOCK]; cols.len()];
-    for (col, out) in cols.iter().zip(h.iter_mut()).skip(from) {
-        for (row, &q) in rows.iter().zip(col.iter()) {
-            for k in 0..BLOCK {
-                out[k] = q.mul_add(row[k], out[k]);
+/// `corr[i] += Σ_t cols[t][i] · h[t]`, over `t` in order.
+///
+/// # Safety
+/// AVX2 and FMA (inlined into [`subtract_product_fma`]).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn accumulate_group<const N: usize>(cols: [&[f64]; N], h: [&Lanes; N], corr: &mut [Lanes]) {
+    use std::arch::x86_64::*;
+    let cols = cols.map(|c| &c[..corr.len()]);
+    // SAFETY: every column slice holds `corr.len()` values, every row of `h` and `corr` 8.
+    unsafe {
+        let hv = h.map(|hj| [_mm256_loadu_pd(hj.as_ptr()), _mm256_loadu_pd(hj.as_ptr().add(4))]);
+        for (i, c) in corr.iter_mut().enumerate() {
+            let p = c.as_mut_ptr();
+            let (mut a0, mut a1) = (_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4)));
+            for t in 0..N {
+                let q = _mm256_broadcast_sd(cols[t].get_unchecked(i));
+                a0 = _mm256_fmadd_pd(q, hv[t][0], a0);
+                a1 = _mm256_fmadd_pd(q, hv[t][1], a1);
             }
+            _mm256_storeu_pd(p, a0);
+            _mm256_storeu_pd(p.add(4), a1);
         }
     }
-    h
+}
+
+/// `h[j] = Σ_i cols[j][i] · rows[i]` (`[c]` rows of `[BLOCK]`), each sum over `i` in order.
+fn transposed_product(cols: &[&[f64]], rows: &[Lanes]) -> Vec<Lanes> {
+    cols.iter()
+        .map(|col| {
+            let mut out = [0.0; BLOCK];
+            for (row, &q) in rows.iter().zip(col.iter()) {
+                for k in 0..BLOCK {
+                    out[k] = q.mul_add(row[k], out[k]);
+                }
+            }
+            out
+        })
+        .collect()
 }
 
 /// `rows[i] −= Σ_j cols[j][i] · h[j]`, each sum over `j` in order before the subtraction.

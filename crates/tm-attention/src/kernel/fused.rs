@@ -5,8 +5,9 @@
 //!
 //! Scores are computed in the base-2 domain (`Q` pre-multiplied by `scale · log2 e`, log areas
 //! by `log2 e`) so each probability is one `exp2`. Keys are packed per head, transposed
-//! (`[D, n_pad]`, rows a cache line longer) for the score products and row-major (`[n_pad, D]`) for the value products,
-//! padded to a whole tile with a `-inf` bias (their probabilities are exactly 0).
+//! (`[D, n_pad]`, each row a cache line longer) for the score products and row-major
+//! (`[n_pad, D]`) for the value products, padded to a whole tile with a `-inf` bias (their
+//! probabilities are exactly 0).
 //!
 //! Register blocking, per instruction set ([`Blocking`]): scores in blocks of `SR` query rows ×
 //! 64 keys, value and gradient products over groups of `G` query rows (`G` independent
