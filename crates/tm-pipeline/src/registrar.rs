@@ -24,7 +24,7 @@ use tm_model::TransMatch;
 pub use crate::cache::TARGET_CACHE_SIZE;
 use crate::cache::{cached, cloud_key, sequence_key, TargetCache};
 use crate::decoding::Decoder;
-pub use crate::decoding::{Decoding, DEFAULT_ANCHORS, DEFAULT_CHUNK};
+pub use crate::decoding::{spread_anchors, Decoding, DEFAULT_ANCHORS, DEFAULT_CHUNK, DEFAULT_EXACT_UP_TO};
 use crate::orient::{Orientation, Oriented, Reference, Scores, Searcher};
 use crate::refine::{refine_latents, refine_latents_batch, RefineOptions, RefineProblem};
 use tm_geom::rigid::Mat3;
@@ -75,7 +75,9 @@ pub struct RegistrarOptions {
     pub up: Axis,
     /// Latent refinement after the forward pass; `None` for a single forward pass.
     pub refine: Option<RefineOptions>,
-    /// Sources up to this many points are decoded exactly; also the chunk size of [`Decoding::Chunked`].
+    /// Sources up to this many points are decoded exactly, whatever [`RegistrarOptions::decoding`] says.
+    pub exact_up_to: usize,
+    /// Largest chunk of [`Decoding::Chunked`].
     pub chunk: usize,
     /// How larger sources are decoded.
     pub decoding: Decoding,
@@ -138,6 +140,7 @@ impl Default for RegistrarOptions {
             normalize: true,
             up: Axis::Y,
             refine: None,
+            exact_up_to: DEFAULT_EXACT_UP_TO,
             chunk: DEFAULT_CHUNK,
             decoding: Decoding::default(),
             surface_attention: true,
@@ -481,12 +484,12 @@ impl Registrar {
         encoded.unwrap_or_else(|never| match never {})
     }
 
-    /// Decodes a model-frame source with `latents`: exactly up to `chunk` points, larger sources
+    /// Decodes a model-frame source with `latents`: exactly up to `exact_up_to` points, larger sources
     /// as [`RegistrarOptions::decoding`] says.
     pub fn decode_model_frame(&self, source: &[Point], areas: &[f32], latents: &Tensor<3>) -> Vec<Point> {
         let o = &self.options;
         let decoder = Decoder { model: &self.model, device: &self.device, surface_attention: o.surface_attention };
-        decoder.decode(source, areas, latents, o.decoding.effective(source.len(), o.chunk), o.chunk, o.seed)
+        decoder.decode(source, areas, latents, o.decoding.effective(source.len(), o.exact_up_to, o.chunk), o.chunk, o.seed)
     }
 
     fn register_prepared(&self, source: &Prepared, target: &Prepared, progress: &mut dyn FnMut(usize, f32)) -> (Vec<Point>, Vec<f32>) {

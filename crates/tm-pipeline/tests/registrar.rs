@@ -59,18 +59,25 @@ fn one_target_is_prepared_and_encoded_once() {
 fn large_source_decodings() {
     let (source, target) = (body(400, 4), body(300, 5));
     let net = model();
-    let run = |decoding, chunk| {
-        registrar(&net, RegistrarOptions { decoding, chunk, ..Default::default() }).register(&source, &target).unwrap().registered
+    let run = |decoding, exact_up_to| {
+        let options = RegistrarOptions { decoding, exact_up_to, chunk: 150, ..Default::default() };
+        registrar(&net, options).register(&source, &target).unwrap().registered
     };
     let exact = run(Decoding::Exact, 100);
-    assert_eq!(exact, run(Decoding::Exact, 10_000), "below the chunk size every mode is exact");
+    assert_eq!(exact, run(Decoding::Anchored { anchors: 64 }, 400), "up to exact_up_to every mode is exact");
+    assert_eq!(exact, run(Decoding::Chunked, 400));
     assert!(max_diff(&exact, &run(Decoding::Anchored { anchors: 400 }, 100)) < 1e-4, "all points as anchors is exact");
-    for approx in [run(Decoding::Anchored { anchors: 64 }, 100), run(Decoding::Chunked, 100)] {
+    let [few, more] = [64, 200].map(|anchors| run(Decoding::Anchored { anchors }, 100));
+    for approx in [&few, &more, &run(Decoding::Chunked, 100)] {
         assert_eq!(approx.len(), 400);
         assert!(approx.iter().flatten().all(|c| c.is_finite()));
-        let d = max_diff(&exact, &approx);
+        let d = max_diff(&exact, approx);
         assert!(d > 0.0 && d < 0.5, "approximation off by {d}");
     }
+    // The anchors' cells are a quadrature of the surface: more anchors, closer to exact.
+    let mean_diff =
+        |x: &[[f32; 3]]| x.iter().zip(&exact).map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>().sqrt()).sum::<f32>() / 400.0;
+    assert!(mean_diff(&more) < mean_diff(&few), "{} against {}", mean_diff(&more), mean_diff(&few));
 }
 
 #[test]

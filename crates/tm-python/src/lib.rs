@@ -75,7 +75,7 @@ fn positions_array<'py>(py: Python<'py>, points: &[Point], origin: [f64; 3]) -> 
 ///
 /// `model`: a checkpoint path (ours or the authors' naming), `None` for the shipped default.
 /// `device`: `"cpu"`. `decoding`: `"anchored"` (default), `"chunked"` or `"exact"`, for
-/// sources larger than 10 000 points. `seed`: every random choice. `up`: the inputs' up axis,
+/// sources larger than 4 096 points. `seed`: every random choice. `up`: the inputs' up axis,
 /// `"x"`, `"y"` (default), `"z"` or `"auto"` (unknown: any 3D rotation is searched). `orient`:
 /// how each shape's orientation is found before registering it, `"facing"` (default: any turn
 /// about the up axis, against the body template), `"any"` (any 3D rotation) or `"as-given"`.

@@ -590,7 +590,7 @@ pub fn run(args: BenchArgs, g: &Globals) -> CmdResult {
                     tm_pipeline::registrar::DEFAULT_CHUNK
                 ),
                 Decoding::Anchored { anchors } => {
-                    format!("anchored (the default): every source point attends to {anchors} random source points")
+                    format!("anchored (the default): every source point attends to {anchors} source points spread over it")
                 }
             };
             notes.insert(name.into(), format!("{how}; areas, encoder over the 200 000 target points and Chamfer included"));

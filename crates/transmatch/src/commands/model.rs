@@ -118,12 +118,16 @@ pub struct ModelArgs {
     #[arg(long)]
     pub plain_attention: bool,
     /// Sources up to this many points are decoded exactly (every point attends to every point);
-    /// also the chunk size of `--decoding chunked`.
+    /// larger ones as --decoding says.
+    #[arg(long, value_name = "N", default_value_t = tm_pipeline::registrar::DEFAULT_EXACT_UP_TO as u32)]
+    pub exact_up_to: u32,
+    /// Largest chunk of `--decoding chunked`.
     #[arg(long, default_value_t = tm_pipeline::registrar::DEFAULT_CHUNK as u32, value_parser = clap::value_parser!(u32).range(16..))]
     pub chunk: u32,
-    /// How sources larger than --chunk points are decoded: exact (O(n²) time, O(n) memory),
-    /// chunked (the authors' independent random chunks) or anchored (every point attends to
-    /// --anchors random points of the source).
+    /// How sources larger than --exact-up-to points are decoded: exact (O(n²) time, O(n)
+    /// memory), chunked (the authors' independent random chunks) or anchored (every point
+    /// attends to --anchors points spread over the source, each weighted by the area it stands
+    /// for).
     #[arg(long, value_enum, default_value = "anchored")]
     pub decoding: DecodingKind,
     /// Anchor points of `--decoding anchored`.
@@ -152,7 +156,7 @@ pub enum DecodingKind {
     Exact,
     /// Independent random chunks of at most --chunk points.
     Chunked,
-    /// Every point attends to --anchors random source points.
+    /// Every point attends to --anchors points spread over the source.
     Anchored,
 }
 
@@ -260,6 +264,7 @@ pub fn registrar(args: &ModelArgs, g: &Globals) -> anyhow::Result<Registrar> {
         up: args.up.axis(),
         orientation,
         refine,
+        exact_up_to: args.exact_up_to as usize,
         chunk: args.chunk as usize,
         decoding: match args.decoding {
             DecodingKind::Exact => Decoding::Exact,
