@@ -27,11 +27,30 @@ impl FeedForward {
         }
     }
 
-    /// `[batch, n, d_model]` → `[batch, n, d_model]`.
+    /// `[batch, n, d_model]` → `[batch, n, d_model]`; above [`FF_BLOCKED_ABOVE`] rows in blocks
+    /// of [`FF_ROWS`] (each row's result is the same, bit for bit).
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let n = x.dims()[1];
+        if n <= FF_BLOCKED_ABOVE {
+            return self.rows(x);
+        }
+        let blocks = (0..n).step_by(FF_ROWS).map(|r| self.rows(x.clone().slice(s![.., r..(r + FF_ROWS).min(n), ..]))).collect();
+        Tensor::cat(blocks, 1)
+    }
+
+    fn rows(&self, x: Tensor<3>) -> Tensor<3> {
         self.linear_2.forward(self.dropout.forward(relu(self.linear_1.forward(x))))
     }
 }
+
+/// Rows of one block of [`FeedForward::forward`]: the `[rows, d_ff]` hidden activations of a
+/// block (1 MB at the default width) stay in the cache, where those of a whole full-resolution
+/// shape (14 MB at 6 890 points) are a fresh allocation, zeroed, copied and paged in at every
+/// layer.
+pub const FF_ROWS: usize = 512;
+/// Inputs of up to this many rows go through [`FeedForward`] whole: training and refinement
+/// batches (1 000 points) keep the gradients' order of summation.
+pub const FF_BLOCKED_ABOVE: usize = 2048;
 
 /// `AddNorm(x, y) = LayerNorm(x + y)`.
 #[derive(Module, Debug)]
@@ -135,5 +154,25 @@ impl PositionalEncoding {
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let [_, n, d] = x.dims();
         x + self.pos.val().slice(s![0..n, ..]).reshape([1, n, d])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_blocked_feed_forward_gives_every_row_the_bits_of_the_whole() {
+        let device = Device::flex();
+        device.seed(3);
+        let ff = FeedForward::new(64, 512, 0.0, &device);
+        // Past the threshold, with a last block of fewer rows.
+        let n = FF_BLOCKED_ABOVE + FF_ROWS / 2 + 3;
+        let x = Tensor::<3>::random([2, n, 64], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
+        let blocked = ff.forward(x.clone());
+        assert_eq!(blocked.dims(), [2, n, 64]);
+        let (blocked, whole) = (blocked.into_data().to_vec::<f32>().unwrap(), ff.rows(x).into_data().to_vec::<f32>().unwrap());
+        assert!(blocked.iter().zip(&whole).all(|(a, b)| a.to_bits() == b.to_bits()), "a row's result depends on its block");
+        assert!(whole.iter().any(|&v| v != 0.0));
     }
 }
