@@ -171,7 +171,7 @@ mod tests {
         let x = Tensor::<3>::random([2, n, 64], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
         let blocked = ff.forward(x.clone());
         assert_eq!(blocked.dims(), [2, n, 64]);
-        let (blocked, whole) = (blocked.into_data().to_vec::<f32>().unwrap(), ff.rows(x).into_data().to_vec::<f32>().unwrap());
+        let (blocked, whole) = (blocked.into_data().try_to_vec::<f32>().unwrap(), ff.rows(x).into_data().try_to_vec::<f32>().unwrap());
         assert!(blocked.iter().zip(&whole).all(|(a, b)| a.to_bits() == b.to_bits()), "a row's result depends on its block");
         assert!(whole.iter().any(|&v| v != 0.0));
     }
