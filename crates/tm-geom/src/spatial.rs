@@ -93,14 +93,7 @@ impl PointIndex {
     /// Number of indexed points strictly closer than `sqrt(radius_sq)`.
     pub fn count_within(&self, query: &Point, radius_sq: f32) -> usize {
         let mut n = 0;
-        self.tree
-            .query(query)
-            .within::<SquaredEuclidean<f32>>(radius_sq)
-            .unsorted()
-            .exclusive_boundaries()
-            .execute()
-            .into_iter()
-            .for_each(|_| n += 1);
+        self.tree.query(query).within::<SquaredEuclidean<f32>>(radius_sq).unsorted().exclusive_boundaries().visit(|_| n += 1);
         n
     }
 

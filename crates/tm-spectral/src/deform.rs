@@ -285,6 +285,16 @@ struct System {
     llt: faer::sparse::linalg::solvers::Llt<usize, f64>,
 }
 
+impl System {
+    /// Solves in place for the columns of `rhs` (`[n, 3]`: x, y, z), the first on one thread and
+    /// the others on another (faer's kernels run on the calling thread, `crate::sequential_kernels`):
+    /// the same columns whatever the threads, within an ulp or so of the three solved together.
+    fn solve(&self, rhs: faer::MatMut<'_, f64>) {
+        let (first, rest) = rhs.split_at_col_mut(1);
+        rayon::join(|| self.llt.solve_in_place(first), || self.llt.solve_in_place(rest));
+    }
+}
+
 /// `iterations` local–global steps from `x` towards `targets` with `weights` (module doc).
 /// `frames` (`[n]`): each vertex's last local step's eigenvectors, where its next one starts.
 #[allow(clippy::too_many_arguments)]
@@ -339,7 +349,7 @@ fn arap(
             })
             .collect();
         let mut rhs = Mat::<f64>::from_fn(n, 3, |i, c| rows[i][c]);
-        system.llt.solve_in_place(rhs.as_mut());
+        system.solve(rhs.as_mut());
         for (i, xi) in x.iter_mut().enumerate() {
             *xi = [rhs[(i, 0)], rhs[(i, 1)], rhs[(i, 2)]];
         }
@@ -666,6 +676,38 @@ mod tests {
 
     fn mean_distance(b: &Mesh, map: &[usize]) -> f32 {
         map.iter().enumerate().map(|(i, &j)| tm_geom::mesh::dist_sq(&b.points[i], &b.points[j]).sqrt()).sum::<f32>() / map.len() as f32
+    }
+
+    #[test]
+    fn the_columns_solved_apart_solve_the_system_as_the_three_together_do() {
+        // As the binary and the Python module run them; a mesh large enough for a supernodal
+        // factorisation, uneven weights, uneven columns.
+        crate::sequential_kernels();
+        let mesh = icosphere(5);
+        let stiffness = Stiffness::new(&mesh).unwrap();
+        let n = mesh.points.len();
+        let weights: Vec<f64> = (0..n).map(|i| 1.0 + (i % 13) as f64 * 0.7).collect();
+        let system = stiffness.factorise(&weights).unwrap();
+        let rhs = Mat::<f64>::from_fn(n, 3, |i, c| ((i * (c + 3)) as f64 * 0.37).sin() * (1.0 + c as f64));
+        let mut together = rhs.clone();
+        system.llt.solve_in_place(together.as_mut());
+        let mut apart = rhs.clone();
+        system.solve(apart.as_mut());
+        let scale = (0..n).map(|i| together[(i, 0)].abs()).fold(0.0, f64::max);
+        for i in 0..n {
+            for c in 0..3 {
+                assert!((apart[(i, c)] - together[(i, c)]).abs() <= 1e-13 * scale, "row {i}, column {c}");
+            }
+        }
+        // And they solve the system: L x + μ x = b, checked through the rings.
+        let x = |i: usize, c: usize| apart[(i, c)];
+        for i in (0..n).step_by(97) {
+            for c in 0..3 {
+                let lx: f64 = stiffness.rings[i].iter().map(|&(j, w)| w * (x(i, c) - x(j, c))).sum();
+                let got = lx + weights[i] * x(i, c);
+                assert!((got - rhs[(i, c)]).abs() < 1e-8 * (1.0 + rhs[(i, c)].abs()), "row {i}: {got} vs {}", rhs[(i, c)]);
+            }
+        }
     }
 
     #[test]
