@@ -693,7 +693,7 @@ mod tests {
         system.llt.solve_in_place(together.as_mut());
         let mut apart = rhs.clone();
         system.solve(apart.as_mut());
-        let scale = (0..n).map(|i| together[(i, 0)].abs()).fold(0.0, f64::max);
+        let scale = (0..n).flat_map(|i| (0..3).map(move |c| (i, c))).map(|(i, c)| together[(i, c)].abs()).fold(0.0, f64::max);
         for i in 0..n {
             for c in 0..3 {
                 assert!((apart[(i, c)] - together[(i, c)]).abs() <= 1e-13 * scale, "row {i}, column {c}");
