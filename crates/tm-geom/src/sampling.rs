@@ -174,11 +174,14 @@ fn farthest_update<const WEIGHTED: bool>(
             }
         }
     }
-    let mut out = (f32::NEG_INFINITY, 0);
-    for l in 0..FPS_LANES {
-        out = later_of_farthest(out, (best[l], offset + at[l] as usize));
-    }
-    out
+    farthest_of_lanes(&best, &at, offset)
+}
+
+/// The farthest of the lanes' farthest points (`best[l]` at index `offset + at[l]`), the later
+/// index on a tie.
+#[inline(always)]
+fn farthest_of_lanes(best: &[f32], at: &[u32], offset: usize) -> (f32, usize) {
+    best.iter().zip(at).fold((f32::NEG_INFINITY, 0), |out, (&b, &a)| later_of_farthest(out, (b, offset + a as usize)))
 }
 
 /// Coverage radius of a subset: the largest distance from any point to its nearest chosen one.
@@ -203,12 +206,12 @@ pub fn random_subset(n: usize, k: usize, rng: &mut impl Rng) -> Vec<usize> {
 }
 
 /// The update of [`farthest_update`] in vector registers, with its bits: the same products and
-/// sums per point, the lanes' farthest points merged by [`later_of_farthest`].
+/// sums per point, the lanes' farthest points merged by [`farthest_of_lanes`].
 #[cfg(target_arch = "x86_64")]
 mod simd {
     use std::arch::x86_64::*;
 
-    use super::{later_of_farthest, Point, FPS_LANES};
+    use super::{farthest_of_lanes, Point, FPS_LANES};
 
     /// # Safety
     /// The CPU must have AVX-512F; the slices hold `near.len()` (a multiple of 16) values.
@@ -251,7 +254,7 @@ mod simd {
             let (mut b, mut a) = ([0.0f32; 16], [0u32; 16]);
             _mm512_storeu_ps(b.as_mut_ptr(), best);
             _mm512_storeu_si512(a.as_mut_ptr().cast(), at);
-            (0..16).fold((f32::NEG_INFINITY, 0), |out, l| later_of_farthest(out, (b[l], offset + a[l] as usize)))
+            farthest_of_lanes(&b, &a, offset)
         }
     }
 
@@ -295,7 +298,7 @@ mod simd {
             let (mut b, mut a) = ([0.0f32; 8], [0u32; 8]);
             _mm256_storeu_ps(b.as_mut_ptr(), best);
             _mm256_storeu_si256(a.as_mut_ptr().cast(), at);
-            (0..8).fold((f32::NEG_INFINITY, 0), |out, l| later_of_farthest(out, (b[l], offset + a[l] as usize)))
+            farthest_of_lanes(&b, &a, offset)
         }
     }
 }

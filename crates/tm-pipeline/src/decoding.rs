@@ -67,13 +67,12 @@ impl Decoder<'_> {
     /// Decodes model-frame `source` points `[n, 3]` (areas `[n]`) with `latents`
     /// `[1, n_latents, d]` into model-frame positions `[n, 3]`; `seed` draws the chunks.
     pub fn decode(&self, source: &[Point], areas: &[f32], latents: &Tensor<3>, decoding: Decoding, chunk: usize, seed: u64) -> Vec<Point> {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x9e37_79b9);
         match decoding {
             Decoding::Exact => {
                 tensor_to_points(self.model.decode(points_to_tensor(source, self.device), self.log_areas(areas), latents.clone()), 0)
             }
             Decoding::Anchored { anchors } => self.anchored(source, areas, anchors, latents),
-            Decoding::Chunked => self.chunked(source, areas, latents, chunk, &mut rng),
+            Decoding::Chunked => self.chunked(source, areas, latents, chunk, &mut rand::rngs::StdRng::seed_from_u64(seed ^ 0x9e37_79b9)),
         }
     }
 

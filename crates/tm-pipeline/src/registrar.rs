@@ -442,20 +442,12 @@ impl Registrar {
         let orient = |pts: &[Point], which| self.orientation_of(pts).map_err(|error| PipelineError::Input { which, error });
         // The two searches side by side, each on its own share of the threads: a search's
         // batched passes of 128-point samples keep one thread busy better than two.
-        let (os, ot) = match as_given {
-            true => (orient(source, "source")?, orient(target, "target")?),
-            false => {
-                type Search<'a> = Box<dyn FnOnce() -> Result<Oriented, PipelineError> + Send + 'a>;
-                let jobs: Vec<Search<'_>> = vec![Box::new(|| orient(source, "source")), Box::new(|| orient(target, "target"))];
-                match tm_model::cpu::side_by_side(jobs, || ()) {
-                    Some(found) => {
-                        let [os, ot]: [Result<Oriented, PipelineError>; 2] =
-                            found.try_into().unwrap_or_else(|_| unreachable!("two jobs, two results"));
-                        (os?, ot?)
-                    }
-                    None => (orient(source, "source")?, orient(target, "target")?),
-                }
-            }
+        type Search<'a> = Box<dyn FnOnce() -> Result<Oriented, PipelineError> + Send + 'a>;
+        let jobs: Vec<Search<'_>> = vec![Box::new(|| orient(source, "source")), Box::new(|| orient(target, "target"))];
+        let searched = (!as_given).then(|| tm_model::cpu::side_by_side(jobs, || ())).flatten().map(<[_; 2]>::try_from);
+        let (os, ot) = match searched {
+            Some(Ok([os, ot])) => (os?, ot?),
+            _ => (orient(source, "source")?, orient(target, "target")?),
         };
         let fit = |pts: &[Point], which, o: &Oriented, mode| {
             let fitted = if as_given { Frame::fit_with_areas(pts, up, mode) } else { Frame::fit_rotated(pts, o.rotation, 'y', mode) };
