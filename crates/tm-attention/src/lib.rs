@@ -7,10 +7,14 @@
 //! softmax, no `[n_query, n_key]` buffer, a recompute-based backward pass. Everywhere else (GPU
 //! backends, other head widths, CPUs with neither AVX-512 nor AVX2, `TRANSMATCH_KERNEL=portable`)
 //! it composes Burn's own `attention`.
+//!
+//! [`linear::linear`] does the same for the network's linear layers: on Flex one operation that
+//! writes the product straight into its result, with the bias and ReLU applied in place.
 #![warn(missing_docs)]
 
 pub mod extension;
 pub mod kernel;
+pub mod linear;
 
 use burn::backend::{Dispatch, DispatchDevice};
 use burn::prelude::*;

@@ -1,6 +1,7 @@
 //! Multi-head attention with optional surface (area) weighting of the keys.
 use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig};
 use burn::prelude::*;
+use tm_attention::linear::linear;
 use tm_attention::{split_heads, surface_attention};
 
 /// The explicit attention weights `softmax(Q Kᵀ / sqrt(d_head) + log a_j)`, for diagnostics.
@@ -50,17 +51,17 @@ impl MultiHeadAttention {
     /// `context_log_areas`: `[batch, n_key]` → `[batch, n_query, d_model]`
     pub fn forward(&self, query: Tensor<3>, context: Tensor<3>, context_log_areas: Option<Tensor<2>>) -> Tensor<3> {
         // Heads stay side by side in the rows: the fused kernel reads them in place.
-        let q = self.q_linear.forward(query);
-        let k = self.k_linear.forward(context.clone());
-        let v = self.v_linear.forward(context);
+        let q = linear(&self.q_linear, query, false);
+        let k = linear(&self.k_linear, context.clone(), false);
+        let v = linear(&self.v_linear, context, false);
         let merged = surface_attention(q, k, v, context_log_areas, self.n_heads); // [b, n_q, d]
-        self.dropout.forward(self.out.forward(merged))
+        self.dropout.forward(linear(&self.out, merged, false))
     }
 
     /// The attention weights this layer would use, `[batch, n_heads, n_query, n_key]`.
     pub fn weights(&self, query: Tensor<3>, context: Tensor<3>, context_log_areas: Option<Tensor<2>>) -> Tensor<4> {
-        let q = split_heads(self.q_linear.forward(query), self.n_heads);
-        let k = split_heads(self.k_linear.forward(context), self.n_heads);
+        let q = split_heads(linear(&self.q_linear, query, false), self.n_heads);
+        let k = split_heads(linear(&self.k_linear, context, false), self.n_heads);
         attention_weights(q, k, context_log_areas)
     }
 }

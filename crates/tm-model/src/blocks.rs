@@ -3,7 +3,7 @@
 use burn::module::Param;
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::activation::relu;
+use tm_attention::linear::linear;
 
 /// docs/method.md, "Norm": epsilon added to the (unbiased) standard deviation.
 pub const NORM_EPS: f64 = 1e-6;
@@ -39,7 +39,7 @@ impl FeedForward {
     }
 
     fn rows(&self, x: Tensor<3>) -> Tensor<3> {
-        self.linear_2.forward(self.dropout.forward(relu(self.linear_1.forward(x))))
+        linear(&self.linear_2, self.dropout.forward(linear(&self.linear_1, x, true)), false)
     }
 }
 
@@ -129,10 +129,7 @@ impl Mlp {
     pub fn forward(&self, mut x: Tensor<3>) -> Tensor<3> {
         let last = self.layers.len() - 1;
         for (i, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x);
-            if i < last {
-                x = relu(x);
-            }
+            x = linear(layer, x, i < last);
         }
         x
     }

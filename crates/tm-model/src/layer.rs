@@ -9,6 +9,7 @@
 //! decoder layers have no embedder (the context is the latents). Field names are the authors'.
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
+use tm_attention::linear::linear;
 
 use crate::attention::MultiHeadAttention;
 use crate::blocks::{AddNorm, FeedForward, Mlp};
@@ -90,7 +91,7 @@ impl TransformerLayer {
         context_log_areas: Option<Tensor<2>>,
         self_keys: &SelfKeys,
     ) -> Tensor<3> {
-        let cross = self.linear1.forward(self.attn1.forward(x.clone(), self.embed(context), context_log_areas));
+        let cross = linear(&self.linear1, self.attn1.forward(x.clone(), self.embed(context), context_log_areas), false);
         let x = self.ln1.forward(x, cross);
         let keys = match &self_keys.anchors {
             Some(index) => x.clone().select(1, index.clone()),

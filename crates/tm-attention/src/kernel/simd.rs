@@ -9,8 +9,11 @@ use core::arch::x86_64::*;
 /// Below this exponent [`Row::exp2`] returns exactly 0 (keeps subnormals out of the products).
 pub(super) const EXP2_FLOOR: f32 = -126.0;
 
-/// Taylor coefficients of `2^f = e^(f ln 2)`, `ln2^k / k!`, highest degree first.
-const EXP2_POLY: [f32; 7] = [1.540_353_1e-4, 1.333_355_8e-3, 9.618_129e-3, 5.550_411e-2, 2.402_265e-1, std::f32::consts::LN_2, 1.0];
+/// `2^f` on `[-0.5, 0.5]` by a degree-5 polynomial, highest degree first: the constant term
+/// fixed at 1, the others fitted to the least maximum relative error (1.7e-7 after f32
+/// rounding, below the degree-6 Taylor polynomial's 2.2e-7 with one multiply-add fewer).
+#[allow(clippy::approx_constant)] // 0.693_147 is fitted: not ln 2 (0.693_147_2 in f32)
+const EXP2_POLY: [f32; 6] = [1.326_471_5e-3, 9.671_514e-3, 5.550_734e-2, 2.402_224_2e-1, 0.693_147, 1.0];
 
 /// 16 lanes of `f32`. Every method needs the instruction set of its implementation: call them
 /// only from functions compiled with it (`#[target_feature]`), into which they inline.
