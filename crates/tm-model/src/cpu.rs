@@ -6,6 +6,18 @@
 //! pairs of a batch run) go faster each on its own share of the threads.
 pub use tm_attention::is_flex;
 
+/// Runs `f` on a thread of the current rayon pool (inline when the calling thread is one). The
+/// network's parallel operations then start from a pool thread, which takes its share of each at
+/// once, instead of the calling thread handing every one of them to the pool and sleeping until
+/// it is done: `forward_1k` 0.026 → 0.021 s on 2 cores.
+pub fn on_pool<T: Send>(f: impl FnOnce() -> T + Send) -> T {
+    if rayon::current_thread_index().is_some() {
+        f()
+    } else {
+        rayon::join(f, || ()).0
+    }
+}
+
 /// Runs `jobs` at once, each on its own rayon pool of `threads / jobs` threads (at least one)
 /// of the current pool's `threads`, while `meanwhile` runs on the calling thread (e.g. reading
 /// the jobs' progress from a channel); the results come back in the jobs' order. `None`, with
@@ -48,6 +60,17 @@ mod tests {
         assert!(ran_meanwhile);
         let two = outer.install(|| side_by_side(vec![rayon::current_num_threads; 2], || {})).unwrap();
         assert_eq!(two, vec![2, 2]);
+    }
+
+    #[test]
+    fn on_pool_moves_work_onto_a_pool_thread_and_stays_where_it_is_on_one() {
+        assert_eq!(rayon::current_thread_index(), None, "the test runs outside the pool");
+        assert!(on_pool(rayon::current_thread_index).is_some());
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
+        let (here, inside) =
+            pool.install(|| (rayon::current_thread_index(), on_pool(|| (rayon::current_thread_index(), rayon::current_num_threads()))));
+        assert_eq!(inside, (here, 3), "inside a pool on_pool runs inline");
+        assert!(std::panic::catch_unwind(|| on_pool(|| -> u8 { panic!("inside") })).is_err(), "a panic reaches the caller");
     }
 
     #[test]

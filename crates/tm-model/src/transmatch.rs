@@ -9,6 +9,16 @@ use crate::decoder::Decoder;
 use crate::encoder::Encoder;
 use crate::layer::SelfKeys;
 
+/// `f` on a rayon pool thread ([`crate::cpu::on_pool`]) for the CPU backend; as it is elsewhere
+/// (GPU work stays on the calling thread's stream).
+fn on_flex_pool<T: Send>(device: &Device, f: impl FnOnce() -> T + Send) -> T {
+    if crate::cpu::is_flex(device) {
+        crate::cpu::on_pool(f)
+    } else {
+        f()
+    }
+}
+
 /// The TransMatching network (docs/method.md, "Architecture").
 #[derive(Module, Debug)]
 pub struct TransMatch {
@@ -56,10 +66,12 @@ impl TransMatch {
     /// `target` `[batch, n_target, 3]`, `log_areas` `[batch, n_target]` (None: plain attention)
     /// → `[batch, n_latents, d_model]`
     pub fn encode(&self, target: Tensor<3>, log_areas: Option<Tensor<2>>) -> Tensor<3> {
-        let batch = target.dims()[0];
-        let [l, d] = self.tokens.dims();
-        let probes = self.tokens.val().reshape([1, l, d]).expand([batch, l, d]);
-        self.encoder.forward(probes, target, log_areas)
+        on_flex_pool(&target.device(), || {
+            let batch = target.dims()[0];
+            let [l, d] = self.tokens.dims();
+            let probes = self.tokens.val().reshape([1, l, d]).expand([batch, l, d]);
+            self.encoder.forward(probes, target, log_areas)
+        })
     }
 
     /// The source points moved onto the target that `latents` describe.
@@ -76,14 +88,18 @@ impl TransMatch {
     /// # Shapes
     /// `source` `[batch, n_source, 3]`, `latents` `[batch, n_latents, d_model]` → `[batch, n_source, 3]`
     pub fn decode_with_keys(&self, source: Tensor<3>, keys: &SelfKeys, latents: Tensor<3>) -> Tensor<3> {
-        let (features, _) = self.decoder.forward(source, keys, latents, false);
-        self.out.forward(features)
+        on_flex_pool(&source.device(), || {
+            let (features, _) = self.decoder.forward(source, keys, latents, false);
+            self.out.forward(features)
+        })
     }
 
     /// [`TransMatch::decode`] plus the decoder's cross-attention maps.
     pub fn decode_with_trace(&self, source: Tensor<3>, log_areas: Option<Tensor<2>>, latents: Tensor<3>) -> (Tensor<3>, DecoderTrace) {
-        let (features, maps) = self.decoder.forward(source, &SelfKeys::all(log_areas), latents, true);
-        (self.out.forward(features), DecoderTrace { cross_attention: maps })
+        on_flex_pool(&source.device(), || {
+            let (features, maps) = self.decoder.forward(source, &SelfKeys::all(log_areas), latents, true);
+            (self.out.forward(features), DecoderTrace { cross_attention: maps })
+        })
     }
 
     /// `register(S, T)`: one forward pass; S's points, in S's order, lying on T.
@@ -99,8 +115,10 @@ impl TransMatch {
         target: Tensor<3>,
         target_log_areas: Option<Tensor<2>>,
     ) -> Tensor<3> {
-        let latents = self.encode(target, target_log_areas);
-        self.decode(source, source_log_areas, latents)
+        on_flex_pool(&source.device(), || {
+            let latents = self.encode(target, target_log_areas);
+            self.decode(source, source_log_areas, latents)
+        })
     }
 
     /// Number of latent vectors L.
