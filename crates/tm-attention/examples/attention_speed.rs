@@ -17,8 +17,11 @@ fn main() {
     let mut lse = vec![0.0; kernel::STATS_PER_ROW * heads * n];
     let path = kernel::kernel_path(d_head);
     println!("path {path:?}, {heads} heads of {d_head}, FMA peak {:?} GFLOP/s", kernel::fma_peak_gflops(path));
-    let (mut best_f, mut best_b) = (f64::INFINITY, f64::INFINITY);
+    let (mut best_f, mut best_b, mut best_i) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
     for _ in 0..10 {
+        let t = Instant::now();
+        kernel::forward(s, &q, &k, &v, Some(&la), 0.25, &mut out, None);
+        best_i = best_i.min(t.elapsed().as_secs_f64());
         let t = Instant::now();
         kernel::forward(s, &q, &k, &v, Some(&la), 0.25, &mut out, Some(&mut lse));
         let f = t.elapsed().as_secs_f64();
@@ -29,9 +32,11 @@ fn main() {
         (best_f, best_b) = (best_f.min(f), best_b.min(bw));
     }
     println!(
-        "n {n}, best of 10: forward {:.4} s ({:.1} GFLOP/s), backward {:.4} s ({:.1} GFLOP/s)",
+        "n {n}, best of 10: forward {:.4} s ({:.1} GFLOP/s), without statistics (inference) {:.4} s ({:.1} GFLOP/s), backward {:.4} s ({:.1} GFLOP/s)",
         best_f,
         s.forward_flops() / best_f / 1e9,
+        best_i,
+        s.forward_flops() / best_i / 1e9,
         best_b,
         s.backward_flops() / best_b / 1e9
     );

@@ -17,6 +17,16 @@ fn inputs(device: &Device, n_query: usize, n_key: usize) -> (Tensor<3>, Tensor<3
     (r([2, n_query, 64]), r([2, n_key, 64]), r([2, n_key, 64]), la, r([2, n_query, 64]))
 }
 
+/// How far an inference pass may be from f32 arithmetic: the bf16 value products
+/// (`TRANSMATCH_KERNEL=avx512-bf16`) round the probabilities and values (N(0, 1.5) here) to bf16.
+fn forward_tolerance() -> f32 {
+    if kernel::kernel_path(16) == kernel::KernelPath::Avx512Bf16 {
+        3e-2
+    } else {
+        2e-5
+    }
+}
+
 fn max_diff(a: Tensor<3>, b: Tensor<3>) -> f32 {
     (a - b).abs().max().into_scalar::<f32>()
 }
@@ -32,7 +42,7 @@ fn fused_forward_matches_composite() {
     for la in [Some(la), None] {
         let fused = surface_attention(q.clone(), k.clone(), v.clone(), la.clone(), HEADS);
         let reference = composite(q.clone(), k.clone(), v.clone(), la);
-        assert!(max_diff(fused, reference) < 2e-5);
+        assert!(max_diff(fused, reference) < forward_tolerance());
     }
 }
 
@@ -93,6 +103,6 @@ fn other_head_widths_match_the_kernel() {
         );
         let got = data(out);
         let err = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-        assert!(err < 2e-5, "{heads} heads: {err}");
+        assert!(err < forward_tolerance(), "{heads} heads: {err}");
     }
 }

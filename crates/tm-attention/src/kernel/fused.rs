@@ -127,6 +127,20 @@ struct PackedKeys {
     vt: Vec<f32>,
     /// `[n_pad]` log areas · log2 e (0 without areas), `-inf` on padding.
     bias: Vec<f32>,
+    /// `[n_pad / 2, D]` (bf16 value products only, else empty): component `c` of the values of
+    /// keys `2p` and `2p + 1` rounded to bf16 and paired in one lane at `p · D + c`, as the bits
+    /// of an `f32`.
+    pairs: Vec<f32>,
+}
+
+/// `x` rounded to bf16, to nearest, ties to even (NaN stays a quiet NaN), as in `vcvtne2ps2bf16`.
+fn bf16_bits(x: f32) -> u32 {
+    if x.is_nan() {
+        0x7fc0
+    } else {
+        let b = x.to_bits();
+        (b + 0x7fff + ((b >> 16) & 1)) >> 16
+    }
 }
 
 impl PackedKeys {
@@ -134,6 +148,22 @@ impl PackedKeys {
     /// the keys and `vt` the transposed values; otherwise `rows` holds the values.
     #[allow(clippy::too_many_arguments)]
     fn new(s: &AttentionShape, d: usize, k: &[f32], v: &[f32], log_areas: Option<&[f32]>, b: usize, h: usize, for_backward: bool) -> Self {
+        Self::with_pairs(s, d, k, v, log_areas, b, h, for_backward, false)
+    }
+
+    /// [`PackedKeys::new`], with the bf16 value pairs when `pairs` (forward only).
+    #[allow(clippy::too_many_arguments)]
+    fn with_pairs(
+        s: &AttentionShape,
+        d: usize,
+        k: &[f32],
+        v: &[f32],
+        log_areas: Option<&[f32]>,
+        b: usize,
+        h: usize,
+        for_backward: bool,
+        pairs: bool,
+    ) -> Self {
         let n_pad = s.n_key.next_multiple_of(TILE);
         let stride = n_pad + L;
         let dh = s.d_head;
@@ -157,7 +187,17 @@ impl PackedKeys {
             }
             bias[j] = log_areas.map_or(0.0, |la| la[b * s.n_key + j] * LOG2E);
         }
-        PackedKeys { n_pad, stride, kt, rows, vt, bias }
+        let pairs = if pairs && !for_backward {
+            (0..n_pad / 2 * d)
+                .map(|i| {
+                    let (p, c) = (i / d, i % d);
+                    f32::from_bits(bf16_bits(rows[2 * p * d + c]) | (bf16_bits(rows[(2 * p + 1) * d + c]) << 16))
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        PackedKeys { n_pad, stride, kt, rows, vt, bias, pairs }
     }
 }
 
@@ -274,7 +314,19 @@ pub(super) unsafe fn forward(isa: Isa, x: &ForwardInputs, out: &SharedMut, stats
         ],
     );
     // SAFETY: the CPU supports `isa` (this function's contract).
-    unsafe { forward_with(block, padded_width(x.shape.d_head), x, out, stats) }
+    unsafe { forward_with(block, padded_width(x.shape.d_head), x, out, stats, false) }
+}
+
+/// [`forward`] on AVX-512 with the value products in bf16 (`vdpbf16ps`: probabilities and values
+/// rounded to bf16, sums in f32); the scores, the softmax and its statistics stay f32.
+///
+/// # Safety
+/// The CPU must support AVX-512F and AVX-512 BF16; `1 <= s.d_head <= MAX_D`.
+pub(super) unsafe fn forward_bf16(x: &ForwardInputs, out: &SharedMut, stats: Option<&SharedMut>) {
+    let table: [BlockFn; 3] = [forward_block_avx512_bf16::<16, 1>, forward_block_avx512_bf16::<32, 2>, forward_block_avx512_bf16::<64, 4>];
+    let block = table[padded_width(x.shape.d_head).trailing_zeros() as usize - 4];
+    // SAFETY: the CPU supports AVX-512 BF16 (this function's contract).
+    unsafe { forward_with(block, padded_width(x.shape.d_head), x, out, stats, true) }
 }
 
 /// One forward job of an instruction set, row width and blocking.
@@ -284,11 +336,11 @@ type BlockFn = unsafe fn(BlockArgs);
 ///
 /// # Safety
 /// The CPU must support `block`'s instruction set.
-unsafe fn forward_with(block: BlockFn, d: usize, x: &ForwardInputs, out: &SharedMut, stats: Option<&SharedMut>) {
+unsafe fn forward_with(block: BlockFn, d: usize, x: &ForwardInputs, out: &SharedMut, stats: Option<&SharedMut>, pairs: bool) {
     let ForwardInputs { shape: s, q, k, v, log_areas, scale } = *x;
     let packed: Vec<PackedKeys> = (0..s.batch * s.heads)
         .into_par_iter()
-        .map(|bh| PackedKeys::new(&s, d, k, v, log_areas, bh / s.heads, bh % s.heads, false))
+        .map(|bh| PackedKeys::with_pairs(&s, d, k, v, log_areas, bh / s.heads, bh % s.heads, false, pairs))
         .collect();
     let blocks = s.n_query.div_ceil(QUERY_BLOCK);
     (0..s.batch * s.heads * blocks).into_par_iter().for_each(|job| {
@@ -305,20 +357,30 @@ type BlockArgs<'a> = (&'a AttentionShape, &'a [f32], &'a PackedKeys, usize, usiz
 #[target_feature(enable = "avx512f")]
 unsafe fn forward_block_avx512<const D: usize, const M: usize>(a: BlockArgs) {
     // SAFETY: AVX-512F is enabled here.
-    unsafe { forward_block::<Avx512, D, M, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
+    unsafe {
+        forward_block::<Avx512, D, M, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }, false>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8)
+    }
+}
+
+#[target_feature(enable = "avx512f,avx512bf16")]
+unsafe fn forward_block_avx512_bf16<const D: usize, const M: usize>(a: BlockArgs) {
+    // SAFETY: AVX-512F and AVX-512 BF16 are enabled here.
+    unsafe {
+        forward_block::<Avx512, D, M, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }, true>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8)
+    }
 }
 
 #[target_feature(enable = "avx2,fma")]
 unsafe fn forward_block_avx2<const D: usize, const M: usize>(a: BlockArgs) {
     // SAFETY: AVX2 and FMA are enabled here.
-    unsafe { forward_block::<Avx2, D, M, { Avx2::SR }, { Avx2::PASS }, { Avx2::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
+    unsafe { forward_block::<Avx2, D, M, { Avx2::SR }, { Avx2::PASS }, { Avx2::G }, false>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
 }
 
 /// One forward job: query rows `block · 64 ..` of head `h` of problem `b` against all keys, at
-/// row width `D` = `M` vectors.
+/// row width `D` = `M` vectors; the value products in bf16 when `BF`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize, const PASS: usize, const G: usize>(
+unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize, const PASS: usize, const G: usize, const BF: bool>(
     s: &AttentionShape,
     q: &[f32],
     keys: &PackedKeys,
@@ -345,6 +407,8 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
     let mut l = [0.0f32; QUERY_BLOCK * L];
     let mut m = [f32::NEG_INFINITY; QUERY_BLOCK];
     let mut p = [0.0f32; MAX_G * TILE];
+    // The probabilities as bf16 pairs of consecutive keys (BF only).
+    let mut pb = [0.0f32; MAX_G * TILE / 2];
     let n_pad = keys.n_pad;
     // SAFETY (whole body): every index is inside the padded buffers: group rows < QUERY_BLOCK,
     // t + TILE <= n_pad; the instruction set is the caller's.
@@ -393,19 +457,39 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
                         }
                         for r in 0..SR {
                             let mv = V::splat(mr[sb + r]);
+                            let mut even = zero;
                             for cc in 0..VECS {
                                 let pv = acc[r][cc].sub(mv).exp2();
                                 lv[sb + r] = lv[sb + r].add(pv);
-                                pv.store(&mut p, (sb + r) * TILE + cc * L);
+                                if !BF {
+                                    pv.store(&mut p, (sb + r) * TILE + cc * L);
+                                } else if cc % 2 == 0 {
+                                    even = pv;
+                                } else {
+                                    // Keys 32·(cc / 2) .. + 32 as bf16 pairs of consecutive keys.
+                                    V::bf16_pairs(even, pv).store(&mut pb, (sb + r) * TILE / 2 + cc / 2 * L);
+                                }
                             }
                         }
                     }
-                    // One vector of the rows at a time: G chains.
-                    for v in 0..M {
-                        for j in 0..TILE {
-                            let v0 = V::load(&keys.rows, (t + j) * D + v * L);
-                            for r in 0..G {
-                                ov[r][v] = V::fmadd(V::splat(get(&p, r * TILE + j)), v0, ov[r][v]);
+                    if BF {
+                        // Two keys a lane: half the products, on bf16 probabilities and values.
+                        for v in 0..M {
+                            for jp in 0..TILE / 2 {
+                                let v0 = V::load(&keys.pairs, (t / 2 + jp) * D + v * L);
+                                for r in 0..G {
+                                    ov[r][v] = ov[r][v].dot_bf16(v0, V::splat(get(&pb, r * TILE / 2 + jp)));
+                                }
+                            }
+                        }
+                    } else {
+                        // One vector of the rows at a time: G chains.
+                        for v in 0..M {
+                            for j in 0..TILE {
+                                let v0 = V::load(&keys.rows, (t + j) * D + v * L);
+                                for r in 0..G {
+                                    ov[r][v] = V::fmadd(V::splat(get(&p, r * TILE + j)), v0, ov[r][v]);
+                                }
                             }
                         }
                     }
@@ -693,7 +777,9 @@ mod tests {
     #[target_feature(enable = "avx2,fma")]
     unsafe fn forward_block_avx2_wide<const D: usize, const M: usize>(a: BlockArgs) {
         // SAFETY: AVX2 and FMA are enabled here.
-        unsafe { forward_block::<Avx2, D, M, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
+        unsafe {
+            forward_block::<Avx2, D, M, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }, false>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8)
+        }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -729,7 +815,7 @@ mod tests {
         let mut stats = vec![0.0; STATS_PER_ROW * s.batch * s.heads * s.n_query];
         // SAFETY: the caller checked AVX2 and FMA.
         let fwd = ForwardInputs { shape: s, q: &q, k: &k, v: &v, log_areas: Some(&la), scale: 0.25 };
-        unsafe { forward_with(block, d, &fwd, &SharedMut::new(&mut out), Some(&SharedMut::new(&mut stats))) };
+        unsafe { forward_with(block, d, &fwd, &SharedMut::new(&mut out), Some(&SharedMut::new(&mut stats)), false) };
         let (mut gq, mut gk, mut gv) = (vec![0.0; q.len()], vec![0.0; k.len()], vec![0.0; v.len()]);
         let x = BackwardInputs { fwd, out: &out, stats: &stats, d_out: &d_out };
         let (dq, dk, dv) = (SharedMut::new(&mut gq), SharedMut::new(&mut gk), SharedMut::new(&mut gv));

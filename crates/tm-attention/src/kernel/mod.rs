@@ -96,14 +96,22 @@ pub enum KernelPath {
     Avx2,
     /// Plain Rust, any machine, any width.
     Portable,
+    /// The AVX-512 kernel with the forward pass's value products in bf16 (`vdpbf16ps`: the
+    /// probabilities and values rounded to bf16, the sums in f32), on CPUs with AVX-512 BF16.
+    /// Never chosen by itself: [`KERNEL_ENV`]`=avx512-bf16` asks for it. Forward passes that keep
+    /// statistics for a backward pass, and the backward pass, are those of [`KernelPath::Avx512`].
+    Avx512Bf16,
 }
 
-/// The environment variable that forces a [`KernelPath`]: `avx512`, `avx2` or `portable`.
+/// The environment variable that forces a [`KernelPath`]: `avx512`, `avx2`, `portable` or
+/// `avx512-bf16`.
 pub const KERNEL_ENV: &str = "TRANSMATCH_KERNEL";
 
 impl KernelPath {
-    /// Every path, fastest first.
+    /// Every f32 path, fastest first: the one this CPU runs first is the default.
     pub const ALL: [KernelPath; 3] = [KernelPath::Avx512, KernelPath::Avx2, KernelPath::Portable];
+    /// Every path [`KERNEL_ENV`] can ask for.
+    pub const FORCEABLE: [KernelPath; 4] = [KernelPath::Avx512, KernelPath::Avx2, KernelPath::Portable, KernelPath::Avx512Bf16];
 
     /// The name [`KERNEL_ENV`] takes.
     pub fn name(self) -> &'static str {
@@ -111,6 +119,7 @@ impl KernelPath {
             KernelPath::Avx512 => "avx512",
             KernelPath::Avx2 => "avx2",
             KernelPath::Portable => "portable",
+            KernelPath::Avx512Bf16 => "avx512-bf16",
         }
     }
 
@@ -120,6 +129,8 @@ impl KernelPath {
             KernelPath::Portable => true,
             #[cfg(target_arch = "x86_64")]
             KernelPath::Avx512 => (1..=fused::MAX_D).contains(&d_head) && std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(target_arch = "x86_64")]
+            KernelPath::Avx512Bf16 => KernelPath::Avx512.runs_here(d_head) && std::arch::is_x86_feature_detected!("avx512bf16"),
             #[cfg(target_arch = "x86_64")]
             KernelPath::Avx2 => {
                 (1..=fused::MAX_D).contains(&d_head)
@@ -135,7 +146,7 @@ impl KernelPath {
     #[cfg(target_arch = "x86_64")]
     fn isa(self) -> Option<fused::Isa> {
         match self {
-            KernelPath::Avx512 => Some(fused::Isa::Avx512),
+            KernelPath::Avx512 | KernelPath::Avx512Bf16 => Some(fused::Isa::Avx512),
             KernelPath::Avx2 => Some(fused::Isa::Avx2),
             KernelPath::Portable => None,
         }
@@ -148,8 +159,10 @@ fn forced_path() -> Option<KernelPath> {
     static FORCED: OnceLock<Option<KernelPath>> = OnceLock::new();
     *FORCED.get_or_init(|| {
         let name = std::env::var(KERNEL_ENV).ok()?;
-        let Some(path) = KernelPath::ALL.into_iter().find(|p| p.name() == name.trim().to_ascii_lowercase()) else {
-            eprintln!("warning: {KERNEL_ENV}={name:?} is not a kernel (avx512, avx2, portable); using the fastest this CPU runs");
+        let Some(path) = KernelPath::FORCEABLE.into_iter().find(|p| p.name() == name.trim().to_ascii_lowercase()) else {
+            eprintln!(
+                "warning: {KERNEL_ENV}={name:?} is not a kernel (avx512, avx2, portable, avx512-bf16); using the fastest this CPU runs"
+            );
             return None;
         };
         if path != KernelPath::Portable && !path.runs_here(16) {
@@ -228,6 +241,13 @@ pub fn forward_on(
     let out = SharedMut::new(out);
     let stats = stats.map(SharedMut::new);
     let inputs = ForwardInputs { shape, q, k, v, log_areas, scale };
+    // The bf16 products are for inference: a pass whose statistics a backward pass will read
+    // (training) runs in f32, so that its gradients are those of the outputs it computed.
+    #[cfg(target_arch = "x86_64")]
+    if path == KernelPath::Avx512Bf16 && stats.is_none() {
+        // SAFETY: `runs_here` checked AVX-512 BF16 and the head width.
+        return unsafe { fused::forward_bf16(&inputs, &out, stats.as_ref()) };
+    }
     #[cfg(target_arch = "x86_64")]
     if let Some(isa) = path.isa() {
         // SAFETY: `runs_here` checked the instruction set and the head width.

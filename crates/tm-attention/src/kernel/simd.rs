@@ -37,6 +37,12 @@ pub(super) trait Row: Copy {
     /// `2^x` per lane for `x <= 127`; exactly 0 below [`EXP2_FLOOR`], for `-inf` and NaN;
     /// relative error < 2e-7.
     unsafe fn exp2(self) -> Self;
+    /// 32 values (`lo` then `hi`) rounded to bf16 (to nearest, even), two to a lane: lane `i`
+    /// holds values `2i` (low half) and `2i + 1`, as the bits of an `f32`. AVX-512 BF16 only.
+    unsafe fn bf16_pairs(lo: Self, hi: Self) -> Self;
+    /// `self + a₀ b₀ + a₁ b₁` per lane, `a`, `b` lanes of bf16 pairs ([`Row::bf16_pairs`]).
+    /// AVX-512 BF16 only.
+    unsafe fn dot_bf16(self, a: Self, b: Self) -> Self;
 }
 
 /// AVX-512F: one `__m512`.
@@ -138,6 +144,19 @@ impl Row for Avx512 {
             Avx512(_mm512_maskz_scalef_ps(live, p, n))
         }
     }
+    #[inline(always)]
+    unsafe fn bf16_pairs(lo: Self, hi: Self) -> Self {
+        // SAFETY: AVX-512 BF16 (the caller's instruction set); the casts only relabel bits.
+        unsafe { Avx512(_mm512_castsi512_ps(core::mem::transmute::<__m512bh, __m512i>(_mm512_cvtne2ps_pbh(hi.0, lo.0)))) }
+    }
+    #[inline(always)]
+    unsafe fn dot_bf16(self, a: Self, b: Self) -> Self {
+        // SAFETY: AVX-512 BF16 (the caller's instruction set); the casts only relabel bits.
+        unsafe {
+            let (a, b) = (core::mem::transmute::<__m512, __m512bh>(a.0), core::mem::transmute::<__m512, __m512bh>(b.0));
+            Avx512(_mm512_dpbf16_ps(self.0, a, b))
+        }
+    }
 }
 
 impl Avx512 {
@@ -223,6 +242,12 @@ impl Row for Avx2 {
     unsafe fn exp2(self) -> Self {
         // SAFETY: AVX2 + FMA.
         unsafe { Avx2([exp2_8(self.0[0]), exp2_8(self.0[1])]) }
+    }
+    unsafe fn bf16_pairs(_: Self, _: Self) -> Self {
+        unreachable!("the bf16 value products run on AVX-512 BF16 only")
+    }
+    unsafe fn dot_bf16(self, _: Self, _: Self) -> Self {
+        unreachable!("the bf16 value products run on AVX-512 BF16 only")
     }
 }
 

@@ -199,7 +199,7 @@ fn exp2_of_the_fused_kernel_on_both_instruction_sets() {
             match path {
                 KernelPath::Avx512 => unsafe { on_avx512(chunk, &mut y) },
                 KernelPath::Avx2 => unsafe { on_avx2(chunk, &mut y) },
-                KernelPath::Portable => continue,
+                KernelPath::Portable | KernelPath::Avx512Bf16 => continue,
             }
             for (&x, &got) in chunk.iter().zip(&y) {
                 if x.is_nan() || x < EXP2_FLOOR {
@@ -218,7 +218,7 @@ fn the_kernel_can_be_forced() {
     // The process-wide choice: what TRANSMATCH_KERNEL asks for where it runs, else the fastest.
     let path = kernel_path(16);
     match std::env::var(KERNEL_ENV).ok().as_deref() {
-        Some(name) if KernelPath::ALL.iter().any(|p| p.name() == name && p.runs_here(16)) => assert_eq!(path.name(), name),
+        Some(name) if KernelPath::FORCEABLE.iter().any(|p| p.name() == name && p.runs_here(16)) => assert_eq!(path.name(), name),
         _ => assert_eq!(path, paths_here(16)[0]),
     }
     assert_eq!(kernel_path(8), path, "heads up to 64 wide: the same path");
@@ -245,4 +245,34 @@ fn no_keys_gives_zeros() {
     let mut out = vec![f32::NAN; 48];
     forward(shape, &[0.0; 48], &[], &[], None, 0.25, &mut out, None);
     assert!(out.iter().all(|&x| x == 0.0));
+}
+
+#[test]
+fn the_bf16_value_products_stay_within_bf16_rounding_of_the_reference() {
+    if !KernelPath::Avx512Bf16.runs_here(16) {
+        eprintln!("no AVX-512 BF16 on this CPU: the bf16 path is not tested here");
+        return;
+    }
+    for (c, d) in [
+        (case(2, 4, 70, 131, 16, true, 41), 16),
+        (case_with_spread(1, 4, 1000, 257, 16, true, 42, 6.0), 16),
+        (case(1, 1, 3, 1, 16, false, 43), 16),
+        (case(1, 2, 70, 131, 27, true, 44), 27),
+        (case(1, 2, 70, 200, 64, true, 45), 64),
+    ] {
+        let (want, _, _) = reference(&c);
+        let mut out = vec![f32::NAN; c.q.len()];
+        forward_on(KernelPath::Avx512Bf16, c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &mut out, None);
+        // Each product carries the rounding of a probability and a value to bf16 (2^-9 each,
+        // relative; values in [-1, 1]); their weighted mean keeps that bound.
+        let err = max_err(&out, &want);
+        assert!(err < 2.0 * 2f64.powi(-9), "d_head {d}: bf16 products off by {err}");
+        let (f32_out, _, _) = run(KernelPath::Avx512, &c);
+        let f32_err = max_err(&f32_out, &want);
+        assert!(err > f32_err, "d_head {d}: the bf16 path ({err}) should round more than f32 ({f32_err}): is it running?");
+        // With statistics kept for a backward pass, the pass is the f32 one, bit for bit.
+        let (with_stats, stats, _) = run(KernelPath::Avx512Bf16, &c);
+        let (f32_out, f32_stats, _) = run(KernelPath::Avx512, &c);
+        assert!(with_stats.iter().zip(&f32_out).chain(stats.iter().zip(&f32_stats)).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
 }
