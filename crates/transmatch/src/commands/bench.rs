@@ -118,6 +118,20 @@ fn attention_rows(
                 ),
             );
         }
+        // Inference passes (no statistics kept) on the default path and, where the CPU has
+        // AVX-512 BF16, with the opt-in bf16 value products.
+        let bf16 = kernel::KernelPath::Avx512Bf16;
+        let mut inference = vec![(format!("{name}_inference"), path)];
+        if bf16.runs_here(16) && path != bf16 {
+            inference.push((format!("{name}_inference_bf16"), bf16));
+        }
+        for (row, p) in inference {
+            let t = median(reps, || (), |_| kernel::forward_on(p, s, &q, &k, &v, Some(&la), 0.25, &mut out, None));
+            record(&row, t, timings);
+            let g = s.forward_flops() / t / 1e9;
+            let of_peak = peaks[0].map_or(String::new(), |pk| format!(" ({:.0} % of the {} peak)", 100.0 * g / pk, paths[0].name()));
+            notes.insert(row, format!("inference forward pass ({}), no statistics kept: {g:.1} GFLOP/s{of_peak}", p.name()));
+        }
         // Fused against composite, the way training and refinement call it (autodiff on).
         let device = Device::flex().autodiff();
         let t = |x: &[f32]| Tensor::<3>::from_data(TensorData::new(x.to_vec(), [1, n, w]), &device).require_grad();
