@@ -17,7 +17,9 @@
 //! for every other machine and for wider heads.
 //! The fastest this CPU runs is chosen at run time; `TRANSMATCH_KERNEL=avx512|avx2|portable`
 //! forces one ([`kernel_path`]). All are parallel (rayon) over batch × heads (× query blocks in
-//! the forward pass).
+//! the forward pass). On CPUs with AVX-512 BF16, `TRANSMATCH_KERNEL=avx512-bf16` asks for
+//! inference passes whose value products run in bf16 ([`KernelPath::Avx512Bf16`]; not the same
+//! bits, never the default).
 use std::sync::OnceLock;
 
 use rayon::prelude::*;
