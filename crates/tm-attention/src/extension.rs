@@ -43,7 +43,8 @@ fn dims3(t: &FlexTensor) -> [usize; 3] {
     [s[0], s[1], s[2]]
 }
 
-fn flex_f32(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
+/// A contiguous `f32` Flex tensor of `shape` owning `values` (no copy).
+pub(crate) fn flex_f32(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
     FlexTensor::new(Bytes::from_elems(values), Layout::contiguous(Shape::from(shape)), DType::F32)
 }
 

@@ -18,9 +18,11 @@ use burn::backend::Dispatch;
 use burn::backend::{backend_extension, Autodiff, Backend, Flex};
 use burn::nn::Linear;
 use burn::prelude::*;
-use burn::tensor::{Bytes, DType, Shape};
-use burn_flex::{FlexTensor, Layout};
+use burn::tensor::{DType, Shape};
+use burn_flex::FlexTensor;
 use rayon::prelude::*;
+
+use crate::extension::flex_f32;
 
 /// `layer(x)`, then ReLU when `relu`. On the Flex backend (f32, with a bias) one
 /// [`LinearBackend::fused_linear`]; elsewhere Burn's `Linear` and `relu`. Same bits either way.
@@ -125,10 +127,6 @@ unsafe fn product(
             parallelism,
         );
     }
-}
-
-fn flex_f32(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
-    FlexTensor::new(Bytes::from_elems(values), Layout::contiguous(Shape::from(shape)), DType::F32)
 }
 
 /// The contiguous inputs of one call and their sizes.
@@ -243,17 +241,15 @@ impl Backward<Flex, 3> for LinearBackward {
 
 impl<C: CheckpointStrategy> LinearBackend for Autodiff<Flex, C> {
     fn fused_linear(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>, relu: bool) -> FloatTensor<Self> {
-        match LinearBackward.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful() {
+        let prep = LinearBackward.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful();
+        let inputs = LinearInputs::new(x.into_primitive(), weight.into_primitive(), bias.into_primitive());
+        let out = inputs.forward(relu);
+        match prep {
             OpsKind::Tracked(prep) => {
-                let inputs = LinearInputs::new(x.into_primitive(), weight.into_primitive(), bias.into_primitive());
-                let out = inputs.forward(relu);
                 let relu_out = relu.then(|| out.clone());
                 prep.finish(SavedLinear { inputs, relu_out }, out)
             }
-            OpsKind::UnTracked(prep) => {
-                let inputs = LinearInputs::new(x.into_primitive(), weight.into_primitive(), bias.into_primitive());
-                prep.finish(inputs.forward(relu))
-            }
+            OpsKind::UnTracked(prep) => prep.finish(out),
         }
     }
 }

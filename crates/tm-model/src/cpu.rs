@@ -18,6 +18,16 @@ pub fn on_pool<T: Send>(f: impl FnOnce() -> T + Send) -> T {
     }
 }
 
+/// [`on_pool`] for work on the CPU backend (`device` Flex, with or without autodiff); other work
+/// runs where it is called (GPU work stays on the calling thread's stream).
+pub fn on_flex_pool<T: Send>(device: &burn::prelude::Device, f: impl FnOnce() -> T + Send) -> T {
+    if is_flex(device) {
+        on_pool(f)
+    } else {
+        f()
+    }
+}
+
 /// Runs `jobs` at once, each on its own rayon pool of `threads / jobs` threads (at least one)
 /// of the current pool's `threads`, while `meanwhile` runs on the calling thread (e.g. reading
 /// the jobs' progress from a channel); the results come back in the jobs' order. `None`, with

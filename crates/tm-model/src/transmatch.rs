@@ -5,19 +5,10 @@ use burn::prelude::*;
 
 use crate::blocks::Mlp;
 use crate::config::TransMatchConfig;
+use crate::cpu::on_flex_pool;
 use crate::decoder::Decoder;
 use crate::encoder::Encoder;
 use crate::layer::SelfKeys;
-
-/// `f` on a rayon pool thread ([`crate::cpu::on_pool`]) for the CPU backend; as it is elsewhere
-/// (GPU work stays on the calling thread's stream).
-fn on_flex_pool<T: Send>(device: &Device, f: impl FnOnce() -> T + Send) -> T {
-    if crate::cpu::is_flex(device) {
-        crate::cpu::on_pool(f)
-    } else {
-        f()
-    }
-}
 
 /// The TransMatching network (docs/method.md, "Architecture").
 #[derive(Module, Debug)]

@@ -297,7 +297,12 @@ fn for_width<F: Copy>(isa: Isa, d_head: usize, table: [[F; 3]; 2]) -> F {
         Isa::Avx512 => 0,
         Isa::Avx2 => 1,
     };
-    table[row][padded_width(d_head).trailing_zeros() as usize - 4]
+    table[row][width_index(d_head)]
+}
+
+/// The column of heads of `d_head` in a table by row width (16, 32, 64).
+fn width_index(d_head: usize) -> usize {
+    padded_width(d_head).trailing_zeros() as usize - 4
 }
 
 /// See [`super::forward`].
@@ -318,15 +323,15 @@ pub(super) unsafe fn forward(isa: Isa, x: &ForwardInputs, out: &SharedMut, stats
 }
 
 /// [`forward`] on AVX-512 with the value products in bf16 (`vdpbf16ps`: probabilities and values
-/// rounded to bf16, sums in f32); the scores, the softmax and its statistics stay f32.
+/// rounded to bf16, sums in f32); the scores and the softmax stay f32. Inference only: no
+/// statistics are kept.
 ///
 /// # Safety
 /// The CPU must support AVX-512F and AVX-512 BF16; `1 <= s.d_head <= MAX_D`.
-pub(super) unsafe fn forward_bf16(x: &ForwardInputs, out: &SharedMut, stats: Option<&SharedMut>) {
+pub(super) unsafe fn forward_bf16(x: &ForwardInputs, out: &SharedMut) {
     let table: [BlockFn; 3] = [forward_block_avx512_bf16::<16, 1>, forward_block_avx512_bf16::<32, 2>, forward_block_avx512_bf16::<64, 4>];
-    let block = table[padded_width(x.shape.d_head).trailing_zeros() as usize - 4];
     // SAFETY: the CPU supports AVX-512 BF16 (this function's contract).
-    unsafe { forward_with(block, padded_width(x.shape.d_head), x, out, stats, true) }
+    unsafe { forward_with(table[width_index(x.shape.d_head)], padded_width(x.shape.d_head), x, out, None, true) }
 }
 
 /// One forward job of an instruction set, row width and blocking.

@@ -248,7 +248,7 @@ pub fn forward_on(
     #[cfg(target_arch = "x86_64")]
     if path == KernelPath::Avx512Bf16 && stats.is_none() {
         // SAFETY: `runs_here` checked AVX-512 BF16 and the head width.
-        return unsafe { fused::forward_bf16(&inputs, &out, stats.as_ref()) };
+        return unsafe { fused::forward_bf16(&inputs, &out) };
     }
     #[cfg(target_arch = "x86_64")]
     if let Some(isa) = path.isa() {
