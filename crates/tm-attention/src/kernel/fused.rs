@@ -33,11 +33,13 @@ const VECS: usize = TILE / L;
 /// Query rows per forward job.
 const QUERY_BLOCK: usize = 64;
 /// Largest row group of any blocking.
-const MAX_G: usize = 8;
+const MAX_G: usize = 16;
 /// Keys per pass over a query block in the forward pass: their packed keys and values (32 KB)
 /// stay in L1 while all of the block's row groups use them.
 const KEY_CHUNK: usize = 256;
 const LOG2E: f32 = std::f32::consts::LOG2_E;
+/// How far (base 2) a score may pass its row's running maximum before the maximum moves.
+const MAX_SLACK: f32 = 8.0;
 const LN2: f32 = std::f32::consts::LN_2;
 
 /// The kernel's row width for heads of `d_head` channels (1 ..= [`MAX_D`]): 16, 32 or 64.
@@ -76,7 +78,9 @@ pub(super) trait Blocking {
     const KB: usize;
 }
 
-/// 32 registers of 16 lanes: 16 score accumulators, 8 value chains, 16 dK / dV accumulators.
+/// 32 registers of 16 lanes: 16 score accumulators, 8 value chains (16 for rows of one vector,
+/// chosen in [`forward`]'s table: its FMAs each read a broadcast probability, and more chains
+/// keep both FMA pipes busy), 16 dK / dV accumulators.
 impl Blocking for Avx512 {
     const SR: usize = 4;
     const PASS: usize = 4;
@@ -314,7 +318,8 @@ pub(super) unsafe fn forward(isa: Isa, x: &ForwardInputs, out: &SharedMut, stats
         isa,
         x.shape.d_head,
         [
-            [forward_block_avx512::<16, 1>, forward_block_avx512::<32, 2>, forward_block_avx512::<64, 4>],
+            // Row groups: 16 value chains for one-vector rows, `Avx512::G` for wider ones.
+            [forward_block_avx512::<16, 1, 16>, forward_block_avx512::<32, 2, { Avx512::G }>, forward_block_avx512::<64, 4, { Avx512::G }>],
             [forward_block_avx2::<16, 1>, forward_block_avx2::<32, 2>, forward_block_avx2::<64, 4>],
         ],
     );
@@ -359,12 +364,11 @@ unsafe fn forward_with(block: BlockFn, d: usize, x: &ForwardInputs, out: &Shared
 
 type BlockArgs<'a> = (&'a AttentionShape, &'a [f32], &'a PackedKeys, usize, usize, usize, f32, &'a SharedMut, Option<&'a SharedMut>);
 
+/// A forward job on AVX-512 with row groups of `G`.
 #[target_feature(enable = "avx512f")]
-unsafe fn forward_block_avx512<const D: usize, const M: usize>(a: BlockArgs) {
+unsafe fn forward_block_avx512<const D: usize, const M: usize, const G: usize>(a: BlockArgs) {
     // SAFETY: AVX-512F is enabled here.
-    unsafe {
-        forward_block::<Avx512, D, M, { Avx512::SR }, { Avx512::PASS }, { Avx512::G }, false>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8)
-    }
+    unsafe { forward_block::<Avx512, D, M, { Avx512::SR }, { Avx512::PASS }, G, false>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8) }
 }
 
 #[target_feature(enable = "avx512f,avx512bf16")]
@@ -435,19 +439,27 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
                 for t in (c0..c1).step_by(TILE) {
                     for sb in (0..G).step_by(SR) {
                         let acc = score_tile::<V, D, SR, PASS>(&qs, r0 + sb, &keys.kt, keys.stride, t, load_vecs(&keys.bias, t));
-                        // Branch-free online softmax, all rows of the block at once, so the exp2
-                        // chains overlap (and no scalar libm call spills the registers).
-                        let mut tile_max = [0.0f32; SR];
+                        // Online softmax with a lazy maximum: a row's running maximum moves
+                        // only when a score passes it by more than `MAX_SLACK` (so every
+                        // probability is below 2^MAX_SLACK before the division), and the
+                        // exponentials wait on that test, not on the tile's own maximum.
+                        // The bf16 products keep the exact maximum: a row's largest probability
+                        // is then exactly 1, which bf16 holds without rounding.
+                        let slack = if BF { 0.0 } else { MAX_SLACK };
+                        let mut grew = false;
                         for r in 0..SR {
-                            tile_max[r] = acc[r][0].max(acc[r][1]).max(acc[r][2].max(acc[r][3])).reduce_max();
+                            let top = acc[r][0].max(acc[r][1]).max(acc[r][2].max(acc[r][3]));
+                            grew |= top.any_gt(V::splat(mr[sb + r] + slack));
                         }
-                        if (0..SR).any(|r| tile_max[r] > mr[sb + r]) {
-                            // A row's maximum grew (often on the first tiles, rarely later):
-                            // rescale its sums, one exp2 for the block (exp2(-inf) = 0 on the
-                            // first tile, exactly 1 for a row whose maximum did not move).
+                        if grew {
+                            // Often on the first tiles, rarely later: every row of the block
+                            // takes its maximum so far, its sums rescaled by one exp2 for the
+                            // block (exp2(-inf) = 0 on the first tile, exactly 1 for a row whose
+                            // maximum did not move).
                             let mut shift = [0.0f32; L];
                             for r in 0..SR {
-                                let new_max = mr[sb + r].max(tile_max[r]);
+                                let tile_max = acc[r][0].max(acc[r][1]).max(acc[r][2].max(acc[r][3])).reduce_max();
+                                let new_max = mr[sb + r].max(tile_max);
                                 shift[r] = mr[sb + r] - new_max;
                                 mr[sb + r] = new_max;
                             }
@@ -463,8 +475,9 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
                         for r in 0..SR {
                             let mv = V::splat(mr[sb + r]);
                             let mut even = zero;
+                            let pvs = V::exp2_each(core::array::from_fn::<V, VECS, _>(|cc| acc[r][cc].sub(mv)));
                             for cc in 0..VECS {
-                                let pv = acc[r][cc].sub(mv).exp2();
+                                let pv = pvs[cc];
                                 lv[sb + r] = lv[sb + r].add(pv);
                                 if !BF {
                                     pv.store(&mut p, (sb + r) * TILE + cc * L);

@@ -6,8 +6,10 @@
 //! - `query` `[batch, n_query, heads · d_head]`, `key` and `value` `[batch, n_key, heads · d_head]`:
 //!   the rows the linear projections produce, heads side by side (no transposes, no copies);
 //! - `log_areas` `[batch, n_key]`: the key-only bias, shared by every head and query;
-//! - output like `query`; per softmax row, its statistics `[batch, heads, n_query, 2]` (the row's
-//!   maximum score and the reciprocal of its sum of exponentials, in the kernel's own score units),
+//! - output like `query`; per softmax row, its statistics `[batch, heads, n_query, 2]` (the score
+//!   the row's exponentials are taken from, its maximum or, in the fused kernel, a running maximum
+//!   at most 8 below it, and the reciprocal of its sum of exponentials, in the kernel's own base-2
+//!   score units),
 //!   kept by the forward pass for the backward pass, which recomputes the probabilities tile by
 //!   tile (FlashAttention-2 style) bit for bit as the forward pass had them.
 //!

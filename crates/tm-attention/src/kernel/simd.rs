@@ -4,6 +4,8 @@
 //! Every operation gives the same bits on every implementation: lane-wise IEEE arithmetic, the
 //! same `exp2` polynomial and exact power-of-two scaling, and one fixed tree for the horizontal
 //! sum (halves, then quarters, …), so the AVX2 path reproduces the AVX-512 one exactly.
+// Lane-by-lane stages read clearest with explicit indices.
+#![allow(clippy::needless_range_loop)]
 use core::arch::x86_64::*;
 
 /// Below this exponent [`Row::exp2`] returns exactly 0 (keeps subnormals out of the products).
@@ -32,11 +34,16 @@ pub(super) trait Row: Copy {
     unsafe fn max(self, b: Self) -> Self;
     /// The largest lane.
     unsafe fn reduce_max(self) -> f32;
+    /// Whether some lane is greater than the same lane of `b` (false where either is NaN).
+    unsafe fn any_gt(self, b: Self) -> bool;
     /// The sum of the lanes: lanes 0–7 plus 8–15, then 0–3 plus 4–7, then 0–1 plus 2–3, then 0 plus 1.
     unsafe fn reduce_add(self) -> f32;
     /// `2^x` per lane for `x <= 127`; exactly 0 below [`EXP2_FLOOR`], for `-inf` and NaN;
     /// relative error < 2e-7.
     unsafe fn exp2(self) -> Self;
+    /// [`Row::exp2`] of each of `x`, the same bits, computed stage by stage across them so that
+    /// their dependency chains overlap in the scheduler's window.
+    unsafe fn exp2_each<const N: usize>(x: [Self; N]) -> [Self; N];
     /// 32 values (`lo` then `hi`) rounded to bf16 (to nearest, even), two to a lane: lane `i`
     /// holds values `2i` (low half) and `2i + 1`, as the bits of an `f32`. AVX-512 BF16 only.
     unsafe fn bf16_pairs(lo: Self, hi: Self) -> Self;
@@ -124,6 +131,11 @@ impl Row for Avx512 {
         unsafe { hmax8(_mm256_max_ps(self.low(), self.high())) }
     }
     #[inline(always)]
+    unsafe fn any_gt(self, b: Self) -> bool {
+        // SAFETY: AVX-512F.
+        unsafe { _mm512_cmp_ps_mask::<_CMP_GT_OQ>(self.0, b.0) != 0 }
+    }
+    #[inline(always)]
     unsafe fn reduce_add(self) -> f32 {
         // SAFETY: AVX-512F.
         unsafe { hsum8(_mm256_add_ps(self.low(), self.high())) }
@@ -142,6 +154,30 @@ impl Row for Avx512 {
                 p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(c));
             }
             Avx512(_mm512_maskz_scalef_ps(live, p, n))
+        }
+    }
+    #[inline(always)]
+    unsafe fn exp2_each<const N: usize>(x: [Self; N]) -> [Self; N] {
+        // SAFETY: AVX-512F.
+        unsafe {
+            let (mut n, mut f, mut p) = ([_mm512_setzero_ps(); N], [_mm512_setzero_ps(); N], [_mm512_set1_ps(EXP2_POLY[0]); N]);
+            for i in 0..N {
+                n[i] = _mm512_roundscale_ps::<0x08>(x[i].0);
+            }
+            for i in 0..N {
+                f[i] = _mm512_sub_ps(x[i].0, n[i]);
+            }
+            for &c in &EXP2_POLY[1..] {
+                for i in 0..N {
+                    p[i] = _mm512_fmadd_ps(p[i], f[i], _mm512_set1_ps(c));
+                }
+            }
+            let mut out = x;
+            for i in 0..N {
+                let live = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x[i].0, _mm512_set1_ps(EXP2_FLOOR));
+                out[i] = Avx512(_mm512_maskz_scalef_ps(live, p[i], n[i]));
+            }
+            out
         }
     }
     #[inline(always)]
@@ -234,6 +270,14 @@ impl Row for Avx2 {
         unsafe { hmax8(_mm256_max_ps(self.0[0], self.0[1])) }
     }
     #[inline(always)]
+    unsafe fn any_gt(self, b: Self) -> bool {
+        // SAFETY: AVX.
+        unsafe {
+            let gt = _mm256_or_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(self.0[0], b.0[0]), _mm256_cmp_ps::<_CMP_GT_OQ>(self.0[1], b.0[1]));
+            _mm256_movemask_ps(gt) != 0
+        }
+    }
+    #[inline(always)]
     unsafe fn reduce_add(self) -> f32 {
         // SAFETY: AVX.
         unsafe { hsum8(_mm256_add_ps(self.0[0], self.0[1])) }
@@ -242,6 +286,38 @@ impl Row for Avx2 {
     unsafe fn exp2(self) -> Self {
         // SAFETY: AVX2 + FMA.
         unsafe { Avx2([exp2_8(self.0[0]), exp2_8(self.0[1])]) }
+    }
+    #[inline(always)]
+    unsafe fn exp2_each<const N: usize>(x: [Self; N]) -> [Self; N] {
+        // SAFETY: AVX2 + FMA.
+        unsafe {
+            let zero = _mm256_setzero_ps();
+            let (mut n, mut f, mut p) = ([[zero; 2]; N], [[zero; 2]; N], [[_mm256_set1_ps(EXP2_POLY[0]); 2]; N]);
+            for i in 0..N {
+                for h in 0..2 {
+                    n[i][h] = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(x[i].0[h]);
+                }
+            }
+            for i in 0..N {
+                for h in 0..2 {
+                    f[i][h] = _mm256_sub_ps(x[i].0[h], n[i][h]);
+                }
+            }
+            for &c in &EXP2_POLY[1..] {
+                for i in 0..N {
+                    for h in 0..2 {
+                        p[i][h] = _mm256_fmadd_ps(p[i][h], f[i][h], _mm256_set1_ps(c));
+                    }
+                }
+            }
+            let mut out = x;
+            for i in 0..N {
+                for h in 0..2 {
+                    out[i].0[h] = scale_exp2_8(x[i].0[h], p[i][h], n[i][h]);
+                }
+            }
+            out
+        }
     }
     unsafe fn bf16_pairs(_: Self, _: Self) -> Self {
         unreachable!("the bf16 value products run on AVX-512 BF16 only")
@@ -257,13 +333,22 @@ impl Row for Avx2 {
 unsafe fn exp2_8(x: __m256) -> __m256 {
     // SAFETY: AVX2 + FMA (the caller's contract).
     unsafe {
-        let live = _mm256_cmp_ps::<_CMP_GE_OQ>(x, _mm256_set1_ps(EXP2_FLOOR));
         let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(x);
         let f = _mm256_sub_ps(x, n);
         let mut p = _mm256_set1_ps(EXP2_POLY[0]);
         for &c in &EXP2_POLY[1..] {
             p = _mm256_fmadd_ps(p, f, _mm256_set1_ps(c));
         }
+        scale_exp2_8(x, p, n)
+    }
+}
+
+/// The last step of [`exp2_8`]: `p · 2^n` where `x` is live (`x >= EXP2_FLOOR`), else 0.
+#[inline(always)]
+unsafe fn scale_exp2_8(x: __m256, p: __m256, n: __m256) -> __m256 {
+    // SAFETY: AVX2 (the caller's contract).
+    unsafe {
+        let live = _mm256_cmp_ps::<_CMP_GE_OQ>(x, _mm256_set1_ps(EXP2_FLOOR));
         let scale = _mm256_slli_epi32::<23>(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)));
         _mm256_and_ps(live, _mm256_mul_ps(p, _mm256_castsi256_ps(scale)))
     }
