@@ -80,14 +80,16 @@ pub(super) trait Blocking {
 
 /// 32 registers of 16 lanes: 16 score accumulators, 8 value chains (16 for rows of one vector,
 /// chosen in [`forward`]'s table: its FMAs each read a broadcast probability, and more chains
-/// keep both FMA pipes busy), 16 dK / dV accumulators.
+/// keep both FMA pipes busy), 16 dK / dV accumulators. The backward pass's row groups are 16
+/// rows, as on AVX2: each dK / dV accumulator block is loaded and stored once per 16 rows' products
+/// (8 rows ran its transposed products about 1.5× slower than its score products).
 impl Blocking for Avx512 {
     const SR: usize = 4;
     const PASS: usize = 4;
     const G: usize = 8;
     const BSR: usize = 4;
     const BPASS: usize = 4;
-    const BG: usize = 8;
+    const BG: usize = 16;
     const QB: usize = 8;
     const CB: usize = 4;
     const KB: usize = 4;
@@ -102,7 +104,7 @@ impl Blocking for Avx2 {
     const G: usize = 4;
     const BSR: usize = 2;
     const BPASS: usize = 2;
-    const BG: usize = 8;
+    const BG: usize = 16;
     const QB: usize = 2;
     const CB: usize = 2;
     const KB: usize = 2;
