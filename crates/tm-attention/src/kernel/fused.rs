@@ -421,6 +421,10 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
     // The probabilities as bf16 pairs of consecutive keys (BF only).
     let mut pb = [0.0f32; MAX_G * TILE / 2];
     let n_pad = keys.n_pad;
+    // How far a score may pass its row's running maximum before the maximum moves. The bf16
+    // products keep the exact maximum: a row's largest probability is then exactly 1, which bf16
+    // holds without rounding.
+    let slack = if BF { 0.0 } else { MAX_SLACK };
     // SAFETY (whole body): every index is inside the padded buffers: group rows < QUERY_BLOCK,
     // t + TILE <= n_pad; the instruction set is the caller's.
     unsafe {
@@ -445,13 +449,11 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
                         // only when a score passes it by more than `MAX_SLACK` (so every
                         // probability is below 2^MAX_SLACK before the division), and the
                         // exponentials wait on that test, not on the tile's own maximum.
-                        // The bf16 products keep the exact maximum: a row's largest probability
-                        // is then exactly 1, which bf16 holds without rounding.
-                        let slack = if BF { 0.0 } else { MAX_SLACK };
+                        let mut top = [zero; SR];
                         let mut grew = false;
                         for r in 0..SR {
-                            let top = acc[r][0].max(acc[r][1]).max(acc[r][2].max(acc[r][3]));
-                            grew |= top.any_gt(V::splat(mr[sb + r] + slack));
+                            top[r] = acc[r][0].max(acc[r][1]).max(acc[r][2].max(acc[r][3]));
+                            grew |= top[r].any_gt(V::splat(mr[sb + r] + slack));
                         }
                         if grew {
                             // Often on the first tiles, rarely later: every row of the block
@@ -460,8 +462,7 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
                             // maximum did not move).
                             let mut shift = [0.0f32; L];
                             for r in 0..SR {
-                                let tile_max = acc[r][0].max(acc[r][1]).max(acc[r][2].max(acc[r][3])).reduce_max();
-                                let new_max = mr[sb + r].max(tile_max);
+                                let new_max = mr[sb + r].max(top[r].reduce_max());
                                 shift[r] = mr[sb + r] - new_max;
                                 mr[sb + r] = new_max;
                             }

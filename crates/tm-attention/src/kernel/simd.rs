@@ -40,9 +40,13 @@ pub(super) trait Row: Copy {
     unsafe fn reduce_add(self) -> f32;
     /// `2^x` per lane for `x <= 127`; exactly 0 below [`EXP2_FLOOR`], for `-inf` and NaN;
     /// relative error < 2e-7.
-    unsafe fn exp2(self) -> Self;
-    /// [`Row::exp2`] of each of `x`, the same bits, computed stage by stage across them so that
-    /// their dependency chains overlap in the scheduler's window.
+    #[inline(always)]
+    unsafe fn exp2(self) -> Self {
+        // SAFETY: the implementation's instruction set (this trait's contract).
+        unsafe { Self::exp2_each([self])[0] }
+    }
+    /// [`Row::exp2`] of each of `x`, computed stage by stage across them so that their dependency
+    /// chains overlap in the scheduler's window.
     unsafe fn exp2_each<const N: usize>(x: [Self; N]) -> [Self; N];
     /// 32 values (`lo` then `hi`) rounded to bf16 (to nearest, even), two to a lane: lane `i`
     /// holds values `2i` (low half) and `2i + 1`, as the bits of an `f32`. AVX-512 BF16 only.
@@ -141,31 +145,15 @@ impl Row for Avx512 {
         unsafe { hsum8(_mm256_add_ps(self.low(), self.high())) }
     }
     #[inline(always)]
-    unsafe fn exp2(self) -> Self {
-        // SAFETY: AVX-512F.
-        unsafe {
-            let x = self.0;
-            // Lanes below the floor (and -inf or NaN, whose polynomial is NaN) are zeroed by the mask.
-            let live = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x, _mm512_set1_ps(EXP2_FLOOR));
-            let n = _mm512_roundscale_ps::<0x08>(x); // nearest integer, no exceptions
-            let f = _mm512_sub_ps(x, n); // [-0.5, 0.5]
-            let mut p = _mm512_set1_ps(EXP2_POLY[0]);
-            for &c in &EXP2_POLY[1..] {
-                p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(c));
-            }
-            Avx512(_mm512_maskz_scalef_ps(live, p, n))
-        }
-    }
-    #[inline(always)]
     unsafe fn exp2_each<const N: usize>(x: [Self; N]) -> [Self; N] {
         // SAFETY: AVX-512F.
         unsafe {
             let (mut n, mut f, mut p) = ([_mm512_setzero_ps(); N], [_mm512_setzero_ps(); N], [_mm512_set1_ps(EXP2_POLY[0]); N]);
             for i in 0..N {
-                n[i] = _mm512_roundscale_ps::<0x08>(x[i].0);
+                n[i] = _mm512_roundscale_ps::<0x08>(x[i].0); // nearest integer, no exceptions
             }
             for i in 0..N {
-                f[i] = _mm512_sub_ps(x[i].0, n[i]);
+                f[i] = _mm512_sub_ps(x[i].0, n[i]); // [-0.5, 0.5]
             }
             for &c in &EXP2_POLY[1..] {
                 for i in 0..N {
@@ -173,6 +161,7 @@ impl Row for Avx512 {
                 }
             }
             let mut out = x;
+            // Lanes below the floor (and -inf or NaN, whose polynomial is NaN) are zeroed by the mask.
             for i in 0..N {
                 let live = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x[i].0, _mm512_set1_ps(EXP2_FLOOR));
                 out[i] = Avx512(_mm512_maskz_scalef_ps(live, p[i], n[i]));
@@ -283,11 +272,6 @@ impl Row for Avx2 {
         unsafe { hsum8(_mm256_add_ps(self.0[0], self.0[1])) }
     }
     #[inline(always)]
-    unsafe fn exp2(self) -> Self {
-        // SAFETY: AVX2 + FMA.
-        unsafe { Avx2([exp2_8(self.0[0]), exp2_8(self.0[1])]) }
-    }
-    #[inline(always)]
     unsafe fn exp2_each<const N: usize>(x: [Self; N]) -> [Self; N] {
         // SAFETY: AVX2 + FMA.
         unsafe {
@@ -327,23 +311,9 @@ impl Row for Avx2 {
     }
 }
 
-/// [`Row::exp2`] on 8 lanes: the AVX-512 algorithm, with `2^n` built in the exponent bits
-/// (`n >= -126` on live lanes, so it is a normal number) instead of `vscalefps`.
-#[inline(always)]
-unsafe fn exp2_8(x: __m256) -> __m256 {
-    // SAFETY: AVX2 + FMA (the caller's contract).
-    unsafe {
-        let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(x);
-        let f = _mm256_sub_ps(x, n);
-        let mut p = _mm256_set1_ps(EXP2_POLY[0]);
-        for &c in &EXP2_POLY[1..] {
-            p = _mm256_fmadd_ps(p, f, _mm256_set1_ps(c));
-        }
-        scale_exp2_8(x, p, n)
-    }
-}
-
-/// The last step of [`exp2_8`]: `p · 2^n` where `x` is live (`x >= EXP2_FLOOR`), else 0.
+/// The last step of the AVX2 [`Row::exp2_each`]: `p · 2^n` where `x` is live (`x >= EXP2_FLOOR`),
+/// else 0, with `2^n` built in the exponent bits (`n >= -126` on live lanes, so it is a normal
+/// number) instead of AVX-512's `vscalefps`.
 #[inline(always)]
 unsafe fn scale_exp2_8(x: __m256, p: __m256, n: __m256) -> __m256 {
     // SAFETY: AVX2 (the caller's contract).
