@@ -18,9 +18,10 @@ fn inputs(device: &Device, n_query: usize, n_key: usize) -> (Tensor<3>, Tensor<3
 }
 
 /// How far an inference pass may be from f32 arithmetic: the bf16 value products
-/// (`TRANSMATCH_KERNEL=avx512-bf16`) round the probabilities and values (N(0, 1.5) here) to bf16.
+/// (`TRANSMATCH_KERNEL=avx512-bf16` or `amx`) round the probabilities and values (N(0, 1.5) here)
+/// to bf16.
 fn forward_tolerance() -> f32 {
-    if kernel::kernel_path(16) == kernel::KernelPath::Avx512Bf16 {
+    if matches!(kernel::kernel_path(16), kernel::KernelPath::Avx512Bf16 | kernel::KernelPath::Amx) {
         3e-2
     } else {
         2e-5

@@ -19,6 +19,7 @@
 #![allow(clippy::needless_range_loop)]
 use rayon::prelude::*;
 
+use super::amx::Tiles;
 use super::simd::{Avx2, Avx512, Row};
 use super::{for_each_head, AttentionShape, BackwardInputs, ForwardInputs, SharedMut, STATS_PER_ROW};
 
@@ -341,6 +342,117 @@ pub(super) unsafe fn forward_bf16(x: &ForwardInputs, out: &SharedMut) {
     unsafe { forward_with(table[width_index(x.shape.d_head)], padded_width(x.shape.d_head), x, out, None, true) }
 }
 
+/// [`forward_bf16`] with the value products on AMX tiles through `T` ([`super::amx`]): the
+/// probabilities of a row group of 16 and a tile's 64 keys go to bf16 as in [`forward_bf16`], and
+/// two `tdpbf16ps` a 16-channel accumulator multiply them by the keys' values.
+///
+/// # Safety
+/// The CPU must support AVX-512F, AVX-512 BF16 and what `T` runs on; `1 <= s.d_head <= MAX_D`.
+pub(super) unsafe fn forward_amx<T: Tiles>(x: &ForwardInputs, out: &SharedMut) {
+    let table: [BlockFn; 3] = [forward_block_amx::<T, 16, 1>, forward_block_amx::<T, 32, 2>, forward_block_amx::<T, 64, 4>];
+    // SAFETY: the CPU supports the instruction sets (this function's contract).
+    unsafe { forward_with(table[width_index(x.shape.d_head)], padded_width(x.shape.d_head), x, out, None, true) }
+}
+
+/// One forward job of [`forward_amx`]: query rows `block · 64 ..` of head `h` of problem `b`, in
+/// row groups of 16 (the tiles' rows), at row width `D` = `M` accumulator tiles.
+#[target_feature(enable = "avx512f,avx512bf16")]
+unsafe fn forward_block_amx<T: Tiles, const D: usize, const M: usize>(a: BlockArgs) {
+    const G: usize = 16;
+    const SR: usize = Avx512::SR;
+    const { assert!(G.is_multiple_of(SR) && QUERY_BLOCK.is_multiple_of(G) && D == M * L && D <= MAX_D) };
+    let (s, q, keys, b, h, block, scale, out, _) = a;
+    let i0 = block * QUERY_BLOCK;
+    let rows = QUERY_BLOCK.min(s.n_query - i0);
+    let qs = scaled_queries::<D>(s, q, b, h, i0, rows, scale);
+    // Output rows (D wide, the accumulator tiles' home between key chunks), the per-lane
+    // running sums and maxima of the block.
+    let mut o = [0.0f32; QUERY_BLOCK * MAX_D];
+    let mut l = [0.0f32; QUERY_BLOCK * L];
+    let mut m = [f32::NEG_INFINITY; QUERY_BLOCK];
+    // A group's probabilities as bf16 pairs of consecutive keys: 16 rows of 32 pairs.
+    let mut pb = [0.0f32; G * TILE / 2];
+    let (row_bytes, pair_bytes) = (D * 4, TILE / 2 * 4);
+    // SAFETY (whole body): every index is inside the padded buffers (group rows < QUERY_BLOCK,
+    // t + TILE <= n_pad); the instruction sets are the caller's.
+    unsafe {
+        let mut tiles = T::begin();
+        let zero = Avx512::splat(0.0);
+        for c0 in (0..keys.n_pad).step_by(KEY_CHUNK) {
+            let c1 = (c0 + KEY_CHUNK).min(keys.n_pad);
+            for r0 in (0..rows).step_by(G) {
+                for v in 0..M {
+                    tiles.load_acc(v, o.as_ptr().add(r0 * D + v * L), row_bytes);
+                }
+                let mut lv = [zero; G];
+                let mut mr = [0.0f32; G];
+                for r in 0..G {
+                    (lv[r], mr[r]) = (Avx512::load(&l, (r0 + r) * L), m[r0 + r]);
+                }
+                for t in (c0..c1).step_by(TILE) {
+                    // The exact running maximum (as in the bf16 path: a row's largest probability
+                    // is exactly 1); rows whose maximum moved rescale their sums once per tile.
+                    let mut alpha = [1.0f32; G];
+                    let mut grew_any = false;
+                    for sb in (0..G).step_by(SR) {
+                        let acc =
+                            score_tile::<Avx512, D, SR, { Avx512::PASS }>(&qs, r0 + sb, &keys.kt, keys.stride, t, load_vecs(&keys.bias, t));
+                        if let Some(factors) = raised_maxima::<Avx512, SR>(&acc, &mut mr[sb..sb + SR], 0.0) {
+                            for r in 0..SR {
+                                lv[sb + r] = lv[sb + r].mul(Avx512::splat(factors[r]));
+                                alpha[sb + r] = factors[r];
+                            }
+                            grew_any = true;
+                        }
+                        for r in 0..SR {
+                            let mv = Avx512::splat(mr[sb + r]);
+                            let pvs = Avx512::exp2_each(core::array::from_fn::<Avx512, VECS, _>(|cc| acc[r][cc].sub(mv)));
+                            for cc in 0..VECS {
+                                lv[sb + r] = lv[sb + r].add(pvs[cc]);
+                            }
+                            for half in 0..VECS / 2 {
+                                // Keys 32·half .. + 32 as bf16 pairs of consecutive keys.
+                                Avx512::bf16_pairs(pvs[2 * half], pvs[2 * half + 1]).store(&mut pb, (sb + r) * TILE / 2 + half * L);
+                            }
+                        }
+                    }
+                    if grew_any {
+                        // The accumulators through `o`, their rows rescaled.
+                        for v in 0..M {
+                            tiles.store_acc(v, o.as_mut_ptr().add(r0 * D + v * L), row_bytes);
+                        }
+                        for r in 0..G {
+                            let f = Avx512::splat(alpha[r]);
+                            for v in 0..M {
+                                Avx512::load(&o, (r0 + r) * D + v * L).mul(f).store(&mut o, (r0 + r) * D + v * L);
+                            }
+                        }
+                        for v in 0..M {
+                            tiles.load_acc(v, o.as_ptr().add(r0 * D + v * L), row_bytes);
+                        }
+                    }
+                    // 32 keys a product: the A tile holds their probabilities, B their values.
+                    for half in 0..2 {
+                        tiles.load_a(pb.as_ptr().add(half * L), pair_bytes);
+                        for v in 0..M {
+                            tiles.dot(v, keys.pairs.as_ptr().add((t / 2 + half * L) * D + v * L), row_bytes);
+                        }
+                    }
+                }
+                for v in 0..M {
+                    tiles.store_acc(v, o.as_mut_ptr().add(r0 * D + v * L), row_bytes);
+                }
+                for r in 0..G {
+                    lv[r].store(&mut l, (r0 + r) * L);
+                    m[r0 + r] = mr[r];
+                }
+            }
+        }
+        drop(tiles);
+        finish_rows::<Avx512, D, M>(s, &o, &l, &m, (b, h, i0, rows), out, None);
+    }
+}
+
 /// One forward job of an instruction set, row width and blocking.
 type BlockFn = unsafe fn(BlockArgs);
 
@@ -365,6 +477,39 @@ unsafe fn forward_with(block: BlockFn, d: usize, x: &ForwardInputs, out: &Shared
 }
 
 type BlockArgs<'a> = (&'a AttentionShape, &'a [f32], &'a PackedKeys, usize, usize, usize, f32, &'a SharedMut, Option<&'a SharedMut>);
+
+/// Online softmax with a lazy maximum: where a score of the block's rows (`acc`, `SR` × 64)
+/// passes its row's running maximum (`mr`, `SR`) by more than `slack` (so every probability stays
+/// below `2^slack` before the division), every row of the block takes its maximum so far, and the
+/// factors its sums are rescaled by come back (lane `r` for row `r`: `exp2(old - new)`); `None`
+/// when no score passed. The exponentials wait on this one compare, not on the tile's maximum.
+///
+/// # Safety
+/// The CPU must support `V`'s instruction set.
+#[inline(always)]
+unsafe fn raised_maxima<V: Row, const SR: usize>(acc: &[[V; VECS]; SR], mr: &mut [f32], slack: f32) -> Option<[f32; L]> {
+    // SAFETY: the instruction set is the caller's.
+    unsafe {
+        let mut top = [V::splat(0.0); SR];
+        let mut grew = false;
+        for r in 0..SR {
+            top[r] = acc[r][0].max(acc[r][1]).max(acc[r][2].max(acc[r][3]));
+            grew |= top[r].any_gt(V::splat(mr[r] + slack));
+        }
+        if !grew {
+            return None;
+        }
+        let mut shift = [0.0f32; L];
+        for r in 0..SR {
+            let new_max = mr[r].max(top[r].reduce_max());
+            shift[r] = mr[r] - new_max;
+            mr[r] = new_max;
+        }
+        let mut alpha = [0.0f32; L];
+        V::load(&shift, 0).exp2().store(&mut alpha, 0);
+        Some(alpha)
+    }
+}
 
 /// A forward job on AVX-512 with row groups of `G`.
 #[target_feature(enable = "avx512f")]
@@ -406,13 +551,7 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
     let i0 = block * QUERY_BLOCK;
     let rows = QUERY_BLOCK.min(s.n_query - i0);
     let groups = rows.div_ceil(G);
-    let dh = s.d_head;
-    let mut qs = [0.0f32; QUERY_BLOCK * MAX_D];
-    let c = scale * LOG2E;
-    for r in 0..rows {
-        let src = &q[s.row(s.n_query, b, i0 + r, h)..][..dh];
-        qs[r * D..r * D + dh].iter_mut().zip(src).for_each(|(d, &x)| *d = x * c);
-    }
+    let qs = scaled_queries::<D>(s, q, b, h, i0, rows, scale);
     // Output rows (D wide) and the per-lane running sums (16 wide) of the block.
     let mut o = [0.0f32; QUERY_BLOCK * MAX_D];
     let mut l = [0.0f32; QUERY_BLOCK * L];
@@ -445,29 +584,11 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
                 for t in (c0..c1).step_by(TILE) {
                     for sb in (0..G).step_by(SR) {
                         let acc = score_tile::<V, D, SR, PASS>(&qs, r0 + sb, &keys.kt, keys.stride, t, load_vecs(&keys.bias, t));
-                        // Online softmax with a lazy maximum: a row's running maximum moves
-                        // only when a score passes it by more than `MAX_SLACK` (so every
-                        // probability is below 2^MAX_SLACK before the division), and the
-                        // exponentials wait on that test, not on the tile's own maximum.
-                        let mut top = [zero; SR];
-                        let mut grew = false;
-                        for r in 0..SR {
-                            top[r] = acc[r][0].max(acc[r][1]).max(acc[r][2].max(acc[r][3]));
-                            grew |= top[r].any_gt(V::splat(mr[sb + r] + slack));
-                        }
-                        if grew {
-                            // Often on the first tiles, rarely later: every row of the block
-                            // takes its maximum so far, its sums rescaled by one exp2 for the
-                            // block (exp2(-inf) = 0 on the first tile, exactly 1 for a row whose
-                            // maximum did not move).
-                            let mut shift = [0.0f32; L];
-                            for r in 0..SR {
-                                let new_max = mr[sb + r].max(top[r].reduce_max());
-                                shift[r] = mr[sb + r] - new_max;
-                                mr[sb + r] = new_max;
-                            }
-                            let mut alpha = [0.0f32; L];
-                            V::load(&shift, 0).exp2().store(&mut alpha, 0);
+                        // Online softmax with a lazy maximum (`MAX_SLACK`): often on the first
+                        // tiles, rarely later, the block's rows take their maxima so far and
+                        // their sums are rescaled (by 0 on the first tile, exactly 1 for a row
+                        // whose maximum did not move).
+                        if let Some(alpha) = raised_maxima::<V, SR>(&acc, &mut mr[sb..sb + SR], slack) {
                             for r in 0..SR {
                                 for v in 0..M {
                                     ov[sb + r][v] = ov[sb + r][v].mul(V::splat(alpha[r]));
@@ -524,18 +645,59 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
                 }
             }
         }
+        finish_rows::<V, D, M>(s, &o, &l, &m, (b, h, i0, rows), out, stats);
+    }
+}
+
+/// Query rows `i0 .. i0 + rows` of head `h` of problem `b`, `D` wide (zero-padded), times
+/// `scale · log2 e`: the base-2 score units.
+#[inline(always)]
+fn scaled_queries<const D: usize>(
+    s: &AttentionShape,
+    q: &[f32],
+    b: usize,
+    h: usize,
+    i0: usize,
+    rows: usize,
+    scale: f32,
+) -> [f32; QUERY_BLOCK * MAX_D] {
+    let (dh, c) = (s.d_head, scale * LOG2E);
+    let mut qs = [0.0f32; QUERY_BLOCK * MAX_D];
+    for r in 0..rows {
+        let src = &q[s.row(s.n_query, b, i0 + r, h)..][..dh];
+        qs[r * D..r * D + dh].iter_mut().zip(src).for_each(|(d, &x)| *d = x * c);
+    }
+    qs
+}
+
+/// A forward job's last step: each of its `rows` output rows (`o`, `D` wide) divided by its sum
+/// (the lanes of `l`) into `out`, and with `stats` its base-2 maximum (`m`) and 1 / sum, from
+/// which the backward pass recomputes exactly these probabilities.
+///
+/// # Safety
+/// The CPU must support `V`'s instruction set; rows `i0 .. i0 + rows` of head `h` of problem `b`
+/// belong to the calling job alone.
+#[inline(always)]
+unsafe fn finish_rows<V: Row, const D: usize, const M: usize>(
+    s: &AttentionShape,
+    o: &[f32],
+    l: &[f32],
+    m: &[f32],
+    (b, h, i0, rows): (usize, usize, usize, usize),
+    out: &SharedMut,
+    stats: Option<&SharedMut>,
+) {
+    // SAFETY: the instruction set and the rows' ownership are the caller's.
+    unsafe {
         for r in 0..rows {
-            let total = V::load(&l, r * L).reduce_add();
+            let total = V::load(l, r * L).reduce_add();
             let mut row = [0.0f32; D];
             let inv = V::splat(1.0 / total);
             for v in 0..M {
-                V::load(&o, r * D + v * L).mul(inv).store(&mut row, v * L);
+                V::load(o, r * D + v * L).mul(inv).store(&mut row, v * L);
             }
-            // SAFETY: row i0 + r of head h belongs to this job alone (see `forward`).
-            out.write(s.row(s.n_query, b, i0 + r, h), &row[..dh]);
+            out.write(s.row(s.n_query, b, i0 + r, h), &row[..s.d_head]);
             if let Some(stats) = stats {
-                // SAFETY: as above. Base-2 max and 1 / sum: the backward pass recomputes exactly
-                // these probabilities.
                 stats.write(STATS_PER_ROW * ((b * s.heads + h) * s.n_query + i0 + r), &[m[r], 1.0 / total]);
             }
         }

@@ -21,11 +21,14 @@
 //! forces one ([`kernel_path`]). All are parallel (rayon) over batch × heads (× query blocks in
 //! the forward pass). On CPUs with AVX-512 BF16, `TRANSMATCH_KERNEL=avx512-bf16` asks for
 //! inference passes whose value products run in bf16 ([`KernelPath::Avx512Bf16`]; not the same
-//! bits, never the default).
+//! bits, never the default), and on CPUs with AMX tiles `TRANSMATCH_KERNEL=amx` the same products
+//! on the tiles ([`KernelPath::Amx`]).
 use std::sync::OnceLock;
 
 use rayon::prelude::*;
 
+#[cfg(target_arch = "x86_64")]
+mod amx;
 #[cfg(target_arch = "x86_64")]
 mod fused;
 mod portable;
@@ -105,17 +108,24 @@ pub enum KernelPath {
     /// Never chosen by itself: [`KERNEL_ENV`]`=avx512-bf16` asks for it. Forward passes that keep
     /// statistics for a backward pass, and the backward pass, are those of [`KernelPath::Avx512`].
     Avx512Bf16,
+    /// [`KernelPath::Avx512Bf16`] with the value products on AMX tiles (`tdpbf16ps`: 16 rows ×
+    /// 32 keys × 16 channels an instruction), on CPUs with `amx_tile` and `amx_bf16` whose OS
+    /// grants the tiles (Linux). The same roundings to bf16; the f32 sums in another order. Never
+    /// chosen by itself: [`KERNEL_ENV`]`=amx` asks for it; statistics passes and the backward
+    /// pass are those of [`KernelPath::Avx512`].
+    Amx,
 }
 
-/// The environment variable that forces a [`KernelPath`]: `avx512`, `avx2`, `portable` or
-/// `avx512-bf16`.
+/// The environment variable that forces a [`KernelPath`]: `avx512`, `avx2`, `portable`,
+/// `avx512-bf16` or `amx`.
 pub const KERNEL_ENV: &str = "TRANSMATCH_KERNEL";
 
 impl KernelPath {
     /// Every f32 path, fastest first: the one this CPU runs first is the default.
     pub const ALL: [KernelPath; 3] = [KernelPath::Avx512, KernelPath::Avx2, KernelPath::Portable];
     /// Every path [`KERNEL_ENV`] can ask for.
-    pub const FORCEABLE: [KernelPath; 4] = [KernelPath::Avx512, KernelPath::Avx2, KernelPath::Portable, KernelPath::Avx512Bf16];
+    pub const FORCEABLE: [KernelPath; 5] =
+        [KernelPath::Avx512, KernelPath::Avx2, KernelPath::Portable, KernelPath::Avx512Bf16, KernelPath::Amx];
 
     /// The name [`KERNEL_ENV`] takes.
     pub fn name(self) -> &'static str {
@@ -124,6 +134,7 @@ impl KernelPath {
             KernelPath::Avx2 => "avx2",
             KernelPath::Portable => "portable",
             KernelPath::Avx512Bf16 => "avx512-bf16",
+            KernelPath::Amx => "amx",
         }
     }
 
@@ -135,6 +146,8 @@ impl KernelPath {
             KernelPath::Avx512 => (1..=fused::MAX_D).contains(&d_head) && std::arch::is_x86_feature_detected!("avx512f"),
             #[cfg(target_arch = "x86_64")]
             KernelPath::Avx512Bf16 => KernelPath::Avx512.runs_here(d_head) && std::arch::is_x86_feature_detected!("avx512bf16"),
+            #[cfg(target_arch = "x86_64")]
+            KernelPath::Amx => KernelPath::Avx512Bf16.runs_here(d_head) && amx::available(),
             #[cfg(target_arch = "x86_64")]
             KernelPath::Avx2 => {
                 (1..=fused::MAX_D).contains(&d_head)
@@ -150,7 +163,7 @@ impl KernelPath {
     #[cfg(target_arch = "x86_64")]
     fn isa(self) -> Option<fused::Isa> {
         match self {
-            KernelPath::Avx512 | KernelPath::Avx512Bf16 => Some(fused::Isa::Avx512),
+            KernelPath::Avx512 | KernelPath::Avx512Bf16 | KernelPath::Amx => Some(fused::Isa::Avx512),
             KernelPath::Avx2 => Some(fused::Isa::Avx2),
             KernelPath::Portable => None,
         }
@@ -165,7 +178,7 @@ fn forced_path() -> Option<KernelPath> {
         let name = std::env::var(KERNEL_ENV).ok()?;
         let Some(path) = KernelPath::FORCEABLE.into_iter().find(|p| p.name() == name.trim().to_ascii_lowercase()) else {
             eprintln!(
-                "warning: {KERNEL_ENV}={name:?} is not a kernel (avx512, avx2, portable, avx512-bf16); using the fastest this CPU runs"
+                "warning: {KERNEL_ENV}={name:?} is not a kernel (avx512, avx2, portable, avx512-bf16, amx); using the fastest this CPU runs"
             );
             return None;
         };
@@ -251,6 +264,11 @@ pub fn forward_on(
     if path == KernelPath::Avx512Bf16 && stats.is_none() {
         // SAFETY: `runs_here` checked AVX-512 BF16 and the head width.
         return unsafe { fused::forward_bf16(&inputs, &out) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if path == KernelPath::Amx && stats.is_none() {
+        // SAFETY: `runs_here` checked AMX, AVX-512 BF16, the tiles' permission and the head width.
+        return unsafe { fused::forward_amx::<amx::Hardware>(&inputs, &out) };
     }
     #[cfg(target_arch = "x86_64")]
     if let Some(isa) = path.isa() {

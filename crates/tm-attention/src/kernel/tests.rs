@@ -199,7 +199,7 @@ fn exp2_of_the_fused_kernel_on_both_instruction_sets() {
             match path {
                 KernelPath::Avx512 => unsafe { on_avx512(chunk, &mut y) },
                 KernelPath::Avx2 => unsafe { on_avx2(chunk, &mut y) },
-                KernelPath::Portable | KernelPath::Avx512Bf16 => continue,
+                KernelPath::Portable | KernelPath::Avx512Bf16 | KernelPath::Amx => continue,
             }
             for (&x, &got) in chunk.iter().zip(&y) {
                 if x.is_nan() || x < EXP2_FLOOR {
@@ -272,6 +272,76 @@ fn the_bf16_value_products_stay_within_bf16_rounding_of_the_reference() {
         assert!(err > f32_err, "d_head {d}: the bf16 path ({err}) should round more than f32 ({f32_err}): is it running?");
         // With statistics kept for a backward pass, the pass is the f32 one, bit for bit.
         let (with_stats, stats, _) = run(KernelPath::Avx512Bf16, &c);
+        let (f32_out, f32_stats, _) = run(KernelPath::Avx512, &c);
+        assert!(with_stats.iter().zip(&f32_out).chain(stats.iter().zip(&f32_stats)).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+}
+
+/// The AMX block's output for `c` on the emulated tiles (the kernel's layouts and blocking, with
+/// `tdpbf16ps` as specified).
+#[cfg(target_arch = "x86_64")]
+fn amx_emulated(c: &Case) -> Vec<f32> {
+    let mut out = vec![f32::NAN; c.q.len()];
+    let inputs = ForwardInputs { shape: c.shape, q: &c.q, k: &c.k, v: &c.v, log_areas: c.la.as_deref(), scale: c.scale };
+    // SAFETY: the callers checked AVX-512F and AVX-512 BF16 (`Avx512Bf16.runs_here`); the
+    // emulated tiles need nothing more.
+    unsafe { fused::forward_amx::<amx::Emulated>(&inputs, &SharedMut::new(&mut out)) };
+    out
+}
+
+#[cfg(target_arch = "x86_64")]
+fn amx_cases() -> Vec<Case> {
+    vec![
+        case(2, 4, 70, 131, 16, true, 51),
+        // Many keys and spread scores: running maxima that move late, several key chunks.
+        case_with_spread(1, 4, 1000, 257, 16, true, 52, 6.0),
+        case_with_spread(1, 2, 40, 1500, 16, true, 53, 6.0),
+        case(1, 1, 3, 1, 16, false, 54),
+        case(1, 2, 70, 131, 27, true, 55),
+        case(1, 2, 33, 200, 64, true, 56),
+    ]
+}
+
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn the_amx_value_products_round_as_the_bf16_path_does() {
+    // On emulated tiles wherever AVX-512 BF16 runs: the same probabilities and values in bf16 as
+    // the `vdpbf16ps` path, summed in f32 in another order, so within a few f32 roundings of it
+    // and within bf16 rounding of the reference.
+    if !KernelPath::Avx512Bf16.runs_here(16) {
+        eprintln!("no AVX-512 BF16 on this CPU: the AMX block is not tested here");
+        return;
+    }
+    for c in amx_cases() {
+        let got = amx_emulated(&c);
+        let (want, _, _) = reference(&c);
+        let err = max_err(&got, &want);
+        assert!(err < 2.0 * 2f64.powi(-9), "{:?}: the AMX block off by {err}", c.shape);
+        let mut bf16 = vec![f32::NAN; c.q.len()];
+        forward_on(KernelPath::Avx512Bf16, c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &mut bf16, None);
+        let apart = got.iter().zip(&bf16).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(apart < 2e-6, "{:?}: the AMX block and the vdpbf16ps path differ by {apart}", c.shape);
+        let (f32_out, _, _) = run(KernelPath::Avx512, &c);
+        assert!(err > max_err(&f32_out, &want), "{:?}: the AMX block rounds no more than f32: is it running?", c.shape);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn the_amx_tiles_compute_what_the_emulation_does() {
+    if !KernelPath::Amx.runs_here(16) {
+        eprintln!("no AMX tiles (amx_tile, amx_bf16) on this CPU, or the OS does not grant them: the AMX path is not tested here");
+        return;
+    }
+    for c in amx_cases() {
+        let want = amx_emulated(&c);
+        let mut got = vec![f32::NAN; c.q.len()];
+        forward_on(KernelPath::Amx, c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &mut got, None);
+        // The hardware may sum a pair's two products before adding them: a rounding apart.
+        let apart = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(apart < 1e-5, "{:?}: AMX and its emulation differ by {apart}", c.shape);
+        // With statistics kept for a backward pass, the pass is the f32 one, bit for bit.
+        let (with_stats, stats, _) = run(KernelPath::Amx, &c);
         let (f32_out, f32_stats, _) = run(KernelPath::Avx512, &c);
         assert!(with_stats.iter().zip(&f32_out).chain(stats.iter().zip(&f32_stats)).all(|(a, b)| a.to_bits() == b.to_bits()));
     }

@@ -119,11 +119,12 @@ fn attention_rows(
             );
         }
         // Inference passes (no statistics kept) on the default path and, where the CPU has
-        // AVX-512 BF16, with the opt-in bf16 value products.
-        let bf16 = kernel::KernelPath::Avx512Bf16;
+        // AVX-512 BF16 (and AMX tiles), with the opt-in bf16 value products.
         let mut inference = vec![(format!("{name}_inference"), path)];
-        if bf16.runs_here(16) && path != bf16 {
-            inference.push((format!("{name}_inference_bf16"), bf16));
+        for (suffix, bf16) in [("bf16", kernel::KernelPath::Avx512Bf16), ("amx", kernel::KernelPath::Amx)] {
+            if bf16.runs_here(16) && path != bf16 {
+                inference.push((format!("{name}_inference_{suffix}"), bf16));
+            }
         }
         for (row, p) in inference {
             let t = median(reps, || (), |_| kernel::forward_on(p, s, &q, &k, &v, Some(&la), 0.25, &mut out, None));
