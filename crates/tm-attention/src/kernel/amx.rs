@@ -9,20 +9,18 @@
 //! BF16, and the hardware against it where there is AMX.
 use std::sync::OnceLock;
 
-/// Accumulator tiles (one per 16 channels of a row) and where A and B go.
+/// Accumulator tiles, one per 16 channels of a row (`tmm0` .. `tmm3`); A and B are the two after.
 const ACCUMULATORS: usize = 4;
 
-/// Whether this CPU has AMX tiles with bf16 products (`amx_tile`, `amx_bf16`), AVX-512 F and
-/// BF16 for the rest of the kernel, and the OS has let this process use the tiles (Linux:
-/// `arch_prctl(ARCH_REQ_XCOMP_PERM, XTILEDATA)`, asked once).
+/// Whether this CPU has AMX tiles with bf16 products (`amx_tile`, `amx_bf16`) and the OS has let
+/// this process use them (Linux: `arch_prctl(ARCH_REQ_XCOMP_PERM, XTILEDATA)`, asked once). The
+/// AVX-512 the rest of the kernel needs is [`super::KernelPath::runs_here`]'s to check.
 pub(super) fn available() -> bool {
+    use core::arch::x86_64::{__cpuid_count, __get_cpuid_max};
     static AVAILABLE: OnceLock<bool> = OnceLock::new();
     *AVAILABLE.get_or_init(|| {
-        if !(std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512bf16")) {
-            return false;
-        }
-        // CPUID leaf 7, sub-leaf 0, EDX: bit 22 AMX-BF16, bit 24 AMX-TILE.
-        let edx = core::arch::x86_64::__cpuid_count(7, 0).edx;
+        // CPUID leaf 7, sub-leaf 0, EDX: bit 22 AMX-BF16, bit 24 AMX-TILE (where leaf 7 exists).
+        let edx = if __get_cpuid_max(0).0 >= 7 { __cpuid_count(7, 0).edx } else { 0 };
         edx & (1 << 22) != 0 && edx & (1 << 24) != 0 && tile_data_permitted()
     })
 }

@@ -83,6 +83,21 @@ fn max_err(a: &[f32], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(&x, &y)| (x as f64 - y).abs()).fold(0.0, f64::max)
 }
 
+/// The largest difference between two outputs.
+fn max_apart(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+/// A forward pass on `path` that keeps statistics for a backward pass is the f32 AVX-512 pass,
+/// bit for bit (the bf16 paths are for inference only).
+fn assert_statistics_passes_run_in_f32(path: KernelPath, c: &Case) {
+    let (with_stats, stats, _) = run(path, c);
+    let (f32_out, f32_stats, _) = run(KernelPath::Avx512, c);
+    let same = with_stats.iter().zip(&f32_out).chain(stats.iter().zip(&f32_stats)).all(|(a, b)| a.to_bits() == b.to_bits());
+    assert!(same, "{path:?}, {:?}: a statistics pass is not the f32 one", c.shape);
+}
+
 /// The paths this CPU runs for heads of `d_head` (the portable one always).
 fn paths_here(d_head: usize) -> Vec<KernelPath> {
     KernelPath::ALL.into_iter().filter(|p| p.runs_here(d_head)).collect()
@@ -148,7 +163,7 @@ fn portable_and_fast_paths_agree() {
     let (slow, _, _) = run(KernelPath::Portable, &c);
     for path in paths_here(16) {
         let (fast, _, _) = run(path, &c);
-        let err = fast.iter().zip(&slow).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let err = max_apart(&fast, &slow);
         assert!(err < 1e-5, "{path:?} and portable differ by {err}");
     }
 }
@@ -270,10 +285,7 @@ fn the_bf16_value_products_stay_within_bf16_rounding_of_the_reference() {
         let (f32_out, _, _) = run(KernelPath::Avx512, &c);
         let f32_err = max_err(&f32_out, &want);
         assert!(err > f32_err, "d_head {d}: the bf16 path ({err}) should round more than f32 ({f32_err}): is it running?");
-        // With statistics kept for a backward pass, the pass is the f32 one, bit for bit.
-        let (with_stats, stats, _) = run(KernelPath::Avx512Bf16, &c);
-        let (f32_out, f32_stats, _) = run(KernelPath::Avx512, &c);
-        assert!(with_stats.iter().zip(&f32_out).chain(stats.iter().zip(&f32_stats)).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert_statistics_passes_run_in_f32(KernelPath::Avx512Bf16, &c);
     }
 }
 
@@ -319,7 +331,7 @@ fn the_amx_value_products_round_as_the_bf16_path_does() {
         assert!(err < 2.0 * 2f64.powi(-9), "{:?}: the AMX block off by {err}", c.shape);
         let mut bf16 = vec![f32::NAN; c.q.len()];
         forward_on(KernelPath::Avx512Bf16, c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &mut bf16, None);
-        let apart = got.iter().zip(&bf16).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let apart = max_apart(&got, &bf16);
         assert!(apart < 2e-6, "{:?}: the AMX block and the vdpbf16ps path differ by {apart}", c.shape);
         let (f32_out, _, _) = run(KernelPath::Avx512, &c);
         assert!(err > max_err(&f32_out, &want), "{:?}: the AMX block rounds no more than f32: is it running?", c.shape);
@@ -338,11 +350,8 @@ fn the_amx_tiles_compute_what_the_emulation_does() {
         let mut got = vec![f32::NAN; c.q.len()];
         forward_on(KernelPath::Amx, c.shape, &c.q, &c.k, &c.v, c.la.as_deref(), c.scale, &mut got, None);
         // The hardware may sum a pair's two products before adding them: a rounding apart.
-        let apart = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let apart = max_apart(&got, &want);
         assert!(apart < 1e-5, "{:?}: AMX and its emulation differ by {apart}", c.shape);
-        // With statistics kept for a backward pass, the pass is the f32 one, bit for bit.
-        let (with_stats, stats, _) = run(KernelPath::Amx, &c);
-        let (f32_out, f32_stats, _) = run(KernelPath::Avx512, &c);
-        assert!(with_stats.iter().zip(&f32_out).chain(stats.iter().zip(&f32_stats)).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert_statistics_passes_run_in_f32(KernelPath::Amx, &c);
     }
 }
