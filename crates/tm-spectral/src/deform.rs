@@ -295,65 +295,90 @@ impl System {
     }
 }
 
-/// `iterations` local–global steps from `x` towards `targets` with `weights` (module doc).
-/// `frames` (`[n]`): each vertex's last local step's eigenvectors, where its next one starts.
+/// `iterations` local–global steps from `x` towards `targets` with `weights` (module doc), on
+/// the system `L + diag(weights)` that `stiffness` factorises: the factorisation runs beside the
+/// first local step, which does not need it. `frames` (`[n]`): each vertex's last local step's
+/// eigenvectors, where its next one starts.
+///
+/// # Errors
+/// A system that cannot be factorised.
 #[allow(clippy::too_many_arguments)]
 fn arap(
     rest: &[[f64; 3]],
-    rings: &[Vec<(usize, f64)>],
-    system: &System,
+    stiffness: &Stiffness,
     targets: &[[f64; 3]],
     weights: &[f64],
     x: &mut [[f64; 3]],
     frames: &mut [M3],
     iterations: usize,
-) {
-    let n = rest.len();
-    for _ in 0..iterations {
-        // Four rings at a time, their eigen-decompositions side by side.
-        let mut rotations = vec![IDENTITY; n];
-        rotations.par_chunks_mut(LANES).zip(frames.par_chunks_mut(LANES)).enumerate().for_each(|(chunk, (rotations, frames))| {
-            let i0 = chunk * LANES;
-            let mut s = [[[0.0; 3]; 3]; LANES];
-            for (l, s) in s.iter_mut().enumerate().take(rotations.len()) {
-                let i = i0 + l;
-                for &(j, w) in &rings[i] {
-                    let e = [rest[i][0] - rest[j][0], rest[i][1] - rest[j][1], rest[i][2] - rest[j][2]];
-                    let d = [x[i][0] - x[j][0], x[i][1] - x[j][1], x[i][2] - x[j][2]];
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            s[a][b] += w * d[a] * e[b];
-                        }
-                    }
-                }
-            }
-            // A last chunk of fewer rings repeats its first in the lanes left over.
-            let last = rotations.len() - 1;
-            let out =
-                nearest_rotations_from::<LANES>(std::array::from_fn(|l| &s[l.min(last)]), std::array::from_fn(|l| &frames[l.min(last)]));
-            for (l, (r, frame)) in out.into_iter().take(rotations.len()).enumerate() {
-                (rotations[l], frames[l]) = (r, frame);
-            }
-        });
-        let rows: Vec<[f64; 3]> = (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let mut b = [weights[i] * targets[i][0], weights[i] * targets[i][1], weights[i] * targets[i][2]];
-                for &(j, w) in &rings[i] {
-                    let e = [rest[i][0] - rest[j][0], rest[i][1] - rest[j][1], rest[i][2] - rest[j][2]];
-                    for (a, bv) in b.iter_mut().enumerate() {
-                        *bv += 0.5 * w * (0..3).map(|c| (rotations[i][a][c] + rotations[j][a][c]) * e[c]).sum::<f64>();
-                    }
-                }
-                b
-            })
-            .collect();
-        let mut rhs = Mat::<f64>::from_fn(n, 3, |i, c| rows[i][c]);
+) -> Result<(), SpectralError> {
+    if iterations == 0 {
+        return Ok(());
+    }
+    let rings = &stiffness.rings;
+    let (system, mut rhs) = rayon::join(|| stiffness.factorise(weights), || local_step(rest, rings, targets, weights, x, frames));
+    let system = system?;
+    for iteration in 0..iterations {
+        if iteration > 0 {
+            rhs = local_step(rest, rings, targets, weights, x, frames);
+        }
         system.solve(rhs.as_mut());
         for (i, xi) in x.iter_mut().enumerate() {
             *xi = [rhs[(i, 0)], rhs[(i, 1)], rhs[(i, 2)]];
         }
     }
+    Ok(())
+}
+
+/// One local step from `x`: each ring's rotation (updating its `frames` entry), and the
+/// right-hand side (`[n, 3]`) of the global step towards `targets` with `weights`.
+fn local_step(
+    rest: &[[f64; 3]],
+    rings: &[Vec<(usize, f64)>],
+    targets: &[[f64; 3]],
+    weights: &[f64],
+    x: &[[f64; 3]],
+    frames: &mut [M3],
+) -> Mat<f64> {
+    let n = rest.len();
+    // Four rings at a time, their eigen-decompositions side by side.
+    let mut rotations = vec![IDENTITY; n];
+    rotations.par_chunks_mut(LANES).zip(frames.par_chunks_mut(LANES)).enumerate().for_each(|(chunk, (rotations, frames))| {
+        let i0 = chunk * LANES;
+        let mut s = [[[0.0; 3]; 3]; LANES];
+        for (l, s) in s.iter_mut().enumerate().take(rotations.len()) {
+            let i = i0 + l;
+            for &(j, w) in &rings[i] {
+                let e = [rest[i][0] - rest[j][0], rest[i][1] - rest[j][1], rest[i][2] - rest[j][2]];
+                let d = [x[i][0] - x[j][0], x[i][1] - x[j][1], x[i][2] - x[j][2]];
+                for a in 0..3 {
+                    for b in 0..3 {
+                        s[a][b] += w * d[a] * e[b];
+                    }
+                }
+            }
+        }
+        // A last chunk of fewer rings repeats its first in the lanes left over.
+        let last = rotations.len() - 1;
+        let out = nearest_rotations_from::<LANES>(std::array::from_fn(|l| &s[l.min(last)]), std::array::from_fn(|l| &frames[l.min(last)]));
+        for (l, (r, frame)) in out.into_iter().take(rotations.len()).enumerate() {
+            (rotations[l], frames[l]) = (r, frame);
+        }
+    });
+    let rows: Vec<[f64; 3]> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let mut b = [weights[i] * targets[i][0], weights[i] * targets[i][1], weights[i] * targets[i][2]];
+            for &(j, w) in &rings[i] {
+                let e = [rest[i][0] - rest[j][0], rest[i][1] - rest[j][1], rest[i][2] - rest[j][2]];
+                for (a, bv) in b.iter_mut().enumerate() {
+                    *bv += 0.5 * w * (0..3).map(|c| (rotations[i][a][c] + rotations[j][a][c]) * e[c]).sum::<f64>();
+                }
+            }
+            b
+        })
+        .collect();
+    Mat::<f64>::from_fn(n, 3, |i, c| rows[i][c])
 }
 
 /// A deformed onto B (`[n_A]`) and the refined map (`[n_A]`, each deformed vertex's nearest B
@@ -593,7 +618,7 @@ fn fit(
     };
     let rest: Vec<[f64; 3]> = a.points.iter().map(to64).collect();
     let stiffness = sa.stiffness()?;
-    let (rings, mass) = (&stiffness.rings, &stiffness.mass);
+    let mass = &stiffness.mass;
     let mut x = matched.clone();
     let mut w0: Vec<f64> = (0..na).map(|i| opts.map_weight * mass[i] * weights[i].max(0.0)).collect();
     let mut t0 = matched.clone();
@@ -601,7 +626,7 @@ fn fit(
     // Each ring's covariance changes little from one local step to the next: its
     // eigen-decomposition starts from the last one's.
     let mut frames = vec![IDENTITY; na];
-    arap(&rest, rings, &stiffness.factorise(&w0)?, &t0, &w0, &mut x, &mut frames, opts.iterations);
+    arap(&rest, stiffness, &t0, &w0, &mut x, &mut frames, opts.iterations)?;
 
     let index = PointIndex::new(&b.points);
     let b_normals = vertex_normals(&b.points, &b.faces);
@@ -642,7 +667,7 @@ fn fit(
             targets[i] = if total > 0.0 { [t[0] / total, t[1] / total, t[2] / total] } else { x[i] };
         }
         add_ends(&mut targets, &mut w);
-        arap(&rest, rings, &stiffness.factorise(&w)?, &targets, &w, &mut x, &mut frames, opts.iterations);
+        arap(&rest, stiffness, &targets, &w, &mut x, &mut frames, opts.iterations)?;
     }
     let nearest = near(&x);
     Ok((x.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect(), nearest))
