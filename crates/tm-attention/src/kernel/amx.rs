@@ -136,12 +136,7 @@ impl Tiles for Hardware {
         // SAFETY: the rows are readable (the caller's contract).
         unsafe {
             core::arch::asm!("tileloadd tmm5, [{p} + {s}*1]", p = in(reg) p, s = in(reg) stride, options(nostack, readonly));
-            match c {
-                0 => core::arch::asm!("tdpbf16ps tmm0, tmm4, tmm5", options(nostack, nomem)),
-                1 => core::arch::asm!("tdpbf16ps tmm1, tmm4, tmm5", options(nostack, nomem)),
-                2 => core::arch::asm!("tdpbf16ps tmm2, tmm4, tmm5", options(nostack, nomem)),
-                _ => core::arch::asm!("tdpbf16ps tmm3, tmm4, tmm5", options(nostack, nomem)),
-            }
+            on_acc!(c, "tdpbf16ps ", ", tmm4, tmm5", options(nostack, nomem));
         }
     }
 }
@@ -175,18 +170,24 @@ fn ftz(x: f32) -> f32 {
     }
 }
 
+/// 16 rows of 16 32-bit words from `p`, rows `stride` bytes apart, as bits.
+///
+/// # Safety
+/// The 16 rows must be readable.
+#[cfg(test)]
+unsafe fn rows_at(p: *const f32, stride: usize) -> [u32; 256] {
+    // SAFETY: the rows are readable (the caller's contract).
+    core::array::from_fn(|i| unsafe { (*p.byte_add(i / 16 * stride).add(i % 16)).to_bits() })
+}
+
 #[cfg(test)]
 impl Tiles for Emulated {
     unsafe fn begin() -> Self {
         Emulated { c: [[0.0; 256]; ACCUMULATORS], a: [0; 256] }
     }
     unsafe fn load_acc(&mut self, c: usize, p: *const f32, stride: usize) {
-        for r in 0..16 {
-            for n in 0..16 {
-                // SAFETY: the rows are readable (the caller's contract).
-                self.c[c][r * 16 + n] = unsafe { *p.byte_add(r * stride).add(n) };
-            }
-        }
+        // SAFETY: the rows are readable (the caller's contract).
+        self.c[c] = unsafe { rows_at(p, stride) }.map(f32::from_bits);
     }
     unsafe fn store_acc(&mut self, c: usize, p: *mut f32, stride: usize) {
         for r in 0..16 {
@@ -197,21 +198,12 @@ impl Tiles for Emulated {
         }
     }
     unsafe fn load_a(&mut self, p: *const f32, stride: usize) {
-        for r in 0..16 {
-            for k in 0..16 {
-                // SAFETY: as for `load_acc`.
-                self.a[r * 16 + k] = unsafe { (*p.byte_add(r * stride).add(k)).to_bits() };
-            }
-        }
+        // SAFETY: as for `load_acc`.
+        self.a = unsafe { rows_at(p, stride) };
     }
     unsafe fn dot(&mut self, c: usize, p: *const f32, stride: usize) {
-        let mut b = [0u32; 256];
-        for k in 0..16 {
-            for n in 0..16 {
-                // SAFETY: as for `load_acc`.
-                b[k * 16 + n] = unsafe { (*p.byte_add(k * stride).add(n)).to_bits() };
-            }
-        }
+        // SAFETY: as for `load_acc`.
+        let b = unsafe { rows_at(p, stride) };
         for m in 0..16 {
             for k in 0..16 {
                 let a = self.a[m * 16 + k];

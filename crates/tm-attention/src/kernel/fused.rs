@@ -405,15 +405,7 @@ unsafe fn forward_block_amx<T: Tiles, const D: usize, const M: usize>(a: BlockAr
                             grew_any = true;
                         }
                         for r in 0..SR {
-                            let mv = Avx512::splat(mr[sb + r]);
-                            let pvs = Avx512::exp2_each(core::array::from_fn::<Avx512, VECS, _>(|cc| acc[r][cc].sub(mv)));
-                            for cc in 0..VECS {
-                                lv[sb + r] = lv[sb + r].add(pvs[cc]);
-                            }
-                            for half in 0..VECS / 2 {
-                                // Keys 32·half .. + 32 as bf16 pairs of consecutive keys.
-                                Avx512::bf16_pairs(pvs[2 * half], pvs[2 * half + 1]).store(&mut pb, (sb + r) * TILE / 2 + half * L);
-                            }
+                            tile_probabilities::<Avx512, true>(&acc[r], mr[sb + r], &mut lv[sb + r], &mut [], &mut pb, sb + r);
                         }
                     }
                     if grew_any {
@@ -511,6 +503,34 @@ unsafe fn raised_maxima<V: Row, const SR: usize>(acc: &[[V; VECS]; SR], mr: &mut
     }
 }
 
+/// Row `r` of a score tile (`acc`: 64 base-2 scores) as probabilities `exp2(acc − m)`, added
+/// to the row's lane sums `lv` in key order and kept for the value products: in row `r` of `p`
+/// (64 f32), or with `BF` in row `r` of `pb` as 32 bf16 pairs of consecutive keys.
+///
+/// # Safety
+/// The CPU must support `V`'s instruction set (and AVX-512 BF16 with `BF`); row `r` must lie in
+/// `p` (`pb` with `BF`).
+#[inline(always)]
+unsafe fn tile_probabilities<V: Row, const BF: bool>(acc: &[V; VECS], m: f32, lv: &mut V, p: &mut [f32], pb: &mut [f32], r: usize) {
+    // SAFETY: the instruction set and the rows are the caller's.
+    unsafe {
+        let mv = V::splat(m);
+        let pvs = V::exp2_each(core::array::from_fn::<V, VECS, _>(|cc| acc[cc].sub(mv)));
+        for cc in 0..VECS {
+            *lv = lv.add(pvs[cc]);
+            if !BF {
+                pvs[cc].store(p, r * TILE + cc * L);
+            }
+        }
+        if BF {
+            for half in 0..VECS / 2 {
+                // Keys 32·half .. + 32 as bf16 pairs of consecutive keys.
+                V::bf16_pairs(pvs[2 * half], pvs[2 * half + 1]).store(pb, r * TILE / 2 + half * L);
+            }
+        }
+    }
+}
+
 /// A forward job on AVX-512 with row groups of `G`.
 #[target_feature(enable = "avx512f")]
 unsafe fn forward_block_avx512<const D: usize, const M: usize, const G: usize>(a: BlockArgs) {
@@ -597,21 +617,7 @@ unsafe fn forward_block<V: Row, const D: usize, const M: usize, const SR: usize,
                             }
                         }
                         for r in 0..SR {
-                            let mv = V::splat(mr[sb + r]);
-                            let mut even = zero;
-                            let pvs = V::exp2_each(core::array::from_fn::<V, VECS, _>(|cc| acc[r][cc].sub(mv)));
-                            for cc in 0..VECS {
-                                let pv = pvs[cc];
-                                lv[sb + r] = lv[sb + r].add(pv);
-                                if !BF {
-                                    pv.store(&mut p, (sb + r) * TILE + cc * L);
-                                } else if cc % 2 == 0 {
-                                    even = pv;
-                                } else {
-                                    // Keys 32·(cc / 2) .. + 32 as bf16 pairs of consecutive keys.
-                                    V::bf16_pairs(even, pv).store(&mut pb, (sb + r) * TILE / 2 + cc / 2 * L);
-                                }
-                            }
+                            tile_probabilities::<V, BF>(&acc[r], mr[sb + r], &mut lv[sb + r], &mut p, &mut pb, sb + r);
                         }
                     }
                     if BF {

@@ -177,9 +177,8 @@ fn forced_path() -> Option<KernelPath> {
     *FORCED.get_or_init(|| {
         let name = std::env::var(KERNEL_ENV).ok()?;
         let Some(path) = KernelPath::FORCEABLE.into_iter().find(|p| p.name() == name.trim().to_ascii_lowercase()) else {
-            eprintln!(
-                "warning: {KERNEL_ENV}={name:?} is not a kernel (avx512, avx2, portable, avx512-bf16, amx); using the fastest this CPU runs"
-            );
+            let names: Vec<&str> = KernelPath::FORCEABLE.iter().map(|p| p.name()).collect();
+            eprintln!("warning: {KERNEL_ENV}={name:?} is not a kernel ({}); using the fastest this CPU runs", names.join(", "));
             return None;
         };
         if path != KernelPath::Portable && !path.runs_here(16) {
